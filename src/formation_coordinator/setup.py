@@ -1,0 +1,32 @@
+"""Leader, monitor and recorder nodes, the scenario runner, and the analysis of recorded runs."""
+import glob
+import os
+from setuptools import find_packages, setup
+
+package_name = 'formation_coordinator'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config',
+         sorted(glob.glob(os.path.join(os.path.dirname(os.path.abspath(__file__)), '..', '..', 'config', '*.yaml')))),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='Formation control maintainers',
+    maintainer_email='maintainers@formation-control.org',
+    description='Leader, monitor and recorder nodes, the scenario runner, and the analysis of recorded runs.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'leader = formation_coordinator.leader_node:main',
+            'monitor = formation_coordinator.monitor_node:main',
+            'recorder = formation_coordinator.recorder_node:main',
+            'formation = formation_coordinator.cli:main',
+        ],
+    },
+)

@@ -1,0 +1,18 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>formation_core</name>
+  <version>0.1.0</version>
+  <description>Pure Python + numpy formation-control maths: formation function, reference dynamics, leader paths, sensing digraph, Section 3.1 certificate, batch simulator. No ROS imports.</description>
+  <maintainer email="maintainers@formation-control.org">Formation control maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

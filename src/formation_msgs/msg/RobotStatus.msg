@@ -1,0 +1,20 @@
+# One robot's coordination state, published by its robot_agent on <ns>/status every control tick.
+
+uint8 STATE_TRACKING = 0          # inputs fresh: reference evolves by eqs. (4)-(7), robot tracks it
+uint8 STATE_HOLDING = 1           # neighbour or leader data stale: reference and robot hold still
+uint8 STATE_WAITING = 2           # no leader state received yet
+
+std_msgs/Header header            # stamp: time of this tick; frame_id: the world frame
+uint32 robot_id                   # i
+uint8 state                       # one of STATE_*
+geometry_msgs/Point position      # x_i, the robot's true position [m; world frame]
+geometry_msgs/Point reference     # x_id = x0 + x~_id, the virtual vehicle [m; world frame]
+geometry_msgs/Point reference_relative  # x~_id, the reference in the leader's frame [m; world axes, origin x0]
+float64 tracking_error            # rho_i = |x_i - x_id| [m]
+float64 s_rate                    # ds_i/dt = c exp(-alpha_i rho_i), eq. (7) [1/s]
+float64 gradient_norm             # |dF/dx~_id| from sensed neighbours and the leader term [m^3]
+float64 local_formation_value     # robot i's terms of F over its sensed partners [m^4]
+uint32 partners_sensed            # formation partners among the sensed neighbours
+uint32 partners_total             # formation partners of robot i
+uint32 substeps                   # sub-steps the reference integrator took this tick
+uint64 dropped_messages           # inputs dropped as invalid since start (NaN, wrong frame, ...)

@@ -1,0 +1,21 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>robot_agent</name>
+  <version>0.1.0</version>
+  <description>The per-robot coordination node: sensed neighbours and leader state in, reference (eqs. 4-7) and a tracked simulated robot out.</description>
+  <maintainer email="maintainers@formation-control.org">Formation control maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>formation_core</exec_depend>
+  <exec_depend>formation_ros</exec_depend>
+  <exec_depend>formation_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
