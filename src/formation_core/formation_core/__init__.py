@@ -1,1 +1,7 @@
-"""formation_core."""
+"""formation_core: the paper's maths, pure Python + numpy, no ROS.
+
+Modules: :mod:`.formation` (F of eq. 1, its gradient, shapes), :mod:`.reference` (eqs. 4-7),
+:mod:`.paths` (p0 and eq. 9), :mod:`.sensing` (the sensing digraph, Sec. 3), :mod:`.certificate`
+(Sec. 3.1), :mod:`.plants` (tracking models), :mod:`.scenario` (validated configuration),
+:mod:`.simulate` (the batch simulator).
+"""

@@ -1,0 +1,165 @@
+"""Reference (virtual vehicle) dynamics of eqs. (4)-(7), from what each robot can sense.
+
+In the leader's moving frame every robot's reference descends F (eq. 5) at the speed of its
+path parameter (eq. 7)::
+
+    dx~_id/dt = -dF/dx~_id * ds_i/dt,     ds_i/dt = c exp(-alpha_i rho_i).
+
+Under limited sensing robot i evaluates only its own terms of F, against what it senses: its
+own reference ``y = x~_id`` and the sensed positions ``p_j`` (in the leader frame) of its
+formation partners j, plus its leader term::
+
+    f_i(y) = sum_{j sensed} w_ij (|y - p_j|^2 - a_ij^2)^2 + w_i0 (|y|^2 - a_i0^2)^2,
+
+whose gradient equals dF/dx~_id whenever all of i's partners are sensed and track perfectly
+(``p_j = x~_jd``). Sensing the *true* partner positions is what a range sensor gives; the batch
+simulator and the robot node both use this same model.
+
+Integration scheme (why not plain Euler). F is quartic: its curvature grows with the square of
+the distances, so an Euler step of fixed size diverges from far-off starts; and the robots step
+simultaneously, each against the others' positions of the previous tick (a Jacobi iteration),
+so a robot that follows its own f_i to the bottom overshoots as its partners do the same. Each
+robot therefore takes one gradient step per tick with its path-parameter advance bounded::
+
+    y <- y - h_i grad f_i(y),      h_i = min(c exp(-alpha_i rho_i) dt, 1 / R_i),
+
+where ``R_i`` bounds the sum of the norms of row i of F's Hessian blocks on the step's segment
+(:func:`curvature_bound`: each pair term bounds both the diagonal block and the off-diagonal
+block, hence the factor 2). With ``h_i R_i <= 1`` for every robot, the spectral radius of
+``diag(h) H`` is at most one (block Gershgorin), so by the descent lemma the simultaneous step
+lowers F by at least ``1/2 sum_i h_i |grad_i F|^2`` whenever the gradients are exact (full or
+global sensing, perfect tracking): the scheme is stable from any start, at any rate, and F is
+non-increasing (Theorem 2.1's eq. 11 in discrete time). When the bound binds (far-off starts, or
+a tick too coarse for the formation's stiffness) the reference advances less than eq. (7) asks
+this tick; ``ReferenceStep.limited`` says so. Only a robot's own step is known to it, so the
+segment allowance is twice its own step length (partners are assumed to move comparably).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+@dataclass(frozen=True)
+class LocalTerms:
+    """Each robot's terms of F against what it senses, vectorised over m robots.
+
+    Attributes:
+        others: ``(m, K, n)`` sensed partner positions p_j [m; leader frame]; rows padded
+            with zero weight where a robot senses fewer than K partners.
+        weights: ``(m, K)`` w_ij of each listed partner (0 for padding or unsensed) [1].
+        distances: ``(m, K)`` a_ij of each listed partner [m].
+        leader_weights: ``(m,)`` w_i0 [1].
+        leader_distances: ``(m,)`` a_i0 [m].
+    """
+
+    others: np.ndarray
+    weights: np.ndarray
+    distances: np.ndarray
+    leader_weights: np.ndarray
+    leader_distances: np.ndarray
+
+
+@dataclass(frozen=True)
+class ReferenceStep:
+    """Result of :func:`advance_references` for m robots.
+
+    Attributes:
+        references: ``(m, n)`` the new references x~_id [m; leader frame].
+        advanced: ``(m,)`` path-parameter advance h_i actually taken, ``<= ds_i`` [1].
+        limited: ``(m,)`` bool, the curvature bound cut the advance below ds_i.
+        value: ``(m,)`` f_i before the step [m^4].
+        gradient: ``(m, n)`` grad f_i before the step [m^3].
+    """
+
+    references: np.ndarray
+    advanced: np.ndarray
+    limited: np.ndarray
+    value: np.ndarray
+    gradient: np.ndarray
+
+
+def local_value_and_gradient(y: np.ndarray, terms: LocalTerms) -> tuple[np.ndarray, np.ndarray]:
+    """f_i and grad f_i at own references ``y`` ``(m, n)``: ``((m,) [m^4], (m, n) [m^3])``."""
+    d = y[:, None, :] - terms.others
+    e = np.einsum('mkn,mkn->mk', d, d) - terms.distances**2
+    e0 = np.einsum('mn,mn->m', y, y) - terms.leader_distances**2
+    value = np.sum(terms.weights * e**2, axis=1) + terms.leader_weights * e0**2
+    grad = 4.0 * np.einsum('mk,mkn->mn', terms.weights * e, d) + 4.0 * (terms.leader_weights * e0)[:, None] * y
+    return value, grad
+
+
+def curvature_bound(y: np.ndarray, terms: LocalTerms, reach: np.ndarray | float = 0.0) -> np.ndarray:
+    """``(m,)`` bound R_i on the block-row sum of F's Hessian norms within ``reach`` [m] of ``y`` [m^2].
+
+    The Hessian of ``w (|d|^2 - a^2)^2`` is ``w (4 (|d|^2 - a^2) I + 8 d d^T)``, with eigenvalues
+    ``w (12 |d|^2 - 4 a^2)`` (along d) and ``w (4 |d|^2 - 4 a^2)`` (across), so on ``|d| <= r``
+    its norm is at most ``b = w max(12 r^2 - 4 a^2, 4 a^2)``. A pair term enters robot i's
+    diagonal block and its off-diagonal block with partner j, each with norm <= b; the leader
+    term only the diagonal block. ``R_i = sum_j 2 b_ij + b_i0`` with ``r = |d| + reach``.
+    """
+    reach = np.broadcast_to(np.asarray(reach, dtype=float), (y.shape[0],))
+    r = np.linalg.norm(y[:, None, :] - terms.others, axis=2) + reach[:, None]
+    a2 = terms.distances**2
+    pair = terms.weights * np.maximum(12.0 * r**2 - 4.0 * a2, 4.0 * a2)
+    r0 = np.linalg.norm(y, axis=1) + reach
+    a02 = terms.leader_distances**2
+    lead = terms.leader_weights * np.maximum(12.0 * r0**2 - 4.0 * a02, 4.0 * a02)
+    return 2.0 * np.sum(pair, axis=1) + lead
+
+
+def path_rate(c: float, alpha: np.ndarray, rho: np.ndarray) -> np.ndarray:
+    """``ds_i/dt = c exp(-alpha_i rho_i)`` of eq. (7), ``(m,)`` [1/s], for rho_i [m] and alpha_i [1/m]."""
+    return c * np.exp(-np.asarray(alpha, dtype=float) * np.asarray(rho, dtype=float))
+
+
+def advance_references(references: np.ndarray, terms: LocalTerms, path_advance: np.ndarray) -> ReferenceStep:
+    """Advance m references by eqs. (4)-(7) over one control tick, with the stable bounded step.
+
+    Implements eqs. (4), (5) and (7) as described in the module docstring: one step
+    ``y - h_i grad f_i(y)`` with ``h_i = min(path_advance_i, 1 / R_i)``.
+
+    Args:
+        references: ``(m, n)`` current references x~_id [m; leader frame]. Not mutated.
+        terms: what each robot senses (:class:`LocalTerms`), from the previous tick.
+        path_advance: ``(m,)`` ds_i = c exp(-alpha_i rho_i) dt for this tick [1], >= 0.
+
+    Returns:
+        A :class:`ReferenceStep`.
+    """
+    y = np.asarray(references, dtype=float)
+    want = np.array(np.broadcast_to(path_advance, (y.shape[0],)), dtype=float)
+    value, grad = local_value_and_gradient(y, terms)
+    gnorm = np.linalg.norm(grad, axis=1)
+    with np.errstate(divide='ignore'):
+        h0 = np.minimum(want, 1.0 / curvature_bound(y, terms))
+        h = np.minimum(want, 1.0 / curvature_bound(y, terms, 2.0 * h0 * gnorm))
+    return ReferenceStep(references=y - h[:, None] * grad, advanced=h, limited=h < want,
+                         value=value, gradient=grad)
+
+
+def terms_for_robot(
+    partner_weights: np.ndarray,
+    partner_distances: np.ndarray,
+    sensed_positions: np.ndarray,
+    leader_weight: float,
+    leader_distance: float,
+) -> LocalTerms:
+    """:class:`LocalTerms` for one robot (m = 1) from its K sensed partners.
+
+    Args:
+        partner_weights: ``(K,)`` w_ij of the sensed partners [1].
+        partner_distances: ``(K,)`` a_ij [m].
+        sensed_positions: ``(K, n)`` their sensed positions p_j [m; leader frame].
+        leader_weight: w_i0 [1].
+        leader_distance: a_i0 [m].
+    """
+    p = np.asarray(sensed_positions, dtype=float)
+    return LocalTerms(
+        others=p[None, :, :],
+        weights=np.asarray(partner_weights, dtype=float)[None, :],
+        distances=np.asarray(partner_distances, dtype=float)[None, :],
+        leader_weights=np.array([leader_weight], dtype=float),
+        leader_distances=np.array([leader_distance], dtype=float),
+    )
