@@ -16,5 +16,6 @@ float64 gradient_norm             # |dF/dx~_id| from sensed neighbours and the l
 float64 local_formation_value     # robot i's terms of F over its sensed partners [m^4]
 uint32 partners_sensed            # formation partners among the sensed neighbours
 uint32 partners_total             # formation partners of robot i
-uint32 substeps                   # sub-steps the reference integrator took this tick
+bool step_limited                 # the curvature bound cut this tick's advance below ds_i (formation_core.reference)
+float64 path_advance              # path-parameter advance h_i taken this tick [1]
 uint64 dropped_messages           # inputs dropped as invalid since start (NaN, wrong frame, ...)

@@ -1,0 +1,123 @@
+"""The formation monitor: publishes ``/formation/status`` at the scenario's ``monitor_hz``.
+
+F of the references (x~_id as each robot reports it: Theorem 2.1's quantity), F of the true
+positions (relative to the leader's x0), and the class and components of the sensing digraph
+(:func:`formation_core.sensing.classify`). Until every robot and the sensing graph have reported,
+the class is ``CLASS_UNKNOWN``. Messages with unknown robot ids or non-finite values are dropped
+and counted.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from formation_msgs.msg import FormationStatus, LeaderState, RobotStatus, SensingGraph
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from formation_core.formation import formation_value
+from formation_core.scenario import load_scenario
+from formation_core.sensing import classify, mutually_sensed_pairs, strong_components, weak_components
+from formation_ros import conversions as conv
+from formation_ros import names
+from formation_ros.node_main import ParameterReader, main_for
+from formation_ros.qos import STREAM_QOS
+
+
+class MonitorNode(Node):
+    def __init__(self) -> None:
+        super().__init__('monitor')
+        p = ParameterReader(self)
+        scenario_file = p.get('scenario_file', Parameter.Type.STRING, 'scenario YAML: robots and formation')
+        self.scenario = sc = load_scenario(scenario_file)
+        self._ids = sc.ids
+        self._index = {int(i): k for k, i in enumerate(self._ids)}
+        m = sc.size
+        self._ref_tilde = np.full((m, 3), np.nan)
+        self._position = np.full((m, 3), np.nan)
+        self._seen = np.full(m, -np.inf)
+        self._adjacency: np.ndarray | None = None
+        self._x0: np.ndarray | None = None
+        self._s0 = float('nan')
+        self._dropped = 0
+        self._pub = self.create_publisher(FormationStatus, names.FORMATION_STATUS, STREAM_QOS)
+        for k, robot_id in enumerate(self._ids):
+            self.create_subscription(RobotStatus, names.robot_topic(robot_id, names.STATUS),
+                                     lambda msg, k=k: self._on_status(k, msg), STREAM_QOS)
+        self.create_subscription(SensingGraph, names.SENSING_GRAPH, self._on_graph, STREAM_QOS)
+        self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader, STREAM_QOS)
+        self.create_timer(1.0 / sc.rates.monitor_hz, self._tick)
+        self.get_logger().info(f'monitoring {m} robots, {len(sc.formation.active_pairs())} formation pairs, '
+                               f'{sc.rates.monitor_hz} Hz')
+
+    def _drop(self, exc: Exception) -> None:
+        self._dropped += 1
+        self.get_logger().warn(f'dropped message ({self._dropped} so far): {exc}', throttle_duration_sec=5.0)
+
+    def _on_status(self, k: int, msg: RobotStatus) -> None:
+        try:
+            if msg.robot_id != self._ids[k]:
+                raise conv.BadMessage(f'robot_id {msg.robot_id} published on robot {self._ids[k]}\'s status topic')
+            conv.check_frame(msg.header)
+            ref = conv.check_finite('reference_relative', conv.from_point(msg.reference_relative))
+            pos = conv.check_finite('position', conv.from_point(msg.position))
+        except conv.BadMessage as exc:
+            self._drop(exc)
+            return
+        if msg.state == RobotStatus.STATE_WAITING:
+            return
+        self._ref_tilde[k], self._position[k] = ref, pos
+        self._seen[k] = self.get_clock().now().nanoseconds * 1e-9
+
+    def _on_graph(self, msg: SensingGraph) -> None:
+        try:
+            conv.check_frame(msg.header)
+            unknown = sorted(set(int(i) for i in msg.robot_ids) - set(self._index))
+            if unknown or len(msg.edge_from) != len(msg.edge_to):
+                raise conv.BadMessage(f'sensing graph names unknown robots {unknown} or has unpaired edges')
+            adj = np.zeros((len(self._ids), len(self._ids)), dtype=bool)
+            for i, j in zip(msg.edge_from, msg.edge_to):
+                if int(i) not in self._index or int(j) not in self._index:
+                    raise conv.BadMessage(f'edge {i}->{j} names an unknown robot')
+                adj[self._index[int(i)], self._index[int(j)]] = True
+        except conv.BadMessage as exc:
+            self._drop(exc)
+            return
+        self._adjacency = adj
+
+    def _on_leader(self, msg: LeaderState) -> None:
+        try:
+            self._s0, _, self._x0, _ = conv.leader_arrays(msg)
+        except conv.BadMessage as exc:
+            self._drop(exc)
+
+    def _tick(self) -> None:
+        now = self.get_clock().now()
+        t = now.nanoseconds * 1e-9
+        form = self.scenario.formation
+        msg = FormationStatus()
+        msg.header.stamp = now.to_msg()
+        msg.header.frame_id = names.WORLD_FRAME
+        msg.robot_ids = self._ids.astype(np.uint32).tolist()
+        msg.formation_pairs = int(len(form.active_pairs()))
+        msg.s0 = self._s0
+        stale = (t - self._seen) > self.scenario.stale_timeout
+        msg.stale_robot_ids = self._ids[stale].astype(np.uint32).tolist()
+        ready = self._adjacency is not None and self._x0 is not None and bool(np.all(np.isfinite(self._ref_tilde)))
+        if not ready:
+            msg.graph_class = FormationStatus.CLASS_UNKNOWN
+            msg.formation_value_reference = float('nan')
+            msg.formation_value_true = float('nan')
+        else:
+            adj = self._adjacency
+            msg.graph_class = int(classify(adj, form))
+            msg.formation_value_reference = float(formation_value(self._ref_tilde, form))
+            msg.formation_value_true = float(formation_value(self._position - self._x0, form))
+            msg.weak_component_count, weak = weak_components(adj)
+            msg.strong_component_count, strong = strong_components(adj)
+            msg.weak_component = weak.astype(np.uint32).tolist()
+            msg.strong_component = strong.astype(np.uint32).tolist()
+            msg.formation_pairs_sensed = int(np.sum(mutually_sensed_pairs(adj, form)))
+        self._pub.publish(msg)
+
+
+main = main_for(MonitorNode, 'monitor')

@@ -1,0 +1,28 @@
+"""Topic names and frames, defined once.
+
+Per-robot topics are relative: a node started under ``-r __ns:=/robot_<id>`` resolves ``pose`` to
+``/robot_<id>/pose``. The few shared topics are absolute.
+"""
+
+WORLD_FRAME = 'world'
+
+# Relative, per robot (under /robot_<id>).
+POSE = 'pose'                    # geometry_msgs/PoseStamped, true pose [m; world]
+REFERENCE = 'reference'          # geometry_msgs/PoseStamped, reference x_id [m; world]
+STATUS = 'status'                # formation_msgs/RobotStatus
+NEIGHBOURS = 'neighbours'        # formation_msgs/NeighbourSet, delivered by range_sensor_sim
+
+# Shared.
+LEADER_STATE = '/formation/leader'          # formation_msgs/LeaderState
+SENSING_GRAPH = '/formation/sensing_graph'  # formation_msgs/SensingGraph
+FORMATION_STATUS = '/formation/status'      # formation_msgs/FormationStatus
+
+
+def robot_namespace(robot_id: int) -> str:
+    """``/robot_<id>``, the namespace of robot ``robot_id``."""
+    return f'/robot_{int(robot_id)}'
+
+
+def robot_topic(robot_id: int, name: str) -> str:
+    """Absolute name of a per-robot topic, for nodes that talk to every robot."""
+    return f'{robot_namespace(robot_id)}/{name}'

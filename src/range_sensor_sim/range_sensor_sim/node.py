@@ -1,0 +1,104 @@
+"""The range-limited sensor simulator (Section 3's thresholding model).
+
+Subscribes to every robot's true pose ``/robot_<id>/pose`` and, every tick, publishes to each
+robot ``/robot_<id>/neighbours`` the robots within its range (``|x_i - x_j| <= delta_i``, the
+observer's own range, so sensing is asymmetric), an empty set included, and the whole sensing
+digraph on ``/formation/sensing_graph``. Distances are computed once per tick for all pairs with
+numpy (:func:`formation_core.sensing.sensing_adjacency`). A robot whose pose is older than
+``stale_timeout_s`` (or never received) is neither sensed nor given neighbours. Poses that are
+not finite or not in the world frame are dropped and counted.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from formation_msgs.msg import NeighbourSet, SensingGraph
+from geometry_msgs.msg import PoseStamped
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from formation_core.sensing import sensing_adjacency
+from formation_ros import conversions as conv
+from formation_ros import names
+from formation_ros.node_main import ConfigError, ParameterReader, main_for
+from formation_ros.qos import STREAM_QOS
+
+
+class RangeSensorSimNode(Node):
+    def __init__(self) -> None:
+        super().__init__('range_sensor_sim')
+        p = ParameterReader(self)
+        T = Parameter.Type
+        ids = p.get('robot_ids', T.INTEGER_ARRAY, 'ids of the robots to sense')
+        ranges = p.get('sensing_ranges_m', T.DOUBLE_ARRAY, 'delta_i per robot, in robot_ids order [m]')
+        rate = p.get('rate_hz', 20.0, 'sensing rate [Hz]')
+        self._stale = p.get('stale_timeout_s', 1.0, 'poses older than this are not sensed [s]')
+        if not ids or len(set(ids)) != len(ids) or min(ids) < 0:
+            raise ConfigError(f'robot_ids must be distinct ids >= 0, at least one, got {ids}')
+        if len(ranges) != len(ids) or not all(math.isfinite(r) and r > 0 for r in ranges):
+            raise ConfigError(f'sensing_ranges_m must hold one finite range > 0 per robot id ({len(ids)}), got {ranges}')
+        if not (math.isfinite(rate) and rate > 0):
+            raise ConfigError(f'rate_hz must be a finite number > 0, got {rate}')
+        if not (math.isfinite(self._stale) and self._stale > 0):
+            raise ConfigError(f'stale_timeout_s must be a finite number > 0, got {self._stale}')
+        order = np.argsort(ids)
+        self._ids = np.asarray(ids, dtype=np.int64)[order]
+        self._ranges = np.asarray(ranges, dtype=float)[order]
+        m = len(self._ids)
+        self._positions = np.full((m, 3), np.nan)     # latest pose per robot [m; world]
+        self._stamps = np.full(m, -np.inf)            # receive time [s]
+        self._dropped = 0
+        self._pubs = []
+        for k, robot_id in enumerate(self._ids):
+            self.create_subscription(PoseStamped, names.robot_topic(robot_id, names.POSE),
+                                     lambda msg, k=k: self._on_pose(k, msg), STREAM_QOS)
+            self._pubs.append(self.create_publisher(NeighbourSet, names.robot_topic(robot_id, names.NEIGHBOURS),
+                                                    STREAM_QOS))
+        self._graph_pub = self.create_publisher(SensingGraph, names.SENSING_GRAPH, STREAM_QOS)
+        self.create_timer(1.0 / rate, self._tick)
+        self.get_logger().info(f'sensing {m} robots {self._ids.tolist()} with ranges {self._ranges.tolist()} m '
+                               f'at {rate} Hz')
+
+    def _on_pose(self, k: int, msg: PoseStamped) -> None:
+        try:
+            self._positions[k] = conv.pose_position(msg)
+        except conv.BadMessage as exc:
+            self._dropped += 1
+            self.get_logger().warn(f'dropped pose of robot {self._ids[k]} ({self._dropped} so far): {exc}',
+                                   throttle_duration_sec=5.0)
+            return
+        self._stamps[k] = self.get_clock().now().nanoseconds * 1e-9
+
+    def _tick(self) -> None:
+        now = self.get_clock().now()
+        fresh = (now.nanoseconds * 1e-9 - self._stamps) <= self._stale
+        adj = sensing_adjacency(self._positions, self._ranges) & fresh[:, None] & fresh[None, :]
+        diff = self._positions[:, None, :] - self._positions[None, :, :]
+        dist = np.linalg.norm(diff, axis=2)
+        stamp = now.to_msg()
+        for k, pub in enumerate(self._pubs):
+            cols = np.flatnonzero(adj[k])
+            msg = NeighbourSet()
+            msg.header.stamp = stamp
+            msg.header.frame_id = names.WORLD_FRAME
+            msg.robot_id = int(self._ids[k])
+            msg.sensing_range = float(self._ranges[k])
+            msg.ids = self._ids[cols].astype(np.uint32).tolist()
+            msg.positions = self._positions[cols].reshape(-1).tolist()
+            msg.distances = dist[k, cols].tolist()
+            pub.publish(msg)
+        src, dst = np.nonzero(adj)
+        graph = SensingGraph()
+        graph.header.stamp = stamp
+        graph.header.frame_id = names.WORLD_FRAME
+        graph.robot_ids = self._ids.astype(np.uint32).tolist()
+        graph.sensing_ranges = self._ranges.tolist()
+        graph.positions = np.where(fresh[:, None], self._positions, np.nan).reshape(-1).tolist()
+        graph.edge_from = self._ids[src].astype(np.uint32).tolist()
+        graph.edge_to = self._ids[dst].astype(np.uint32).tolist()
+        self._graph_pub.publish(graph)
+
+
+main = main_for(RangeSensorSimNode, 'range_sensor_sim')
