@@ -1,6 +1,5 @@
 """Leader, monitor and recorder nodes, the scenario runner, and the analysis of recorded runs."""
 import glob
-import os
 from setuptools import find_packages, setup
 
 package_name = 'formation_coordinator'
@@ -12,8 +11,8 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config',
-         sorted(glob.glob(os.path.join(os.path.dirname(os.path.abspath(__file__)), '..', '..', 'config', '*.yaml')))),
+        # config/ is a symlink to the workspace's top-level config/ (setuptools needs relative paths).
+        ('share/' + package_name + '/config', sorted(glob.glob('config/*.yaml'))),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -1,0 +1,84 @@
+"""A recorded run's short summary, read from its bag (bag -> arrays -> numbers)."""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+
+from formation_core.scenario import Scenario
+from formation_core.sensing import GraphClass
+from formation_ros import names
+
+from .bagio import read_bag
+
+CLASS_UNKNOWN = 255
+
+
+def formation_status_arrays(bag_dir) -> dict[str, np.ndarray]:
+    """``/formation/status`` of a bag as arrays over its messages (receive time order)."""
+    rows = [(t, msg.graph_class, msg.formation_value_reference, msg.formation_value_true, msg.s0,
+             msg.weak_component_count, msg.formation_pairs_sensed)
+            for _, _, t, msg in read_bag(bag_dir, topics=[names.FORMATION_STATUS])]
+    arr = np.array(rows, dtype=float).reshape(-1, 7)
+    keys = ('time_ns', 'graph_class', 'formation_value_reference', 'formation_value_true', 's0',
+            'weak_component_count', 'formation_pairs_sensed')
+    return {k: arr[:, i] for i, k in enumerate(keys)}
+
+
+def class_timeline(times: np.ndarray, classes: np.ndarray) -> list[tuple[float, str]]:
+    """``[(t [s from first], label), ...]`` at every change of class."""
+    out: list[tuple[float, str]] = []
+    for t, c in zip(times, classes):
+        label = 'unknown' if int(c) == CLASS_UNKNOWN else GraphClass(int(c)).label
+        if not out or out[-1][1] != label:
+            out.append((round(float(t - times[0]), 3), label))
+    return out
+
+
+def summarize_run(bag_dir, scenario: Scenario, duration: float) -> dict:
+    """The run summary: F at start and end (of the references), classes, s0, message counts."""
+    counts = Counter(topic for topic, _, _, _ in read_bag(bag_dir))
+    st = formation_status_arrays(bag_dir)
+    valid = st['graph_class'] != CLASS_UNKNOWN
+    summary = {
+        'scenario': scenario.name,
+        'robots': scenario.size,
+        'duration_s': duration,
+        'messages_recorded': int(sum(counts.values())),
+        'message_counts': dict(sorted(counts.items())),
+    }
+    if not np.any(valid):
+        summary.update(formation_value_start=None, formation_value_end=None, final_graph_class=None,
+                       class_timeline=[], s0_start=None, s0_end=None)
+        return summary
+    idx = np.flatnonzero(valid)
+    first, last = idx[0], idx[-1]
+    t = st['time_ns'] * 1e-9
+    summary.update(
+        formation_value_start=float(st['formation_value_reference'][first]),
+        formation_value_end=float(st['formation_value_reference'][last]),
+        formation_value_true_end=float(st['formation_value_true'][last]),
+        final_graph_class=GraphClass(int(st['graph_class'][last])).label,
+        class_timeline=class_timeline(t[valid], st['graph_class'][valid]),
+        s0_start=float(st['s0'][first]),
+        s0_end=float(st['s0'][last]),
+        s0_travelled=float(st['s0'][last] - st['s0'][first]),
+    )
+    return summary
+
+
+def format_summary(summary: dict) -> str:
+    """A few human lines."""
+    lines = [f"scenario {summary['scenario']}: {summary['robots']} robots, {summary['duration_s']:g} s"]
+    if summary.get('formation_value_start') is None:
+        lines.append('no formation status was recorded')
+    else:
+        f0, f1 = summary['formation_value_start'], summary['formation_value_end']
+        ratio = f1 / f0 if f0 > 0 else float('nan')
+        lines.append(f'F(references): {f0:.4g} -> {f1:.4g} m^4 (ratio {ratio:.2e})')
+        lines.append('graph class over time: ' + ', '.join(f'{c} from {t:g} s' for t, c in summary['class_timeline']))
+        lines.append(f"final class: {summary['final_graph_class']}")
+        lines.append(f"s0: {summary['s0_start']:.3f} -> {summary['s0_end']:.3f} (travelled {summary['s0_travelled']:.3f})")
+    lines.append(f"messages recorded: {summary['messages_recorded']} on {len(summary['message_counts'])} topics")
+    return '\n'.join(lines)

@@ -1,0 +1,56 @@
+"""The runner's own view of the graph: which robots track, and the latest formation status."""
+
+from __future__ import annotations
+
+import os
+
+import rclpy
+from formation_msgs.msg import FormationStatus, RobotStatus
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+from formation_core.sensing import GraphClass
+from formation_ros import names
+from formation_ros.qos import STREAM_QOS
+
+
+class GraphWatcher:
+    """A small rclpy node in the runner process, on the run's domain."""
+
+    def __init__(self, domain_id: int, discovery_range: str, robot_ids: list[int]) -> None:
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = discovery_range
+        self._context = Context()
+        rclpy.init(context=self._context, domain_id=domain_id, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+        self._node = Node('formation_runner', context=self._context)
+        self._executor = SingleThreadedExecutor(context=self._context)
+        self._executor.add_node(self._node)
+        self._state: dict[int, int] = {i: -1 for i in robot_ids}
+        self.latest_status: FormationStatus | None = None
+        for robot_id in robot_ids:
+            self._node.create_subscription(RobotStatus, names.robot_topic(robot_id, names.STATUS),
+                                           lambda msg, i=robot_id: self._state.__setitem__(i, msg.state), STREAM_QOS)
+        self._node.create_subscription(FormationStatus, names.FORMATION_STATUS,
+                                       lambda msg: setattr(self, 'latest_status', msg), STREAM_QOS)
+
+    def spin(self, timeout: float) -> None:
+        self._executor.spin_once(timeout_sec=timeout)
+
+    def not_tracking(self) -> list[int]:
+        return [i for i, s in self._state.items() if s != RobotStatus.STATE_TRACKING]
+
+    def all_tracking(self) -> bool:
+        return not self.not_tracking()
+
+    def progress_line(self) -> str:
+        st = self.latest_status
+        if st is None:
+            return 'no formation status yet'
+        cls = 'unknown' if st.graph_class == FormationStatus.CLASS_UNKNOWN else GraphClass(st.graph_class).label
+        return (f's0={st.s0:.2f}  F(ref)={st.formation_value_reference:.3g} m^4  F(true)={st.formation_value_true:.3g} m^4  '
+                f'class={cls}  pairs sensed {st.formation_pairs_sensed}/{st.formation_pairs}')
+
+    def close(self) -> None:
+        self._executor.shutdown(timeout_sec=1.0)
+        self._node.destroy_node()
+        rclpy.try_shutdown(context=self._context)
