@@ -8,12 +8,17 @@ addresses them by index (the order of ``robots`` in the file).
 
 from __future__ import annotations
 
+import math
+import os
+import re
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+import yaml
 
-from .formation import Formation
-from .paths import Path
+from .formation import Formation, all_pairs, formation_from_positions, regular_polygon, ring_pairs
+from .paths import Circle, Path, Polyline, Sinusoid, StraightLine
 from .plants import PerfectTracking, SingleIntegrator
 
 
@@ -149,3 +154,371 @@ class Scenario:
     def initial_leader_position(self) -> np.ndarray:
         """x0(0) = p0(s0(0)) ``(n,)`` [m; world frame]."""
         return self.leader.path.position(self.leader.s0_initial)
+
+
+# --------------------------------------------------------------------------------------------
+# Loading and validation. Every check raises ScenarioError('<source>: <field path>: <rule>, got
+# <value>'); field paths read like ``robots[2].sensing_range`` or ``formation.pairs[1].between``.
+# --------------------------------------------------------------------------------------------
+
+_NAME_PATTERN = re.compile(r'[A-Za-z0-9][A-Za-z0-9_.-]*')
+_PATH_TYPES = ('straight_line', 'circle', 'sinusoid', 'polyline')
+_MODEL_TYPES = ('single_integrator', 'perfect')
+_SHAPES = ('regular_polygon', 'positions', 'pairs')
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that rejects a mapping key given twice (plain YAML keeps the last one)."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            try:
+                duplicate = key in seen
+            except TypeError:  # unhashable key: construct_mapping reports it
+                break
+            if duplicate:
+                raise yaml.constructor.ConstructorError(
+                    'while constructing a mapping', node.start_mark, f'found duplicate key {key!r}',
+                    key_node.start_mark)
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
+class _Checker:
+    """Validation helpers that name ``source`` and the field path in every error."""
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def fail(self, path: str, rule: str, value: Any = None, *, show_value: bool = True) -> ScenarioError:
+        got = f', got {value!r}' if show_value else ''
+        return ScenarioError(f'{self.source}: {path}: {rule}{got}')
+
+    def mapping(self, value: Any, path: str, required: tuple[str, ...], optional: tuple[str, ...] = ()) -> dict:
+        """``value`` as a dict with every ``required`` key and no key outside required + optional."""
+        if not isinstance(value, dict):
+            raise self.fail(path or '<top level>', 'must be a mapping', value)
+        unknown = [k for k in value if k not in required and k not in optional]
+        if unknown:
+            allowed = ', '.join(required + optional)
+            if len(unknown) == 1:
+                raise self.fail(_join(path, str(unknown[0])), f'unknown key (allowed here: {allowed})',
+                                show_value=False)
+            raise self.fail(path or '<top level>', f'unknown keys {", ".join(map(repr, unknown))} '
+                            f'(allowed here: {allowed})', show_value=False)
+        for key in required:
+            if key not in value:
+                raise self.fail(_join(path, key), 'required field missing', show_value=False)
+        return value
+
+    def number(self, value: Any, path: str) -> float:
+        """A finite real number (int or float, not bool) as float."""
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise self.fail(path, 'must be a finite number', value)
+        return float(value)
+
+    def positive(self, value: Any, path: str) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value > 0):
+            raise self.fail(path, 'must be a finite number > 0', value)
+        return float(value)
+
+    def non_negative(self, value: Any, path: str) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value >= 0):
+            raise self.fail(path, 'must be a finite number >= 0', value)
+        return float(value)
+
+    def vector(self, value: Any, path: str, dimension: int) -> np.ndarray:
+        """A read-only ``(dimension,)`` float vector of finite numbers."""
+        if not isinstance(value, (list, tuple)) or len(value) != dimension:
+            raise self.fail(path, f'must be a list of {dimension} numbers (dimension is {dimension})', value)
+        v = np.array([self.number(x, f'{path}[{k}]') for k, x in enumerate(value)], dtype=float)
+        v.setflags(write=False)
+        return v
+
+    def robot_id(self, value: Any, path: str, known: dict[int, int] | None = None) -> int:
+        """A robot id (int >= 0, not bool); with ``known`` (id -> index) it must be one of them."""
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise self.fail(path, 'must be an integer robot id >= 0', value)
+        if known is not None and value not in known:
+            raise self.fail(path, f'names unknown robot id {value} (ids: {sorted(known)})', show_value=False)
+        return int(value)
+
+
+def _join(path: str, key: str) -> str:
+    return f'{path}.{key}' if path else key
+
+
+def load_scenario(path: str | os.PathLike) -> Scenario:
+    """Read and validate the scenario YAML file at ``path`` (schema: ``config/README.md``).
+
+    Raises:
+        ScenarioError: the file cannot be read, is not YAML, or a field is invalid; the message
+            names the file, the field path (e.g. ``robots[2].sensing_range``), the value and the rule.
+    """
+    source = os.fspath(path)
+    try:
+        with open(source, encoding='utf-8') as stream:
+            data = yaml.load(stream, Loader=_UniqueKeyLoader)  # noqa: S506 (a SafeLoader subclass)
+    except OSError as exc:
+        raise ScenarioError(f'{source}: cannot read the scenario file: {exc.strerror or exc}') from exc
+    except yaml.YAMLError as exc:
+        raise ScenarioError(f'{source}: not valid YAML: {exc}') from exc
+    return scenario_from_dict(data, source)
+
+
+def scenario_from_dict(data: dict, source: str = '<dict>') -> Scenario:
+    """Validate a parsed scenario (as ``yaml.safe_load`` returns it) into a :class:`Scenario`.
+
+    ``data`` is not mutated. Robot ids map to indices by their order in ``robots``; ints are
+    accepted where floats are expected. ``source`` prefixes every error message.
+
+    Raises:
+        ScenarioError: naming the field path, the offending value and the rule.
+    """
+    ck = _Checker(source)
+    top = ck.mapping(data, '', ('name', 'dimension', 'duration', 'robots', 'formation', 'leader', 'reference',
+                                'robot_model', 'rates'), ('stale_timeout',))
+    name = top['name']
+    if not isinstance(name, str) or not _NAME_PATTERN.fullmatch(name):
+        raise ck.fail('name', 'must be a non-empty string of letters, digits, "_", "." or "-" '
+                      '(it names run folders)', name)
+    dimension = top['dimension']
+    if isinstance(dimension, bool) or dimension not in (2, 3) or not isinstance(dimension, int):
+        raise ck.fail('dimension', 'must be the integer 2 or 3', dimension)
+    duration = ck.positive(top['duration'], 'duration')
+
+    rates = _rates(ck, top['rates'])
+    stale_timeout = ck.positive(top.get('stale_timeout', 1.0), 'stale_timeout')
+    slowest_input = max(1.0 / rates.sensor_hz, 1.0 / rates.leader_hz)
+    if stale_timeout <= slowest_input:
+        raise ck.fail('stale_timeout', f'must be longer than the slowest input period '
+                      f'max(1 / rates.sensor_hz, 1 / rates.leader_hz) = {slowest_input:g} s', stale_timeout)
+
+    robots = _robots(ck, top['robots'], dimension)
+    index = {r.id: k for k, r in enumerate(robots)}
+    formation = _formation(ck, top['formation'], index, dimension)
+    leader = _leader(ck, top['leader'], dimension)
+    reference = ck.mapping(top['reference'], 'reference', ('c',))
+    c = ck.positive(reference['c'], 'reference.c')
+    robot_model = _robot_model(ck, top['robot_model'], rates)
+    return Scenario(name=name, dimension=dimension, robots=robots, formation=formation, leader=leader, c=c,
+                    robot_model=robot_model, rates=rates, duration=duration, stale_timeout=stale_timeout)
+
+
+def _rates(ck: _Checker, value: Any) -> Rates:
+    fields = ('control_hz', 'leader_hz', 'sensor_hz', 'monitor_hz')
+    raw = ck.mapping(value, 'rates', fields)
+    return Rates(**{f: ck.positive(raw[f], f'rates.{f}') for f in fields})
+
+
+def _robots(ck: _Checker, value: Any, dimension: int) -> tuple[RobotSpec, ...]:
+    if not isinstance(value, list) or not value:
+        raise ck.fail('robots', 'must be a non-empty list of robots (at least 1 robot)', value)
+    robots: list[RobotSpec] = []
+    first_seen: dict[int, int] = {}
+    for k, item in enumerate(value):
+        path = f'robots[{k}]'
+        raw = ck.mapping(item, path, ('id', 'initial_position', 'sensing_range'), ('alpha',))
+        robot_id = ck.robot_id(raw['id'], f'{path}.id')
+        if robot_id in first_seen:
+            raise ck.fail(f'{path}.id', f'duplicate robot id {robot_id} (also robots[{first_seen[robot_id]}].id); '
+                          'ids must be unique', show_value=False)
+        first_seen[robot_id] = k
+        robots.append(RobotSpec(
+            id=robot_id,
+            initial_position=ck.vector(raw['initial_position'], f'{path}.initial_position', dimension),
+            sensing_range=ck.positive(raw['sensing_range'], f'{path}.sensing_range'),
+            alpha=ck.positive(raw.get('alpha', 1.0), f'{path}.alpha'),
+        ))
+    return tuple(robots)
+
+
+def _id_pairs(ck: _Checker, value: Any, path: str, index: dict[int, int]) -> np.ndarray | str:
+    """``'all'``, ``'ring'`` or a ``(P, 2)`` array of robot *indices* from ``[[id, id], ...]``."""
+    if isinstance(value, str):
+        if value in ('all', 'ring'):
+            return value
+        raise ck.fail(path, "must be 'all', 'ring' or a list of [id, id] pairs", value)
+    if not isinstance(value, list) or not value:
+        raise ck.fail(path, "must be 'all', 'ring' or a non-empty list of [id, id] pairs", value)
+    pairs = [_one_pair(ck, p, f'{path}[{k}]', index) for k, p in enumerate(value)]
+    _check_unique_pairs(ck, pairs, lambda k: f'{path}[{k}]')
+    return np.array(pairs, dtype=np.int64)
+
+
+def _one_pair(ck: _Checker, value: Any, path: str, index: dict[int, int]) -> tuple[int, int]:
+    if not isinstance(value, (list, tuple)) or len(value) != 2:
+        raise ck.fail(path, 'must be a pair [id, id] of robot ids', value)
+    a = ck.robot_id(value[0], f'{path}[0]', index)
+    b = ck.robot_id(value[1], f'{path}[1]', index)
+    if a == b:
+        raise ck.fail(path, 'must join two different robots', value)
+    return index[a], index[b]
+
+
+def _check_unique_pairs(ck: _Checker, pairs: list[tuple[int, int]], where) -> None:
+    seen: dict[tuple[int, int], int] = {}
+    for k, (i, j) in enumerate(pairs):
+        key = (min(i, j), max(i, j))
+        if key in seen:
+            raise ck.fail(where(k), f'repeats the pair of {where(seen[key])} (each unordered pair at most once)',
+                          show_value=False)
+        seen[key] = k
+
+
+def _formation(ck: _Checker, value: Any, index: dict[int, int], dimension: int) -> Formation:
+    if not isinstance(value, dict):
+        raise ck.fail('formation', 'must be a mapping', value)
+    shape = value.get('shape')
+    if shape not in _SHAPES:
+        if 'shape' not in value:
+            raise ck.fail('formation.shape', 'required field missing', show_value=False)
+        raise ck.fail('formation.shape', f'must be one of {", ".join(_SHAPES)}', shape)
+    m = len(index)
+    if shape == 'pairs':
+        return _explicit_pairs(ck, value, index)
+    common = ('pairs', 'weight', 'leader_weight')
+    if shape == 'regular_polygon':
+        raw = ck.mapping(value, 'formation', ('shape', 'side'), common)
+        side = ck.positive(raw['side'], 'formation.side')
+        if m < 2:
+            raise ck.fail('formation.shape', f'regular_polygon needs at least 2 robots, the scenario has {m}',
+                          show_value=False)
+    else:
+        raw = ck.mapping(value, 'formation', ('shape', 'targets'), common)
+        targets = _targets(ck, raw['targets'], index, dimension)
+    pairs = _id_pairs(ck, raw.get('pairs', 'all'), 'formation.pairs', index)
+    if isinstance(pairs, str) and pairs == 'ring' and m < 3:
+        raise ck.fail('formation.pairs', f"'ring' needs at least 3 robots, the scenario has {m}", show_value=False)
+    weight = ck.non_negative(raw.get('weight', 1.0), 'formation.weight')
+    leader_weight = ck.non_negative(raw.get('leader_weight', 0.0), 'formation.leader_weight')
+    try:
+        if shape == 'regular_polygon':
+            return regular_polygon(m, side, pairs, weight, leader_weight, dimension)
+        if isinstance(pairs, str):
+            pairs = all_pairs(m) if pairs == 'all' else ring_pairs(m)
+        return formation_from_positions(targets, pairs, weight, leader_weight)
+    except ValueError as exc:
+        raise ck.fail('formation', str(exc), show_value=False) from exc
+
+
+def _targets(ck: _Checker, value: Any, index: dict[int, int], dimension: int) -> np.ndarray:
+    if not isinstance(value, dict):
+        raise ck.fail('formation.targets', 'must be a mapping {robot id: position}', value)
+    for key in value:
+        ck.robot_id(key, f'formation.targets[{key!r}]', index)
+    missing = [robot_id for robot_id in index if robot_id not in value]
+    if missing:
+        raise ck.fail('formation.targets', f'must give a target for every robot, missing ids {missing}',
+                      show_value=False)
+    targets = np.zeros((len(index), dimension))
+    for robot_id, k in index.items():
+        targets[k] = ck.vector(value[robot_id], f'formation.targets[{robot_id}]', dimension)
+    return targets
+
+
+def _explicit_pairs(ck: _Checker, value: dict, index: dict[int, int]) -> Formation:
+    raw = ck.mapping(value, 'formation', ('shape', 'pairs'), ('leader_terms',))
+    items = raw['pairs']
+    if not isinstance(items, list):
+        raise ck.fail('formation.pairs', 'must be a list of {between: [id, id], distance, weight} terms', items)
+    pairs, weights, distances = [], [], []
+    for k, item in enumerate(items):
+        path = f'formation.pairs[{k}]'
+        term = ck.mapping(item, path, ('between', 'distance'), ('weight',))
+        pairs.append(_one_pair(ck, term['between'], f'{path}.between', index))
+        distances.append(ck.positive(term['distance'], f'{path}.distance'))
+        weights.append(ck.non_negative(term.get('weight', 1.0), f'{path}.weight'))
+    _check_unique_pairs(ck, pairs, lambda k: f'formation.pairs[{k}].between')
+    m = len(index)
+    leader_weights, leader_distances = np.zeros(m), np.zeros(m)
+    terms = raw.get('leader_terms', [])
+    if not isinstance(terms, list):
+        raise ck.fail('formation.leader_terms', 'must be a list of {robot: id, distance, weight} terms', terms)
+    first_seen: dict[int, int] = {}
+    for k, item in enumerate(terms):
+        path = f'formation.leader_terms[{k}]'
+        term = ck.mapping(item, path, ('robot', 'distance'), ('weight',))
+        robot_id = ck.robot_id(term['robot'], f'{path}.robot', index)
+        if robot_id in first_seen:
+            raise ck.fail(f'{path}.robot', f'repeats robot {robot_id} of formation.leader_terms'
+                          f'[{first_seen[robot_id]}] (one leader term per robot)', show_value=False)
+        first_seen[robot_id] = k
+        leader_distances[index[robot_id]] = ck.non_negative(term['distance'], f'{path}.distance')
+        leader_weights[index[robot_id]] = ck.non_negative(term.get('weight', 1.0), f'{path}.weight')
+    try:
+        return Formation(pairs=np.array(pairs, dtype=np.int64).reshape(-1, 2), weights=np.array(weights),
+                         distances=np.array(distances), leader_weights=leader_weights,
+                         leader_distances=leader_distances)
+    except ValueError as exc:
+        raise ck.fail('formation', str(exc), show_value=False) from exc
+
+
+def _leader(ck: _Checker, value: Any, dimension: int) -> LeaderSpec:
+    raw = ck.mapping(value, 'leader', ('path', 'c0'), ('s0_initial', 'alpha0'))
+    return LeaderSpec(
+        path=_path(ck, raw['path'], dimension),
+        s0_initial=ck.number(raw.get('s0_initial', 0.0), 'leader.s0_initial'),
+        c0=ck.positive(raw['c0'], 'leader.c0'),
+        alpha0=ck.positive(raw.get('alpha0', 1.0), 'leader.alpha0'),
+    )
+
+
+def _path(ck: _Checker, value: Any, dimension: int) -> Path:
+    if not isinstance(value, dict):
+        raise ck.fail('leader.path', 'must be a mapping with a type', value)
+    kind = value.get('type')
+    if kind not in _PATH_TYPES:
+        if 'type' not in value:
+            raise ck.fail('leader.path.type', 'required field missing', show_value=False)
+        raise ck.fail('leader.path.type', f'must be one of {", ".join(_PATH_TYPES)}', kind)
+    p = 'leader.path'
+    try:
+        if kind == 'straight_line':
+            raw = ck.mapping(value, p, ('type', 'start', 'direction'))
+            direction = ck.vector(raw['direction'], f'{p}.direction', dimension)
+            if not np.linalg.norm(direction) > 0:
+                raise ck.fail(f'{p}.direction', "must be non-zero (|p0'| != 0)", raw['direction'])
+            return StraightLine(start=ck.vector(raw['start'], f'{p}.start', dimension), direction=direction)
+        if kind == 'circle':
+            raw = ck.mapping(value, p, ('type', 'center', 'radius'))
+            return Circle(center=ck.vector(raw['center'], f'{p}.center', dimension),
+                          radius=ck.positive(raw['radius'], f'{p}.radius'))
+        if kind == 'sinusoid':
+            raw = ck.mapping(value, p, ('type', 'origin', 'amplitude', 'period'))
+            return Sinusoid(origin=ck.vector(raw['origin'], f'{p}.origin', dimension),
+                            amplitude=ck.number(raw['amplitude'], f'{p}.amplitude'),
+                            period=ck.positive(raw['period'], f'{p}.period'))
+        raw = ck.mapping(value, p, ('type', 'waypoints'))
+        points = raw['waypoints']
+        if not isinstance(points, list) or len(points) < 2:
+            raise ck.fail(f'{p}.waypoints', 'must be a list of at least 2 points', points)
+        waypoints = np.array([ck.vector(w, f'{p}.waypoints[{k}]', dimension) for k, w in enumerate(points)])
+        return Polyline(waypoints=waypoints)
+    except ValueError as exc:
+        if isinstance(exc, ScenarioError):
+            raise
+        raise ck.fail(p, str(exc), show_value=False) from exc
+
+
+def _robot_model(ck: _Checker, value: Any, rates: Rates) -> RobotModel:
+    if not isinstance(value, dict):
+        raise ck.fail('robot_model', 'must be a mapping with a type', value)
+    kind = value.get('type')
+    if kind not in _MODEL_TYPES:
+        if 'type' not in value:
+            raise ck.fail('robot_model.type', 'required field missing', show_value=False)
+        raise ck.fail('robot_model.type', f'must be one of {", ".join(_MODEL_TYPES)}', kind)
+    if kind == 'single_integrator':
+        raw = ck.mapping(value, 'robot_model', ('type', 'tracking_gain', 'max_speed'))
+    else:  # perfect: the gains are unused; checked only if given
+        raw = ck.mapping(value, 'robot_model', ('type',), ('tracking_gain', 'max_speed'))
+    gain = ck.positive(raw.get('tracking_gain', rates.control_hz), 'robot_model.tracking_gain')
+    max_speed = ck.positive(raw.get('max_speed', 1.0), 'robot_model.max_speed')
+    dt = 1.0 / rates.control_hz
+    if gain * dt > 1.0:
+        raise ck.fail('robot_model.tracking_gain', f'tracking_gain * (1 / rates.control_hz) must be <= 1 for a '
+                      f'stable Euler plant step, got {gain:g} * {dt:g} = {gain * dt:g}', show_value=False)
+    return RobotModel(type=kind, tracking_gain=gain, max_speed=max_speed)

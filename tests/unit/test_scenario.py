@@ -1,0 +1,365 @@
+"""Scenario loading and validation (formation_core.scenario), and the shipped config/ files."""
+
+from __future__ import annotations
+
+import copy
+import math
+import pathlib
+import re
+
+import numpy as np
+import pytest
+import yaml
+
+from formation_core.formation import formation_value, regular_polygon
+from formation_core.paths import Circle, Polyline, Sinusoid, StraightLine
+from formation_core.scenario import Scenario, ScenarioError, load_scenario, scenario_from_dict
+from formation_core.sensing import GraphClass
+from formation_core.simulate import simulate
+
+CONFIG = pathlib.Path(__file__).resolve().parents[2] / 'config'
+SHIPPED = sorted(CONFIG.glob('*.yaml'))
+
+
+def valid() -> dict:
+    """A valid scenario dict (Example 2.1's triangle), fresh for every mutation."""
+    return {
+        'name': 'triangle',
+        'dimension': 2,
+        'duration': 40.0,
+        'stale_timeout': 1.0,
+        'robots': [
+            {'id': 1, 'initial_position': [0.4, -0.3], 'sensing_range': 3.0, 'alpha': 1.0},
+            {'id': 2, 'initial_position': [0.1, 0.8], 'sensing_range': 3.0},
+            {'id': 3, 'initial_position': [-0.7, -0.2], 'sensing_range': 3.0, 'alpha': 1.0},
+        ],
+        'formation': {'shape': 'regular_polygon', 'side': 1.0, 'pairs': 'all', 'weight': 1.0,
+                      'leader_weight': 1.0},
+        'leader': {'path': {'type': 'sinusoid', 'origin': [0.0, 0.0], 'amplitude': 1.0, 'period': 8.0},
+                   's0_initial': 0.0, 'c0': 0.2, 'alpha0': 1.0},
+        'reference': {'c': 0.5},
+        'robot_model': {'type': 'single_integrator', 'tracking_gain': 2.0, 'max_speed': 1.0},
+        'rates': {'control_hz': 20.0, 'leader_hz': 20.0, 'sensor_hz': 20.0, 'monitor_hz': 10.0},
+    }
+
+
+def explicit_pairs() -> dict:
+    d = valid()
+    d['formation'] = {
+        'shape': 'pairs',
+        'pairs': [{'between': [1, 2], 'distance': 1.0, 'weight': 1.0},
+                  {'between': [2, 3], 'distance': 1.0},
+                  {'between': [3, 1], 'distance': 1.0, 'weight': 1.0}],
+        'leader_terms': [{'robot': 1, 'distance': 0.577, 'weight': 1.0}, {'robot': 3, 'distance': 0.577}],
+    }
+    return d
+
+
+def with_(d: dict, path: str, value) -> dict:
+    """``d`` with the value at ``path`` (``a.b[1].c``) replaced; ``...`` deletes it."""
+    keys = [int(k) if k.isdigit() else k for k in re.findall(r'[^.\[\]]+', path)]
+    node = d
+    for k in keys[:-1]:
+        node = node[k]
+    if value is ...:
+        del node[keys[-1]]
+    else:
+        node[keys[-1]] = value
+    return d
+
+
+# ---------------------------------------------------------------------------------- loading
+
+def test_valid_dict_loads_with_ids_mapped_to_indices_and_defaults():
+    sc = scenario_from_dict(valid())
+    assert isinstance(sc, Scenario)
+    assert sc.size == 3 and sc.dimension == 2 and sc.ids.tolist() == [1, 2, 3]
+    assert sc.index_of(3) == 2
+    assert sc.robots[1].alpha == 1.0
+    np.testing.assert_allclose(sc.initial_positions, [[0.4, -0.3], [0.1, 0.8], [-0.7, -0.2]], rtol=0, atol=0)
+    want = regular_polygon(3, 1.0, 'all', 1.0, leader_weight=1.0)
+    np.testing.assert_allclose(sc.formation.distances, want.distances, rtol=1e-12)
+    np.testing.assert_allclose(sc.formation.leader_distances**2, np.full(3, 1.0 / 3.0), rtol=1e-12)
+    assert isinstance(sc.leader.path, Sinusoid)
+    assert sc.c == 0.5 and sc.robot_model.tracking_gain == 2.0 and sc.rates.control_hz == 20.0
+
+
+def test_loader_does_not_mutate_input_and_accepts_ints_for_floats():
+    d = valid()
+    d['duration'] = 40
+    d['robots'][0]['initial_position'] = [0, 1]
+    d['robots'][0]['sensing_range'] = 3
+    before = copy.deepcopy(d)
+    sc = scenario_from_dict(d)
+    assert d == before
+    assert isinstance(sc.duration, float) and isinstance(sc.robots[0].sensing_range, float)
+    assert sc.robots[0].initial_position.dtype == np.float64
+    assert not sc.robots[0].initial_position.flags.writeable
+
+
+def test_defaults():
+    d = valid()
+    for path in ('stale_timeout', 'robots[0].alpha', 'formation.pairs', 'formation.weight',
+                 'formation.leader_weight', 'leader.s0_initial', 'leader.alpha0'):
+        with_(d, path, ...)
+    sc = scenario_from_dict(d)
+    assert sc.stale_timeout == 1.0 and sc.robots[0].alpha == 1.0
+    assert sc.leader.s0_initial == 0.0 and sc.leader.alpha0 == 1.0
+    assert len(sc.formation.pairs) == 3 and np.all(sc.formation.weights == 1.0)
+    assert np.all(sc.formation.leader_weights == 0.0)
+
+
+def test_explicit_pairs_name_ids_and_unlisted_leader_terms_are_zero():
+    d = explicit_pairs()
+    d['robots'][0]['id'] = 7                     # index 0 is id 7 now
+    d['formation']['pairs'][0]['between'] = [7, 2]
+    d['formation']['pairs'][2]['between'] = [3, 7]
+    d['formation']['leader_terms'][0]['robot'] = 7
+    sc = scenario_from_dict(d)
+    assert sc.formation.pairs.tolist() == [[0, 1], [1, 2], [0, 2]]
+    np.testing.assert_allclose(sc.formation.leader_weights, [1.0, 0.0, 1.0], rtol=0, atol=0)
+    np.testing.assert_allclose(sc.formation.leader_distances, [0.577, 0.0, 0.577], rtol=0, atol=0)
+
+
+def test_positions_shape_and_id_pairs():
+    d = valid()
+    d['formation'] = {'shape': 'positions', 'targets': {3: [0.0, 1.0], 1: [1.0, 0.0], 2: [0.0, 0.0]},
+                      'pairs': [[1, 2], [2, 3]], 'weight': 2.0}
+    sc = scenario_from_dict(d)
+    assert sc.formation.pairs.tolist() == [[0, 1], [1, 2]]
+    np.testing.assert_allclose(sc.formation.distances, [1.0, 1.0], rtol=1e-12)
+    np.testing.assert_allclose(sc.formation.weights, [2.0, 2.0], rtol=0, atol=0)
+    x = np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 1.0]])
+    assert formation_value(x, sc.formation) == pytest.approx(0.0, abs=1e-12)
+
+
+@pytest.mark.parametrize('path, cls', [
+    ({'type': 'straight_line', 'start': [0.0, 0.0], 'direction': [1.0, 0.0]}, StraightLine),
+    ({'type': 'circle', 'center': [0.0, 0.0], 'radius': 2.0}, Circle),
+    ({'type': 'polyline', 'waypoints': [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]]}, Polyline),
+])
+def test_every_path_type(path, cls):
+    assert isinstance(scenario_from_dict(with_(valid(), 'leader.path', path)).leader.path, cls)
+
+
+def test_three_dimensions_and_perfect_model():
+    d = valid()
+    d['dimension'] = 3
+    for r in d['robots']:
+        r['initial_position'] = r['initial_position'] + [0.0]
+    d['leader']['path']['origin'] = [0.0, 0.0, 0.0]
+    d['robot_model'] = {'type': 'perfect'}
+    sc = scenario_from_dict(d)
+    assert sc.initial_positions.shape == (3, 3) and sc.initial_leader_position().shape == (3,)
+    assert sc.robot_model.type == 'perfect'
+
+
+@pytest.mark.parametrize('path', SHIPPED, ids=lambda p: p.name)
+def test_every_shipped_config_loads(path):
+    sc = load_scenario(path)
+    assert sc.name == path.stem
+    assert sc.size >= 1 and sc.duration <= 40.0
+
+
+def test_shipped_hexagons_have_six_robots_and_float_literals():
+    for name in ('hexagon_global', 'hexagon_weak', 'hexagon_disconnected'):
+        sc = load_scenario(CONFIG / f'{name}.yaml')
+        assert sc.size == 6
+        np.testing.assert_allclose(np.sort(sc.formation.distances)[[0, -1]], [1.0, 2.0], rtol=1e-12)
+    for path in SHIPPED:
+        # every number that is not an id or the dimension is written with a decimal point
+        text = re.sub(r'(id|robot|dimension): \d+', '', path.read_text())
+        text = re.sub(r'#.*', '', text)
+        assert not re.findall(r'(?<![\w.])-?\d+(?![\w.])', text), path.name
+
+
+def test_readme_example_loads_and_matches_triangle():
+    text = (CONFIG / 'README.md').read_text()
+    block = re.search(r'```yaml\n(.*?)```', text, re.S).group(1)
+    example = scenario_from_dict(yaml.safe_load(block), 'README.md')
+    triangle = load_scenario(CONFIG / 'triangle.yaml')
+    np.testing.assert_allclose(example.formation.weight_matrix(), triangle.formation.weight_matrix(), rtol=0)
+    np.testing.assert_allclose(example.formation.distance_matrix(), triangle.formation.distance_matrix(),
+                               rtol=1e-12)
+    np.testing.assert_allclose(example.formation.leader_distances, triangle.formation.leader_distances,
+                               rtol=1e-5)
+
+
+# ------------------------------------------------------------------------------- rejection
+
+def _dup_id(d):
+    d['robots'][2]['id'] = 1
+    return d
+
+
+def _nan_position(d):
+    d['robots'][1]['initial_position'] = [0.0, math.nan]
+    return d
+
+
+INVALID = [
+    # (test id, mutation, field path the message must name)
+    ('missing_id', lambda d: with_(d, 'robots[1].id', ...), 'robots[1].id'),
+    ('duplicate_id', _dup_id, 'robots[2].id'),
+    ('negative_id', lambda d: with_(d, 'robots[0].id', -1), 'robots[0].id'),
+    ('bool_id', lambda d: with_(d, 'robots[0].id', True), 'robots[0].id'),
+    ('float_id', lambda d: with_(d, 'robots[0].id', 1.5), 'robots[0].id'),
+    ('pair_unknown_robot', lambda d: with_(d, 'formation.pairs', [[1, 2], [2, 9]]), 'formation.pairs[1][1]'),
+    ('pair_same_robot', lambda d: with_(d, 'formation.pairs', [[1, 1]]), 'formation.pairs[0]'),
+    ('pair_repeated', lambda d: with_(d, 'formation.pairs', [[1, 2], [2, 1]]), 'formation.pairs[1]'),
+    ('unknown_pairs_word', lambda d: with_(d, 'formation.pairs', 'star'), 'formation.pairs'),
+    ('side_zero', lambda d: with_(d, 'formation.side', 0.0), 'formation.side'),
+    ('sensing_range_negative', lambda d: with_(d, 'robots[2].sensing_range', -1.0), 'robots[2].sensing_range'),
+    ('sensing_range_zero', lambda d: with_(d, 'robots[0].sensing_range', 0), 'robots[0].sensing_range'),
+    ('sensing_range_string', lambda d: with_(d, 'robots[0].sensing_range', '3.0'), 'robots[0].sensing_range'),
+    ('alpha_zero', lambda d: with_(d, 'robots[0].alpha', 0.0), 'robots[0].alpha'),
+    ('weight_negative', lambda d: with_(d, 'formation.weight', -1.0), 'formation.weight'),
+    ('leader_weight_negative', lambda d: with_(d, 'formation.leader_weight', -1.0), 'formation.leader_weight'),
+    ('nan_position', _nan_position, 'robots[1].initial_position[1]'),
+    ('inf_gain', lambda d: with_(d, 'robot_model.tracking_gain', math.inf), 'robot_model.tracking_gain'),
+    ('nan_c', lambda d: with_(d, 'reference.c', math.nan), 'reference.c'),
+    ('inf_s0', lambda d: with_(d, 'leader.s0_initial', -math.inf), 'leader.s0_initial'),
+    ('short_position', lambda d: with_(d, 'robots[0].initial_position', [1.0]), 'robots[0].initial_position'),
+    ('long_position', lambda d: with_(d, 'robots[2].initial_position', [1.0, 2.0, 3.0]),
+     'robots[2].initial_position'),
+    ('path_vector_length', lambda d: with_(d, 'leader.path.origin', [0.0, 0.0, 0.0]), 'leader.path.origin'),
+    ('dimension_4', lambda d: with_(d, 'dimension', 4), 'dimension'),
+    ('unknown_path_type', lambda d: with_(d, 'leader.path.type', 'spiral'), 'leader.path.type'),
+    ('path_extra_key', lambda d: with_(d, 'leader.path.radius', 1.0), 'leader.path.radius'),
+    ('path_zero_direction', lambda d: with_(d, 'leader.path', {'type': 'straight_line', 'start': [0.0, 0.0],
+                                                               'direction': [0.0, 0.0]}), 'leader.path.direction'),
+    ('path_repeated_waypoint', lambda d: with_(d, 'leader.path', {'type': 'polyline', 'waypoints': [
+        [0.0, 0.0], [0.0, 0.0]]}), 'leader.path'),
+    ('unknown_model', lambda d: with_(d, 'robot_model.type', 'unicycle'), 'robot_model.type'),
+    ('unknown_top_key', lambda d: with_(d, 'colour', 'red'), 'colour'),
+    ('unknown_robot_key', lambda d: with_(d, 'robots[1].range', 2.0), 'robots[1].range'),
+    ('unknown_formation_key', lambda d: with_(d, 'formation.sides', 1.0), 'formation.sides'),
+    ('unknown_shape', lambda d: with_(d, 'formation.shape', 'star'), 'formation.shape'),
+    ('zero_rate', lambda d: with_(d, 'rates.sensor_hz', 0.0), 'rates.sensor_hz'),
+    ('negative_rate', lambda d: with_(d, 'rates.monitor_hz', -10.0), 'rates.monitor_hz'),
+    ('missing_rate', lambda d: with_(d, 'rates.leader_hz', ...), 'rates.leader_hz'),
+    ('negative_duration', lambda d: with_(d, 'duration', -1.0), 'duration'),
+    ('zero_stale_timeout', lambda d: with_(d, 'stale_timeout', 0.0), 'stale_timeout'),
+    ('stale_timeout_below_period', lambda d: with_(d, 'stale_timeout', 0.01), 'stale_timeout'),
+    ('negative_c0', lambda d: with_(d, 'leader.c0', -0.2), 'leader.c0'),
+    ('zero_c', lambda d: with_(d, 'reference.c', 0.0), 'reference.c'),
+    ('gain_dt_above_one', lambda d: with_(d, 'robot_model.tracking_gain', 25.0), 'robot_model.tracking_gain'),
+    ('zero_max_speed', lambda d: with_(d, 'robot_model.max_speed', 0.0), 'robot_model.max_speed'),
+    ('no_robots', lambda d: with_(d, 'robots', []), 'robots'),
+    ('robots_not_list', lambda d: with_(d, 'robots', {'id': 1}), 'robots'),
+    ('bad_name', lambda d: with_(d, 'name', 'a/b'), 'name'),
+    ('missing_formation', lambda d: with_(d, 'formation', ...), 'formation'),
+]
+
+
+@pytest.mark.parametrize('mutate, field', [pytest.param(m, f, id=i) for i, m, f in INVALID])
+def test_invalid_field_raises_naming_the_field(mutate, field):
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict(mutate(valid()), 'test.yaml')
+    message = str(info.value)
+    assert field in message
+    assert message.startswith('test.yaml: ')
+
+
+INVALID_PAIRS = [
+    ('distance_zero', lambda d: with_(d, 'formation.pairs[1].distance', 0.0), 'formation.pairs[1].distance'),
+    ('distance_negative', lambda d: with_(d, 'formation.pairs[0].distance', -1.0), 'formation.pairs[0].distance'),
+    ('weight_negative', lambda d: with_(d, 'formation.pairs[2].weight', -1.0), 'formation.pairs[2].weight'),
+    ('unknown_robot', lambda d: with_(d, 'formation.pairs[1].between', [2, 5]), 'formation.pairs[1].between[1]'),
+    ('repeated_pair', lambda d: with_(d, 'formation.pairs[2].between', [2, 1]), 'formation.pairs[2].between'),
+    ('missing_distance', lambda d: with_(d, 'formation.pairs[0].distance', ...), 'formation.pairs[0].distance'),
+    ('leader_unknown_robot', lambda d: with_(d, 'formation.leader_terms[1].robot', 4),
+     'formation.leader_terms[1].robot'),
+    ('leader_repeated_robot', lambda d: with_(d, 'formation.leader_terms[1].robot', 1),
+     'formation.leader_terms[1].robot'),
+    ('leader_weight_negative', lambda d: with_(d, 'formation.leader_terms[0].weight', -1.0),
+     'formation.leader_terms[0].weight'),
+    ('leader_distance_nan', lambda d: with_(d, 'formation.leader_terms[0].distance', math.nan),
+     'formation.leader_terms[0].distance'),
+]
+
+
+@pytest.mark.parametrize('mutate, field', [pytest.param(m, f, id=i) for i, m, f in INVALID_PAIRS])
+def test_invalid_explicit_pair_raises_naming_the_field(mutate, field):
+    scenario_from_dict(explicit_pairs())  # the unmutated dict is valid
+    with pytest.raises(ScenarioError, match=re.escape(field)):
+        scenario_from_dict(mutate(explicit_pairs()))
+
+
+def test_positions_must_cover_every_robot_and_only_them():
+    d = valid()
+    d['formation'] = {'shape': 'positions', 'targets': {1: [1.0, 0.0], 2: [0.0, 0.0]}}
+    with pytest.raises(ScenarioError, match=r'formation\.targets.*missing ids \[3\]'):
+        scenario_from_dict(d)
+    d['formation']['targets'].update({3: [0.0, 1.0], 4: [1.0, 1.0]})
+    with pytest.raises(ScenarioError, match=r'formation\.targets\[4\]'):
+        scenario_from_dict(d)
+
+
+def test_message_carries_value_and_rule():
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict(with_(valid(), 'robots[2].sensing_range', -1.0))
+    assert str(info.value) == '<dict>: robots[2].sensing_range: must be a finite number > 0, got -1.0'
+    with pytest.raises(ScenarioError, match=r'<dict>: robots\[1\]\.range: unknown key \(allowed here: id, '):
+        scenario_from_dict(with_(valid(), 'robots[1].range', 2.0))
+    with pytest.raises(ScenarioError, match=r"<dict>: robots\[1\]: unknown keys 'range', 'colour'"):
+        scenario_from_dict(with_(with_(valid(), 'robots[1].range', 2.0), 'robots[1].colour', 'red'))
+    with pytest.raises(ScenarioError, match=r'25 \* 0\.05 = 1\.25'):
+        scenario_from_dict(with_(valid(), 'robot_model.tracking_gain', 25.0))
+
+
+def test_gain_dt_exactly_one_is_allowed():
+    sc = scenario_from_dict(with_(valid(), 'robot_model.tracking_gain', 20.0))
+    assert sc.robot_model.tracking_gain * (1.0 / sc.rates.control_hz) == 1.0
+
+
+def test_top_level_must_be_mapping():
+    with pytest.raises(ScenarioError, match='must be a mapping'):
+        scenario_from_dict([1, 2, 3])
+
+
+def test_load_scenario_file_errors(tmp_path):
+    with pytest.raises(ScenarioError, match='cannot read'):
+        load_scenario(tmp_path / 'missing.yaml')
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('name: [unclosed\n')
+    with pytest.raises(ScenarioError, match='not valid YAML'):
+        load_scenario(bad)
+    dup = tmp_path / 'dup.yaml'
+    dup.write_text(yaml.safe_dump(valid(), sort_keys=False) + 'duration: 5.0\n')
+    with pytest.raises(ScenarioError, match="duplicate key 'duration'"):
+        load_scenario(dup)
+    nan = tmp_path / 'nan.yaml'
+    nan.write_text(yaml.safe_dump(valid(), sort_keys=False).replace('sensing_range: 3.0', 'sensing_range: .nan', 1))
+    with pytest.raises(ScenarioError, match=re.escape(f'{nan}: robots[0].sensing_range')):
+        load_scenario(nan)
+    good = tmp_path / 'good.yaml'
+    good.write_text(yaml.safe_dump(valid(), sort_keys=False))
+    assert load_scenario(good).size == 3
+    assert load_scenario(str(good)).size == 3
+
+
+# ------------------------------------------------------------------- shipped outcomes (Fig. 1, 2)
+
+@pytest.mark.parametrize('name, expected', [
+    ('hexagon_global', GraphClass.GLOBAL),
+    ('hexagon_weak', GraphClass.WEAKLY_CONNECTED),
+    ('hexagon_disconnected', GraphClass.DISCONNECTED),
+])
+def test_hexagon_outcomes_of_figure_2(name, expected):
+    result = simulate(load_scenario(CONFIG / f'{name}.yaml'))
+    assert result.final_class == expected
+    f = result.formation_value_reference
+    if expected == GraphClass.GLOBAL:
+        assert np.all(result.graph_class == int(GraphClass.GLOBAL))
+        assert f[-1] < 1e-6 * f[0]
+    else:
+        assert f[-1] > 0.1  # the hexagon is not reached
+
+
+def test_triangle_converges_globally():
+    result = simulate(load_scenario(CONFIG / 'triangle.yaml'))
+    assert np.all(result.graph_class == int(GraphClass.GLOBAL))
+    f = result.formation_value_reference
+    assert f[-1] < 1e-3 * f[0]
+    assert np.all(np.diff(f) <= 1e-12 * f[0])  # eq. (11): F non-increasing in discrete time
