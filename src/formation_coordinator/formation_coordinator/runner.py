@@ -45,6 +45,8 @@ class RunOptions:
         startup_timeout: deadline for every robot to report tracking [s].
         discovery_range: ROS_AUTOMATIC_DISCOVERY_RANGE of every process.
         extra_robot_args: extra ``--ros-args`` items for every robot process (tests use it).
+        external_robots: ids of robots the runner does not start but waits for (started by hand,
+            e.g. with ``ros2 run robot_agent robot_agent``, or on another machine).
     """
 
     out_dir: pathlib.Path
@@ -54,6 +56,7 @@ class RunOptions:
     startup_timeout: float = 60.0
     discovery_range: str = 'LOCALHOST'
     extra_robot_args: tuple[str, ...] = ()
+    external_robots: tuple[int, ...] = ()
     quiet: bool = False
 
 
@@ -96,6 +99,9 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions) -> dict:
     if options.hosting == 'process' and options.discovery_range == 'LOCALHOST' and scenario.size > max_robots:
         raise ValueError(f'{scenario.size} robot processes exceed LOCALHOST discovery (32 participants per host, '
                          f'{max_robots} robots with the runner and 4 shared nodes): use --hosting shared')
+    unknown = sorted(set(options.external_robots) - set(int(i) for i in scenario.ids))
+    if unknown:
+        raise ValueError(f'external_robots {unknown} are not robots of the scenario {scenario.ids.tolist()}')
     out = pathlib.Path(options.out_dir)
     if out.exists() and any(out.iterdir()):
         raise ValueError(f'run folder {out} exists and is not empty')
@@ -112,32 +118,33 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions) -> dict:
     try:
         sc = str(scenario_copy)
         ids = [int(i) for i in scenario.ids]
-        recorder = group.start('recorder', [str(find_executable('formation_coordinator', 'recorder')), '--ros-args',
-                                            '-p', f'output_dir:={out / "bag"}'])
-        coordinators = [
-            group.start('leader', [str(find_executable('formation_coordinator', 'leader')), '--ros-args',
-                                   '-p', f'scenario_file:={sc}']),
-            group.start('monitor', [str(find_executable('formation_coordinator', 'monitor')), '--ros-args',
-                                    '-p', f'scenario_file:={sc}']),
-            group.start('range_sensor_sim', [
-                str(find_executable('range_sensor_sim', 'range_sensor_sim')), '--ros-args',
-                '-p', f'robot_ids:={json.dumps(ids)}',
-                '-p', f'sensing_ranges_m:={json.dumps([float(r) for r in scenario.sensing_ranges])}',
-                '-p', f'rate_hz:={float(scenario.rates.sensor_hz)}',
-                '-p', f'stale_timeout_s:={float(scenario.stale_timeout)}']),
-        ]
-        robots = []
+        # Shared nodes first: they hold low DDS participant ids and so hear every robot.
+        group.start('recorder', [str(find_executable('formation_coordinator', 'recorder')), '--ros-args',
+                                 '-p', f'output_dir:={out / "bag"}'])
+        group.start('leader', [str(find_executable('formation_coordinator', 'leader')), '--ros-args',
+                               '-p', f'scenario_file:={sc}'])
+        group.start('monitor', [str(find_executable('formation_coordinator', 'monitor')), '--ros-args',
+                                '-p', f'scenario_file:={sc}'])
+        group.start('range_sensor_sim', [
+            str(find_executable('range_sensor_sim', 'range_sensor_sim')), '--ros-args',
+            '-p', f'robot_ids:={json.dumps(ids)}',
+            '-p', f'sensing_ranges_m:={json.dumps([float(r) for r in scenario.sensing_ranges])}',
+            '-p', f'rate_hz:={float(scenario.rates.sensor_hz)}',
+            '-p', f'stale_timeout_s:={float(scenario.stale_timeout)}'])
+        local_ids = [i for i in ids if i not in options.external_robots]
+        if options.external_robots:
+            _log(options, f'waiting for robots {list(options.external_robots)} to be started outside the runner')
         if options.hosting == 'process':
             exe = str(find_executable('robot_agent', 'robot_agent'))
-            for robot_id in ids:
+            for robot_id in local_ids:
                 params = robot_params_file(scenario, robot_id, out / 'params' / f'robot_{robot_id}.yaml')
-                robots.append(group.start(f'robot_{robot_id}', [
+                group.start(f'robot_{robot_id}', [
                     exe, '--ros-args', '-r', f'__ns:={names.robot_namespace(robot_id)}',
-                    '--params-file', str(params), *options.extra_robot_args]))
-        else:
-            robots.append(group.start('robot_host', [
+                    '--params-file', str(params), *options.extra_robot_args])
+        elif local_ids:
+            group.start('robot_host', [
                 str(find_executable('robot_agent', 'robot_host')), '--ros-args', '-p', f'scenario_file:={sc}',
-                '-p', f'robot_ids:={json.dumps(ids)}', *options.extra_robot_args]))
+                '-p', f'robot_ids:={json.dumps(local_ids)}', *options.extra_robot_args])
 
         from .watcher import GraphWatcher
         watcher = GraphWatcher(lease.domain_id, options.discovery_range, ids)
