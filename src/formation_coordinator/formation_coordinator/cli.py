@@ -69,7 +69,7 @@ def _cmd_run(args, scenario_name: str) -> int:
 def _cmd_batch(args) -> int:
     from formation_core.simulate import simulate
     scenario = load_scenario(resolve_scenario(args.scenario))
-    result = simulate(scenario, duration=args.duration, perfect_tracking=args.perfect_tracking or None)
+    result = simulate(scenario, duration=args.duration, perfect_tracking=args.perfect_tracking)
     f = result.formation_value_reference
     changes = [(0.0, result.graph_class[0])] + [
         (float(result.time[k]), result.graph_class[k]) for k in range(1, len(f))

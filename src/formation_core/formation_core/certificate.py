@@ -11,7 +11,10 @@ If ``eps_ij + 2 rho < min(delta_i, delta_j)`` for every pair (rho: a bound on ea
 tracking error |x_i - x_id|, 0 under perfect tracking), no pair can ever leave mutual range, so
 by induction the gradient stays exact and global formation keeping is guaranteed. The margin
 ``min(delta_i, delta_j) - eps_ij - 2 rho`` is reported per pair; the guarantee holds iff all
-margins are > 0. The condition is sufficient, not necessary.
+margins are > 0. The condition is sufficient, not necessary. With ``rho > 0`` the argument is
+approximate: robots sense their partners' true positions, which differ from the references by
+up to rho, so the gradient they descend is perturbed and F is monotone only up to that
+perturbation; the 2 rho allowance covers the true distances, not that perturbation.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ import numpy as np
 from .formation import Formation, formation_value
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Certificate:
     """Outcome of :func:`global_keeping_certificate`.
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Formation:
     """A formation: weighted pairs (w_ij, a_ij) and optional leader terms (w_i0, a_i0).
 
@@ -58,8 +58,10 @@ class Formation:
             object.__setattr__(self, name, value)
         if np.shape(self.leader_distances) != (m,):
             raise ValueError(f'leader_distances must have shape ({m},), got {np.shape(self.leader_distances)}')
-        if np.any(self.weights < 0) or np.any(self.leader_weights < 0):
-            raise ValueError('weights must be >= 0')
+        if np.any(self.weights < 0):
+            raise ValueError(f'weights must be >= 0, got {self.weights.tolist()}')
+        if np.any(self.leader_weights < 0):
+            raise ValueError(f'leader_weights must be >= 0, got {self.leader_weights.tolist()}')
         if np.any(self.distances <= 0):
             raise ValueError(f'distances must be > 0, got {self.distances.tolist()}')
         if np.any(self.leader_distances < 0):

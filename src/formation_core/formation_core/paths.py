@@ -31,7 +31,7 @@ def _positive(name: str, value: float) -> float:
     return v
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class StraightLine:
     """``p0(s) = start + s * direction``; ``|p0'| = |direction|`` [m per unit s]."""
 
@@ -57,7 +57,7 @@ class StraightLine:
         return np.broadcast_to(self.direction, s.shape[:-1] + self.direction.shape).copy()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Circle:
     """``p0(s) = center + radius (cos s, sin s[, 0])``, s in radians; ``|p0'| = radius``."""
 
@@ -86,7 +86,7 @@ class Circle:
         return self.radius * self._planar(-np.sin(s), np.cos(s))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Sinusoid:
     """``p0(s) = origin + (s, amplitude sin(2 pi s / period)[, 0])`` (Figure 1's path); s in m along x."""
 
@@ -121,7 +121,7 @@ class Sinusoid:
         return out
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Polyline:
     """The polyline through ``waypoints`` ``(k, n)``, parameterised by arc length s [m].
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PerfectTracking:
     """The robot is at its reference after every step (Theorem 2.1's assumption)."""
 
@@ -33,7 +33,7 @@ class PerfectTracking:
         return state
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class SingleIntegrator:
     """``dx/dt = u``, ``u = v_ref + k (x_ref - x)`` saturated to ``|u| <= max_speed``.
 
@@ -48,7 +48,7 @@ class SingleIntegrator:
     def __post_init__(self) -> None:
         for name in ('gain', 'max_speed'):
             v = getattr(self, name)
-            if not (np.isfinite(v) and v > 0):
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
                 raise ValueError(f'{name} must be a finite number > 0, got {v!r}')
 
     def initial_state(self, position: np.ndarray) -> np.ndarray:

@@ -41,7 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class LocalTerms:
     """Each robot's terms of F against what it senses, vectorised over m robots.
 
@@ -61,7 +61,7 @@ class LocalTerms:
     leader_distances: np.ndarray
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ReferenceStep:
     """Result of :func:`advance_references` for m robots.
 

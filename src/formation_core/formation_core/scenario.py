@@ -26,7 +26,7 @@ class ScenarioError(ValueError):
     """An invalid scenario field; the message names the field, the value and the rule."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class RobotSpec:
     """One robot.
 
@@ -43,7 +43,7 @@ class RobotSpec:
     alpha: float
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class LeaderSpec:
     """The virtual leader: path p0, s0(0), and the gains of eq. (9).
 
@@ -60,7 +60,7 @@ class LeaderSpec:
     alpha0: float
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class RobotModel:
     """How the (simulated) robots track their references.
 
@@ -81,7 +81,7 @@ class RobotModel:
         return SingleIntegrator(gain=self.tracking_gain, max_speed=self.max_speed)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Rates:
     """Rates of the graph's periodic work [Hz]; the batch simulator steps at ``control_hz``."""
 
@@ -91,7 +91,7 @@ class Rates:
     monitor_hz: float
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Scenario:
     """A whole validated scenario.
 

@@ -28,7 +28,7 @@ from .scenario import Scenario
 from .sensing import GraphClass, classify, sensing_adjacency
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class SimulationResult:
     """Arrays over T recorded ticks (the initial state included), m robots, n dimensions.
 
@@ -61,14 +61,15 @@ def simulate(
     scenario: Scenario,
     *,
     duration: float | None = None,
-    perfect_tracking: bool | None = None,
+    perfect_tracking: bool = False,
     full_sensing: bool = False,
     initial_positions: np.ndarray | None = None,
 ) -> SimulationResult:
     """Run ``scenario`` for ``duration`` [s] (default: the scenario's) and return every tick.
 
     Args:
-        perfect_tracking: override the scenario's robot model with Theorem 2.1's assumption.
+        perfect_tracking: if true, robots sit on their references (Theorem 2.1's assumption) whatever
+            the scenario's robot model; if false, the scenario's model is used.
         full_sensing: every robot senses every other (infinite ranges), the global setting of Sec. 2.
         initial_positions: ``(m, n)`` override of x_i(0) [m; world frame].
     """
