@@ -52,7 +52,7 @@ class Formation:
             if np.shape(value) != (len(pairs),):
                 raise ValueError(f'{name} must have one entry per pair ({len(pairs)}), got shape {np.shape(value)}')
         for name in ('weights', 'distances', 'leader_weights', 'leader_distances'):
-            value = np.asarray(getattr(self, name), dtype=float)
+            value = np.array(getattr(self, name), dtype=float)   # a copy: the caller's array stays writeable
             if not np.all(np.isfinite(value)):
                 raise ValueError(f'{name} must be finite, got {value.tolist()}')
             object.__setattr__(self, name, value)
@@ -149,7 +149,9 @@ def all_pairs(m: int) -> np.ndarray:
 
 
 def ring_pairs(m: int) -> np.ndarray:
-    """``(m, 2)`` the pairs between consecutive robots of a ring (polygon sides)."""
+    """``(m, 2)`` the pairs between consecutive robots of a ring (polygon sides); m >= 3."""
+    if m < 3:
+        raise ValueError(f'a ring needs m >= 3 robots, got {m}')
     i = np.arange(m)
     return np.sort(np.stack([i, (i + 1) % m], axis=1), axis=1)
 

@@ -14,7 +14,7 @@ import numpy as np
 
 
 def _vector(name: str, value, dimension: int | None = None) -> np.ndarray:
-    v = np.asarray(value, dtype=float)
+    v = np.array(value, dtype=float)          # a copy: the caller's array stays writeable
     if v.ndim != 1 or v.shape[0] not in (2, 3) or (dimension is not None and v.shape[0] != dimension):
         want = f'{dimension}' if dimension is not None else '2 or 3'
         raise ValueError(f'{name} must be a vector of {want} numbers, got {np.asarray(value).tolist()}')
@@ -132,7 +132,7 @@ class Polyline:
     waypoints: np.ndarray
 
     def __post_init__(self) -> None:
-        w = np.asarray(self.waypoints, dtype=float)
+        w = np.array(self.waypoints, dtype=float)
         if w.ndim != 2 or w.shape[0] < 2 or w.shape[1] not in (2, 3):
             raise ValueError(f'waypoints must be a list of at least 2 points of 2 or 3 numbers, got shape {w.shape}')
         if not np.all(np.isfinite(w)):
