@@ -4,8 +4,11 @@ Subscribes to every robot's ``status`` (rho_i) and publishes ``/formation/leader
 scenario's ``leader_hz``: s0, ds0/dt = c0 / |p0'(s0)| exp(-alpha0 rho_a), rho_a = sum rho_i
 (eq. 8), x0 and its velocity.
 
-Stale policy. The leader does not move until every robot has reported once (so a run starts
-from the scenario's initial state however long the processes take to come up). A robot whose
+Start and stale policy. The leader does not move, and says ``running = false``, until every
+robot has reported once and, with ``start_on_command:=true``, until a ``std_msgs/Empty`` arrives
+on ``/formation/start`` (the runner sends it once the recorder hears every topic; by hand:
+``ros2 topic pub --once /formation/start std_msgs/msg/Empty``). Robots hold until it runs, so a
+run starts from the scenario's initial state however long the processes take to come up. A robot whose
 status is older than ``stale_timeout`` keeps contributing its last reported rho_i to rho_a, so
 the leader neither runs away from a lost robot nor stops dead, and is listed in
 ``stale_robot_ids`` (and warned about, throttled). Statuses from an unknown robot id, for
@@ -16,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 from formation_msgs.msg import LeaderState, RobotStatus
+from std_msgs.msg import Empty
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -24,7 +28,7 @@ from formation_core.scenario import load_scenario
 from formation_ros import conversions as conv
 from formation_ros import names
 from formation_ros.node_main import ParameterReader, main_for
-from formation_ros.qos import STREAM_QOS
+from formation_ros.qos import LATCHED_QOS, STREAM_QOS
 
 
 class LeaderNode(Node):
@@ -32,6 +36,8 @@ class LeaderNode(Node):
         super().__init__('leader')
         p = ParameterReader(self)
         scenario_file = p.get('scenario_file', Parameter.Type.STRING, 'scenario YAML: path, c0, alpha0, robots')
+        self._started = not p.get('start_on_command', False,
+                                   'wait for std_msgs/Empty on /formation/start before moving')
         self.scenario = sc = load_scenario(scenario_file)
         self._lead = sc.leader
         self._ids = sc.ids
@@ -45,10 +51,16 @@ class LeaderNode(Node):
         for k, robot_id in enumerate(self._ids):
             self.create_subscription(RobotStatus, names.robot_topic(robot_id, names.STATUS),
                                      lambda msg, k=k: self._on_status(k, msg), STREAM_QOS)
+        self.create_subscription(Empty, names.START, self._on_start, LATCHED_QOS)
         self.create_timer(self._period, self._tick)
         self.get_logger().info(
             f'leader on {type(sc.leader.path).__name__} from s0={self._s0}, c0={sc.leader.c0} m/s, '
             f'alpha0={sc.leader.alpha0}/m, {sc.size} robots, {sc.rates.leader_hz} Hz, stale after {sc.stale_timeout} s')
+
+    def _on_start(self, _msg: Empty) -> None:
+        if not self._started:
+            self.get_logger().info('start command received')
+        self._started = True
 
     def _on_status(self, k: int, msg: RobotStatus) -> None:
         try:
@@ -60,8 +72,6 @@ class LeaderNode(Node):
             self._dropped += 1
             self.get_logger().warn(f'dropped status ({self._dropped} so far): {exc}', throttle_duration_sec=5.0)
             return
-        if msg.state == RobotStatus.STATE_WAITING:
-            return                                   # not started yet: nothing to report
         self._rho[k] = msg.tracking_error
         self._seen[k] = self.get_clock().now().nanoseconds * 1e-9
 
@@ -70,7 +80,7 @@ class LeaderNode(Node):
         t = now.nanoseconds * 1e-9
         dt = 0.0 if self._last_ns is None else (now.nanoseconds - self._last_ns) * 1e-9
         self._last_ns = now.nanoseconds
-        all_reported = bool(np.all(np.isfinite(self._rho)))
+        all_reported = bool(np.all(np.isfinite(self._rho))) and self._started
         stale = (t - self._seen) > self.scenario.stale_timeout
         rho_a = float(np.nansum(self._rho))
         lead = self._lead
@@ -87,6 +97,7 @@ class LeaderNode(Node):
         msg.s0 = self._s0
         msg.s0_rate = rate
         msg.rho_a = rho_a
+        msg.running = all_reported
         msg.position = conv.point(lead.path.position(self._s0))
         msg.velocity = conv.vector3(leader_velocity(lead.path, self._s0, rate))
         msg.robots_reporting = int(np.sum(~stale))

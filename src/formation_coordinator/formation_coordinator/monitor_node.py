@@ -1,9 +1,10 @@
 """The formation monitor: publishes ``/formation/status`` at the scenario's ``monitor_hz``.
 
 F of the references (x~_id as each robot reports it: Theorem 2.1's quantity), F of the true
-positions (relative to the leader's x0), and the class and components of the sensing digraph
-(:func:`formation_core.sensing.classify`). Until every robot and the sensing graph have reported,
-the class is ``CLASS_UNKNOWN``. Messages with unknown robot ids or non-finite values are dropped
+positions (relative to the x0 each robot used at that instant), and the class and components of the sensing digraph
+(:func:`formation_core.sensing.classify`). Until every robot has reported and the sensor
+simulator has seen every robot once, the class is ``CLASS_UNKNOWN``; afterwards a robot whose
+pose goes stale is unsensed, hence isolated in the digraph. Messages with unknown robot ids or non-finite values are dropped
 and counted.
 """
 
@@ -33,7 +34,7 @@ class MonitorNode(Node):
         self._index = {int(i): k for k, i in enumerate(self._ids)}
         m = sc.size
         self._ref_tilde = np.full((m, 3), np.nan)
-        self._position = np.full((m, 3), np.nan)
+        self._position = np.full((m, 3), np.nan)     # x~_i, true positions in the leader frame [m]
         self._seen = np.full(m, -np.inf)
         self._adjacency: np.ndarray | None = None
         self._x0: np.ndarray | None = None
@@ -59,7 +60,9 @@ class MonitorNode(Node):
                 raise conv.BadMessage(f'robot_id {msg.robot_id} published on robot {self._ids[k]}\'s status topic')
             conv.check_frame(msg.header)
             ref = conv.check_finite('reference_relative', conv.from_point(msg.reference_relative))
-            pos = conv.check_finite('position', conv.from_point(msg.position))
+            # The true position in the leader frame, with the robot's own x0 of that instant.
+            x0 = conv.check_finite('reference', conv.from_point(msg.reference)) - ref
+            pos = conv.check_finite('position', conv.from_point(msg.position)) - x0
         except conv.BadMessage as exc:
             self._drop(exc)
             return
@@ -82,7 +85,9 @@ class MonitorNode(Node):
         except conv.BadMessage as exc:
             self._drop(exc)
             return
-        self._adjacency = adj
+        # Until the sensor has seen every robot once, missing robots are start-up, not isolation.
+        if self._adjacency is not None or np.all(np.isfinite(np.asarray(msg.positions, dtype=float))):
+            self._adjacency = adj
 
     def _on_leader(self, msg: LeaderState) -> None:
         try:
@@ -111,7 +116,7 @@ class MonitorNode(Node):
             adj = self._adjacency
             msg.graph_class = int(classify(adj, form))
             msg.formation_value_reference = float(formation_value(self._ref_tilde, form))
-            msg.formation_value_true = float(formation_value(self._position - self._x0, form))
+            msg.formation_value_true = float(formation_value(self._position, form))
             msg.weak_component_count, weak = weak_components(adj)
             msg.strong_component_count, strong = strong_components(adj)
             msg.weak_component = weak.astype(np.uint32).tolist()

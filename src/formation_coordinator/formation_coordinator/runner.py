@@ -5,7 +5,8 @@ leader, monitor and sensor simulator (first, so that they hold low DDS participa
 every robot: LOCALHOST discovery reaches only the first 32 participants of a host), then one
 robot_agent process per robot (or one ``robot_host`` process for all), with the executables and
 ``--ros-args`` that ``ros2 run`` would use. It waits, with a deadline, until every robot reports
-``STATE_TRACKING`` (it has leader and neighbour data), runs for the duration, stops everything
+and the recorder has subscribed to every topic, then tells the leader to start
+(``/formation/start``) and waits until every robot reports ``STATE_TRACKING``; runs for the duration, stops everything
 (robots, then the coordinators, then the recorder; SIGINT, then escalation) also on failure or
 Ctrl-C, and summarises the recorded bag.
 
@@ -122,7 +123,7 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions) -> dict:
         group.start('recorder', [str(find_executable('formation_coordinator', 'recorder')), '--ros-args',
                                  '-p', f'output_dir:={out / "bag"}'])
         group.start('leader', [str(find_executable('formation_coordinator', 'leader')), '--ros-args',
-                               '-p', f'scenario_file:={sc}'])
+                               '-p', f'scenario_file:={sc}', '-p', 'start_on_command:=true'])
         group.start('monitor', [str(find_executable('formation_coordinator', 'monitor')), '--ros-args',
                                 '-p', f'scenario_file:={sc}'])
         group.start('range_sensor_sim', [
@@ -149,13 +150,22 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions) -> dict:
         from .watcher import GraphWatcher
         watcher = GraphWatcher(lease.domain_id, options.discovery_range, ids)
         deadline = time.monotonic() + options.startup_timeout
-        while not watcher.all_tracking():
-            _raise_if_failed(group)
-            if time.monotonic() > deadline:
-                missing = watcher.not_tracking()
-                raise RunFailed(f'graph did not come up within {options.startup_timeout:g} s: robots {missing} '
-                                'never reported tracking' + _tails(group, [f'robot_{i}' for i in missing]))
-            watcher.spin(0.1)
+
+        def wait_for(condition, what):
+            while not condition():
+                _raise_if_failed(group)
+                if time.monotonic() > deadline:
+                    missing = watcher.not_tracking()
+                    raise RunFailed(f'graph did not come up within {options.startup_timeout:g} s: {what()}'
+                                    + _tails(group, ['recorder'] + [f'robot_{i}' for i in missing]))
+                watcher.spin(0.1)
+
+        # 1. every robot reports and the recorder hears every topic; 2. start; 3. every robot tracks.
+        wait_for(lambda: len(watcher.reporting()) == len(ids) and not watcher.unrecorded_topics(),
+                 lambda: f'robots reporting {watcher.reporting()} of {ids}, '
+                         f'topics not yet recorded {watcher.unrecorded_topics()}')
+        watcher.send_start()
+        wait_for(watcher.all_tracking, lambda: f'robots {watcher.not_tracking()} never reported tracking')
         _log(options, f'graph up: all {len(ids)} robots tracking; running for {duration:g} s')
         end = time.monotonic() + duration
         next_report = time.monotonic() + 5.0

@@ -6,13 +6,14 @@ import os
 
 import rclpy
 from formation_msgs.msg import FormationStatus, RobotStatus
+from std_msgs.msg import Empty
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
 from formation_core.sensing import GraphClass
 from formation_ros import names
-from formation_ros.qos import STREAM_QOS
+from formation_ros.qos import LATCHED_QOS, STREAM_QOS
 
 
 class GraphWatcher:
@@ -32,6 +33,25 @@ class GraphWatcher:
                                            lambda msg, i=robot_id: self._state.__setitem__(i, msg.state), STREAM_QOS)
         self._node.create_subscription(FormationStatus, names.FORMATION_STATUS,
                                        lambda msg: setattr(self, 'latest_status', msg), STREAM_QOS)
+
+        self._start_pub = self._node.create_publisher(Empty, names.START, LATCHED_QOS)
+        self._robot_ids = list(robot_ids)
+
+    def send_start(self) -> None:
+        """Let the leader start (it also waits for every robot's first status)."""
+        self._start_pub.publish(Empty())
+
+    def reporting(self) -> list[int]:
+        """Robots heard from (any state)."""
+        return [i for i, s in self._state.items() if s >= 0]
+
+    def unrecorded_topics(self, recorder_name: str = 'recorder') -> list[str]:
+        """Graph topics the recorder has not subscribed to yet."""
+        topics = [names.LEADER_STATE, names.SENSING_GRAPH, names.FORMATION_STATUS]
+        for robot_id in self._robot_ids:
+            topics += names.robot_topics(robot_id)
+        return [t for t in topics if not any(
+            info.node_name == recorder_name for info in self._node.get_subscriptions_info_by_topic(t))]
 
     def spin(self, timeout: float) -> None:
         self._executor.spin_once(timeout_sec=timeout)

@@ -8,5 +8,6 @@ float64 s0_rate                   # ds0/dt = c0 / |p0'(s0)| * exp(-alpha0 rho_a)
 float64 rho_a                     # rho_a = sum_i rho_i over reporting robots, eq. (8) [m]
 geometry_msgs/Point position      # x0 = p0(s0) [m; world frame]
 geometry_msgs/Vector3 velocity    # dx0/dt = p0'(s0) * ds0/dt [m/s; world frame]
+bool running                      # false until every robot has reported once: robots hold until then
 uint32 robots_reporting           # robots whose status was fresh when rho_a was summed
 uint32[] stale_robot_ids          # robots whose status is older than the stale timeout

@@ -8,3 +8,4 @@ float64 sensing_range             # delta_i [m]
 uint32[] ids                      # sensed robots j, ascending
 float64[] positions               # their positions x_j, flat [x_0 y_0 z_0 x_1 y_1 z_1 ...], 3 per id [m; world frame]
 float64[] distances               # |x_i - x_j|, one per id [m]
+float64[] stamps                  # time of each sensed pose (its PoseStamped stamp), one per id [s since epoch; the graph's clock]

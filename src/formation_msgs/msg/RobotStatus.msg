@@ -3,6 +3,7 @@
 uint8 STATE_TRACKING = 0          # inputs fresh: reference evolves by eqs. (4)-(7), robot tracks it
 uint8 STATE_HOLDING = 1           # neighbour or leader data stale: reference and robot hold still
 uint8 STATE_WAITING = 2           # no leader state received yet
+uint8 STATE_READY = 3             # reference initialised on the robot; waiting for the leader to start
 
 std_msgs/Header header            # stamp: time of this tick; frame_id: the world frame
 uint32 robot_id                   # i

@@ -65,8 +65,8 @@ def pose_position(msg: PoseStamped) -> np.ndarray:
     return check_finite('pose.position', from_point(msg.pose.position))
 
 
-def neighbour_arrays(msg, expected_observer: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Validated ``(ids (K,), positions (K, 3))`` of a formation_msgs/NeighbourSet."""
+def neighbour_arrays(msg, expected_observer: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Validated ``(ids (K,), positions (K, 3) [m; world], stamps (K,) [s])`` of a formation_msgs/NeighbourSet."""
     check_frame(msg.header)
     if expected_observer is not None and msg.robot_id != expected_observer:
         raise BadMessage(f'robot_id must be {expected_observer} (this robot), got {msg.robot_id}')
@@ -74,7 +74,15 @@ def neighbour_arrays(msg, expected_observer: int | None = None) -> tuple[np.ndar
     positions = np.asarray(msg.positions, dtype=float)
     if positions.shape[0] != 3 * ids.shape[0]:
         raise BadMessage(f'positions must hold 3 numbers per id ({3 * ids.shape[0]}), got {positions.shape[0]}')
-    return ids, check_finite('positions', positions.reshape(-1, 3))
+    stamps = np.asarray(msg.stamps, dtype=float)
+    if stamps.shape[0] != ids.shape[0]:
+        raise BadMessage(f'stamps must hold one time per id ({ids.shape[0]}), got {stamps.shape[0]}')
+    return ids, check_finite('positions', positions.reshape(-1, 3)), check_finite('stamps', stamps)
+
+
+def stamp_seconds(stamp) -> float:
+    """A builtin_interfaces/Time as seconds."""
+    return stamp.sec + 1e-9 * stamp.nanosec
 
 
 def leader_arrays(msg) -> tuple[float, float, np.ndarray, np.ndarray]:

@@ -16,6 +16,12 @@ NEIGHBOURS = 'neighbours'        # formation_msgs/NeighbourSet, delivered by ran
 LEADER_STATE = '/formation/leader'          # formation_msgs/LeaderState
 SENSING_GRAPH = '/formation/sensing_graph'  # formation_msgs/SensingGraph
 FORMATION_STATUS = '/formation/status'      # formation_msgs/FormationStatus
+START = '/formation/start'                  # std_msgs/Empty: the leader may start (see leader_node)
+
+
+def robot_topics(robot_id: int) -> list[str]:
+    """Every topic of robot ``robot_id``, absolute."""
+    return [robot_topic(robot_id, t) for t in (POSE, REFERENCE, STATUS, NEIGHBOURS)]
 
 
 def robot_namespace(robot_id: int) -> str:

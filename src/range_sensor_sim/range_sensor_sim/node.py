@@ -49,6 +49,7 @@ class RangeSensorSimNode(Node):
         m = len(self._ids)
         self._positions = np.full((m, 3), np.nan)     # latest pose per robot [m; world]
         self._stamps = np.full(m, -np.inf)            # receive time [s]
+        self._pose_stamps = np.zeros(m)               # each pose's own header stamp [s]
         self._dropped = 0
         self._pubs = []
         for k, robot_id in enumerate(self._ids):
@@ -64,6 +65,7 @@ class RangeSensorSimNode(Node):
     def _on_pose(self, k: int, msg: PoseStamped) -> None:
         try:
             self._positions[k] = conv.pose_position(msg)
+            self._pose_stamps[k] = conv.stamp_seconds(msg.header.stamp)
         except conv.BadMessage as exc:
             self._dropped += 1
             self.get_logger().warn(f'dropped pose of robot {self._ids[k]} ({self._dropped} so far): {exc}',
@@ -88,6 +90,7 @@ class RangeSensorSimNode(Node):
             msg.ids = self._ids[cols].astype(np.uint32).tolist()
             msg.positions = self._positions[cols].reshape(-1).tolist()
             msg.distances = dist[k, cols].tolist()
+            msg.stamps = self._pose_stamps[cols].tolist()
             pub.publish(msg)
         src, dst = np.nonzero(adj)
         graph = SensingGraph()

@@ -45,8 +45,8 @@ class RobotAgentNode(Node):
         self._plant = cfg.plant()
         self._state = self._plant.initial_state(conv.to3(cfg.initial_position))
         self._ref_tilde: np.ndarray | None = None     # x~_id (3,) [m; leader frame], set on first leader state
-        self._leader = None                            # (stamp_ns, s0, x0, v0)
-        self._neighbours = None                        # (stamp_ns, ids, positions)
+        self._leader = None                            # (receive_ns, stamp_s, x0, v0, running)
+        self._neighbours = None                        # (receive_ns, ids, positions, stamps_s)
         self._last_tick_ns: int | None = None
         self._dropped = 0
         self._period = 1.0 / cfg.control_rate_hz
@@ -90,19 +90,24 @@ class RobotAgentNode(Node):
 
     def _on_neighbours(self, msg: NeighbourSet) -> None:
         try:
-            ids, pos = conv.neighbour_arrays(msg, expected_observer=self.config.robot_id)
+            ids, pos, stamps = conv.neighbour_arrays(msg, expected_observer=self.config.robot_id)
         except conv.BadMessage as exc:
             self._drop('neighbour set', exc)
             return
-        self._neighbours = (self.get_clock().now().nanoseconds, ids, pos)
+        self._neighbours = (self.get_clock().now().nanoseconds, ids, pos, stamps)
 
     def _on_leader(self, msg: LeaderState) -> None:
         try:
-            s0, _, x0, v0 = conv.leader_arrays(msg)
+            _, _, x0, v0 = conv.leader_arrays(msg)
         except conv.BadMessage as exc:
             self._drop('leader state', exc)
             return
-        self._leader = (self.get_clock().now().nanoseconds, s0, x0, v0)
+        self._leader = (self.get_clock().now().nanoseconds, conv.stamp_seconds(msg.header.stamp), x0, v0, msg.running)
+
+    def _leader_at(self, t: float) -> np.ndarray:
+        """x0 at time ``t`` [s], extrapolated from the latest leader state [m; world]."""
+        _, stamp, x0, v0, _ = self._leader
+        return x0 + v0 * (t - stamp)
 
     # -- the control tick -------------------------------------------------------------------
     def _tick(self) -> None:
@@ -119,18 +124,21 @@ class RobotAgentNode(Node):
 
         if self._leader is None:
             status.state = RobotStatus.STATE_WAITING
-            reference = position
-            self._publish(now, position, reference, position, status)
+            self._publish(now, position, position, np.zeros(3), status)
             return
+        t = now_ns * 1e-9
         leader_age = (now_ns - self._leader[0]) * 1e-9
         neigh_age = np.inf if self._neighbours is None else (now_ns - self._neighbours[0]) * 1e-9
-        _, _, x0_msg, v0 = self._leader
-        x0 = x0_msg + v0 * leader_age if leader_age <= cfg.stale_timeout else x0_msg
+        x0 = self._leader_at(t)
         if self._ref_tilde is None:
             self._ref_tilde = position - x0               # the reference starts on the robot
         ref_world = x0 + self._ref_tilde
         rho = float(np.linalg.norm(position - ref_world))
         status.tracking_error = rho
+        if not self._leader[4]:
+            status.state = RobotStatus.STATE_READY        # the leader waits for every robot
+            self._publish(now, position, ref_world, self._ref_tilde, status)
+            return
         if leader_age > cfg.stale_timeout or neigh_age > cfg.stale_timeout or dt <= 0.0:
             status.state = RobotStatus.STATE_HOLDING
             self.get_logger().warn(
@@ -139,18 +147,19 @@ class RobotAgentNode(Node):
             self._publish(now, position, ref_world, self._ref_tilde, status)
             return
 
-        _, ids, sensed = self._neighbours
-        mask = np.isin(cfg.partner_ids, ids)
-        order = {int(j): k for k, j in enumerate(ids)}
-        partner_pos = np.array([sensed[order[int(j)]] for j in cfg.partner_ids[mask]]).reshape(-1, 3) - x0
-        terms = terms_for_robot(cfg.partner_weights[mask], cfg.partner_distances[mask], partner_pos,
+        # Partners in the leader frame, each with x0 at the time its pose was taken.
+        _, ids, sensed, stamps = self._neighbours
+        where = {int(j): k for k, j in enumerate(ids)}
+        rows = np.array([where.get(int(j), -1) for j in cfg.partner_ids], dtype=np.int64)
+        mask = rows >= 0
+        rows = rows[mask]
+        partner_tilde = sensed[rows] - np.array([self._leader_at(ts) for ts in stamps[rows]]).reshape(-1, 3)
+        terms = terms_for_robot(cfg.partner_weights[mask], cfg.partner_distances[mask], partner_tilde,
                                 cfg.leader_weight, cfg.leader_distance)
         rate = float(path_rate(cfg.path_rate_c, cfg.alpha, rho))
         step = advance_references(self._ref_tilde[None, :], terms, np.array([rate * dt]))
         new_tilde = step.references[0]
-        new_world = x0 + v0 * dt + new_tilde
-        self._state = self._plant.step(self._state, ref_world, (new_world - ref_world) / dt, dt)
-        self._ref_tilde = new_tilde
+        new_world = self._leader_at(t + dt) + new_tilde
 
         status.state = RobotStatus.STATE_TRACKING
         status.s_rate = rate
@@ -159,7 +168,10 @@ class RobotAgentNode(Node):
         status.partners_sensed = int(mask.sum())
         status.step_limited = bool(step.limited[0])
         status.path_advance = float(step.advanced[0])
-        self._publish(now, self._plant.position(self._state), new_world, new_tilde, status)
+        # Everything published describes the instant `now` (the tick's start), then the state advances.
+        self._publish(now, position, ref_world, self._ref_tilde, status)
+        self._state = self._plant.step(self._state, ref_world, (new_world - ref_world) / dt, dt)
+        self._ref_tilde = new_tilde
 
     def _publish(self, now, position, reference, reference_tilde, status: RobotStatus) -> None:
         stamp = now.to_msg()

@@ -1,0 +1,141 @@
+"""Integration: scenarios run as real node graphs (separate processes, own DDS domain each)."""
+
+from __future__ import annotations
+
+import json
+import threading
+
+import numpy as np
+import pytest
+import yaml
+
+from formation_core.formation import pair_distances
+from formation_core.scenario import load_scenario
+from formation_core.simulate import simulate
+from formation_coordinator.bagio import read_bag, topic_counts
+from formation_coordinator.processes import ProcessGroup, dds_environment, find_executable, lease_domain
+from formation_coordinator.runner import RunFailed, RunOptions, run_scenario
+from robot_agent.config import robot_parameters
+
+from .graph_helpers import CONFIG, final_positions, processes_mentioning
+
+pytestmark = pytest.mark.integration
+
+# The graph runs on wall time with asynchronous nodes, the batch simulator in lock-step: the final
+# shapes agree to within this (pair distances) [m].
+SHAPE_TOLERANCE_M = 0.02
+
+
+def test_triangle_converges_and_matches_batch(tmp_path):
+    path = CONFIG / 'triangle.yaml'
+    scenario = load_scenario(path)
+    duration = 30.0
+    out = tmp_path / 'run'
+    summary = run_scenario(path, RunOptions(out_dir=out, duration=duration, quiet=True))
+
+    assert processes_mentioning(str(out)) == []
+    assert summary['formation_value_end'] < 1e-3 * summary['formation_value_start'], summary
+    assert summary['s0_travelled'] > 0.5 * scenario.leader.c0 * duration * 0.5, summary
+    assert [label for _, label in summary['class_timeline']] == ['global'], summary
+    assert summary['final_graph_class'] == 'global'
+    on_disk = json.loads((out / 'summary.json').read_text())
+    for key in ('robots', 'duration_s', 'formation_value_start', 'formation_value_end', 'final_graph_class',
+                's0_end', 'message_counts'):
+        assert key in on_disk
+
+    graph_final = final_positions(out / 'bag', scenario.ids)
+    batch = simulate(scenario, duration=duration)
+    np.testing.assert_allclose(pair_distances(graph_final, scenario.formation),
+                               pair_distances(batch.positions[-1], scenario.formation), atol=SHAPE_TOLERANCE_M)
+
+
+def test_recorded_bag_reads_back_completely(tmp_path):
+    from rosbags.rosbag2 import Reader
+    out = tmp_path / 'run'
+    summary = run_scenario(CONFIG / 'triangle.yaml', RunOptions(out_dir=out, duration=5.0, quiet=True))
+    bag = out / 'bag'
+    metadata = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert metadata['version'] == 9 and metadata['storage_identifier'] == 'mcap'
+    expected = {t['topic_metadata']['name']: t['message_count'] for t in metadata['topics_with_message_count']}
+    wanted = {'/formation/leader', '/formation/status', '/formation/sensing_graph'} | {
+        f'/robot_{i}/{n}' for i in (1, 2, 3) for n in ('pose', 'reference', 'status', 'neighbours')}
+    assert wanted <= set(expected), sorted(expected)
+    decoded: dict[str, int] = {}
+    for topic, msgtype, _, msg in read_bag(bag):
+        decoded[topic] = decoded.get(topic, 0) + 1
+        assert msg is not None, (topic, msgtype)
+    assert decoded == expected == topic_counts(bag)
+    assert summary['message_counts'] == expected
+    with Reader(bag) as reader:
+        types = {c.topic: c.msgtype for c in reader.connections}
+    assert types['/robot_1/pose'] == 'geometry_msgs/msg/PoseStamped'
+    assert types['/formation/status'] == 'formation_msgs/msg/FormationStatus'
+
+
+@pytest.mark.parametrize('name, expected', [
+    ('hexagon_global.yaml', 'global'),
+    ('hexagon_weak.yaml', 'weakly_connected'),
+    ('hexagon_disconnected.yaml', 'disconnected'),
+])
+def test_hexagon_scenarios_end_in_figure_2_classes(tmp_path, name, expected):
+    out = tmp_path / 'run'
+    summary = run_scenario(CONFIG / name, RunOptions(out_dir=out, quiet=True))
+    assert processes_mentioning(str(out)) == []
+    # Read the class from the bag itself, not from the runner's summary.
+    last = None
+    for _, _, _, msg in read_bag(out / 'bag', topics=['/formation/status']):
+        if msg.graph_class != 255:
+            last = msg.graph_class
+    labels = {0: 'global', 1: 'weakly_connected', 2: 'disconnected'}
+    assert labels[last] == expected == summary['final_graph_class'], summary
+
+
+def test_robot_started_by_hand_joins_a_running_graph(tmp_path):
+    # The triangle, with robot 3 renamed 7 and left for us to start as `ros2 run` would.
+    data = yaml.safe_load((CONFIG / 'triangle.yaml').read_text())
+    data['robots'][2]['id'] = 7
+    scenario_path = tmp_path / 'triangle7.yaml'
+    scenario_path.write_text(yaml.safe_dump(data))
+    scenario = load_scenario(scenario_path)
+    lease = lease_domain()
+    domain = lease.domain_id
+    lease.release()
+    out = tmp_path / 'run'
+    result: dict = {}
+
+    def run():
+        try:
+            result['summary'] = run_scenario(scenario_path, RunOptions(
+                out_dir=out, duration=12.0, domain_id=domain, external_robots=(7,), startup_timeout=60.0, quiet=True))
+        except Exception as exc:  # reported by the main thread
+            result['error'] = exc
+
+    thread = threading.Thread(target=run)
+    thread.start()
+    args = []
+    for key, value in robot_parameters(scenario, 7).items():
+        args += ['-p', f'{key}:={json.dumps(value) if not isinstance(value, str) else value}']
+    group = ProcessGroup(tmp_path / 'robot7-logs', dds_environment(domain))
+    try:
+        group.start('robot_7', [str(find_executable('robot_agent', 'robot_agent')), '--ros-args',
+                                '-r', '__ns:=/robot_7', *args])
+        thread.join(timeout=120.0)
+    finally:
+        group.stop()
+    assert not thread.is_alive()
+    assert 'error' not in result, result.get('error')
+    summary = result['summary']
+    assert summary['message_counts'].get('/robot_7/pose', 0) > 50, summary['message_counts']
+    assert summary['message_counts'].get('/robot_7/neighbours', 0) > 50
+    assert summary['final_graph_class'] == 'global'
+    assert summary['formation_value_end'] < summary['formation_value_start']
+
+
+def test_bad_parameter_fails_the_run_and_leaves_no_process(tmp_path):
+    out = tmp_path / 'run'
+    with pytest.raises(RunFailed) as info:
+        run_scenario(CONFIG / 'triangle.yaml', RunOptions(
+            out_dir=out, duration=5.0, quiet=True, extra_robot_args=('-p', 'max_speed_mps:=-1.0')))
+    text = str(info.value)
+    assert 'max_speed_mps' in text and 'exited with code 2' in text, text
+    assert processes_mentioning(str(out)) == []
