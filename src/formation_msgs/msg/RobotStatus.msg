@@ -19,4 +19,5 @@ uint32 partners_sensed            # formation partners among the sensed neighbou
 uint32 partners_total             # formation partners of robot i
 bool step_limited                 # the curvature bound cut this tick's advance below ds_i (formation_core.reference)
 float64 path_advance              # path-parameter advance h_i taken this tick [1]
+float64 sensed_pose_age           # latency pose -> neighbours -> reference: now - the oldest partner pose stamp used this tick [s]
 uint64 dropped_messages           # inputs dropped as invalid since start (NaN, wrong frame, ...)

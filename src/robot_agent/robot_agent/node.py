@@ -168,6 +168,7 @@ class RobotAgentNode(Node):
         status.partners_sensed = int(mask.sum())
         status.step_limited = bool(step.limited[0])
         status.path_advance = float(step.advanced[0])
+        status.sensed_pose_age = float(t - stamps[rows].min()) if rows.size else 0.0
         # Everything published describes the instant `now` (the tick's start), then the state advances.
         self._publish(now, position, ref_world, self._ref_tilde, status)
         self._state = self._plant.step(self._state, ref_world, (new_world - ref_world) / dt, dt)
