@@ -66,3 +66,109 @@ class SingleIntegrator:
 
     def position(self, state) -> np.ndarray:
         return state
+
+
+def _saturate(v: np.ndarray, limit: float) -> np.ndarray:
+    """Scale rows of ``v`` ``(m, n)`` down to norm <= limit."""
+    norm = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v * np.minimum(1.0, limit / np.maximum(norm, 1e-300))
+
+
+def _check_positive(obj, *names: str) -> None:
+    for name in names:
+        v = getattr(obj, name)
+        if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
+            raise ValueError(f'{name} must be a finite number > 0, got {v!r}')
+
+
+@dataclass(frozen=True, eq=False)
+class DoubleIntegrator:
+    """``d2x/dt2 = a``, ``a = k_p (x_ref - x) + k_d (v_ref - v)`` with ``|a| <= max_accel``, ``|v| <= max_speed``.
+
+    State ``(m, 2n)``: position then velocity [m, m/s; world frame]. Semi-implicit Euler: the
+    velocity is updated first and the position moves with the new velocity.
+
+    Attributes:
+        gain: position gain k_p [1/s^2]. damping: velocity gain k_d [1/s].
+        max_speed: [m/s]. max_accel: [m/s^2].
+    """
+
+    gain: float
+    damping: float
+    max_speed: float
+    max_accel: float
+
+    def __post_init__(self) -> None:
+        _check_positive(self, 'gain', 'damping', 'max_speed', 'max_accel')
+
+    def initial_state(self, position: np.ndarray) -> np.ndarray:
+        p = np.array(position, dtype=float)
+        return np.concatenate([p, np.zeros_like(p)], axis=-1)
+
+    def step(self, state, reference, reference_velocity, dt):
+        n = state.shape[-1] // 2
+        x, v = state[..., :n], state[..., n:]
+        a = self.gain * (np.asarray(reference) - x) + self.damping * (np.asarray(reference_velocity) - v)
+        v_new = _saturate(v + dt * _saturate(a, self.max_accel), self.max_speed)
+        return np.concatenate([x + dt * v_new, v_new], axis=-1)
+
+    def position(self, state) -> np.ndarray:
+        return state[..., : state.shape[-1] // 2]
+
+
+@dataclass(frozen=True, eq=False)
+class Unicycle:
+    """A differential-drive robot (planar) tracking its reference with a look-ahead point.
+
+    State ``(m, 4)``: ``x, y, heading theta, forward speed v`` [m, m, rad, m/s; world frame].
+    The point ``q = (x, y) + L (cos theta, sin theta)`` is feedback-linearised: the commanded
+    ``dq/dt = v_ref + k (x_ref - q)`` maps to ``(v, omega)`` through the invertible matrix
+    ``[[cos, sin], [-sin / L, cos / L]]``, then v is limited in rate (``max_accel``) and size
+    (``max_speed``) and omega to ``max_turn_rate``. The robot's position is its body centre, so
+    its tracking error rho_i = |x_i - x_id| settles near L: Corollary 2.1's look-ahead rho > 0.
+
+    Attributes:
+        look_ahead: L [m]. gain: k [1/s]. max_speed: [m/s]. max_accel: [m/s^2].
+        max_turn_rate: [rad/s].
+    """
+
+    look_ahead: float
+    gain: float
+    max_speed: float
+    max_accel: float
+    max_turn_rate: float
+
+    def __post_init__(self) -> None:
+        _check_positive(self, 'look_ahead', 'gain', 'max_speed', 'max_accel', 'max_turn_rate')
+
+    def initial_state(self, position: np.ndarray, heading: np.ndarray | float = 0.0) -> np.ndarray:
+        p = np.array(position, dtype=float)
+        if p.shape[-1] != 2:
+            raise ValueError(f'a unicycle is planar: position must have 2 coordinates, got {p.shape[-1]}')
+        th = np.broadcast_to(np.asarray(heading, dtype=float), p.shape[:-1])
+        return np.concatenate([p, th[..., None], np.zeros_like(th)[..., None]], axis=-1)
+
+    def look_ahead_point(self, state) -> np.ndarray:
+        th = state[..., 2]
+        return state[..., :2] + self.look_ahead * np.stack([np.cos(th), np.sin(th)], axis=-1)
+
+    def step(self, state, reference, reference_velocity, dt):
+        th, v = state[..., 2], state[..., 3]
+        q = self.look_ahead_point(state)
+        u = np.asarray(reference_velocity, dtype=float)[..., :2] + self.gain * (np.asarray(reference)[..., :2] - q)
+        c, s = np.cos(th), np.sin(th)
+        v_cmd = c * u[..., 0] + s * u[..., 1]
+        w_cmd = (-s * u[..., 0] + c * u[..., 1]) / self.look_ahead
+        v_new = np.clip(v + np.clip(v_cmd - v, -self.max_accel * dt, self.max_accel * dt),
+                        -self.max_speed, self.max_speed)
+        w = np.clip(w_cmd, -self.max_turn_rate, self.max_turn_rate)
+        th_new = th + dt * w
+        xy = state[..., :2] + dt * v_new[..., None] * np.stack([np.cos(th_new), np.sin(th_new)], axis=-1)
+        return np.concatenate([xy, th_new[..., None], v_new[..., None]], axis=-1)
+
+    def position(self, state) -> np.ndarray:
+        return state[..., :2]
+
+    def heading(self, state) -> np.ndarray:
+        """Heading theta [rad; world frame]."""
+        return state[..., 2]
