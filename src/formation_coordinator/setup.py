@@ -25,6 +25,7 @@ setup(
             'leader = formation_coordinator.leader_node:main',
             'monitor = formation_coordinator.monitor_node:main',
             'recorder = formation_coordinator.recorder_node:main',
+            'markers = formation_coordinator.markers_node:main',
             'formation = formation_coordinator.cli:main',
         ],
     },

@@ -52,7 +52,7 @@ def _cmd_run(args, scenario_name: str) -> int:
     scenario = load_scenario(path)
     out = pathlib.Path(args.out) if args.out else default_out_dir(scenario, repo_root())
     options = RunOptions(out_dir=out, duration=args.duration, domain_id=args.domain_id, hosting=args.hosting,
-                         startup_timeout=args.startup_timeout)
+                         startup_timeout=args.startup_timeout, markers=args.markers)
     try:
         summary = run_scenario(path, options)
     except RunFailed as exc:
@@ -117,6 +117,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument('--hosting', choices=('process', 'shared'), default='process',
                        help='one process per robot (default) or all robots in one process')
         p.add_argument('--startup-timeout', type=float, default=60.0, help='deadline for the graph to come up [s]')
+        p.add_argument('--markers', action='store_true',
+                       help='also publish /formation/markers (RViz/Foxglove; see config/foxglove_layout.json)')
 
     p = sub.add_parser('run', help='run a scenario as a ROS 2 node graph and record it')
     p.add_argument('scenario')

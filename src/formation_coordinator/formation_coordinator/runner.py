@@ -48,6 +48,7 @@ class RunOptions:
         extra_robot_args: extra ``--ros-args`` items for every robot process (tests use it).
         external_robots: ids of robots the runner does not start but waits for (started by hand,
             e.g. with ``ros2 run robot_agent robot_agent``, or on another machine).
+        markers: also start the ``markers`` node (``/formation/markers`` for RViz/Foxglove).
     """
 
     out_dir: pathlib.Path
@@ -58,6 +59,7 @@ class RunOptions:
     discovery_range: str = 'LOCALHOST'
     extra_robot_args: tuple[str, ...] = ()
     external_robots: tuple[int, ...] = ()
+    markers: bool = False
     quiet: bool = False
 
 
@@ -132,6 +134,9 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions) -> dict:
             '-p', f'sensing_ranges_m:={json.dumps([float(r) for r in scenario.sensing_ranges])}',
             '-p', f'rate_hz:={float(scenario.rates.sensor_hz)}',
             '-p', f'stale_timeout_s:={float(scenario.stale_timeout)}'])
+        if options.markers:
+            group.start('markers', [str(find_executable('formation_coordinator', 'markers')), '--ros-args',
+                                    '-p', f'scenario_file:={sc}'])
         local_ids = [i for i in ids if i not in options.external_robots]
         if options.external_robots:
             _log(options, f'waiting for robots {list(options.external_robots)} to be started outside the runner')
@@ -179,7 +184,8 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions) -> dict:
         if watcher is not None:
             watcher.close()
         codes = group.stop(stages=[[p for p in group.processes if p.name.startswith('robot_')],
-                                   [p for p in group.processes if p.name in ('leader', 'monitor', 'range_sensor_sim')]])
+                                   [p for p in group.processes
+                                    if p.name in ('leader', 'monitor', 'range_sensor_sim', 'markers')]])
         lease.release()
     bad = {name: code for name, code in codes.items() if code not in (0, -2, -15)}
     from .summary import summarize_run
