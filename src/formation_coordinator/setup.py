@@ -12,7 +12,7 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         # config/ is a symlink to the workspace's top-level config/ (setuptools needs relative paths).
-        ('share/' + package_name + '/config', sorted(glob.glob('config/*.yaml'))),
+        ('share/' + package_name + '/config', sorted(glob.glob('config/*.yaml') + glob.glob('config/*.json'))),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

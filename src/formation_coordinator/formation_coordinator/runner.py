@@ -165,9 +165,11 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions) -> dict:
                                     + _tails(group, ['recorder'] + [f'robot_{i}' for i in missing]))
                 watcher.spin(0.1)
 
-        # 1. every robot reports and the recorder hears every topic; 2. start; 3. every robot tracks.
-        wait_for(lambda: len(watcher.reporting()) == len(ids) and not watcher.unrecorded_topics(),
-                 lambda: f'robots reporting {watcher.reporting()} of {ids}, '
+        # 1. every robot reports, the monitor knows the class and the recorder hears every topic;
+        # 2. start; 3. every robot tracks.
+        wait_for(lambda: (len(watcher.reporting()) == len(ids) and watcher.monitor_ready()
+                          and not watcher.unrecorded_topics()),
+                 lambda: f'robots reporting {watcher.reporting()} of {ids}, monitor ready {watcher.monitor_ready()}, '
                          f'topics not yet recorded {watcher.unrecorded_topics()}')
         watcher.send_start()
         wait_for(watcher.all_tracking, lambda: f'robots {watcher.not_tracking()} never reported tracking')

@@ -41,6 +41,10 @@ class GraphWatcher:
         """Let the leader start (it also waits for every robot's first status)."""
         self._start_pub.publish(Empty())
 
+    def monitor_ready(self) -> bool:
+        """The monitor has published a formation status with a known class."""
+        return self.latest_status is not None and self.latest_status.graph_class != FormationStatus.CLASS_UNKNOWN
+
     def reporting(self) -> list[int]:
         """Robots heard from (any state)."""
         return [i for i, s in self._state.items() if s >= 0]

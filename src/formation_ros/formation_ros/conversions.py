@@ -9,7 +9,7 @@ the rule; nodes drop and count them, and they never reach the maths.
 from __future__ import annotations
 
 import numpy as np
-from geometry_msgs.msg import Point, PoseStamped, Vector3
+from geometry_msgs.msg import Point, PoseStamped, Quaternion, Vector3
 
 from .names import WORLD_FRAME
 
@@ -46,6 +46,16 @@ def pose_stamped(vector, stamp, frame_id: str = WORLD_FRAME) -> PoseStamped:
 
 def from_point(p) -> np.ndarray:
     return np.array([p.x, p.y, p.z], dtype=float)
+
+
+def yaw(q) -> float:
+    """Yaw [rad] of a geometry_msgs/Quaternion (rotation about z)."""
+    return float(np.arctan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z)))
+
+
+def quaternion_from_yaw(theta: float) -> Quaternion:
+    """The rotation by ``theta`` [rad] about z."""
+    return Quaternion(x=0.0, y=0.0, z=float(np.sin(0.5 * theta)), w=float(np.cos(0.5 * theta)))
 
 
 def check_frame(header, field: str = 'header.frame_id') -> None:
