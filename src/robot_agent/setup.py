@@ -22,6 +22,7 @@ setup(
         'console_scripts': [
             'robot_agent = robot_agent.node:main',
             'robot_host = robot_agent.host:main',
+            'standin_plant = robot_agent.standin_plant:main',
         ],
     },
 )
