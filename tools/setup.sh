@@ -55,6 +55,7 @@ formation_setup() {
   src_hash=$(formation_hash_tree src config)
   if [ "$(cat "$ROOT/install/.build-stamp" 2>/dev/null)" != "$src_hash" ]; then
     formation_log "colcon build (src/ or config/ changed)"
+    mkdir -p "$ROOT/log"
     (
       cd "$ROOT"
       export VIRTUAL_ENV="$venv" PATH="$venv/bin:$PATH"

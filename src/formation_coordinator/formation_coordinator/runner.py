@@ -7,7 +7,7 @@ robot_agent process per robot (or one ``robot_host`` process for all), with the 
 ``--ros-args`` that ``ros2 run`` would use. It waits, with a deadline, until every robot reports
 and the recorder has subscribed to every topic, then tells the leader to start
 (``/formation/start``) and waits until every robot reports ``STATE_TRACKING``; runs for the duration, stops everything
-(robots, then the coordinators, then the recorder; SIGINT, then escalation) also on failure or
+(monitor and leader, then the sensor, then the robots, the recorder last; SIGINT, then escalation) also on failure or
 Ctrl-C, and summarises the recorded bag.
 
 Time: the graph runs on wall time. Every node takes time from its own clock, so the same nodes
@@ -185,9 +185,11 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions) -> dict:
     finally:
         if watcher is not None:
             watcher.close()
-        codes = group.stop(stages=[[p for p in group.processes if p.name.startswith('robot_')],
-                                   [p for p in group.processes
-                                    if p.name in ('leader', 'monitor', 'range_sensor_sim', 'markers')]])
+        # Monitor and leader first, so that the bag's last formation status is the run's state (not
+        # robots going stale while they exit); then the sensor and robots; the recorder last.
+        codes = group.stop(stages=[[p for p in group.processes if p.name in ('monitor', 'leader', 'markers')],
+                                   [p for p in group.processes if p.name == 'range_sensor_sim'],
+                                   [p for p in group.processes if p.name.startswith('robot_')]])
         lease.release()
     bad = {name: code for name, code in codes.items() if code not in (0, -2, -15)}
     from .summary import summarize_run
