@@ -7,6 +7,8 @@ Each type's ``ros2msg`` schema is its ``.msg`` text from the ament index followe
 dependencies in rosbag2's format, so the bag is self-describing (rosbags, Foxglove). The
 ``offered_qos_profiles`` are the publishers' QoS at subscription time.
 
+The bag itself is written by :class:`.bagwriter.Rosbag2McapWriter` (no ROS in it).
+
 Crash safety: every ``flush_period_s`` the MCAP writer flushes its open chunk to the file and
 ``metadata.yaml`` is rewritten atomically, so a SIGKILL loses at most one flush period (the file
 then lacks its summary and footer; :mod:`.bagio` still reads it). On SIGINT/SIGTERM the node's
@@ -22,11 +24,8 @@ import os
 import pathlib
 import re
 from dataclasses import dataclass
-from importlib.metadata import PackageNotFoundError, version
 
 import rclpy.logging
-import yaml
-from mcap.writer import CompressionType, Writer
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -34,8 +33,8 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from formation_ros.node_main import ConfigError, ParameterReader, main_for
 from formation_ros.qos import STREAM_QOS
 
-ROSBAG2_VERSION = 9
-METADATA_FILE = 'metadata.yaml'
+from .bagwriter import BagTopic, Rosbag2McapWriter, write_atomically
+
 COUNTS_FILE = 'recorder_counts.json'
 # Recorded only if topic_regex names them (see RecorderConfig.wants).
 ROS_INTERNAL_TOPICS = ('/rosout', '/parameter_events')
@@ -187,132 +186,6 @@ def subscription_qos(offered: list[QoSProfile]) -> QoSProfile:
                       reliability=reliability, durability=durability)
 
 
-# --- the bag writer (no ROS) ---------------------------------------------------------------------
-
-@dataclass
-class _Topic:
-    name: str
-    msgtype: str
-    channel_id: int
-    qos: list[dict]
-    type_hash: str
-    count: int = 0
-
-
-def _dump_yaml(data) -> str:
-    return yaml.safe_dump(data, default_flow_style=False, sort_keys=False)
-
-
-def _write_atomically(path: pathlib.Path, text: str) -> None:
-    tmp = path.with_name(path.name + '.tmp')
-    tmp.write_text(text, encoding='utf-8')
-    os.replace(tmp, path)
-
-
-class Rosbag2McapWriter:
-    """A rosbag2 bag (version 9, one MCAP file) written incrementally with the ``mcap`` library.
-
-    :meth:`flush` makes everything written so far readable after a crash; :meth:`close` adds the
-    MCAP summary and footer and the final metadata.
-    """
-
-    def __init__(self, path: str | os.PathLike) -> None:
-        self.path = pathlib.Path(path)
-        self.path.mkdir(parents=True, exist_ok=True)
-        self.file_name = f'{self.path.name}_0.mcap'
-        self._stream = open(self.path / self.file_name, 'xb')
-        self._writer = Writer(self._stream, compression=CompressionType.ZSTD)
-        try:
-            library = f'formation_coordinator recorder, mcap {version("mcap")}'
-        except PackageNotFoundError:
-            library = 'formation_coordinator recorder'
-        self._writer.start(profile='ros2', library=library)
-        self._schemas: dict[str, int] = {}
-        self.topics: dict[str, _Topic] = {}
-        self._start_ns: int | None = None
-        self._end_ns = 0
-        self._dirty = True
-        self.closed = False
-        self.write_metadata()
-
-    @property
-    def message_count(self) -> int:
-        return sum(t.count for t in self.topics.values())
-
-    def add_topic(self, topic: str, msgtype: str, msgdef: str, qos: list[dict], type_hash: str = '') -> int:
-        """Register ``topic`` (its schema once per type); returns the channel id for :meth:`write`."""
-        if topic in self.topics:
-            raise ValueError(f'topic {topic!r} is already registered')
-        schema_id = self._schemas.get(msgtype)
-        if schema_id is None:
-            schema_id = self._writer.register_schema(msgtype, 'ros2msg', msgdef.encode('utf-8'))
-            self._schemas[msgtype] = schema_id
-        channel_id = self._writer.register_channel(
-            topic, 'cdr', schema_id,
-            {'offered_qos_profiles': _dump_yaml(qos).strip() if qos else '', 'topic_type_hash': type_hash})
-        self.topics[topic] = _Topic(topic, msgtype, channel_id, qos, type_hash)
-        self._dirty = True
-        return channel_id
-
-    def write(self, topic: _Topic, timestamp_ns: int, data: bytes) -> None:
-        """Append one CDR message of ``topic`` with log and publish time ``timestamp_ns``."""
-        self._writer.add_message(topic.channel_id, timestamp_ns, data, timestamp_ns, sequence=topic.count)
-        topic.count += 1
-        if self._start_ns is None or timestamp_ns < self._start_ns:
-            self._start_ns = timestamp_ns
-        self._end_ns = max(self._end_ns, timestamp_ns)
-        self._dirty = True
-
-    def metadata(self) -> dict:
-        """The ``rosbag2_bagfile_information`` of everything written so far (rosbag2 version 9)."""
-        count = self.message_count
-        start = self._start_ns if self._start_ns is not None else 0
-        duration = {'nanoseconds': max(0, self._end_ns - start) if count else 0}
-        starting_time = {'nanoseconds_since_epoch': start}
-        return {
-            'version': ROSBAG2_VERSION,
-            'storage_identifier': 'mcap',
-            'duration': duration,
-            'starting_time': starting_time,
-            'message_count': count,
-            'topics_with_message_count': [
-                {'topic_metadata': {'name': t.name, 'type': t.msgtype, 'serialization_format': 'cdr',
-                                    'offered_qos_profiles': t.qos, 'type_description_hash': t.type_hash},
-                 'message_count': t.count}
-                for t in self.topics.values()],
-            'compression_format': '',
-            'compression_mode': '',
-            'relative_file_paths': [self.file_name],
-            'files': [{'path': self.file_name, 'starting_time': dict(starting_time),
-                       'duration': dict(duration), 'message_count': count}],
-            'custom_data': {},
-            'ros_distro': 'jazzy',
-        }
-
-    def write_metadata(self) -> None:
-        _write_atomically(self.path / METADATA_FILE, _dump_yaml({'rosbag2_bagfile_information': self.metadata()}))
-
-    def flush(self) -> None:
-        """Write the open chunk to the file and rewrite metadata.yaml (if anything changed)."""
-        if self.closed or not self._dirty:
-            return
-        self._writer.flush()
-        self.write_metadata()
-        self._dirty = False
-
-    def close(self) -> None:
-        """Finish the MCAP file (summary, footer) and write the final metadata.yaml; idempotent."""
-        if self.closed:
-            return
-        self.closed = True
-        try:
-            self._writer.add_metadata('rosbag2', {'serialized_metadata': _dump_yaml(self.metadata()).strip()})
-            self._writer.finish()
-        finally:
-            self._stream.close()
-            self.write_metadata()
-
-
 # --- the node ------------------------------------------------------------------------------------
 
 class RecorderNode(Node):
@@ -360,13 +233,12 @@ class RecorderNode(Node):
                 continue
             offered = [info.qos_profile for info in publishers if info.topic_type == msgtype]
             type_hash = next((h for info in publishers if (h := str(info.topic_type_hash)) != 'INVALID'), '')
-            self.bag.add_topic(topic, msgtype, msgdef, [qos_dict(q) for q in offered], type_hash)
-            entry = self.bag.topics[topic]
+            entry = self.bag.add_topic(topic, msgtype, msgdef, [qos_dict(q) for q in offered], type_hash)
             self.create_subscription(msg_class, topic, lambda data, entry=entry: self._on_message(entry, data),
                                      subscription_qos(offered), raw=True)
             self.get_logger().info(f'recording {topic} ({msgtype}, {len(offered)} publisher(s))')
 
-    def _on_message(self, topic: _Topic, data: bytes) -> None:
+    def _on_message(self, topic: BagTopic, data: bytes) -> None:
         self.bag.write(topic, self.get_clock().now().nanoseconds, data)
 
     def destroy_node(self) -> None:
@@ -380,7 +252,7 @@ class RecorderNode(Node):
             try:
                 self.bag.close()
                 counts = {t.name: t.count for t in self.bag.topics.values()}
-                _write_atomically(self.bag.path / COUNTS_FILE, json.dumps(counts, indent=2) + '\n')
+                write_atomically(self.bag.path / COUNTS_FILE, json.dumps(counts, indent=2) + '\n')
                 for topic, count in counts.items():
                     log.info(f'recorded {count} messages on {topic}')
                 log.info(f'bag {self.bag.path} closed: {self.bag.message_count} messages, '
