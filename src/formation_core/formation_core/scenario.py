@@ -20,10 +20,40 @@ import yaml
 from .formation import Formation, all_pairs, formation_from_positions, regular_polygon, ring_pairs
 from .paths import Circle, Path, Polyline, Sinusoid, StraightLine
 from .plants import PerfectTracking, SingleIntegrator
+from .potentials import MIN_WIDTH_FRACTION, SocialPotential
 
 
 class ScenarioError(ValueError):
     """An invalid scenario field; the message names the field, the value and the rule."""
+
+
+#: The coordination laws a robot can run (``law.type``).
+LAW_TYPES = ('gradient', 'social_potential')
+
+
+@dataclass(frozen=True)
+class CoordinationLaw:
+    """How a robot moves its reference.
+
+    Attributes:
+        type: ``'gradient'`` (the paper's direct approach: descend robot i's sensed terms of F,
+            :mod:`formation_core.reference`) or ``'social_potential'`` (Section 3.3's inverse
+            approach: a cut-off social potential over every sensed neighbour,
+            :mod:`formation_core.potentials`).
+        potential: the potential's parameters (``social_potential`` only, else None).
+    """
+
+    type: str = 'gradient'
+    potential: SocialPotential | None = None
+
+    def __post_init__(self) -> None:
+        if self.type not in LAW_TYPES:
+            raise ValueError(f'type must be one of {", ".join(LAW_TYPES)}, got {self.type!r}')
+        if (self.type == 'social_potential') != (self.potential is not None):
+            raise ValueError(f'potential must be given exactly for the social_potential law (type {self.type!r})')
+
+
+GRADIENT_LAW = CoordinationLaw()
 
 
 @dataclass(frozen=True, eq=False)
@@ -35,12 +65,14 @@ class RobotSpec:
         initial_position: ``(n,)`` x_i(0) [m; world frame].
         sensing_range: delta_i > 0 [m].
         alpha: alpha_i > 0 of eq. (7) [1/m].
+        law: this robot's coordination law if it overrides the scenario's (``robots[k].law``), else None.
     """
 
     id: int
     initial_position: np.ndarray
     sensing_range: float
     alpha: float
+    law: CoordinationLaw | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -106,6 +138,7 @@ class Scenario:
         rates: graph rates.
         duration: run length [s].
         stale_timeout: inputs older than this are stale [s].
+        law: the coordination law of every robot without its own (``law``; default gradient).
     """
 
     name: str
@@ -118,6 +151,7 @@ class Scenario:
     rates: Rates
     duration: float
     stale_timeout: float
+    law: CoordinationLaw = GRADIENT_LAW
 
     @property
     def size(self) -> int:
@@ -143,6 +177,11 @@ class Scenario:
     def alphas(self) -> np.ndarray:
         """``(m,)`` alpha_i [1/m]."""
         return np.array([r.alpha for r in self.robots], dtype=float)
+
+    @property
+    def robot_laws(self) -> tuple[CoordinationLaw, ...]:
+        """``(m,)`` each robot's coordination law: its own ``robots[k].law``, else the scenario's."""
+        return tuple(self.law if r.law is None else r.law for r in self.robots)
 
     def index_of(self, robot_id: int) -> int:
         """Index of robot ``robot_id``; :class:`ScenarioError` if unknown."""
@@ -279,7 +318,7 @@ def scenario_from_dict(data: dict, source: str = '<dict>') -> Scenario:
     """
     ck = _Checker(source)
     top = ck.mapping(data, '', ('name', 'dimension', 'duration', 'robots', 'formation', 'leader', 'reference',
-                                'robot_model', 'rates'), ('stale_timeout',))
+                                'robot_model', 'rates'), ('stale_timeout', 'law'))
     name = top['name']
     if not isinstance(name, str) or not _NAME_PATTERN.fullmatch(name):
         raise ck.fail('name', 'must be a non-empty string of letters, digits, "_", "." or "-" '
@@ -303,8 +342,9 @@ def scenario_from_dict(data: dict, source: str = '<dict>') -> Scenario:
     reference = ck.mapping(top['reference'], 'reference', ('c',))
     c = ck.positive(reference['c'], 'reference.c')
     robot_model = _robot_model(ck, top['robot_model'], rates)
+    law = parse_law(top['law'], 'law', source) if 'law' in top else GRADIENT_LAW
     return Scenario(name=name, dimension=dimension, robots=robots, formation=formation, leader=leader, c=c,
-                    robot_model=robot_model, rates=rates, duration=duration, stale_timeout=stale_timeout)
+                    robot_model=robot_model, rates=rates, duration=duration, stale_timeout=stale_timeout, law=law)
 
 
 def _rates(ck: _Checker, value: Any) -> Rates:
@@ -320,7 +360,7 @@ def _robots(ck: _Checker, value: Any, dimension: int) -> tuple[RobotSpec, ...]:
     first_seen: dict[int, int] = {}
     for k, item in enumerate(value):
         path = f'robots[{k}]'
-        raw = ck.mapping(item, path, ('id', 'initial_position', 'sensing_range'), ('alpha',))
+        raw = ck.mapping(item, path, ('id', 'initial_position', 'sensing_range'), ('alpha', 'law'))
         robot_id = ck.robot_id(raw['id'], f'{path}.id')
         if robot_id in first_seen:
             raise ck.fail(f'{path}.id', f'duplicate robot id {robot_id} (also robots[{first_seen[robot_id]}].id); '
@@ -331,8 +371,48 @@ def _robots(ck: _Checker, value: Any, dimension: int) -> tuple[RobotSpec, ...]:
             initial_position=ck.vector(raw['initial_position'], f'{path}.initial_position', dimension),
             sensing_range=ck.positive(raw['sensing_range'], f'{path}.sensing_range'),
             alpha=ck.positive(raw.get('alpha', 1.0), f'{path}.alpha'),
+            law=parse_law(raw['law'], f'{path}.law', ck.source) if 'law' in raw else None,
         ))
     return tuple(robots)
+
+
+_POTENTIAL_FIELDS = ('spacing', 'repulsion_width', 'gain', 'taper', 'leader_gain')
+
+
+def parse_law(value: Any, path: str = 'law', source: str = '<dict>') -> CoordinationLaw:
+    """Validate a law section (``{type: gradient}`` or ``{type: social_potential, spacing, ...}``).
+
+    ``path`` names the section in error messages (``law``, ``robots[2].law``); the sweep spec
+    uses the same parser for its ``laws``.
+
+    Raises:
+        ScenarioError: naming ``source``, the field path, the rule and the value.
+    """
+    ck = _Checker(source)
+    if not isinstance(value, dict):
+        raise ck.fail(path, 'must be a mapping with a type', value)
+    kind = value.get('type')
+    if kind not in LAW_TYPES:
+        if 'type' not in value:
+            raise ck.fail(f'{path}.type', 'required field missing', show_value=False)
+        raise ck.fail(f'{path}.type', f'must be one of {", ".join(LAW_TYPES)}', kind)
+    if kind == 'gradient':
+        ck.mapping(value, path, ('type',))
+        return GRADIENT_LAW
+    raw = ck.mapping(value, path, ('type', 'spacing'), _POTENTIAL_FIELDS[1:])
+    spacing = ck.positive(raw['spacing'], f'{path}.spacing')
+    width = ck.positive(raw.get('repulsion_width', 0.5 * spacing), f'{path}.repulsion_width')
+    if width < MIN_WIDTH_FRACTION * spacing:
+        raise ck.fail(f'{path}.repulsion_width', f'must be >= spacing / 4 = {MIN_WIDTH_FRACTION * spacing:g} m '
+                      '(a narrower core is stiffer than the step can follow)', raw['repulsion_width'])
+    gain = ck.positive(raw.get('gain', 1.0), f'{path}.gain')
+    taper = ck.number(raw.get('taper', 0.2), f'{path}.taper')
+    if not 0.0 < taper < 1.0:
+        raise ck.fail(f'{path}.taper', 'must be a number in (0, 1) (fraction of the range the cut-off tapers over)',
+                      raw['taper'])
+    leader_gain = ck.non_negative(raw.get('leader_gain', 0.0), f'{path}.leader_gain')
+    return CoordinationLaw('social_potential', SocialPotential(spacing=spacing, repulsion_width=width, gain=gain,
+                                                               taper=taper, leader_gain=leader_gain))
 
 
 def _id_pairs(ck: _Checker, value: Any, path: str, index: dict[int, int]) -> np.ndarray | str:

@@ -8,9 +8,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from formation_core.plants import PerfectTracking, SingleIntegrator
+from formation_core.potentials import MIN_WIDTH_FRACTION, SocialPotential
+from formation_core.scenario import LAW_TYPES
 from formation_ros.node_main import ConfigError
 
 PLANT_MODELS = ('single_integrator', 'perfect')
+COORDINATION_LAWS = LAW_TYPES
 
 
 def _positive(name: str, value: float) -> float:
@@ -37,6 +40,13 @@ class RobotAgentConfig:
     tracking_gain: float
     max_speed: float
     stale_timeout: float
+    coordination_law: str = 'gradient'
+    sensing_range: float = 0.0
+    potential_spacing: float = 1.0
+    potential_repulsion_width: float = 0.5
+    potential_gain: float = 1.0
+    potential_taper: float = 0.2
+    potential_leader_gain: float = 0.0
 
     def __post_init__(self) -> None:
         if self.robot_id < 0:
@@ -69,10 +79,38 @@ class RobotAgentConfig:
         if self.tracking_gain / self.control_rate_hz > 1.0:
             raise ConfigError(f'tracking_gain_per_s / control_rate_hz must be <= 1 (stable plant step), '
                               f'got {self.tracking_gain} / {self.control_rate_hz}')
+        self._check_law()
         object.__setattr__(self, 'initial_position', pos)
         object.__setattr__(self, 'partner_ids', np.asarray(self.partner_ids, dtype=np.int64))
         object.__setattr__(self, 'partner_weights', np.asarray(self.partner_weights, dtype=float))
         object.__setattr__(self, 'partner_distances', np.asarray(self.partner_distances, dtype=float))
+
+    def _check_law(self) -> None:
+        if self.coordination_law not in COORDINATION_LAWS:
+            raise ConfigError(f'coordination_law must be one of {COORDINATION_LAWS}, got {self.coordination_law!r}')
+        if not (math.isfinite(self.sensing_range) and self.sensing_range >= 0):
+            raise ConfigError(f'sensing_range_m must be finite and >= 0, got {self.sensing_range}')
+        if self.coordination_law != 'social_potential':
+            return
+        if not self.sensing_range > 0:
+            raise ConfigError(f"sensing_range_m must be > 0 for coordination_law 'social_potential' (the "
+                              f'potential is cut off there), got {self.sensing_range}')
+        _positive('potential_spacing_m', self.potential_spacing)
+        _positive('potential_repulsion_width_m', self.potential_repulsion_width)
+        if self.potential_repulsion_width < MIN_WIDTH_FRACTION * self.potential_spacing:
+            raise ConfigError(f'potential_repulsion_width_m must be >= potential_spacing_m / 4 = '
+                              f'{MIN_WIDTH_FRACTION * self.potential_spacing:g}, got {self.potential_repulsion_width}')
+        _positive('potential_gain', self.potential_gain)
+        if not (math.isfinite(self.potential_taper) and 0.0 < self.potential_taper < 1.0):
+            raise ConfigError(f'potential_taper must be in (0, 1), got {self.potential_taper}')
+        if not (math.isfinite(self.potential_leader_gain) and self.potential_leader_gain >= 0):
+            raise ConfigError(f'potential_leader_gain must be finite and >= 0, got {self.potential_leader_gain}')
+
+    def potential(self) -> SocialPotential:
+        """The social potential of :mod:`formation_core.potentials` (``social_potential`` law)."""
+        return SocialPotential(spacing=self.potential_spacing, repulsion_width=self.potential_repulsion_width,
+                               gain=self.potential_gain, taper=self.potential_taper,
+                               leader_gain=self.potential_leader_gain)
 
     def plant(self):
         """The tracking plant of :mod:`formation_core.plants`."""
@@ -86,7 +124,7 @@ def robot_parameters(scenario, robot_id: int) -> dict:
     k = scenario.index_of(robot_id)
     partners, weights, distances = scenario.formation.partners(k)
     robot = scenario.robots[k]
-    return {
+    params = {
         'robot_id': int(robot_id),
         'initial_position_m': [float(v) for v in robot.initial_position],
         'control_rate_hz': float(scenario.rates.control_hz),
@@ -102,3 +140,16 @@ def robot_parameters(scenario, robot_id: int) -> dict:
         'max_speed_mps': float(scenario.robot_model.max_speed),
         'stale_timeout_s': float(scenario.stale_timeout),
     }
+    law = scenario.robot_laws[k]
+    params['coordination_law'] = law.type
+    params['sensing_range_m'] = float(robot.sensing_range)
+    if law.potential is not None:
+        pot = law.potential
+        params.update({
+            'potential_spacing_m': float(pot.spacing),
+            'potential_repulsion_width_m': float(pot.repulsion_width),
+            'potential_gain': float(pot.gain),
+            'potential_taper': float(pot.taper),
+            'potential_leader_gain': float(pot.leader_gain),
+        })
+    return params

@@ -7,10 +7,20 @@ Outputs, every control tick:
   ``pose`` (geometry_msgs/PoseStamped) the true pose [m; world]; ``reference`` (PoseStamped) the
   reference x_id [m; world]; ``status`` (formation_msgs/RobotStatus).
 
-Each tick: rho_i = |x_i - x_id|; the reference advances by
-:func:`formation_core.reference.advance_references` against the sensed positions of the
-formation partners (leader frame, x~ = x - x0); the plant tracks the reference with its
-velocity over the tick as feed-forward (the batch simulator's scheme). If the leader state or
+Each tick: rho_i = |x_i - x_id|; the reference advances by the robot's coordination law
+(parameter ``coordination_law``), with the path advance of eq. (7), in the leader frame
+(x~ = x - x0):
+
+* ``gradient`` (default, the paper's Sec. 2): :func:`formation_core.reference.advance_references`
+  against the sensed positions of the formation partners;
+* ``social_potential`` (Sec. 3.3): :func:`formation_core.potentials.advance_social` against
+  **every** sensed neighbour, the potential cut off at ``sensing_range_m`` (parameters
+  ``potential_*``). The status then reports the local potential energy f_i [m^2] in
+  ``local_formation_value`` and |grad f_i| [m] in ``gradient_norm``.
+
+The topics are the same for both laws, so the rest of the graph does not change. The plant
+tracks the reference with its velocity over the tick as feed-forward (the batch simulator's
+scheme). If the leader state or
 the neighbour set is older than ``stale_timeout_s``, the robot holds still (reference and plant)
 and says so in its status and, throttled, in its log. Invalid messages are dropped and counted.
 """
@@ -23,6 +33,7 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from formation_core.potentials import advance_social, social_terms_for_robot
 from formation_core.reference import advance_references, path_rate, terms_for_robot
 from formation_ros import conversions as conv
 from formation_ros import names
@@ -50,6 +61,7 @@ class RobotAgentNode(Node):
         self._last_tick_ns: int | None = None
         self._dropped = 0
         self._period = 1.0 / cfg.control_rate_hz
+        self._potential = cfg.potential() if cfg.coordination_law == 'social_potential' else None
 
         self._pose_pub = self.create_publisher(PoseStamped, names.POSE, STREAM_QOS)
         self._ref_pub = self.create_publisher(PoseStamped, names.REFERENCE, STREAM_QOS)
@@ -57,9 +69,14 @@ class RobotAgentNode(Node):
         self.create_subscription(NeighbourSet, names.NEIGHBOURS, self._on_neighbours, STREAM_QOS)
         self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader, STREAM_QOS)
         self.create_timer(self._period, self._tick)
+        law = cfg.coordination_law
+        if self._potential is not None:
+            pot = self._potential
+            law += (f' (spacing {pot.spacing} m, repulsion width {pot.repulsion_width} m, gain {pot.gain}, '
+                    f'cut off at {cfg.sensing_range} m with taper {pot.taper}, leader gain {pot.leader_gain})')
         self.get_logger().info(
             f'robot {cfg.robot_id}: start {cfg.initial_position.tolist()} m, {len(cfg.partner_ids)} partners '
-            f'{cfg.partner_ids.tolist()}, c={cfg.path_rate_c}/s alpha={cfg.alpha}/m, plant {cfg.plant_model} '
+            f'{cfg.partner_ids.tolist()}, law {law}, c={cfg.path_rate_c}/s alpha={cfg.alpha}/m, plant {cfg.plant_model} '
             f'(k={cfg.tracking_gain}/s, vmax={cfg.max_speed} m/s), {cfg.control_rate_hz} Hz, '
             f'stale after {cfg.stale_timeout} s')
 
@@ -80,6 +97,20 @@ class RobotAgentNode(Node):
             tracking_gain=p.get('tracking_gain_per_s', 2.0, 'tracking gain k of the plant [1/s]'),
             max_speed=p.get('max_speed_mps', 1.0, 'speed limit of the plant [m/s]'),
             stale_timeout=p.get('stale_timeout_s', 1.0, 'inputs older than this are stale: hold still [s]'),
+            coordination_law=p.get('coordination_law', 'gradient',
+                                   "'gradient' (descend the sensed terms of F, Sec. 2) or 'social_potential' "
+                                   '(cut-off social potential over every sensed neighbour, Sec. 3.3)'),
+            sensing_range=p.get('sensing_range_m', 0.0,
+                                "delta_i, this robot's sensing range: the social potential's cut-off [m] "
+                                "(> 0 for 'social_potential'; unused by 'gradient')"),
+            potential_spacing=p.get('potential_spacing_m', 1.0, 'social potential: pair equilibrium distance d [m]'),
+            potential_repulsion_width=p.get('potential_repulsion_width_m', 0.5,
+                                            'social potential: width l of the Gaussian repulsion, >= d / 4 [m]'),
+            potential_gain=p.get('potential_gain', 1.0, 'social potential: energy gain k > 0 [1]'),
+            potential_taper=p.get('potential_taper', 0.2,
+                                  'social potential: the cut-off tapers over [(1 - w) delta_i, delta_i], w in (0, 1) [1]'),
+            potential_leader_gain=p.get('potential_leader_gain', 0.0,
+                                        'social potential: tether k0/2 |x~_id|^2 to the virtual leader, k0 >= 0 [1]'),
         )
 
     # -- inputs: validate, cache ------------------------------------------------------------
@@ -147,17 +178,24 @@ class RobotAgentNode(Node):
             self._publish(now, position, ref_world, self._ref_tilde, status)
             return
 
-        # Partners in the leader frame, each with x0 at the time its pose was taken.
+        # Neighbours in the leader frame, each with x0 at the time its pose was taken.
         _, ids, sensed, stamps = self._neighbours
         where = {int(j): k for k, j in enumerate(ids)}
         rows = np.array([where.get(int(j), -1) for j in cfg.partner_ids], dtype=np.int64)
         mask = rows >= 0
         rows = rows[mask]
-        partner_tilde = sensed[rows] - np.array([self._leader_at(ts) for ts in stamps[rows]]).reshape(-1, 3)
-        terms = terms_for_robot(cfg.partner_weights[mask], cfg.partner_distances[mask], partner_tilde,
-                                cfg.leader_weight, cfg.leader_distance)
         rate = float(path_rate(cfg.path_rate_c, cfg.alpha, rho))
-        step = advance_references(self._ref_tilde[None, :], terms, np.array([rate * dt]))
+        if self._potential is None:
+            partner_tilde = sensed[rows] - np.array([self._leader_at(ts) for ts in stamps[rows]]).reshape(-1, 3)
+            terms = terms_for_robot(cfg.partner_weights[mask], cfg.partner_distances[mask], partner_tilde,
+                                    cfg.leader_weight, cfg.leader_distance)
+            step = advance_references(self._ref_tilde[None, :], terms, np.array([rate * dt]))
+            used = rows
+        else:
+            sensed_tilde = sensed - np.array([self._leader_at(ts) for ts in stamps]).reshape(-1, 3)
+            terms = social_terms_for_robot(sensed_tilde, cfg.sensing_range, self._potential)
+            step = advance_social(self._ref_tilde[None, :], terms, np.array([rate * dt]))
+            used = np.arange(len(ids))
         new_tilde = step.references[0]
         new_world = self._leader_at(t + dt) + new_tilde
 
@@ -168,7 +206,7 @@ class RobotAgentNode(Node):
         status.partners_sensed = int(mask.sum())
         status.step_limited = bool(step.limited[0])
         status.path_advance = float(step.advanced[0])
-        status.sensed_pose_age = float(t - stamps[rows].min()) if rows.size else 0.0
+        status.sensed_pose_age = float(t - stamps[used].min()) if used.size else 0.0
         # Everything published describes the instant `now` (the tick's start), then the state advances.
         self._publish(now, position, ref_world, self._ref_tilde, status)
         self._state = self._plant.step(self._state, ref_world, (new_world - ref_world) / dt, dt)
