@@ -197,7 +197,8 @@ class BagReplayer:
         topics: names or patterns of the topics to replay (None: every topic).
         rate: time scale factor (2.0 is twice as fast); 0 or None: as fast as possible.
         publish_clock: also publish ``/clock`` with the bag time.
-        clock_rate_hz: how often ``/clock`` is published while replaying at a rate [Hz].
+        clock_rate_hz: how often ``/clock`` is published while replaying at a rate [Hz] (as fast as
+            possible, it is published before every message, with that message's time).
         domain_id: ROS_DOMAIN_ID (None: the environment's). The discovery range and the rest of
             the DDS set-up come from the caller's environment.
         node_name: the replaying node's name.
@@ -252,7 +253,8 @@ class BagReplayer:
         counts = {t.name: t.readable for t in self.report.topics.values()}
         log(f'{self.bag}: replaying {sum(counts.get(n, 0) for n in self.topics)} messages on {len(self.topics)} '
             f'topics ' + ('as fast as possible' if self.rate is None else f'at rate {self.rate:g}')
-            + (f', /clock at {clock_rate_hz:g} Hz' if publish_clock else '')
+            + ('' if not publish_clock else ', /clock with every message' if self.rate is None
+               else f', /clock at {clock_rate_hz:g} Hz')
             + ('' if self.report.complete else ' (damaged bag: its readable part)'))
 
     # --- waiting ------------------------------------------------------------------------------------
