@@ -136,13 +136,19 @@ class ProcessGroup:
         return {p.name: p.popen.returncode for p in self.processes}
 
     def cleanup_shared_memory(self) -> list[str]:
-        """Remove the Fast DDS /dev/shm files created since this group started that no process maps."""
+        """Remove the Fast DDS /dev/shm files created since this group started that no process uses.
+
+        A file is in use when a process maps it or holds it open (Fast DDS keeps its ``*_el``
+        lock files open, not mapped); a segment and its ``_el`` lock file go together: if either
+        is in use, both stay. Other sessions' live participants are never disturbed.
+        """
         new = _shm_files() - self._shm_before
         if not new:
             return []
-        mapped = _mapped_shm_files()
+        in_use = _used_shm_files()
+        busy_stems = {name.removesuffix('_el') for name in in_use}
         removed = []
-        for name in sorted(new - mapped):
+        for name in sorted(n for n in new if n.removesuffix('_el') not in busy_stems):
             with contextlib.suppress(OSError):
                 (SHM_DIR / name).unlink()
                 removed.append(name)
@@ -174,11 +180,18 @@ def _shm_files() -> set[str]:
         return set()
 
 
-def _mapped_shm_files() -> set[str]:
-    mapped: set[str] = set()
-    for maps in pathlib.Path('/proc').glob('[0-9]*/maps'):
+def _used_shm_files() -> set[str]:
+    """Names of /dev/shm files that some process maps or holds open."""
+    used: set[str] = set()
+    for proc in pathlib.Path('/proc').glob('[0-9]*'):
         with contextlib.suppress(OSError):
-            for line in maps.read_text().splitlines():
+            for line in (proc / 'maps').read_text().splitlines():
                 if '/dev/shm/' in line:
-                    mapped.add(line.rsplit('/', 1)[-1].replace(' (deleted)', ''))
-    return mapped
+                    used.add(line.rsplit('/', 1)[-1].replace(' (deleted)', ''))
+        with contextlib.suppress(OSError):
+            for fd in (proc / 'fd').iterdir():
+                with contextlib.suppress(OSError):
+                    target = os.readlink(fd)
+                    if target.startswith('/dev/shm/'):
+                        used.add(target.rsplit('/', 1)[-1].replace(' (deleted)', ''))
+    return used
