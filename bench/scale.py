@@ -1,0 +1,654 @@
+"""Scale benchmark: how many robots keep the control rate, one process per robot or all in one.
+
+For each hosting mode and robot count N, runs a regular N-gon formation (ring pairs, side 1 m,
+sensing range 3 m, straight-line leader, every rate equal to ``--rate``) as a real node graph with
+:func:`formation_coordinator.runner.run_scenario`, and reports, per configuration:
+
+- achieved control rate per robot [Hz]: ``STATE_TRACKING`` statuses per second per robot over the
+  steady window (header stamps from the bag), median and minimum over the robots; and, as a
+  cross-check that does not depend on the recorder, the robots' own tick rate from
+  ``path_advance / s_rate`` (= dt of the tick, eq. 7) in those statuses;
+- latency pose -> neighbours -> reference [ms]: p50 and p99 of ``RobotStatus.sensed_pose_age`` over
+  every ``STATE_TRACKING`` status in the steady window;
+- CPU [% of one core]: utime + stime of the robot processes over the steady window, divided by N,
+  and of each shared node (recorder, leader, monitor, range_sensor_sim); the box's total busy %
+  as well (this machine is shared: the rest is other people's load);
+- memory [MB]: PSS (``/proc/<pid>/smaps_rollup``) of the robot processes divided by N, and of the
+  shared nodes;
+- whether the size keeps the rate: median achieved rate >= 0.95 x requested and p99 latency below
+  three control periods.
+
+The steady window starts ``--warmup`` seconds after the last robot's first tracking status and
+ends 0.5 s before ``--duration`` from it (the runner runs that long once every robot tracks). The
+processes are found as the children of this process (the runner starts them with Popen) and told
+apart by their executable; they are sampled from a background thread while ``run_scenario``
+runs. Medians over ``--repeats``. Prints figures, asserts nothing about timing.
+
+Run (see bench/README.md)::
+
+    eval "$(./formation shell-env)" && python bench/scale.py --hosting both
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import math
+import os
+import pathlib
+import platform
+import shutil
+import signal
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import yaml
+
+BENCH_DIR = pathlib.Path(__file__).resolve().parent
+PROCESS_SIZES = (5, 10, 15, 20, 25)
+SHARED_SIZES = (5, 10, 20, 40, 60)
+MAX_PROCESS_ROBOTS = 32 - 5            # LOCALHOST discovery: 32 participants, runner + 4 shared nodes
+SHARED_NODES = ('recorder', 'leader', 'monitor', 'range_sensor_sim')
+ROBOT_EXECUTABLES = ('robot_agent', 'robot_host')
+RATE_FRACTION = 0.95                   # keeps the rate: median achieved >= this x requested
+LATENCY_PERIODS = 3.0                  # ... and p99 latency < this many control periods
+CLOCK_TICK_S = 1.0 / os.sysconf('SC_CLK_TCK')
+STATE_TRACKING = 0                     # formation_msgs/RobotStatus.STATE_TRACKING (bags are read without rclpy)
+
+
+# --- stage 1: the scenario ---------------------------------------------------------------------
+
+def ring_scenario(n: int, rate_hz: float, duration_s: float, seed: int = 0) -> dict:
+    """A regular n-gon (ring pairs, side 1 m, ranges 3 m) on a straight line, every rate ``rate_hz``.
+
+    The robots start on the polygon's vertices around the leader's start, each moved by up to
+    5 cm (seeded), so every ring partner is sensed from the first tick.
+    """
+    rng = np.random.default_rng(seed)
+    radius = 1.0 / (2.0 * math.sin(math.pi / n))            # circumradius of side 1 [m]
+    angles = 2.0 * math.pi * np.arange(n) / n
+    start = radius * np.column_stack([np.cos(angles), np.sin(angles)]) + rng.uniform(-0.05, 0.05, (n, 2))
+    return {
+        'name': f'scale_ring_{n}',
+        'dimension': 2,
+        'duration': float(duration_s),
+        'stale_timeout': max(1.0, 5.0 / rate_hz),
+        'robots': [{'id': i, 'initial_position': [round(float(x), 4), round(float(y), 4)],
+                    'sensing_range': 3.0, 'alpha': 1.0} for i, (x, y) in enumerate(start)],
+        'formation': {'shape': 'regular_polygon', 'side': 1.0, 'pairs': 'ring', 'weight': 1.0,
+                      'leader_weight': 0.0},
+        'leader': {'path': {'type': 'straight_line', 'start': [0.0, 0.0], 'direction': [1.0, 0.0]},
+                   's0_initial': 0.0, 'c0': 0.1, 'alpha0': 1.0},
+        'reference': {'c': 0.1},
+        'robot_model': {'type': 'single_integrator', 'tracking_gain': min(2.0, rate_hz), 'max_speed': 1.0},
+        'rates': {'control_hz': rate_hz, 'leader_hz': rate_hz, 'sensor_hz': rate_hz, 'monitor_hz': rate_hz},
+    }
+
+
+# --- stage 2: run with a /proc sampler ---------------------------------------------------------
+
+@dataclass
+class ProcSample:
+    """One sample of one process: wall time [s], CPU time so far [s], PSS [kB] (None if unread)."""
+
+    t: float
+    cpu_s: float
+    pss_kb: int | None
+
+
+@dataclass
+class ProcTrace:
+    """The samples of one process of the run."""
+
+    pid: int
+    role: str                  # robot_agent, robot_host, recorder, leader, monitor, range_sensor_sim
+    samples: list[ProcSample] = field(default_factory=list)
+
+
+def _read_stat(pid: int) -> tuple[int, float] | None:
+    """(ppid, utime + stime [s]) of ``pid``, or None if it is gone."""
+    try:
+        text = pathlib.Path(f'/proc/{pid}/stat').read_text()
+    except OSError:
+        return None
+    fields = text[text.rindex(')') + 2:].split()       # after "pid (comm) "
+    return int(fields[1]), (int(fields[11]) + int(fields[12])) * CLOCK_TICK_S
+
+
+def _read_pss_kb(pid: int) -> int | None:
+    try:
+        for line in pathlib.Path(f'/proc/{pid}/smaps_rollup').read_text().splitlines():
+            if line.startswith('Pss:'):
+                return int(line.split()[1])
+    except (OSError, ValueError):
+        pass
+    return None
+
+
+def _role(pid: int) -> str | None:
+    """Which node of the run ``pid`` is, from its command line (executable name), or None."""
+    try:
+        argv = pathlib.Path(f'/proc/{pid}/cmdline').read_bytes().split(b'\0')
+    except OSError:
+        return None
+    for arg in argv[:2]:                                 # the script, or the interpreter then the script
+        name = os.path.basename(arg.decode(errors='replace'))
+        if name in ROBOT_EXECUTABLES or name in SHARED_NODES:
+            return name
+    return None
+
+
+def _box_busy_s() -> tuple[float, float]:
+    """(busy, total) CPU time of the whole machine so far [s, summed over cores]."""
+    fields = [int(v) for v in pathlib.Path('/proc/stat').read_text().split('\n', 1)[0].split()[1:]]
+    idle = fields[3] + fields[4]                          # idle + iowait
+    total = sum(fields[:8])                               # without guest (already in user)
+    return (total - idle) * CLOCK_TICK_S, total * CLOCK_TICK_S
+
+
+class ProcSampler(threading.Thread):
+    """Samples the CPU time (every ``period_s``) and PSS (every ``pss_period_s``) of this process's
+    children that are nodes of the run, and the machine's busy time, until :meth:`stop`."""
+
+    def __init__(self, period_s: float = 0.5, pss_period_s: float = 2.0) -> None:
+        super().__init__(daemon=True, name='proc-sampler')
+        self.period_s = period_s
+        self.pss_period_s = pss_period_s
+        self.traces: dict[int, ProcTrace] = {}
+        self.box: list[tuple[float, float, float]] = []   # (wall t, busy s, total s)
+        self.me = ProcTrace(os.getpid(), 'runner')           # this process: the runner's watcher + this sampler
+        self._stop_event = threading.Event()
+        self._me = os.getpid()
+        self._not_ours: set[int] = set()
+
+    def _children(self) -> list[int]:
+        pids = []
+        for entry in os.scandir('/proc'):
+            if not entry.name.isdigit():
+                continue
+            pid = int(entry.name)
+            if pid in self.traces:
+                pids.append(pid)
+            elif pid not in self._not_ours:
+                stat = _read_stat(pid)
+                if stat is not None and stat[0] == self._me:
+                    pids.append(pid)
+                else:
+                    self._not_ours.add(pid)
+        return pids
+
+    def _sample(self, with_pss: bool) -> None:
+        now = time.time()
+        self.box.append((now, *_box_busy_s()))
+        own = _read_stat(self._me)
+        if own is not None:
+            self.me.samples.append(ProcSample(now, own[1], None))
+        for pid in self._children():
+            trace = self.traces.get(pid)
+            if trace is None:
+                role = _role(pid)
+                if role is None:
+                    continue                                 # not (yet) exec'ed, or not a node
+                trace = self.traces[pid] = ProcTrace(pid, role)
+            stat = _read_stat(pid)
+            if stat is None:
+                continue
+            trace.samples.append(ProcSample(now, stat[1], _read_pss_kb(pid) if with_pss else None))
+
+    def run(self) -> None:
+        next_pss = 0.0
+        while not self._stop_event.is_set():
+            with_pss = time.monotonic() >= next_pss
+            if with_pss:
+                next_pss = time.monotonic() + self.pss_period_s
+            self._sample(with_pss)
+            self._stop_event.wait(self.period_s)
+
+    def stop(self) -> None:
+        self._stop_event.set()
+        self.join()
+
+
+def startup_timeout_s(n: int) -> float:
+    """Deadline for the graph to come up [s]: generous for many processes on a loaded box."""
+    return 30.0 + 1.5 * n
+
+
+def run_once(hosting: str, n: int, rate_hz: float, duration_s: float, work_dir: pathlib.Path,
+             warmup_s: float) -> dict:
+    """Run one configuration; return its metrics (stage 3 and 4) or ``{'error': ...}``."""
+    from formation_coordinator.runner import RunFailed, RunOptions, run_scenario
+    run_dir = work_dir / f'{hosting}-{n}-{datetime.datetime.now().strftime("%H%M%S")}'
+    run_dir.mkdir(parents=True)
+    scenario_path = run_dir.parent / f'{run_dir.name}.yaml'
+    scenario_path.write_text(yaml.safe_dump(ring_scenario(n, rate_hz, duration_s), sort_keys=False))
+    options = RunOptions(out_dir=run_dir / 'run', duration=duration_s, hosting=hosting, quiet=True,
+                         startup_timeout=startup_timeout_s(n))
+    sampler = ProcSampler()
+    sampler.start()
+    started = time.monotonic()
+    try:
+        summary = run_scenario(scenario_path, options)
+    except (RunFailed, ValueError) as exc:
+        sampler.stop()
+        return {'error': str(exc).splitlines()[0][:300], 'wall_s': round(time.monotonic() - started, 1)}
+    sampler.stop()
+    wall_s = time.monotonic() - started
+    try:
+        ticks = status_arrays(options.out_dir / 'bag', n)
+        metrics = run_metrics(ticks, sampler, duration_s, warmup_s)
+        metrics['messages_recorded'] = summary.get('messages_recorded')
+        metrics['exit_codes_abnormal'] = {k: v for k, v in summary.get('exit_codes', {}).items()
+                                          if v not in (0, -2, -15)}
+    except Exception as exc:                                       # a bag we cannot measure
+        metrics = {'error': f'{type(exc).__name__}: {exc}'[:300]}
+    metrics['wall_s'] = round(wall_s, 1)
+    return metrics
+
+
+# --- stage 3: bag -> arrays --------------------------------------------------------------------
+
+def status_arrays(bag_dir: pathlib.Path, n: int) -> dict[int, dict[str, np.ndarray]]:
+    """Per robot id: ``stamp`` [s], ``state``, ``age`` (sensed_pose_age) [s] of its statuses, and
+    ``lag`` [s]: recorder receive time minus stamp (the recorder loses messages only when it falls
+    more than the QoS depth, 10 ticks, behind), and ``dt`` [s]: the robot's own interval since its
+    previous tick, ``path_advance / s_rate`` (eq. 7: h_i = s_rate dt unless the curvature bound
+    cut it; NaN then, and for statuses other than TRACKING). The node caps dt at 2 periods."""
+    from formation_coordinator.bagio import read_bag
+    from formation_ros import names
+    topics = {names.robot_topic(i, names.STATUS): i for i in range(n)}
+    rows: dict[int, list[tuple[float, int, float, float, float]]] = {i: [] for i in range(n)}
+    for topic, _, received_ns, msg in read_bag(bag_dir, topics=list(topics)):
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        usable = msg.state == STATE_TRACKING and not msg.step_limited and msg.s_rate > 0.0
+        dt = msg.path_advance / msg.s_rate if usable else math.nan
+        rows[topics[topic]].append((stamp, msg.state, msg.sensed_pose_age, received_ns * 1e-9 - stamp, dt))
+    out = {}
+    for i, r in rows.items():
+        arr = np.array(sorted(r), dtype=float).reshape(-1, 5)
+        out[i] = {'stamp': arr[:, 0], 'state': arr[:, 1].astype(int), 'age': arr[:, 2], 'lag': arr[:, 3],
+                  'dt': arr[:, 4]}
+    return out
+
+
+# --- stage 4: arrays -> metrics ----------------------------------------------------------------
+
+def steady_window(ticks: dict[int, dict[str, np.ndarray]], duration_s: float, warmup_s: float) -> tuple[float, float]:
+    """[t0, t1] wall time [s] of the steady part of a run.
+
+    The runner waits until every robot tracks, then runs for ``duration_s`` and stops the robots.
+    So t0 is ``warmup_s`` after the last robot's first tracking status in the bag and t1 is 0.5 s
+    before ``duration_s`` from that first tracking instant: the window does not shrink when the
+    recorder loses the end of the run, and a robot whose statuses it lost counts with rate 0.
+    """
+    firsts = [a['stamp'][a['state'] == STATE_TRACKING][0] for a in ticks.values()
+              if np.any(a['state'] == STATE_TRACKING)]
+    if not firsts:
+        raise ValueError('no robot reported tracking in the bag')
+    t_up = max(firsts)
+    t0, t1 = t_up + warmup_s, t_up + duration_s - 0.5
+    if t1 - t0 < 1.0:
+        raise ValueError(f'steady window too short: {t1 - t0:.2f} s (raise --duration or lower --warmup)')
+    return t0, t1
+
+
+def _cpu_in_window(trace: ProcTrace, t0: float, t1: float) -> tuple[float, float] | None:
+    """(CPU seconds, wall seconds) between the samples nearest inside [t0, t1]."""
+    inside = [s for s in trace.samples if t0 <= s.t <= t1]
+    if len(inside) < 2:
+        return None
+    return inside[-1].cpu_s - inside[0].cpu_s, inside[-1].t - inside[0].t
+
+
+def _pss_in_window(trace: ProcTrace, t0: float, t1: float) -> float | None:
+    """Median PSS [MB] of the samples inside [t0, t1]."""
+    values = [s.pss_kb for s in trace.samples if t0 <= s.t <= t1 and s.pss_kb is not None]
+    return float(np.median(values)) / 1024.0 if values else None
+
+
+def run_metrics(ticks: dict[int, dict[str, np.ndarray]], sampler: ProcSampler, duration_s: float,
+                warmup_s: float) -> dict:
+    """The figures of one run, from its statuses and process samples."""
+    n = len(ticks)
+    t0, t1 = steady_window(ticks, duration_s, warmup_s)
+    rates, ages, lags, self_rates = [], [], [], []
+    states = np.zeros(4, dtype=int)                     # TRACKING, HOLDING, WAITING, READY in the window
+    for arrays in ticks.values():
+        inside = arrays['state'][(arrays['stamp'] >= t0) & (arrays['stamp'] <= t1)]
+        states += np.bincount(inside, minlength=4)[:4]
+        sel = (arrays['state'] == STATE_TRACKING) & (arrays['stamp'] >= t0) & (arrays['stamp'] <= t1)
+        rates.append(sel.sum() / (t1 - t0))
+        ages.append(arrays['age'][sel])
+        dts = arrays['dt'][sel]
+        dts = dts[np.isfinite(dts)]
+        self_rates.append(1.0 / float(np.mean(dts)) if dts.size else math.nan)
+        lags.append(arrays['lag'][(arrays['stamp'] >= t0) & (arrays['stamp'] <= t1)])
+    all_ages = np.concatenate(ages)
+    all_lags = np.concatenate(lags)
+    robot_cpu_s = robot_wall_s = 0.0
+    robot_pss = []
+    shared_cpu, shared_pss = {}, {}
+    for trace in sampler.traces.values():
+        cpu = _cpu_in_window(trace, t0, t1)
+        pss = _pss_in_window(trace, t0, t1)
+        if trace.role in ROBOT_EXECUTABLES:
+            if cpu is not None:
+                robot_cpu_s += cpu[0]
+                robot_wall_s = max(robot_wall_s, cpu[1])
+            if pss is not None:
+                robot_pss.append(pss)
+        else:
+            shared_cpu[trace.role] = None if cpu is None else round(100.0 * cpu[0] / cpu[1], 1)
+            shared_pss[trace.role] = None if pss is None else round(pss, 1)
+    box = [b for b in sampler.box if t0 <= b[0] <= t1]
+    box_busy = (100.0 * (box[-1][1] - box[0][1]) / (box[-1][0] - box[0][0])) if len(box) >= 2 else None
+    robot_cpu_pct = 100.0 * robot_cpu_s / robot_wall_s if robot_wall_s > 0 else None
+    runner = _cpu_in_window(sampler.me, t0, t1)
+    runner_pct = 100.0 * runner[0] / runner[1] if runner else None
+    ours = [v for v in (robot_cpu_pct, runner_pct, *shared_cpu.values()) if v is not None]
+    tracking_ticks = int(all_ages.size)
+    return {
+        'window_s': round(t1 - t0, 2),
+        'rate_median_hz': float(np.median(rates)),
+        'rate_min_hz': float(np.min(rates)),
+        # The robots' own tick rate, from dt in the recorded statuses: unaffected by recorder losses
+        # (floored at rate / 2 by the node's dt cap); recorded_fraction = bag rate / own rate.
+        'rate_self_median_hz': _median([r for r in self_rates if math.isfinite(r)]),
+        'recorded_fraction': _median([a / b for a, b in zip(rates, self_rates) if math.isfinite(b) and b > 0]),
+        'latency_p50_ms': 1e3 * float(np.percentile(all_ages, 50)) if all_ages.size else None,
+        'latency_p99_ms': 1e3 * float(np.percentile(all_ages, 99)) if all_ages.size else None,
+        'tracking_statuses': tracking_ticks,
+        'holding_statuses': int(states[1]),
+        'recorder_lag_p99_ms': 1e3 * float(np.percentile(all_lags, 99)) if all_lags.size else None,
+        'robot_processes': sum(1 for t in sampler.traces.values() if t.role in ROBOT_EXECUTABLES),
+        'cpu_per_robot_pct': None if robot_cpu_pct is None else robot_cpu_pct / n,
+        'cpu_robots_total_pct': robot_cpu_pct,
+        'cpu_ms_per_robot_tick': _per_tick_ms(robot_cpu_s, robot_wall_s, self_rates, tracking_ticks, t1 - t0),
+        'cpu_shared_pct': shared_cpu,
+        'cpu_shared_total_pct': sum(v for v in shared_cpu.values() if v is not None),
+        'cpu_runner_pct': runner_pct,
+        'box_busy_pct': box_busy,
+        'cpu_other_load_pct': None if box_busy is None else box_busy - sum(ours),
+        'pss_per_robot_mb': sum(robot_pss) / n if robot_pss else None,
+        'pss_shared_mb': shared_pss,
+        'pss_shared_total_mb': sum(v for v in shared_pss.values() if v is not None),
+    }
+
+
+def _per_tick_ms(cpu_s: float, wall_s: float, self_rates: list[float], recorded_ticks: int,
+                 window_s: float) -> float | None:
+    """Robot-process CPU per robot tick [ms]: CPU rate over the robots' own tick rates (or, without
+    them, over the recorded ticks)."""
+    if wall_s <= 0:
+        return None
+    own = [r for r in self_rates if math.isfinite(r)]
+    if len(own) == len(self_rates) and own:
+        return 1e3 * (cpu_s / wall_s) / sum(own)
+    return 1e3 * (cpu_s / wall_s) * window_s / recorded_ticks if recorded_ticks else None
+
+
+def keeps_rate(metrics: dict, rate_hz: float) -> bool:
+    """Median achieved rate >= 95 % of the requested one and p99 latency < 3 control periods."""
+    if 'error' in metrics or metrics.get('latency_p99_ms') is None:
+        return False
+    return (metrics['rate_median_hz'] >= RATE_FRACTION * rate_hz
+            and metrics['latency_p99_ms'] < LATENCY_PERIODS * 1e3 / rate_hz)
+
+
+def median_metrics(repeats: list[dict]) -> dict:
+    """Per numeric figure, the median over the repeats that measured (errors are kept apart)."""
+    good = [r for r in repeats if 'error' not in r]
+    out: dict = {'repeats': len(repeats), 'failed': len(repeats) - len(good)}
+    if not good:
+        out['error'] = repeats[-1].get('error', 'no repeat measured')
+        return out
+    for key, value in good[0].items():
+        if key == 'exit_codes_abnormal':
+            out[key] = {k: v for r in good for k, v in r[key].items()}
+        elif isinstance(value, dict):
+            out[key] = {k: _median([r[key].get(k) for r in good]) for k in value}
+        elif isinstance(value, (int, float)) and not isinstance(value, bool):
+            out[key] = _median([r.get(key) for r in good])
+    return out
+
+
+def _median(values: list) -> float | None:
+    values = [v for v in values if v is not None]
+    return float(np.median(values)) if values else None
+
+
+# --- stage 5: table and JSON --------------------------------------------------------------------
+
+COLUMNS = (
+    # header, key, format
+    ('hosting', 'hosting', '{}'), ('N', 'n', '{}'),
+    ('rate med Hz', 'rate_median_hz', '{:.2f}'), ('rate min Hz', 'rate_min_hz', '{:.2f}'),
+    ('lat p50 ms', 'latency_p50_ms', '{:.1f}'), ('lat p99 ms', 'latency_p99_ms', '{:.1f}'),
+    ('own Hz', 'rate_self_median_hz', '{:.1f}'), ('recorded', 'recorded_fraction', '{:.2f}'),
+    ('CPU/robot %', 'cpu_per_robot_pct', '{:.2f}'), ('CPU ms/tick', 'cpu_ms_per_robot_tick', '{:.2f}'),
+    ('shared CPU %', 'cpu_shared_total_pct', '{:.0f}'),
+    ('PSS/robot MB', 'pss_per_robot_mb', '{:.1f}'), ('shared PSS MB', 'pss_shared_total_mb', '{:.0f}'),
+    ('other load %', 'cpu_other_load_pct', '{:.0f}'), ('keeps', 'keeps', '{}'),
+)
+
+
+def table_rows(results: list[dict]) -> list[list[str]]:
+    rows = []
+    for res in results:
+        m = dict(res['median'], hosting=res['hosting'], n=res['n'], keeps='yes' if res['keeps_rate'] else 'NO')
+        row = []
+        for _, key, fmt in COLUMNS:
+            value = m.get(key)
+            row.append('-' if value is None else fmt.format(value))
+        if 'error' in m:
+            row[-1] = 'FAIL'
+        rows.append(row)
+    return rows
+
+
+def print_table(results: list[dict], rate_hz: float) -> None:
+    head = [c[0] for c in COLUMNS]
+    rows = table_rows(results)
+    widths = [max(len(head[k]), *(len(r[k]) for r in rows)) for k in range(len(head))] if rows else [len(h) for h in head]
+    print('  '.join(h.rjust(w) for h, w in zip(head, widths)))
+    for row in rows:
+        print('  '.join(v.rjust(w) for v, w in zip(row, widths)))
+    for res in results:
+        if 'error' in res['median']:
+            print(f"{res['hosting']} N={res['n']}: {res['median']['error']}")
+    print(f'keeps = median rate >= {RATE_FRACTION:.2f} x {rate_hz:g} Hz and p99 latency < '
+          f'{LATENCY_PERIODS * 1e3 / rate_hz:.0f} ms (3 periods). CPU in % of one core (the box has '
+          f'{os.cpu_count() * 100} %); own Hz = the robots\' own tick rate (path_advance / s_rate, floored at '
+          f'{rate_hz / 2:g} Hz), recorded = bag rate / own rate (< 1: the recorder lost statuses); CPU ms/tick = '
+          'robot-process CPU per own tick; shared = recorder, leader, monitor, range_sensor_sim; other load = '
+          'box busy minus this run\'s processes and the runner (the machine is shared).')
+    for hosting in sorted({r['hosting'] for r in results}):
+        held = [r['n'] for r in results if r['hosting'] == hosting and r['keeps_rate']]
+        print(f'largest N that keeps {rate_hz:g} Hz, {hosting}: {max(held) if held else "none"}')
+
+
+def write_json(results: list[dict], args: argparse.Namespace, path: pathlib.Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    doc = {
+        'benchmark': 'bench/scale.py',
+        'date': datetime.datetime.now().isoformat(timespec='seconds'),
+        'machine': {'cpus': os.cpu_count(), 'python': platform.python_version(), 'kernel': platform.release(),
+                    'load_avg_at_end': list(os.getloadavg())},
+        'options': {k: v for k, v in vars(args).items() if k != 'output'},
+        'criterion': f'median rate >= {RATE_FRACTION} x requested and p99 latency < {LATENCY_PERIODS} periods',
+        'largest_n_keeping_rate': {
+            h: max([r['n'] for r in results if r['hosting'] == h and r['keeps_rate']], default=None)
+            for h in sorted({r['hosting'] for r in results})},
+        'results': results,
+    }
+    path.write_text(json.dumps(doc, indent=2, default=_json_default) + '\n')
+
+
+def _json_default(value):
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f'not JSON serialisable: {type(value).__name__}')
+
+
+# --- driver -------------------------------------------------------------------------------------
+
+def _sizes(text: str) -> list[int]:
+    try:
+        sizes = [int(v) for v in text.split(',') if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'sizes must be integers separated by commas, got {text!r}') from None
+    if not sizes or min(sizes) < 3:
+        raise argparse.ArgumentTypeError(f'sizes must be >= 3 (a ring), got {text!r}')
+    return sizes
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument('--hosting', choices=('process', 'shared', 'both'), default='both')
+    p.add_argument('--sizes', type=_sizes, default=None,
+                   help=f'robot counts, e.g. 5,10,20 (default: {",".join(map(str, PROCESS_SIZES))} per process, '
+                        f'{",".join(map(str, SHARED_SIZES))} shared)')
+    p.add_argument('--shared-sizes', type=_sizes, default=None, help='robot counts for --hosting shared '
+                   'when --hosting both (default: --sizes if given, else the shared default)')
+    p.add_argument('--rate', type=float, default=20.0, help='control (and leader, sensor, monitor) rate [Hz]')
+    p.add_argument('--duration', type=float, default=20.0, help='run length after every robot tracks [s]')
+    p.add_argument('--warmup', type=float, default=2.0, help='skipped after the last robot starts tracking [s]')
+    p.add_argument('--repeats', type=int, default=1, help='runs per configuration; figures are medians')
+    p.add_argument('--no-extend', dest='extend', action='store_false',
+                   help='shared hosting: do not go on past the largest size when it still keeps the rate')
+    p.add_argument('--max-shared', type=int, default=200, help='largest size the shared extension tries')
+    p.add_argument('--output', type=pathlib.Path, default=None,
+                   help='JSON file (default bench/results/scale-<date>.json)')
+    p.add_argument('--keep-runs', action='store_true', help='keep the run folders (printed) instead of deleting them')
+    args = p.parse_args(argv)
+    if not (args.rate > 0 and math.isfinite(args.rate)):
+        p.error(f'--rate must be a finite number > 0, got {args.rate}')
+    if not args.duration > 2.0 * args.warmup + 1.0:
+        p.error(f'--duration must exceed 2 x --warmup + 1 s, got {args.duration}')
+    if args.repeats < 1:
+        p.error(f'--repeats must be >= 1, got {args.repeats}')
+    return args
+
+
+def plan(args: argparse.Namespace) -> list[tuple[str, list[int]]]:
+    """[(hosting, sizes)] to run."""
+    out = []
+    if args.hosting in ('process', 'both'):
+        sizes = args.sizes or list(PROCESS_SIZES)
+        too_many = [n for n in sizes if n > MAX_PROCESS_ROBOTS]
+        if too_many:
+            sys.exit(f'scale.py: one process per robot allows at most {MAX_PROCESS_ROBOTS} robots '
+                     f'(32-participant LOCALHOST discovery), got {too_many}')
+        out.append(('process', sizes))
+    if args.hosting in ('shared', 'both'):
+        out.append(('shared', args.shared_sizes or (args.sizes if args.hosting == 'shared' else None)
+                    or list(SHARED_SIZES)))
+    return out
+
+
+class Sweep:
+    """Runs configurations, keeps every run's figures, and reports as it goes."""
+
+    def __init__(self, args: argparse.Namespace, work_dir: pathlib.Path) -> None:
+        self.args = args
+        self.work_dir = work_dir
+        self.runs: dict[tuple[str, int], list[dict]] = {}
+        self.t_start = time.monotonic()
+
+    def run(self, hosting: str, n: int) -> None:
+        a = self.args
+        m = run_once(hosting, n, a.rate, a.duration, self.work_dir, a.warmup)
+        if 'exited with code' in m.get('error', ''):
+            # A node crashed (e.g. install/ rebuilt under it by a concurrent colcon build): once more.
+            print(f'{hosting} N={n}: {m["error"]}; retrying once', flush=True)
+            self._clear()
+            m = dict(run_once(hosting, n, a.rate, a.duration, self.work_dir, a.warmup), retried_after=m['error'])
+        self._clear()
+        runs = self.runs.setdefault((hosting, n), [])
+        runs.append(m)
+        line = ('error: ' + m['error']) if 'error' in m else (
+            f"rate {m['rate_median_hz']:.2f} Hz (min {m['rate_min_hz']:.2f}, own {_fmt(m['rate_self_median_hz'])}, "
+            f"recorded {_fmt(m['recorded_fraction'], '{:.2f}')}), latency p50/p99 {_fmt(m['latency_p50_ms'])}/"
+            f"{_fmt(m['latency_p99_ms'])} ms, other load {_fmt(m['cpu_other_load_pct'], '{:.0f}')} %")
+        print(f'[{time.monotonic() - self.t_start:6.0f} s] {hosting} N={n} run {len(runs)}: {line} '
+              f'({m["wall_s"]} s)', flush=True)
+
+    def result(self, hosting: str, n: int) -> dict:
+        runs = self.runs[(hosting, n)]
+        med = median_metrics(runs)
+        return {'hosting': hosting, 'n': n, 'rate_hz': self.args.rate, 'median': med,
+                'keeps_rate': keeps_rate(med, self.args.rate), 'runs': runs}
+
+    def results(self) -> list[dict]:
+        return [self.result(h, n) for h, n in self.runs]
+
+    def _clear(self) -> None:
+        if not self.args.keep_runs:
+            _clear(self.work_dir)
+
+
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    # SIGTERM and SIGINT (also when started in the background, where SIGINT is ignored) end the
+    # sweep cleanly: the runner stops the graph of the current run, the JSON gets what was measured.
+    signal.signal(signal.SIGTERM, _interrupt)
+    signal.signal(signal.SIGINT, _interrupt)
+    if 'AMENT_PREFIX_PATH' not in os.environ:
+        sys.exit('scale.py: no ROS environment; run eval "$(./formation shell-env)" first')
+    output = args.output or BENCH_DIR / 'results' / f'scale-{datetime.date.today().isoformat()}.json'
+    work_dir = pathlib.Path(tempfile.mkdtemp(prefix='formation-scale-'))
+    sweep = Sweep(args, work_dir)
+    configs = plan(args)
+    try:
+        # Repeats interleaved (whole sweeps), so a burst of other load spreads over sizes.
+        for _ in range(args.repeats):
+            for hosting, sizes in configs:
+                for n in sizes:
+                    sweep.run(hosting, n)
+        # Shared hosting: go on while the largest size still keeps the rate.
+        shared = dict(configs).get('shared')
+        if shared and args.extend:
+            n = max(shared)
+            while sweep.result('shared', n)['keeps_rate'] and n < args.max_shared:
+                n = min(args.max_shared, int(math.ceil(n * 1.5 / 10.0)) * 10)
+                for _ in range(args.repeats):
+                    sweep.run('shared', n)
+    except KeyboardInterrupt:
+        print('interrupted: writing what was measured', file=sys.stderr)
+    finally:
+        if args.keep_runs:
+            print(f'run folders kept in {work_dir}')
+        else:
+            shutil.rmtree(work_dir, ignore_errors=True)
+    results = sweep.results()
+    print()
+    print_table(results, args.rate)
+    write_json(results, args, output)
+    print(f'wrote {output} ({time.monotonic() - sweep.t_start:.0f} s in all)')
+    return 0
+
+
+def _fmt(value, fmt: str = '{:.1f}') -> str:
+    return '-' if value is None or (isinstance(value, float) and not math.isfinite(value)) else fmt.format(value)
+
+
+def _clear(work_dir: pathlib.Path) -> None:
+    for child in work_dir.iterdir():
+        if child.is_dir():
+            shutil.rmtree(child, ignore_errors=True)
+        else:
+            child.unlink(missing_ok=True)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
