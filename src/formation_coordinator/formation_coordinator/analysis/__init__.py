@@ -1,0 +1,17 @@
+'''Offline analysis of recorded runs: bag -> arrays -> metrics -> figures and report.
+
+Separate stages, each usable (and tested) on its own:
+
+* :mod:`.arrays`: :func:`load_run` reads a run folder or bag into a frozen :class:`RunArrays`;
+* :mod:`.metrics`: pure functions on arrays, :func:`compute_metrics` bundles them (:class:`RunMetrics`);
+* :mod:`.figures`: the paper-style figures (matplotlib, Agg), PNG and SVG;
+* :mod:`.report`: the JSON summary and the Markdown summary beside the figures;
+* :mod:`.command`: the ``formation analyze`` and ``formation figures`` subcommands.
+
+Nothing here imports rclpy or the workspace's message types: a bag is analysable on its own.
+'''
+
+from .arrays import AnalysisError, Completeness, RunArrays, from_simulation, load_run
+from .metrics import RunMetrics, compute_metrics
+
+__all__ = ['AnalysisError', 'Completeness', 'RunArrays', 'RunMetrics', 'compute_metrics', 'from_simulation', 'load_run']
