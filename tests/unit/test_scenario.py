@@ -14,11 +14,13 @@ import yaml
 from formation_core.formation import formation_value, regular_polygon
 from formation_core.paths import Circle, Polyline, Sinusoid, StraightLine
 from formation_core.scenario import Scenario, ScenarioError, load_scenario, scenario_from_dict
+from formation_core.sensor_models import SensorModel
 from formation_core.sensing import GraphClass
 from formation_core.simulate import simulate
 
 CONFIG = pathlib.Path(__file__).resolve().parents[2] / 'config'
-SHIPPED = sorted(CONFIG.glob('*.yaml'))
+# Scenarios only: sweep specs (sweep_*.yaml) have their own schema and tests (test_sweep.py).
+SHIPPED = sorted(p for p in CONFIG.glob('*.yaml') if not p.name.startswith('sweep_'))
 
 
 def valid() -> dict:
@@ -168,7 +170,7 @@ def test_shipped_hexagons_have_six_robots_and_float_literals():
         np.testing.assert_allclose(np.sort(sc.formation.distances)[[0, -1]], [1.0, 2.0], rtol=1e-12)
     for path in SHIPPED:
         # every number that is not an id or the dimension is written with a decimal point
-        text = re.sub(r'(id|robot|dimension): \d+', '', path.read_text())
+        text = re.sub(r'(id|robot|dimension|seed): \d+', '', path.read_text())
         text = re.sub(r'#.*', '', text)
         assert not re.findall(r'(?<![\w.])-?\d+(?![\w.])', text), path.name
 
@@ -230,7 +232,7 @@ INVALID = [
                                                                'direction': [0.0, 0.0]}), 'leader.path.direction'),
     ('path_repeated_waypoint', lambda d: with_(d, 'leader.path', {'type': 'polyline', 'waypoints': [
         [0.0, 0.0], [0.0, 0.0]]}), 'leader.path'),
-    ('unknown_model', lambda d: with_(d, 'robot_model.type', 'unicycle'), 'robot_model.type'),
+    ('unknown_model', lambda d: with_(d, 'robot_model.type', 'tank'), 'robot_model.type'),
     ('unknown_top_key', lambda d: with_(d, 'colour', 'red'), 'colour'),
     ('unknown_robot_key', lambda d: with_(d, 'robots[1].range', 2.0), 'robots[1].range'),
     ('unknown_formation_key', lambda d: with_(d, 'formation.sides', 1.0), 'formation.sides'),
@@ -363,3 +365,149 @@ def test_triangle_converges_globally():
     f = result.formation_value_reference
     assert f[-1] < 1e-3 * f[0]
     assert np.all(np.diff(f) <= 1e-12 * f[0])  # eq. (11): F non-increasing in discrete time
+
+
+# ------------------------------------------------------ robot models, headings and sensing (issue 6)
+
+UNICYCLE = {'type': 'unicycle', 'tracking_gain': 1.0, 'max_speed': 0.5}
+DOUBLE = {'type': 'double_integrator', 'tracking_gain': 2.0, 'max_speed': 1.0}
+
+
+def three_d(d: dict) -> dict:
+    d['dimension'] = 3
+    for r in d['robots']:
+        r['initial_position'] = r['initial_position'] + [0.0]
+    d['leader']['path']['origin'] = [0.0, 0.0, 0.0]
+    return d
+
+
+def test_robot_model_defaults_and_per_robot_override():
+    d = valid()
+    d['robot_model'] = dict(UNICYCLE)
+    d['robots'][1]['robot_model'] = dict(DOUBLE)
+    d['robots'][2]['robot_model'] = {'type': 'perfect'}
+    sc = scenario_from_dict(d)
+    uni, dbl, perfect = sc.robot_models
+    assert sc.robot_model is uni and sc.robots[0].robot_model is None
+    assert (uni.type, uni.tracking_gain, uni.max_speed) == ('unicycle', 1.0, 0.5)
+    assert (uni.look_ahead, uni.max_turn_rate, uni.max_accel) == (0.2, 3.0, 2.0)        # documented defaults
+    assert dbl.type == 'double_integrator' and dbl.damping == 4.0 and dbl.max_accel == 2.0   # critical: 2 k
+    assert perfect.type == 'perfect'
+    plant = dbl.plant()
+    assert plant.gain == 4.0 and plant.damping == 4.0          # k_p = k^2 [1/s^2]
+    assert uni.plant().look_ahead == 0.2 and uni.plant().gain == 1.0
+    assert uni.key != dbl.key and sc.robot_models[0].key == uni.key
+
+
+def test_initial_headings_default_to_the_paths_direction():
+    d = valid()                                       # sinusoid: p0'(0) = (1, 2 pi / 8)
+    d['robots'][2]['initial_heading'] = -1.0
+    sc = scenario_from_dict(d)
+    np.testing.assert_allclose(sc.initial_headings, [math.atan2(2 * math.pi / 8, 1.0)] * 2 + [-1.0], rtol=1e-12)
+    line = with_(valid(), 'leader.path', {'type': 'straight_line', 'start': [0.0, 0.0], 'direction': [0.0, 2.0]})
+    np.testing.assert_allclose(scenario_from_dict(line).initial_headings, math.pi / 2, rtol=1e-12)
+    vertical = three_d(valid())
+    vertical['leader']['path'] = {'type': 'straight_line', 'start': [0.0, 0.0, 0.0], 'direction': [0.0, 0.0, 1.0]}
+    np.testing.assert_array_equal(scenario_from_dict(vertical).initial_headings, 0.0)   # no xy direction: 0
+
+
+def test_sensing_section_maps_to_the_sensor_model():
+    assert scenario_from_dict(valid()).sensing.model.ideal and scenario_from_dict(valid()).sensing.seed == 0
+    d = valid()
+    d['sensing'] = {'noise_std': 0.02, 'noise_std_per_m': 0.01, 'p_near': 0.9, 'p_far': 0.5, 'fov': 3.0,
+                    'latency': 0.1, 'seed': 4}
+    sensing = scenario_from_dict(d).sensing
+    assert isinstance(sensing.model, SensorModel) and not sensing.model.ideal and sensing.seed == 4
+    assert (sensing.model.noise_std, sensing.model.noise_std_per_m, sensing.model.p_near, sensing.model.p_far,
+            sensing.model.fov, sensing.model.latency) == (0.02, 0.01, 0.9, 0.5, 3.0, 0.1)
+    assert scenario_from_dict(with_(valid(), 'sensing', {'p_far': 0.7})).sensing.model.p_near == 1.0
+    assert scenario_from_dict(with_(valid(), 'sensing', {'fov': 2 * math.pi})).sensing.model.fov == 2 * math.pi
+
+
+def test_three_dimensional_models_other_than_the_unicycle():
+    d = three_d(valid())
+    d['robot_model'] = dict(DOUBLE)
+    assert scenario_from_dict(d).robot_models[0].type == 'double_integrator'
+
+
+def _model(d, robot, model):
+    d['robots'][robot]['robot_model'] = model
+    return d
+
+
+INVALID_ISSUE_6 = [
+    # robot models
+    ('unicycle_in_3d', lambda d: with_(three_d(d), 'robot_model', dict(UNICYCLE)), 'robot_model.type'),
+    ('robot_unicycle_in_3d', lambda d: _model(three_d(d), 2, dict(UNICYCLE)), 'robots[2].robot_model.type'),
+    ('robot_unknown_model', lambda d: _model(d, 1, {'type': 'tank'}), 'robots[1].robot_model.type'),
+    ('robot_model_not_mapping', lambda d: _model(d, 0, 'unicycle'), 'robots[0].robot_model'),
+    ('robot_model_no_type', lambda d: _model(d, 0, {'tracking_gain': 1.0}), 'robots[0].robot_model.type'),
+    ('unicycle_missing_max_speed', lambda d: _model(d, 0, {'type': 'unicycle', 'tracking_gain': 1.0}),
+     'robots[0].robot_model.max_speed'),
+    ('unicycle_zero_look_ahead', lambda d: _model(d, 0, dict(UNICYCLE, look_ahead=0.0)),
+     'robots[0].robot_model.look_ahead'),
+    ('unicycle_negative_turn_rate', lambda d: with_(d, 'robot_model', dict(UNICYCLE, max_turn_rate=-1.0)),
+     'robot_model.max_turn_rate'),
+    ('unicycle_nan_accel', lambda d: with_(d, 'robot_model', dict(UNICYCLE, max_accel=math.nan)),
+     'robot_model.max_accel'),
+    ('unicycle_gain_dt_above_one', lambda d: with_(d, 'robot_model', dict(UNICYCLE, tracking_gain=25.0)),
+     'robot_model.tracking_gain'),
+    ('unicycle_damping', lambda d: with_(d, 'robot_model', dict(UNICYCLE, damping=1.0)), 'robot_model.damping'),
+    ('double_look_ahead', lambda d: with_(d, 'robot_model', dict(DOUBLE, look_ahead=0.2)), 'robot_model.look_ahead'),
+    ('double_zero_damping', lambda d: _model(d, 1, dict(DOUBLE, damping=0.0)), 'robots[1].robot_model.damping'),
+    ('double_unstable_damping', lambda d: with_(d, 'robot_model', dict(DOUBLE, damping=50.0)),
+     'robot_model.damping'),
+    ('double_unstable_gain', lambda d: with_(d, 'robot_model', dict(DOUBLE, tracking_gain=40.0, damping=1.0)),
+     'robot_model.damping'),
+    ('double_unstable_default_damping', lambda d: with_(d, 'robot_model', dict(DOUBLE, tracking_gain=30.0)),
+     'robot_model.tracking_gain'),
+    ('single_max_accel', lambda d: with_(d, 'robot_model.max_accel', 1.0), 'robot_model.max_accel'),
+    # headings
+    ('heading_nan', lambda d: with_(d, 'robots[2].initial_heading', math.nan), 'robots[2].initial_heading'),
+    ('heading_string', lambda d: with_(d, 'robots[0].initial_heading', 'north'), 'robots[0].initial_heading'),
+    ('heading_bool', lambda d: with_(d, 'robots[1].initial_heading', True), 'robots[1].initial_heading'),
+    # sensing
+    ('sensing_not_mapping', lambda d: with_(d, 'sensing', 0.1), 'sensing'),
+    ('sensing_unknown_key', lambda d: with_(d, 'sensing', {'range_noise': 0.1}), 'sensing.range_noise'),
+    ('noise_negative', lambda d: with_(d, 'sensing', {'noise_std': -0.1}), 'sensing.noise_std'),
+    ('noise_per_m_inf', lambda d: with_(d, 'sensing', {'noise_std_per_m': math.inf}), 'sensing.noise_std_per_m'),
+    ('p_near_above_one', lambda d: with_(d, 'sensing', {'p_near': 1.5}), 'sensing.p_near'),
+    ('p_far_negative', lambda d: with_(d, 'sensing', {'p_far': -0.1}), 'sensing.p_far'),
+    ('fov_zero', lambda d: with_(d, 'sensing', {'fov': 0.0}), 'sensing.fov'),
+    ('fov_above_two_pi', lambda d: with_(d, 'sensing', {'fov': 7.0}), 'sensing.fov'),
+    ('latency_negative', lambda d: with_(d, 'sensing', {'latency': -0.05}), 'sensing.latency'),
+    ('seed_negative', lambda d: with_(d, 'sensing', {'seed': -1}), 'sensing.seed'),
+    ('seed_float', lambda d: with_(d, 'sensing', {'seed': 1.5}), 'sensing.seed'),
+    ('seed_bool', lambda d: with_(d, 'sensing', {'seed': True}), 'sensing.seed'),
+]
+
+
+@pytest.mark.parametrize('mutate, field', [pytest.param(m, f, id=i) for i, m, f in INVALID_ISSUE_6])
+def test_invalid_model_heading_or_sensing_field_names_the_field(mutate, field):
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict(mutate(valid()), 'test.yaml')
+    message = str(info.value)
+    assert message.startswith(f'test.yaml: {field}: '), message
+
+
+def test_model_and_sensing_messages_carry_the_rule_and_value():
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict(with_(three_d(valid()), 'robot_model', dict(UNICYCLE)))
+    assert 'planar' in str(info.value) and 'dimension 3' in str(info.value)
+    with pytest.raises(ScenarioError, match=r'sensing\.p_near: must be a probability in \[0, 1\], got 1\.5'):
+        scenario_from_dict(with_(valid(), 'sensing', {'p_near': 1.5}))
+    with pytest.raises(ScenarioError, match=r'robot_model\.damping: .*< 4.* = 5'):
+        scenario_from_dict(with_(valid(), 'robot_model', dict(DOUBLE, damping=50.0)))
+
+
+@pytest.mark.parametrize('name', ['triangle_unicycle', 'hexagon_mixed', 'triangle_noisy'])
+def test_issue_6_configs_load_with_their_models_and_sensing(name):
+    sc = load_scenario(CONFIG / f'{name}.yaml')
+    types = [model.type for model in sc.robot_models]
+    if name == 'triangle_unicycle':
+        assert types == ['unicycle'] * 3 and sc.sensing.model.ideal
+    elif name == 'hexagon_mixed':
+        assert types == ['single_integrator'] * 2 + ['double_integrator'] * 2 + ['unicycle'] * 2
+        assert sc.initial_headings[5] == pytest.approx(math.pi / 2, abs=1e-4)
+    else:
+        assert types == ['single_integrator'] * 3 and not sc.sensing.model.ideal and sc.sensing.seed == 7

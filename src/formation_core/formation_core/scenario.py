@@ -19,8 +19,9 @@ import yaml
 
 from .formation import Formation, all_pairs, formation_from_positions, regular_polygon, ring_pairs
 from .paths import Circle, Path, Polyline, Sinusoid, StraightLine
-from .plants import PerfectTracking, SingleIntegrator
+from .plants import DoubleIntegrator, PerfectTracking, SingleIntegrator, Unicycle
 from .potentials import MIN_WIDTH_FRACTION, SocialPotential
+from .sensor_models import SensorModel
 
 
 class ScenarioError(ValueError):
@@ -29,6 +30,14 @@ class ScenarioError(ValueError):
 
 #: The coordination laws a robot can run (``law.type``).
 LAW_TYPES = ('gradient', 'social_potential')
+
+#: The simulated robot models (``robot_model.type``), see :class:`RobotModel`.
+MODEL_TYPES = ('single_integrator', 'double_integrator', 'unicycle', 'perfect')
+
+#: Defaults of the optional robot model limits (documented in config/README.md).
+DEFAULT_MAX_ACCEL = 2.0        # [m/s^2]
+DEFAULT_LOOK_AHEAD = 0.2       # [m]
+DEFAULT_MAX_TURN_RATE = 3.0    # [rad/s]
 
 
 @dataclass(frozen=True)
@@ -66,6 +75,9 @@ class RobotSpec:
         sensing_range: delta_i > 0 [m].
         alpha: alpha_i > 0 of eq. (7) [1/m].
         law: this robot's coordination law if it overrides the scenario's (``robots[k].law``), else None.
+        robot_model: this robot's model if it overrides the scenario's (``robots[k].robot_model``), else None.
+        initial_heading: theta_i(0) [rad; world frame, about z] if given (``robots[k].initial_heading``),
+            else None (:attr:`Scenario.initial_headings` gives the default).
     """
 
     id: int
@@ -73,6 +85,8 @@ class RobotSpec:
     sensing_range: float
     alpha: float
     law: CoordinationLaw | None = None
+    robot_model: RobotModel | None = None
+    initial_heading: float | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -94,23 +108,74 @@ class LeaderSpec:
 
 @dataclass(frozen=True, eq=False)
 class RobotModel:
-    """How the (simulated) robots track their references.
+    """How a (simulated) robot tracks its reference: the plant of :mod:`formation_core.plants`.
 
     Attributes:
-        type: ``'single_integrator'`` or ``'perfect'`` (robot placed on its reference).
-        tracking_gain: k [1/s] (single integrator).
-        max_speed: speed limit [m/s] (single integrator).
+        type: one of :data:`MODEL_TYPES`: ``'single_integrator'``, ``'double_integrator'``,
+            ``'unicycle'`` (differential drive tracked through a look-ahead point, planar) or
+            ``'perfect'`` (robot placed on its reference, Theorem 2.1).
+        tracking_gain: k [1/s]: the single integrator's and the unicycle look-ahead point's gain;
+            the double integrator's natural frequency (position gain k_p = k^2 [1/s^2]).
+        max_speed: speed limit [m/s].
+        damping: the double integrator's velocity gain k_d [1/s]; None: 2 k (critical damping).
+        max_accel: acceleration limit [m/s^2] (double integrator; the unicycle's forward speed rate).
+        look_ahead: the unicycle's look-ahead distance L [m] (its rho settles near L, Corollary 2.1).
+        max_turn_rate: the unicycle's yaw rate limit [rad/s].
     """
 
     type: str
     tracking_gain: float
     max_speed: float
+    damping: float | None = None
+    max_accel: float = DEFAULT_MAX_ACCEL
+    look_ahead: float = DEFAULT_LOOK_AHEAD
+    max_turn_rate: float = DEFAULT_MAX_TURN_RATE
+
+    def __post_init__(self) -> None:
+        if self.type not in MODEL_TYPES:
+            raise ValueError(f'type must be one of {", ".join(MODEL_TYPES)}, got {self.type!r}')
+        if self.damping is None:
+            object.__setattr__(self, 'damping', 2.0 * float(self.tracking_gain))
+
+    @property
+    def key(self) -> tuple:
+        """The fields that define the plant: robots with equal keys step together (vectorised)."""
+        if self.type == 'perfect':
+            return ('perfect',)
+        return (self.type, self.tracking_gain, self.max_speed, self.damping, self.max_accel, self.look_ahead,
+                self.max_turn_rate)
 
     def plant(self):
         """The plant object of :mod:`formation_core.plants` for this model."""
         if self.type == 'perfect':
             return PerfectTracking()
+        if self.type == 'double_integrator':
+            return DoubleIntegrator(gain=self.tracking_gain**2, damping=self.damping, max_speed=self.max_speed,
+                                    max_accel=self.max_accel)
+        if self.type == 'unicycle':
+            return Unicycle(look_ahead=self.look_ahead, gain=self.tracking_gain, max_speed=self.max_speed,
+                            max_accel=self.max_accel, max_turn_rate=self.max_turn_rate)
         return SingleIntegrator(gain=self.tracking_gain, max_speed=self.max_speed)
+
+
+PERFECT_MODEL = RobotModel('perfect', 1.0, 1.0)
+
+
+@dataclass(frozen=True, eq=False)
+class Sensing:
+    """The sensor simulator's imperfections and its seed (``sensing``; default: the ideal threshold).
+
+    Attributes:
+        model: the :class:`formation_core.sensor_models.SensorModel` (noise, detection, field of
+            view, latency).
+        seed: seed of ``np.random.default_rng`` for the noise and detection draws, >= 0.
+    """
+
+    model: SensorModel = SensorModel()
+    seed: int = 0
+
+
+IDEAL_SENSING = Sensing()
 
 
 @dataclass(frozen=True, eq=False)
@@ -139,6 +204,7 @@ class Scenario:
         duration: run length [s].
         stale_timeout: inputs older than this are stale [s].
         law: the coordination law of every robot without its own (``law``; default gradient).
+        sensing: the sensor simulator's imperfections and seed (``sensing``; default ideal).
     """
 
     name: str
@@ -152,6 +218,7 @@ class Scenario:
     duration: float
     stale_timeout: float
     law: CoordinationLaw = GRADIENT_LAW
+    sensing: Sensing = IDEAL_SENSING
 
     @property
     def size(self) -> int:
@@ -183,6 +250,20 @@ class Scenario:
         """``(m,)`` each robot's coordination law: its own ``robots[k].law``, else the scenario's."""
         return tuple(self.law if r.law is None else r.law for r in self.robots)
 
+    @property
+    def robot_models(self) -> tuple[RobotModel, ...]:
+        """``(m,)`` each robot's model: its own ``robots[k].robot_model``, else the scenario's."""
+        return tuple(self.robot_model if r.robot_model is None else r.robot_model for r in self.robots)
+
+    @property
+    def initial_headings(self) -> np.ndarray:
+        """``(m,)`` theta_i(0) [rad; world frame, about z]: ``robots[k].initial_heading``, else the
+        direction of the leader's path at s0(0) (the xy part of p0'(s0(0))), else 0."""
+        tangent = np.asarray(self.leader.path.derivative(self.leader.s0_initial), dtype=float)[:2]
+        default = float(np.arctan2(tangent[1], tangent[0])) if np.linalg.norm(tangent) > 0 else 0.0
+        return np.array([default if r.initial_heading is None else r.initial_heading for r in self.robots],
+                        dtype=float)
+
     def index_of(self, robot_id: int) -> int:
         """Index of robot ``robot_id``; :class:`ScenarioError` if unknown."""
         for k, r in enumerate(self.robots):
@@ -202,7 +283,6 @@ class Scenario:
 
 _NAME_PATTERN = re.compile(r'[A-Za-z0-9][A-Za-z0-9_.-]*')
 _PATH_TYPES = ('straight_line', 'circle', 'sinusoid', 'polyline')
-_MODEL_TYPES = ('single_integrator', 'perfect')
 _SHAPES = ('regular_polygon', 'positions', 'pairs')
 
 
@@ -318,7 +398,7 @@ def scenario_from_dict(data: dict, source: str = '<dict>') -> Scenario:
     """
     ck = _Checker(source)
     top = ck.mapping(data, '', ('name', 'dimension', 'duration', 'robots', 'formation', 'leader', 'reference',
-                                'robot_model', 'rates'), ('stale_timeout', 'law'))
+                                'robot_model', 'rates'), ('stale_timeout', 'law', 'sensing'))
     name = top['name']
     if not isinstance(name, str) or not _NAME_PATTERN.fullmatch(name):
         raise ck.fail('name', 'must be a non-empty string of letters, digits, "_", "." or "-" '
@@ -335,16 +415,18 @@ def scenario_from_dict(data: dict, source: str = '<dict>') -> Scenario:
         raise ck.fail('stale_timeout', f'must be longer than the slowest input period '
                       f'max(1 / rates.sensor_hz, 1 / rates.leader_hz) = {slowest_input:g} s', stale_timeout)
 
-    robots = _robots(ck, top['robots'], dimension)
+    robots = _robots(ck, top['robots'], dimension, rates)
     index = {r.id: k for k, r in enumerate(robots)}
     formation = _formation(ck, top['formation'], index, dimension)
     leader = _leader(ck, top['leader'], dimension)
     reference = ck.mapping(top['reference'], 'reference', ('c',))
     c = ck.positive(reference['c'], 'reference.c')
-    robot_model = _robot_model(ck, top['robot_model'], rates)
+    robot_model = _robot_model(ck, top['robot_model'], 'robot_model', rates, dimension)
     law = parse_law(top['law'], 'law', source) if 'law' in top else GRADIENT_LAW
+    sensing = _sensing(ck, top['sensing']) if 'sensing' in top else IDEAL_SENSING
     return Scenario(name=name, dimension=dimension, robots=robots, formation=formation, leader=leader, c=c,
-                    robot_model=robot_model, rates=rates, duration=duration, stale_timeout=stale_timeout, law=law)
+                    robot_model=robot_model, rates=rates, duration=duration, stale_timeout=stale_timeout, law=law,
+                    sensing=sensing)
 
 
 def _rates(ck: _Checker, value: Any) -> Rates:
@@ -353,14 +435,15 @@ def _rates(ck: _Checker, value: Any) -> Rates:
     return Rates(**{f: ck.positive(raw[f], f'rates.{f}') for f in fields})
 
 
-def _robots(ck: _Checker, value: Any, dimension: int) -> tuple[RobotSpec, ...]:
+def _robots(ck: _Checker, value: Any, dimension: int, rates: Rates) -> tuple[RobotSpec, ...]:
     if not isinstance(value, list) or not value:
         raise ck.fail('robots', 'must be a non-empty list of robots (at least 1 robot)', value)
     robots: list[RobotSpec] = []
     first_seen: dict[int, int] = {}
     for k, item in enumerate(value):
         path = f'robots[{k}]'
-        raw = ck.mapping(item, path, ('id', 'initial_position', 'sensing_range'), ('alpha', 'law'))
+        raw = ck.mapping(item, path, ('id', 'initial_position', 'sensing_range'),
+                         ('alpha', 'law', 'robot_model', 'initial_heading'))
         robot_id = ck.robot_id(raw['id'], f'{path}.id')
         if robot_id in first_seen:
             raise ck.fail(f'{path}.id', f'duplicate robot id {robot_id} (also robots[{first_seen[robot_id]}].id); '
@@ -372,6 +455,10 @@ def _robots(ck: _Checker, value: Any, dimension: int) -> tuple[RobotSpec, ...]:
             sensing_range=ck.positive(raw['sensing_range'], f'{path}.sensing_range'),
             alpha=ck.positive(raw.get('alpha', 1.0), f'{path}.alpha'),
             law=parse_law(raw['law'], f'{path}.law', ck.source) if 'law' in raw else None,
+            robot_model=(_robot_model(ck, raw['robot_model'], f'{path}.robot_model', rates, dimension)
+                         if 'robot_model' in raw else None),
+            initial_heading=(ck.number(raw['initial_heading'], f'{path}.initial_heading')
+                             if 'initial_heading' in raw else None),
         ))
     return tuple(robots)
 
@@ -583,22 +670,73 @@ def _path(ck: _Checker, value: Any, dimension: int) -> Path:
         raise ck.fail(p, str(exc), show_value=False) from exc
 
 
-def _robot_model(ck: _Checker, value: Any, rates: Rates) -> RobotModel:
+_MODEL_OPTIONAL = {
+    'single_integrator': (),
+    'double_integrator': ('damping', 'max_accel'),
+    'unicycle': ('max_accel', 'look_ahead', 'max_turn_rate'),
+}
+
+
+def _robot_model(ck: _Checker, value: Any, path: str, rates: Rates, dimension: int) -> RobotModel:
+    """A ``robot_model`` section at ``path`` (``robot_model`` or ``robots[k].robot_model``)."""
     if not isinstance(value, dict):
-        raise ck.fail('robot_model', 'must be a mapping with a type', value)
+        raise ck.fail(path, 'must be a mapping with a type', value)
     kind = value.get('type')
-    if kind not in _MODEL_TYPES:
+    if kind not in MODEL_TYPES:
         if 'type' not in value:
-            raise ck.fail('robot_model.type', 'required field missing', show_value=False)
-        raise ck.fail('robot_model.type', f'must be one of {", ".join(_MODEL_TYPES)}', kind)
-    if kind == 'single_integrator':
-        raw = ck.mapping(value, 'robot_model', ('type', 'tracking_gain', 'max_speed'))
-    else:  # perfect: the gains are unused; checked only if given
-        raw = ck.mapping(value, 'robot_model', ('type',), ('tracking_gain', 'max_speed'))
-    gain = ck.positive(raw.get('tracking_gain', rates.control_hz), 'robot_model.tracking_gain')
-    max_speed = ck.positive(raw.get('max_speed', 1.0), 'robot_model.max_speed')
+            raise ck.fail(f'{path}.type', 'required field missing', show_value=False)
+        raise ck.fail(f'{path}.type', f'must be one of {", ".join(MODEL_TYPES)}', kind)
+    if kind == 'perfect':   # the gains are unused; checked only if given
+        raw = ck.mapping(value, path, ('type',), ('tracking_gain', 'max_speed'))
+    else:
+        raw = ck.mapping(value, path, ('type', 'tracking_gain', 'max_speed'), _MODEL_OPTIONAL[kind])
+    if kind == 'unicycle' and dimension != 2:
+        raise ck.fail(f'{path}.type', f'a unicycle is planar: it needs dimension 2, the scenario has dimension '
+                      f'{dimension}', show_value=False)
+    gain = ck.positive(raw.get('tracking_gain', rates.control_hz), f'{path}.tracking_gain')
+    max_speed = ck.positive(raw.get('max_speed', 1.0), f'{path}.max_speed')
+    damping = ck.positive(raw.get('damping', 2.0 * gain), f'{path}.damping')
+    max_accel = ck.positive(raw.get('max_accel', DEFAULT_MAX_ACCEL), f'{path}.max_accel')
+    look_ahead = ck.positive(raw.get('look_ahead', DEFAULT_LOOK_AHEAD), f'{path}.look_ahead')
+    max_turn_rate = ck.positive(raw.get('max_turn_rate', DEFAULT_MAX_TURN_RATE), f'{path}.max_turn_rate')
     dt = 1.0 / rates.control_hz
-    if gain * dt > 1.0:
-        raise ck.fail('robot_model.tracking_gain', f'tracking_gain * (1 / rates.control_hz) must be <= 1 for a '
+    if kind == 'double_integrator':
+        # Semi-implicit Euler of x'' = -k^2 x - k_d x' is stable iff k_d dt < 2 and
+        # (k dt)^2 + 2 k_d dt < 4 (Jury's criterion on its 2x2 step matrix).
+        jury = (gain * dt)**2 + 2.0 * damping * dt
+        if not jury < 4.0:
+            field = 'damping' if 'damping' in raw else 'tracking_gain'
+            raise ck.fail(f'{path}.{field}', f'(tracking_gain * dt)^2 + 2 * damping * dt must be < 4 for a stable '
+                          f'plant step (dt = 1 / rates.control_hz = {dt:g} s), got ({gain:g} * {dt:g})^2 + 2 * '
+                          f'{damping:g} * {dt:g} = {jury:g}', show_value=False)
+    elif gain * dt > 1.0:
+        raise ck.fail(f'{path}.tracking_gain', f'tracking_gain * (1 / rates.control_hz) must be <= 1 for a '
                       f'stable Euler plant step, got {gain:g} * {dt:g} = {gain * dt:g}', show_value=False)
-    return RobotModel(type=kind, tracking_gain=gain, max_speed=max_speed)
+    return RobotModel(type=kind, tracking_gain=gain, max_speed=max_speed, damping=damping, max_accel=max_accel,
+                      look_ahead=look_ahead, max_turn_rate=max_turn_rate)
+
+
+_SENSING_FIELDS = ('noise_std', 'noise_std_per_m', 'p_near', 'p_far', 'fov', 'latency', 'seed')
+
+
+def _sensing(ck: _Checker, value: Any) -> Sensing:
+    raw = ck.mapping(value, 'sensing', (), _SENSING_FIELDS)
+    model = {}
+    for name in ('noise_std', 'noise_std_per_m', 'latency'):
+        if name in raw:
+            model[name] = ck.non_negative(raw[name], f'sensing.{name}')
+    for name in ('p_near', 'p_far'):
+        if name in raw:
+            v = ck.number(raw[name], f'sensing.{name}')
+            if not 0.0 <= v <= 1.0:
+                raise ck.fail(f'sensing.{name}', 'must be a probability in [0, 1]', raw[name])
+            model[name] = v
+    if 'fov' in raw:
+        v = ck.number(raw['fov'], 'sensing.fov')
+        if not 0.0 < v <= 2.0 * math.pi + 1e-12:
+            raise ck.fail('sensing.fov', 'must be an angle in (0, 2 pi] rad (2 pi: all around)', raw['fov'])
+        model['fov'] = min(v, 2.0 * math.pi)
+    seed = raw.get('seed', 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ck.fail('sensing.seed', 'must be an integer >= 0', seed)
+    return Sensing(model=SensorModel(**model), seed=int(seed))
