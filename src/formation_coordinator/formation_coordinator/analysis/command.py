@@ -187,34 +187,45 @@ def produce_paper_figures(out_dir: str | pathlib.Path, duration: float | None = 
             if not quiet:
                 print(f'[formation figures] {name}: failed: {exc}', file=sys.stderr, flush=True)
             continue
-        s = result.metrics.scalars
-        entry.update(
-            final_graph_class=s['final_graph_class'],
-            class_as_expected=s['final_graph_class'] == ps.expected_class
-            and s['graph_classes_seen'] == [ps.expected_class],
-            converged=s['converged'],
-            formation_value_reference_start=s['formation_value_reference_start'],
-            formation_value_reference_end=s['formation_value_reference_end'],
-            formation_value_reference_ratio=s['formation_value_reference_ratio'],
-            time_to_threshold_s=s['time_to_threshold_s'],
-            final_formation_error_m=s['final_formation_error_m'],
-            min_inter_robot_distance_m=s['min_inter_robot_distance_m'],
-            max_tracking_error_m=s['max_tracking_error_all_m'],
-            certificate_holds=(s['certificate'] or {}).get('holds'),
-            certificate_came_true=(s['certificate'] or {}).get('came_true'),
-            duration_s=s['duration_s'],
-            figures=report_dict(result.arrays, result.metrics, result.figures, base=out)['figures'],
-            summary=str(result.markdown_path.relative_to(out)),
-        )
+        entry.update(paper_index_entry(ps, result, out))
         entries.append(entry)
         if not quiet:
             for line in _headline(result):
                 print(f'  {line}', flush=True)
     index = {'threshold': threshold, 'duration_s': duration, 'scenarios': entries}
+    write_index(out, index)
+    return index
+
+
+def write_index(out_dir: str | pathlib.Path, index: dict) -> tuple[pathlib.Path, pathlib.Path]:
+    """Write ``index.json`` and ``index.md`` of :func:`produce_paper_figures` into ``out_dir``."""
+    out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / 'index.json').write_text(json.dumps(index, indent=2, allow_nan=False) + '\n')
     (out / 'index.md').write_text(index_markdown(index) + '\n')
-    return index
+    return out / 'index.json', out / 'index.md'
+
+
+def paper_index_entry(ps: PaperScenario, result: AnalysisResult, out: pathlib.Path) -> dict:
+    """The numbers of one analysed paper scenario for ``index.json`` (paths relative to ``out``)."""
+    s = result.metrics.scalars
+    return dict(
+        final_graph_class=s['final_graph_class'],
+        class_as_expected=s['final_graph_class'] == ps.expected_class and s['graph_classes_seen'] == [ps.expected_class],
+        converged=s['converged'],
+        formation_value_reference_start=s['formation_value_reference_start'],
+        formation_value_reference_end=s['formation_value_reference_end'],
+        formation_value_reference_ratio=s['formation_value_reference_ratio'],
+        time_to_threshold_s=s['time_to_threshold_s'],
+        final_formation_error_m=s['final_formation_error_m'],
+        min_inter_robot_distance_m=s['min_inter_robot_distance_m'],
+        max_tracking_error_m=s['max_tracking_error_all_m'],
+        certificate_holds=(s['certificate'] or {}).get('holds'),
+        certificate_came_true=(s['certificate'] or {}).get('came_true'),
+        duration_s=s['duration_s'],
+        figures=report_dict(result.arrays, result.metrics, result.figures, base=out)['figures'],
+        summary=str(result.markdown_path.resolve().relative_to(pathlib.Path(out).resolve())),
+    )
 
 
 def index_markdown(index: dict) -> str:
@@ -222,9 +233,11 @@ def index_markdown(index: dict) -> str:
     def f(v, spec):
         return 'n/a' if v is None else format(v, spec)
 
+    duration = 'each scenario\'s duration' if index.get('duration_s') is None else f"{index['duration_s']:g} s each"
     lines = ["# The paper's figures, reproduced as graph runs", '',
-             f"Each scenario ran as a ROS 2 node graph and was analysed from its bag "
-             f"(`formation analyze`); threshold {index['threshold']:g} F(0).", '',
+             f"`formation figures` ran each scenario as a ROS 2 node graph ({duration}; run folder and bag in "
+             f"`<scenario>/run/`) and analysed its bag (`formation analyze`); time to threshold: first time "
+             f"F(x~_d) <= {index['threshold']:g} F(0) for the rest of the run.", '',
              '| scenario | paper | final class (expected) | F(x~_d) start -> end [m^4] | ratio | time to threshold '
              '| final pair error [m] | Sec. 3.1 certificate | summary |',
              '|---|---|---|---|---|---|---|---|---|']
@@ -272,6 +285,6 @@ def run_figures(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
-__all__ = ['PAPER_SCENARIOS', 'AnalysisResult', 'add_analyze_parser', 'add_figures_parser', 'analyze_run',
-           'default_analysis_dir', 'index_markdown', 'markdown_summary', 'produce_paper_figures', 'run_analyze',
-           'run_figures']
+__all__ = ['PAPER_SCENARIOS', 'AnalysisResult', 'PaperScenario', 'add_analyze_parser', 'add_figures_parser',
+           'analyze_run', 'default_analysis_dir', 'index_markdown', 'markdown_summary', 'paper_index_entry',
+           'produce_paper_figures', 'run_analyze', 'run_figures', 'write_index']

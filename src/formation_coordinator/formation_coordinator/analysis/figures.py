@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import pathlib
 
+import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
@@ -154,7 +155,7 @@ def trajectory_figure(arrays: RunArrays, metrics: RunMetrics | None = None,
     handles += [Line2D([], [], ls='--', color='k', label='leader path $p_0(s_0)$'),
                 Line2D([], [], ls='', marker='P', color='k', ms=8, label='virtual leader $x_0$ at a snapshot'),
                 Line2D([], [], color='0.35', lw=0.7, label='formation pair (distance $a_{ij}$)')]
-    ax.legend(handles=handles, loc='best', fontsize=8, ncol=2 if arrays.size > 4 else 1, framealpha=0.9)
+    ax.legend(handles=handles, loc='upper left', bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0.0)
     ax.set_aspect('equal', adjustable='datalim')
     ax.set_xlabel('x [m] (world)')
     ax.set_ylabel('y [m] (world)')
@@ -251,7 +252,7 @@ def formation_value_figure(arrays: RunArrays, metrics: RunMetrics) -> Figure:
     ax.set_title(f'{arrays.scenario.name}: formation function F of eq. (1)'
                  + (f'; $F_{{end}} / F(0)$ = {ratio:.2e}' if ratio is not None else '') + _projection_note(arrays))
     ax.grid(True, which='both', alpha=0.3)
-    ax.legend(fontsize=8, loc='best')
+    ax.legend(fontsize=8, loc='upper left', bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     return fig
 
 
@@ -266,13 +267,13 @@ def leader_figure(arrays: RunArrays, metrics: RunMetrics) -> Figure:
     top.set_ylabel('tracking error [m]')
     top.set_title(f'{arrays.scenario.name}: tracking errors (eq. 7-8) and the virtual leader (eq. 9){_projection_note(arrays)}')
     top.grid(True, alpha=0.3)
-    top.legend(fontsize=8, ncol=2 if arrays.size > 3 else 1, loc='upper right')
+    top.legend(fontsize=8, loc='upper left', bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     bottom.plot(t, metrics.s0, color='#1f77b4', lw=1.6, label='$s_0$ (eq. 9)')
     c0 = arrays.scenario.leader.c0
     bottom.set_ylabel('leader path parameter $s_0$ [path units]')
     bottom.set_xlabel('time since leader start t [s]')
     bottom.grid(True, alpha=0.3)
-    bottom.legend(fontsize=8, loc='upper left', title=f'$c_0$ = {c0:g} m/s, $\\alpha_0$ = {arrays.scenario.leader.alpha0:g} 1/m',
+    bottom.legend(fontsize=8, loc='upper left', bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, title=f'$c_0$ = {c0:g} m/s, $\\alpha_0$ = {arrays.scenario.leader.alpha0:g} 1/m',
                   title_fontsize=8)
     if len(t):
         bottom.set_xlim(t[0], t[-1])
@@ -291,21 +292,20 @@ def graph_class_figure(arrays: RunArrays, metrics: RunMetrics) -> Figure:
     band.set_yticks([])
     band.set_ylim(0, 1)
     band.legend(handles=[Patch(color=CLASS_COLOURS.get(s, 'k'), label=CLASS_NAMES.get(s, s)) for s in seen],
-                loc='upper center', bbox_to_anchor=(0.5, -0.05), ncol=len(seen) or 1, fontsize=8, frameon=False)
+                loc='upper left', bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=8, title='class (monitor)',
+                title_fontsize=8)
     final = metrics.scalars.get('final_graph_class')
     band.set_title(f'{arrays.scenario.name}: sensing-digraph class over time (monitor)'
-                   + (f'; final: {final}' if final else '') + _projection_note(arrays))
+                   + (f'; final: {final.replace("_", " ")}' if final else '') + _projection_note(arrays))
     ok = arrays.graph_complete
     if np.any(ok):
-        count.step(metrics.graph_time[ok], metrics.component_count[ok], where='post', color='k', lw=1.4,
-                   label='weakly connected components (from /formation/sensing_graph)')
-    count.set_ylabel('components')
+        count.step(metrics.graph_time[ok], metrics.component_count[ok], where='post', color='k', lw=1.4)
+    count.set_ylabel('weak components\n(sensing digraph)')
     count.set_xlabel('time since leader start t [s]')
     top = int(max(2, metrics.component_count[ok].max() if np.any(ok) else 1))
     count.set_ylim(0.5, top + 0.5)
     count.set_yticks(range(1, top + 1))
     count.grid(True, alpha=0.3)
-    count.legend(fontsize=8, loc='upper right')
     if len(metrics.time):
         count.set_xlim(metrics.time[0], metrics.time[-1])
     return fig
@@ -316,9 +316,11 @@ def pair_error_figure(arrays: RunArrays, metrics: RunMetrics) -> Figure:
     fig = Figure(figsize=(9.0, 4.8), layout='constrained')
     ax = fig.add_subplot()
     ids = arrays.ids
-    many = len(metrics.pairs) > 10
+    many = len(metrics.pairs) > 20
+    palette = matplotlib.colormaps['tab20'].colors if len(metrics.pairs) > 10 else matplotlib.colormaps['tab10'].colors
     for p, (i, j) in enumerate(metrics.pairs):
-        ax.plot(metrics.time, metrics.pair_errors[:, p], lw=0.9, label=None if many else f'{int(ids[i])}-{int(ids[j])}')
+        ax.plot(metrics.time, metrics.pair_errors[:, p], lw=0.9, color=palette[p % len(palette)],
+                label=None if many else f'{int(ids[i])}-{int(ids[j])}')
     ax.axhline(0.0, color='k', lw=0.8)
     ax.set_xlabel('time since leader start t [s]')
     ax.set_ylabel(r'$|x_i - x_j| - a_{ij}$ [m]')
@@ -327,7 +329,8 @@ def pair_error_figure(arrays: RunArrays, metrics: RunMetrics) -> Figure:
                  + (f'; final max |error| = {err:.3g} m' if err is not None else '') + _projection_note(arrays))
     ax.grid(True, alpha=0.3)
     if not many and len(metrics.pairs):
-        ax.legend(fontsize=8, ncol=3, title='pair (robot ids)', title_fontsize=8)
+        ax.legend(fontsize=8, ncol=2 if len(metrics.pairs) > 8 else 1, title='pair (robot ids)', title_fontsize=8,
+                  loc='upper left', bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     elif many:
         ax.text(0.99, 0.97, f'{len(metrics.pairs)} pairs', transform=ax.transAxes, ha='right', va='top', fontsize=8)
     if len(metrics.time):
