@@ -60,8 +60,8 @@ class SweepSpecError(ValueError):
 COLUMNS = (
     'case_id', 'scenario', 'profile', 'law', 'law_type', 'delta_over_size', 'delta_m', 'spread', 'spread_m',
     'sample', 'seed_index', 'certificate_holds', 'certificate_margin_m', 'initial_class', 'final_class',
-    'always_global', 'formation_value_start', 'formation_value_end', 'converge_time_s', 'min_distance_m',
-    'duration_s',
+    'always_global', 'formation_value_start', 'formation_value_end', 'converge_time_s', 'start_min_distance_m',
+    'min_distance_m', 'duration_s',
 )
 RESULTS_FILE = 'results.csv'
 START_MODES = ('target', 'scenario', 'disc')
@@ -450,7 +450,8 @@ def run_case(spec: SweepSpec, case: SweepCase) -> dict[str, str]:
         'always_global': bool(np.all(result.graph_class == int(GraphClass.GLOBAL))),
         'formation_value_start': float(f[0]), 'formation_value_end': float(f[-1]),
         'converge_time_s': converge_time(result.time, f, spec.converge_threshold),
-        'min_distance_m': result.min_distance, 'duration_s': float(result.time[-1]),
+        'start_min_distance_m': float(result.pair_distance_min[0]), 'min_distance_m': result.min_distance,
+        'duration_s': float(result.time[-1]),
     }
     return {k: _fmt(row[k]) for k in COLUMNS}
 
