@@ -8,6 +8,11 @@ Subcommands:
       the ROS-free batch simulator on the scenario; prints the same summary numbers
   check SCENARIO
       validate the scenario and print Section 3.1's pre-run certificate per formation pair
+  analyze RUN_DIR_OR_BAG [--out DIR]     metrics, figures and summaries of a recorded run
+  figures OUT_DIR                        the paper's Figures 1 and 2 (a-c) as graph runs, analysed
+  replay BAG [--rate R] [--topics ...]   republish a bag byte for byte with its timing and QoS
+  repair BAG [--out NEW_BAG]             report what a damaged bag lost; rewrite its readable part
+  sweep SPEC.yaml --out DIR              ROS-free sweeps over ranges, spreads, formations and laws
 """
 
 from __future__ import annotations
@@ -132,7 +137,19 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser('check', help="validate a scenario and check Section 3.1's condition")
     p.add_argument('scenario')
     p.add_argument('--tracking-bound', type=float, default=0.0, help='rho, bound on tracking errors [m]')
+    for module, name in (('analysis.command', 'analyze'), ('analysis.command', 'figures'), ('replay', 'replay'),
+                         ('repair', 'repair'), ('sweep_command', 'sweep')):
+        getattr(_module(module), f'add_{name}_parser')(sub)
     return parser
+
+
+def _module(name: str):
+    import importlib
+    return importlib.import_module(f'{__package__}.{name}')
+
+
+_DELEGATED = {'analyze': 'analysis.command', 'figures': 'analysis.command', 'replay': 'replay',
+              'repair': 'repair', 'sweep': 'sweep_command'}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -144,8 +161,10 @@ def main(argv: list[str] | None = None) -> None:
             code = _cmd_run(args, DEFAULT_SCENARIO)
         elif args.command == 'batch':
             code = _cmd_batch(args)
-        else:
+        elif args.command == 'check':
             code = _cmd_check(args)
+        else:
+            code = getattr(_module(_DELEGATED[args.command]), f'run_{args.command}')(args)
     except (ScenarioError, ValueError) as exc:
         print(f'formation {args.command}: error: {exc}', file=sys.stderr)
         code = 2
