@@ -26,13 +26,21 @@ pytestmark = pytest.mark.integration
 SHAPE_TOLERANCE_M = 0.02
 
 
-def test_triangle_converges_and_matches_batch(tmp_path):
-    path = CONFIG / 'triangle.yaml'
-    scenario = load_scenario(path)
-    duration = 30.0
-    out = tmp_path / 'run'
-    summary = run_scenario(path, RunOptions(out_dir=out, duration=duration, quiet=True))
+TRIANGLE_DURATION_S = 20.0
 
+
+@pytest.fixture(scope='module')
+def triangle_run(tmp_path_factory):
+    """One graph run of the triangle scenario, shared by the tests below: ``(run_dir, summary)``."""
+    out = tmp_path_factory.mktemp('triangle') / 'run'
+    summary = run_scenario(CONFIG / 'triangle.yaml', RunOptions(out_dir=out, duration=TRIANGLE_DURATION_S, quiet=True))
+    return out, summary
+
+
+def test_triangle_converges_and_matches_batch(triangle_run):
+    out, summary = triangle_run
+    scenario = load_scenario(CONFIG / 'triangle.yaml')
+    duration = TRIANGLE_DURATION_S
     assert processes_mentioning(str(out)) == []
     assert summary['formation_value_end'] < 1e-3 * summary['formation_value_start'], summary
     assert summary['s0_travelled'] > 0.5 * scenario.leader.c0 * duration * 0.5, summary
@@ -49,10 +57,9 @@ def test_triangle_converges_and_matches_batch(tmp_path):
                                pair_distances(batch.positions[-1], scenario.formation), atol=SHAPE_TOLERANCE_M)
 
 
-def test_recorded_bag_reads_back_completely(tmp_path):
+def test_recorded_bag_reads_back_completely(triangle_run):
     from rosbags.rosbag2 import Reader
-    out = tmp_path / 'run'
-    summary = run_scenario(CONFIG / 'triangle.yaml', RunOptions(out_dir=out, duration=5.0, quiet=True))
+    out, summary = triangle_run
     bag = out / 'bag'
     metadata = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert metadata['version'] == 9 and metadata['storage_identifier'] == 'mcap'
@@ -72,22 +79,8 @@ def test_recorded_bag_reads_back_completely(tmp_path):
     assert types['/formation/status'] == 'formation_msgs/msg/FormationStatus'
 
 
-@pytest.mark.parametrize('name, expected', [
-    ('hexagon_global.yaml', 'global'),
-    ('hexagon_weak.yaml', 'weakly_connected'),
-    ('hexagon_disconnected.yaml', 'disconnected'),
-])
-def test_hexagon_scenarios_end_in_figure_2_classes(tmp_path, name, expected):
-    out = tmp_path / 'run'
-    summary = run_scenario(CONFIG / name, RunOptions(out_dir=out, quiet=True))
-    assert processes_mentioning(str(out)) == []
-    # Read the class from the bag itself, not from the runner's summary.
-    last = None
-    for _, _, _, msg in read_bag(out / 'bag', topics=['/formation/status']):
-        if msg.graph_class != 255:
-            last = msg.graph_class
-    labels = {0: 'global', 1: 'weakly_connected', 2: 'disconnected'}
-    assert labels[last] == expected == summary['final_graph_class'], summary
+# The three hexagon scenarios' classes (Figure 2 a-c), read from their bags, are checked in
+# test_analysis_roundtrip.py, which runs each of the four paper scenarios once.
 
 
 def test_robot_started_by_hand_joins_a_running_graph(tmp_path):

@@ -13,8 +13,8 @@ geometry_msgs/Point reference     # x_id = x0 + x~_id, the virtual vehicle [m; w
 geometry_msgs/Point reference_relative  # x~_id, the reference in the leader's frame [m; world axes, origin x0]
 float64 tracking_error            # rho_i = |x_i - x_id| [m]
 float64 s_rate                    # ds_i/dt = c exp(-alpha_i rho_i), eq. (7) [1/s]
-float64 gradient_norm             # |dF/dx~_id| from sensed neighbours and the leader term [m^3]
-float64 local_formation_value     # robot i's terms of F over its sensed partners [m^4]
+float64 gradient_norm             # |grad f_i|: gradient law |dF/dx~_id| [m^3]; social-potential law |grad| of the robot's potential [m]
+float64 local_formation_value     # f_i: gradient law, robot i's terms of F over sensed partners [m^4]; social-potential law, its potential [m^2]
 uint32 partners_sensed            # formation partners among the sensed neighbours
 uint32 partners_total             # formation partners of robot i
 bool step_limited                 # the curvature bound cut this tick's advance below ds_i (formation_core.reference)
