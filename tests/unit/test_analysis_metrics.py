@@ -107,6 +107,19 @@ def test_time_to_threshold_of_an_exponential():
         M.time_to_threshold(t, f, -1.0)
 
 
+def test_end_median_ignores_a_final_spike():
+    t = np.arange(0.0, 10.0, 0.1)
+    f = np.full_like(t, 1e-5)
+    f[-3:] = 1e-2                                                 # the run ends in a short disturbance
+    f[:5] = np.nan
+    assert M.end_median(t, f, 2.0) == pytest.approx(1e-5)
+    assert M.end_median(t, f, 0.15) == pytest.approx(1e-2)
+    assert np.isnan(M.end_median(t, np.full_like(t, np.nan), 2.0))
+    sc = scenario_from_dict(triangle_dict())
+    with pytest.raises(ValueError, match='end_window'):
+        M.compute_metrics(synthetic_arrays(sc, np.broadcast_to(TRIANGLE, (2, 3, 2))), end_window=0.0)
+
+
 def test_class_timeline_segments_and_durations():
     t = np.array([0.0, 0.5, 1.0, 1.5, 2.0, 2.5])
     c = np.array([CLASS_UNKNOWN, 0, 0, 1, 1, 2])

@@ -240,15 +240,33 @@ def _num(x) -> float | None:
     return x if np.isfinite(x) else None
 
 
-def compute_metrics(arrays: RunArrays, threshold: float = 1e-3, tracking_bound: float = 0.0) -> RunMetrics:
+def end_median(time: np.ndarray, values: np.ndarray, window: float) -> float:
+    """Median of the finite ``values`` over the final ``window`` [s] of ``time`` (NaN if none).
+
+    F of an asynchronous graph run has single-tick spikes (a node late by a tick or two); the
+    median over the last seconds is the settled value, the last sample may be such a spike.
+    """
+    t, v = np.asarray(time, dtype=float), np.asarray(values, dtype=float)
+    ok = np.isfinite(v)
+    if not np.any(ok):
+        return float('nan')
+    t, v = t[ok], v[ok]
+    return float(np.median(v[t >= t[-1] - window]))
+
+
+def compute_metrics(arrays: RunArrays, threshold: float = 1e-3, tracking_bound: float = 0.0,
+                    end_window: float = 2.0) -> RunMetrics:
     """Every metric of the run in ``arrays``.
 
     Args:
         threshold: ``time_to_threshold`` level, fraction of F_ref(0) (> 0).
         tracking_bound: rho [m] of the Section 3.1 certificate (0: Theorem 2.1's perfect tracking).
+        end_window: the final window [s] of the ``*_end_median`` values (> 0).
     """
     if not threshold > 0:
         raise ValueError(f'threshold must be > 0, got {threshold}')
+    if not end_window > 0:
+        raise ValueError(f'end_window must be > 0, got {end_window}')
     sc = arrays.scenario
     form, ids = sc.formation, [int(i) for i in sc.ids]
     t = arrays.time
@@ -305,6 +323,7 @@ def compute_metrics(arrays: RunArrays, threshold: float = 1e-3, tracking_bound: 
     ft0 = float(f_true[ft_finite[0]]) if ft_finite.size else float('nan')
     ft_end = float(f_true[ft_finite[-1]]) if ft_finite.size else float('nan')
     s0_ok = np.flatnonzero(np.isfinite(arrays.s0))
+    f_ref_med, f_true_med = end_median(t, f_ref, end_window), end_median(t, f_true, end_window)
     scalars = {
         'scenario': sc.name,
         'robots': sc.size,
@@ -319,6 +338,11 @@ def compute_metrics(arrays: RunArrays, threshold: float = 1e-3, tracking_bound: 
         'formation_value_true_start': _num(ft0),
         'formation_value_true_end': _num(ft_end),
         'formation_value_true_ratio': _num(ft_end / ft0) if np.isfinite(ft0) and ft0 > 0 else None,
+        'end_window_s': end_window,
+        'formation_value_reference_end_median': _num(f_ref_med),
+        'formation_value_reference_ratio_median': _num(f_ref_med / f0) if np.isfinite(f0) and f0 > 0 else None,
+        'formation_value_true_end_median': _num(f_true_med),
+        'formation_value_true_ratio_median': _num(f_true_med / ft0) if np.isfinite(ft0) and ft0 > 0 else None,
         'start_time_s': _num(t[start]) if start is not None else None,
         'time_to_threshold_s': _num(ttt),
         'time_to_threshold_true_s': _num(ttt_true),

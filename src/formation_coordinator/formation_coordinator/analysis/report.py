@@ -88,6 +88,8 @@ def markdown_summary(report: dict) -> str:
         ('F(x~_d) start -> end [m^4]', f"{_fmt(s['formation_value_reference_start'], '.4g')} -> "
                                        f"{_fmt(s['formation_value_reference_end'], '.3g')} "
                                        f"(ratio {_fmt(s['formation_value_reference_ratio'], '.2e')})"),
+        (f"F(x~_d) median over the last {s['end_window_s']:g} s [m^4]",
+         f"{_fmt(s['formation_value_reference_end_median'], '.3g')} (ratio {_fmt(s['formation_value_reference_ratio_median'], '.2e')})"),
         ('F(x~) start -> end [m^4]', f"{_fmt(s['formation_value_true_start'], '.4g')} -> "
                                      f"{_fmt(s['formation_value_true_end'], '.3g')} "
                                      f"(ratio {_fmt(s['formation_value_true_ratio'], '.2e')})"),
