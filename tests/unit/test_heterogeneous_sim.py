@@ -202,3 +202,75 @@ def test_field_of_view_uses_the_headings():
 
 def test_sensing_dataclass_default_is_ideal():
     assert Sensing().model.ideal and isinstance(Sensing().model, SensorModel)
+
+
+# ---------------------------------------------------------------------- the robot node's parameters
+
+def test_robot_parameters_carry_each_robots_model_and_heading():
+    config = pytest.importorskip('robot_agent.config')
+    sc = load_scenario(CONFIG / 'hexagon_mixed.yaml')
+    params = {int(i): config.robot_parameters(sc, int(i)) for i in sc.ids}
+    assert [params[i]['plant_model'] for i in range(6)] == (['single_integrator'] * 2 + ['double_integrator'] * 2
+                                                            + ['unicycle'] * 2)
+    assert params[2]['damping_per_s'] == 4.0 and params[2]['max_accel_mps2'] == 2.0
+    assert params[5]['look_ahead_m'] == 0.2 and params[5]['max_turn_rate_radps'] == 2.0
+    assert params[5]['initial_heading_rad'] == 1.5708 and params[0]['initial_heading_rad'] == 0.0
+    for p in params.values():
+        assert all(isinstance(p[k], float) for k in ('tracking_gain_per_s', 'max_speed_mps', 'damping_per_s',
+                                                     'max_accel_mps2', 'look_ahead_m', 'max_turn_rate_radps',
+                                                     'initial_heading_rad'))
+        cfg = build_config(config, p)
+        assert cfg.robot_model().key == sc.robot_models[sc.index_of(p['robot_id'])].key
+
+
+def build_config(config, params: dict, **override):
+    """RobotAgentConfig from robot_parameters' dict (names as the node's parameters), with overrides."""
+    p = dict(params)
+    p.update(override)
+    names = {'robot_id': 'robot_id', 'initial_position_m': 'initial_position', 'control_rate_hz': 'control_rate_hz',
+             'path_rate_c_per_s': 'path_rate_c', 'alpha_per_m': 'alpha', 'partner_ids': 'partner_ids',
+             'partner_weights': 'partner_weights', 'partner_distances_m': 'partner_distances',
+             'leader_weight': 'leader_weight', 'leader_distance_m': 'leader_distance', 'plant_model': 'plant_model',
+             'tracking_gain_per_s': 'tracking_gain', 'max_speed_mps': 'max_speed', 'stale_timeout_s': 'stale_timeout',
+             'coordination_law': 'coordination_law', 'sensing_range_m': 'sensing_range', 'damping_per_s': 'damping',
+             'max_accel_mps2': 'max_accel', 'look_ahead_m': 'look_ahead', 'max_turn_rate_radps': 'max_turn_rate',
+             'initial_heading_rad': 'initial_heading', 'pose_source': 'pose_source',
+             'external_kinematics': 'external_kinematics', 'odom_frame': 'odom_frame', 'odom_origin_m': 'odom_origin',
+             'odom_yaw_rad': 'odom_yaw'}
+    return config.RobotAgentConfig(**{names[k]: v for k, v in p.items() if k in names})
+
+
+@pytest.mark.parametrize('override, name', [
+    ({'plant_model': 'tank'}, 'plant_model'),
+    ({'damping_per_s': 0.0}, 'damping_per_s'),
+    ({'plant_model': 'double_integrator', 'damping_per_s': 50.0}, 'damping_per_s'),
+    ({'max_accel_mps2': -1.0}, 'max_accel_mps2'),
+    ({'look_ahead_m': float('nan')}, 'look_ahead_m'),
+    ({'max_turn_rate_radps': 0.0}, 'max_turn_rate_radps'),
+    ({'initial_heading_rad': float('inf')}, 'initial_heading_rad'),
+    ({'plant_model': 'unicycle', 'initial_position_m': [0.0, 0.0, 0.0]}, 'planar'),
+    ({'plant_model': 'external', 'pose_source': 'gps'}, 'pose_source'),
+    ({'plant_model': 'external', 'external_kinematics': 'tracked'}, 'external_kinematics'),
+    ({'plant_model': 'external', 'odom_frame': ''}, 'odom_frame'),
+    ({'plant_model': 'external', 'odom_frame': '/odom'}, 'odom_frame'),
+    ({'plant_model': 'external', 'odom_origin_m': [0.0]}, 'odom_origin_m'),
+    ({'plant_model': 'external', 'odom_yaw_rad': float('nan')}, 'odom_yaw_rad'),
+    ({'plant_model': 'external', 'initial_position_m': [0.0, 0.0, 1.0]}, 'planar'),
+])
+def test_robot_config_rejects_bad_plant_parameters_by_name(override, name):
+    config = pytest.importorskip('robot_agent.config')
+    params = config.robot_parameters(load_scenario(CONFIG / 'triangle_unicycle.yaml'), 1)
+    build_config(config, params)                     # valid as emitted
+    with pytest.raises(ValueError, match=name):
+        build_config(config, params, **override)
+
+
+def test_external_controllers_are_the_core_plants():
+    config = pytest.importorskip('robot_agent.config')
+    from formation_core.plants import SingleIntegrator, Unicycle
+    params = config.robot_parameters(load_scenario(CONFIG / 'triangle_unicycle.yaml'), 1)
+    uni = build_config(config, params, plant_model='external').external_controller()
+    assert isinstance(uni, Unicycle) and uni.look_ahead == 0.2 and uni.max_turn_rate == 2.0
+    holo = build_config(config, params, plant_model='external', external_kinematics='holonomic',
+                        initial_position_m=[0.0, 0.0, 1.0], odom_origin_m=[0.0, 0.0, 1.0]).external_controller()
+    assert isinstance(holo, SingleIntegrator) and holo.max_speed == 0.5

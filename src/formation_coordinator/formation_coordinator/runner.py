@@ -80,6 +80,18 @@ def robot_params_file(scenario: Scenario, robot_id: int, path: pathlib.Path) -> 
     return path
 
 
+def sensor_arguments(scenario: Scenario) -> list[str]:
+    """``-p`` items of range_sensor_sim for the scenario's ``sensing`` section (the ideal sensor by default)."""
+    model, seed = scenario.sensing.model, scenario.sensing.seed
+    values = {'noise_std_m': model.noise_std, 'noise_std_per_m': model.noise_std_per_m,
+              'detection_p_near': model.p_near, 'detection_p_far': model.p_far, 'fov_rad': model.fov,
+              'latency_s': model.latency}
+    args = []
+    for name, value in values.items():
+        args += ['-p', f'{name}:={float(value)!r}']
+    return args + ['-p', f'seed:={int(seed)}']
+
+
 def _log(options: RunOptions, text: str) -> None:
     if not options.quiet:
         print(f'[formation run] {text}', flush=True)
@@ -133,7 +145,8 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions) -> dict:
             '-p', f'robot_ids:={json.dumps(ids)}',
             '-p', f'sensing_ranges_m:={json.dumps([float(r) for r in scenario.sensing_ranges])}',
             '-p', f'rate_hz:={float(scenario.rates.sensor_hz)}',
-            '-p', f'stale_timeout_s:={float(scenario.stale_timeout)}'])
+            '-p', f'stale_timeout_s:={float(scenario.stale_timeout)}',
+            *sensor_arguments(scenario)])
         if options.markers:
             group.start('markers', [str(find_executable('formation_coordinator', 'markers')), '--ros-args',
                                     '-p', f'scenario_file:={sc}'])

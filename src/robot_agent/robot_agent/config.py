@@ -1,4 +1,11 @@
-"""The robot agent's validated configuration, built once from its ROS parameters."""
+"""The robot agent's validated configuration, built once from its ROS parameters.
+
+``plant_model`` selects what the node drives: a simulated plant of :mod:`formation_core.plants`
+(``single_integrator``, ``double_integrator``, ``unicycle``, ``perfect``; the batch simulator's
+models, :class:`formation_core.scenario.RobotModel`) or ``external``: a real or separately
+simulated base, whose pose comes in on ``odom`` (nav_msgs/Odometry) or ``mocap_pose``
+(geometry_msgs/PoseStamped) and which is commanded by geometry_msgs/Twist on ``cmd_vel``.
+"""
 
 from __future__ import annotations
 
@@ -7,13 +14,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from formation_core.plants import PerfectTracking, SingleIntegrator
+from formation_core.plants import SingleIntegrator, Unicycle
 from formation_core.potentials import MIN_WIDTH_FRACTION, SocialPotential
-from formation_core.scenario import LAW_TYPES
+from formation_core.scenario import (DEFAULT_LOOK_AHEAD, DEFAULT_MAX_ACCEL, DEFAULT_MAX_TURN_RATE, LAW_TYPES,
+                                     MODEL_TYPES, RobotModel)
 from formation_ros.node_main import ConfigError
 
-PLANT_MODELS = ('single_integrator', 'perfect')
+EXTERNAL = 'external'
+PLANT_MODELS = MODEL_TYPES + (EXTERNAL,)
 COORDINATION_LAWS = LAW_TYPES
+POSE_SOURCES = ('odometry', 'pose_stamped')
+EXTERNAL_KINEMATICS = ('unicycle', 'holonomic')
 
 
 def _positive(name: str, value: float) -> float:
@@ -47,6 +58,16 @@ class RobotAgentConfig:
     potential_gain: float = 1.0
     potential_taper: float = 0.2
     potential_leader_gain: float = 0.0
+    damping: float = 4.0
+    max_accel: float = DEFAULT_MAX_ACCEL
+    look_ahead: float = DEFAULT_LOOK_AHEAD
+    max_turn_rate: float = DEFAULT_MAX_TURN_RATE
+    initial_heading: float = 0.0
+    pose_source: str = 'odometry'
+    external_kinematics: str = 'unicycle'
+    odom_frame: str = 'odom'
+    odom_origin: tuple[float, ...] = (0.0, 0.0)
+    odom_yaw: float = 0.0
 
     def __post_init__(self) -> None:
         if self.robot_id < 0:
@@ -72,18 +93,60 @@ class RobotAgentConfig:
             raise ConfigError(f'leader_weight must be finite and >= 0, got {self.leader_weight}')
         if not (math.isfinite(self.leader_distance) and self.leader_distance >= 0):
             raise ConfigError(f'leader_distance_m must be finite and >= 0, got {self.leader_distance}')
+        self._check_plant(pos.shape[0])
+        self._check_law()
+        object.__setattr__(self, 'initial_position', pos)
+        object.__setattr__(self, 'odom_origin', tuple(float(v) for v in self.odom_origin))
+        object.__setattr__(self, 'partner_ids', np.asarray(self.partner_ids, dtype=np.int64))
+        object.__setattr__(self, 'partner_weights', np.asarray(self.partner_weights, dtype=float))
+        object.__setattr__(self, 'partner_distances', np.asarray(self.partner_distances, dtype=float))
+
+    def _check_plant(self, dimension: int) -> None:
         if self.plant_model not in PLANT_MODELS:
             raise ConfigError(f'plant_model must be one of {PLANT_MODELS}, got {self.plant_model!r}')
         _positive('tracking_gain_per_s', self.tracking_gain)
         _positive('max_speed_mps', self.max_speed)
-        if self.tracking_gain / self.control_rate_hz > 1.0:
+        _positive('damping_per_s', self.damping)
+        _positive('max_accel_mps2', self.max_accel)
+        _positive('look_ahead_m', self.look_ahead)
+        _positive('max_turn_rate_radps', self.max_turn_rate)
+        if not math.isfinite(self.initial_heading):
+            raise ConfigError(f'initial_heading_rad must be finite, got {self.initial_heading}')
+        dt = 1.0 / self.control_rate_hz
+        if self.plant_model == 'double_integrator':
+            jury = (self.tracking_gain * dt)**2 + 2.0 * self.damping * dt
+            if not jury < 4.0:
+                raise ConfigError(f'(tracking_gain_per_s / control_rate_hz)^2 + 2 damping_per_s / control_rate_hz '
+                                  f'must be < 4 (stable plant step), got {jury:g}')
+        elif self.tracking_gain * dt > 1.0:
             raise ConfigError(f'tracking_gain_per_s / control_rate_hz must be <= 1 (stable plant step), '
                               f'got {self.tracking_gain} / {self.control_rate_hz}')
-        self._check_law()
-        object.__setattr__(self, 'initial_position', pos)
-        object.__setattr__(self, 'partner_ids', np.asarray(self.partner_ids, dtype=np.int64))
-        object.__setattr__(self, 'partner_weights', np.asarray(self.partner_weights, dtype=float))
-        object.__setattr__(self, 'partner_distances', np.asarray(self.partner_distances, dtype=float))
+        if self.plant_model == 'unicycle' and dimension != 2:
+            raise ConfigError(f'a unicycle is planar: initial_position_m must have 2 numbers, got {dimension}')
+        if self.plant_model == EXTERNAL:
+            self._check_external(dimension)
+
+    def _check_external(self, dimension: int) -> None:
+        if self.external_kinematics == 'unicycle' and dimension != 2:
+            raise ConfigError(f"external_kinematics 'unicycle' is planar: initial_position_m must have 2 numbers, "
+                              f'got {dimension}')
+        if self.pose_source not in POSE_SOURCES:
+            raise ConfigError(f'pose_source must be one of {POSE_SOURCES}, got {self.pose_source!r}')
+        if self.external_kinematics not in EXTERNAL_KINEMATICS:
+            raise ConfigError(f'external_kinematics must be one of {EXTERNAL_KINEMATICS}, '
+                              f'got {self.external_kinematics!r}')
+        if not self.odom_frame or self.odom_frame.startswith('/'):
+            raise ConfigError(f'odom_frame must be a non-empty frame id without a leading slash, got {self.odom_frame!r}')
+        origin = np.asarray(self.odom_origin, dtype=float)
+        if origin.shape not in ((2,), (3,)) or not np.all(np.isfinite(origin)):
+            raise ConfigError(f'odom_origin_m must be 2 or 3 finite numbers [m; world frame], got {list(self.odom_origin)}')
+        if not math.isfinite(self.odom_yaw):
+            raise ConfigError(f'odom_yaw_rad must be finite, got {self.odom_yaw}')
+
+    @property
+    def external(self) -> bool:
+        """The node drives a base over cmd_vel / odom instead of simulating a plant."""
+        return self.plant_model == EXTERNAL
 
     def _check_law(self) -> None:
         if self.coordination_law not in COORDINATION_LAWS:
@@ -112,18 +175,40 @@ class RobotAgentConfig:
                                gain=self.potential_gain, taper=self.potential_taper,
                                leader_gain=self.potential_leader_gain)
 
+    def robot_model(self) -> RobotModel:
+        """The simulated plant's :class:`formation_core.scenario.RobotModel` (not for ``external``)."""
+        return RobotModel(type=self.plant_model, tracking_gain=self.tracking_gain, max_speed=self.max_speed,
+                          damping=self.damping, max_accel=self.max_accel, look_ahead=self.look_ahead,
+                          max_turn_rate=self.max_turn_rate)
+
     def plant(self):
-        """The tracking plant of :mod:`formation_core.plants`."""
-        if self.plant_model == 'perfect':
-            return PerfectTracking()
+        """The simulated plant of :mod:`formation_core.plants` (the batch simulator's)."""
+        return self.robot_model().plant()
+
+    def external_controller(self):
+        """For ``external``: the plant whose command the base gets.
+
+        ``unicycle`` kinematics: :class:`formation_core.plants.Unicycle` (the look-ahead
+        feedback linearisation, with its speed, acceleration and turn-rate limits);
+        ``holonomic``: :class:`formation_core.plants.SingleIntegrator` (a saturated world velocity).
+        """
+        if self.external_kinematics == 'unicycle':
+            return Unicycle(look_ahead=self.look_ahead, gain=self.tracking_gain, max_speed=self.max_speed,
+                            max_accel=self.max_accel, max_turn_rate=self.max_turn_rate)
         return SingleIntegrator(gain=self.tracking_gain, max_speed=self.max_speed)
 
 
 def robot_parameters(scenario, robot_id: int) -> dict:
-    """The robot agent's ROS parameters for robot ``robot_id`` of a validated scenario."""
+    """The robot agent's ROS parameters for robot ``robot_id`` of a validated scenario.
+
+    The plant is the robot's own model (``robots[k].robot_model``, else the scenario's) with every
+    limit; to drive a real base instead, override ``plant_model:=external`` (and the external
+    parameters of the node).
+    """
     k = scenario.index_of(robot_id)
     partners, weights, distances = scenario.formation.partners(k)
     robot = scenario.robots[k]
+    model = scenario.robot_models[k]
     params = {
         'robot_id': int(robot_id),
         'initial_position_m': [float(v) for v in robot.initial_position],
@@ -135,9 +220,14 @@ def robot_parameters(scenario, robot_id: int) -> dict:
         'partner_distances_m': [float(a) for a in distances],
         'leader_weight': float(scenario.formation.leader_weights[k]),
         'leader_distance_m': float(scenario.formation.leader_distances[k]),
-        'plant_model': scenario.robot_model.type,
-        'tracking_gain_per_s': float(scenario.robot_model.tracking_gain),
-        'max_speed_mps': float(scenario.robot_model.max_speed),
+        'plant_model': model.type,
+        'tracking_gain_per_s': float(model.tracking_gain),
+        'max_speed_mps': float(model.max_speed),
+        'damping_per_s': float(model.damping),
+        'max_accel_mps2': float(model.max_accel),
+        'look_ahead_m': float(model.look_ahead),
+        'max_turn_rate_radps': float(model.max_turn_rate),
+        'initial_heading_rad': float(scenario.initial_headings[k]),
         'stale_timeout_s': float(scenario.stale_timeout),
     }
     law = scenario.robot_laws[k]

@@ -1,11 +1,39 @@
-"""The robot agent: one robot's coordination (eqs. 4-7) and its simulated plant.
+"""The robot agent: one robot's coordination (eqs. 4-7) and its plant, simulated or external.
 
 Inputs (cached by the callbacks, used by the control timer):
   ``neighbours`` (formation_msgs/NeighbourSet) what this robot senses, from range_sensor_sim;
-  ``/formation/leader`` (formation_msgs/LeaderState) x0, its velocity, s0.
+  ``/formation/leader`` (formation_msgs/LeaderState) x0, its velocity, s0;
+  ``odom`` (nav_msgs/Odometry) or ``mocap_pose`` (geometry_msgs/PoseStamped): the pose of an
+  external base (``plant_model: external`` only, see below).
 Outputs, every control tick:
-  ``pose`` (geometry_msgs/PoseStamped) the true pose [m; world]; ``reference`` (PoseStamped) the
-  reference x_id [m; world]; ``status`` (formation_msgs/RobotStatus).
+  ``pose`` (geometry_msgs/PoseStamped) the true pose [m; world], its orientation the heading (a
+  unicycle's own; other simulated plants face their direction of motion, from
+  ``initial_heading_rad``; an external base its odometry's yaw) so the sensor's field of view
+  works; ``reference`` (PoseStamped) the reference x_id [m; world]; ``status``
+  (formation_msgs/RobotStatus); ``cmd_vel`` (geometry_msgs/Twist, ``external`` only).
+
+Plants (``plant_model``): ``single_integrator``, ``double_integrator``, ``unicycle``, ``perfect``
+are the batch simulator's (:meth:`formation_core.scenario.RobotModel.plant`), with the limits
+``tracking_gain_per_s``, ``max_speed_mps``, ``damping_per_s``, ``max_accel_mps2``,
+``look_ahead_m``, ``max_turn_rate_radps``.
+
+``external``: the node drives a mobile base with the conventions of ROS mobile robots (a
+TurtleBot, a Gazebo model, ``robot_agent.standin_plant``). Its pose comes from ``odom``
+(``pose_source: odometry``) or ``mocap_pose`` (``pose_source: pose_stamped``, e.g. motion
+capture); it commands ``cmd_vel`` in the body frame (REP-103: ``linear.x`` forward, ``linear.y``
+left, ``angular.z`` yaw rate counter-clockwise). ``external_kinematics: unicycle`` (differential
+drive): the look-ahead feedback linearisation of :class:`formation_core.plants.Unicycle` with its
+limits gives ``(linear.x, angular.z)``; ``holonomic``: the saturated world velocity
+``v_ref + k (x_ref - x)`` (:class:`formation_core.plants.SingleIntegrator`) rotated into the body
+frame. All three topic names are relative and remappable (``-r cmd_vel:=/base/cmd_vel``).
+Frames (REP-105): the incoming pose must be in ``odom_frame`` (default ``odom``), and odom is
+related to the world by the static offset ``odom_origin_m`` [m] and ``odom_yaw_rad`` [rad] (the
+world pose of odom's origin): ``x_world = odom_origin + R(odom_yaw) x_odom``. On a real robot a
+localisation system normally supplies world (map) -> odom; a motion-capture pose already in the
+world frame is ``odom_frame:=world`` with a zero offset. If no pose has arrived for
+``stale_timeout_s`` the node publishes zero ``cmd_vel`` and holds (no ``pose`` until a fresh one).
+``pose``, ``reference`` and ``status`` are published as for a simulated plant, so the rest of the
+graph is unchanged.
 
 Each tick: rho_i = |x_i - x_id|; the reference advances by the robot's coordination law
 (parameter ``coordination_law``), with the path advance of eq. (7), in the leader frame
@@ -18,29 +46,43 @@ Each tick: rho_i = |x_i - x_id|; the reference advances by the robot's coordinat
   ``potential_*``). The status then reports the local potential energy f_i [m^2] in
   ``local_formation_value`` and |grad f_i| [m] in ``gradient_norm``.
 
-The topics are the same for both laws, so the rest of the graph does not change. The plant
-tracks the reference with its velocity over the tick as feed-forward (the batch simulator's
-scheme). If the leader state or
+The topics are the same for both laws, so the rest of the graph does not change. Sensed
+neighbours are placed around the robot's own reference (:func:`formation_core.simulate.place_relative`,
+z dropped for a planar robot). The plant tracks the reference with its velocity over the tick as
+feed-forward (the batch simulator's scheme). If the leader state or
 the neighbour set is older than ``stale_timeout_s``, the robot holds still (reference and plant)
 and says so in its status and, throttled, in its log. Invalid messages are dropped and counted.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from formation_msgs.msg import LeaderState, NeighbourSet, RobotStatus
-from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import PoseStamped, Twist
+from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import qos_profile_sensor_data
 
+from formation_core.plants import Unicycle
 from formation_core.potentials import advance_social, social_terms_for_robot
 from formation_core.reference import advance_references, path_rate, terms_for_robot
+from formation_core.simulate import motion_heading, place_relative
 from formation_ros import conversions as conv
 from formation_ros import names
 from formation_ros.node_main import ParameterReader, main_for
 from formation_ros.qos import STREAM_QOS
 
 from .config import RobotAgentConfig
+
+# External base topics, relative (remappable): the common names of ROS mobile bases.
+CMD_VEL = 'cmd_vel'        # geometry_msgs/Twist, body frame (REP-103)
+ODOM = 'odom'              # nav_msgs/Odometry, header.frame_id = odom_frame (REP-105)
+MOCAP_POSE = 'mocap_pose'  # geometry_msgs/PoseStamped, header.frame_id = odom_frame
+# A base's odometry may be published best effort or reliable: a best-effort subscription hears both.
+EXTERNAL_POSE_QOS = qos_profile_sensor_data
 
 
 class RobotAgentNode(Node):
@@ -53,8 +95,21 @@ class RobotAgentNode(Node):
         T = Parameter.Type
         self.config = self._read_config(p, T)
         cfg = self.config
-        self._plant = cfg.plant()
-        self._state = self._plant.initial_state(conv.to3(cfg.initial_position))
+        self._planar = cfg.initial_position.shape[0] == 2
+        self._heading = float(cfg.initial_heading)    # [rad; world]
+        if cfg.external:
+            self._plant = None
+            self._controller = cfg.external_controller()
+            self._external_pose = None                 # (receive_ns, stamp msg, position (3,) [m; world], yaw [rad])
+            self._speed = 0.0                          # last commanded forward speed [m/s]
+            origin = conv.to3(cfg.odom_origin)
+            self._odom_origin = origin if not self._planar else np.array([origin[0], origin[1], 0.0])
+        else:
+            self._plant = cfg.plant()
+            if isinstance(self._plant, Unicycle):
+                self._state = self._plant.initial_state(cfg.initial_position, cfg.initial_heading)
+            else:
+                self._state = self._plant.initial_state(conv.to3(cfg.initial_position))
         self._ref_tilde: np.ndarray | None = None     # x~_id (3,) [m; leader frame], set on first leader state
         self._leader = None                            # (receive_ns, stamp_s, x0, v0, running)
         self._neighbours = None                        # (receive_ns, ids, positions, stamps_s)
@@ -68,6 +123,14 @@ class RobotAgentNode(Node):
         self._status_pub = self.create_publisher(RobotStatus, names.STATUS, STREAM_QOS)
         self.create_subscription(NeighbourSet, names.NEIGHBOURS, self._on_neighbours, STREAM_QOS)
         self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader, STREAM_QOS)
+        if cfg.external:
+            self._cmd_pub = self.create_publisher(Twist, CMD_VEL, STREAM_QOS)
+            if cfg.pose_source == 'odometry':
+                self._pose_topic = self.create_subscription(Odometry, ODOM, self._on_odometry,
+                                                            EXTERNAL_POSE_QOS).topic_name
+            else:
+                self._pose_topic = self.create_subscription(PoseStamped, MOCAP_POSE, self._on_mocap_pose,
+                                                            EXTERNAL_POSE_QOS).topic_name
         self.create_timer(self._period, self._tick)
         law = cfg.coordination_law
         if self._potential is not None:
@@ -76,9 +139,23 @@ class RobotAgentNode(Node):
                     f'cut off at {cfg.sensing_range} m with taper {pot.taper}, leader gain {pot.leader_gain})')
         self.get_logger().info(
             f'robot {cfg.robot_id}: start {cfg.initial_position.tolist()} m, {len(cfg.partner_ids)} partners '
-            f'{cfg.partner_ids.tolist()}, law {law}, c={cfg.path_rate_c}/s alpha={cfg.alpha}/m, plant {cfg.plant_model} '
-            f'(k={cfg.tracking_gain}/s, vmax={cfg.max_speed} m/s), {cfg.control_rate_hz} Hz, '
-            f'stale after {cfg.stale_timeout} s')
+            f'{cfg.partner_ids.tolist()}, law {law}, c={cfg.path_rate_c}/s alpha={cfg.alpha}/m, '
+            f'plant {self._plant_summary()}, {cfg.control_rate_hz} Hz, stale after {cfg.stale_timeout} s')
+
+    def _plant_summary(self) -> str:
+        cfg = self.config
+        limits = f'k={cfg.tracking_gain}/s, vmax={cfg.max_speed} m/s'
+        kind = cfg.external_kinematics if cfg.external else cfg.plant_model
+        if kind == 'double_integrator':
+            limits += f', k_d={cfg.damping}/s, amax={cfg.max_accel} m/s^2'
+        elif kind == 'unicycle':
+            limits += (f', look-ahead {cfg.look_ahead} m, amax={cfg.max_accel} m/s^2, '
+                       f'max turn rate {cfg.max_turn_rate} rad/s')
+        if not cfg.external:
+            return f'{cfg.plant_model} ({limits}, heading {cfg.initial_heading} rad)'
+        return (f'external {cfg.external_kinematics} base ({limits}): pose from {self._pose_topic} in frame '
+                f'{cfg.odom_frame!r} at {list(cfg.odom_origin)} m, {cfg.odom_yaw} rad in the world, commands on '
+                f'{self._cmd_pub.topic_name}')
 
     @staticmethod
     def _read_config(p: ParameterReader, T) -> RobotAgentConfig:
@@ -93,9 +170,29 @@ class RobotAgentNode(Node):
             partner_distances=p.get('partner_distances_m', T.DOUBLE_ARRAY, 'a_ij per partner [m]'),
             leader_weight=p.get('leader_weight', 0.0, 'w_i0 of the robot-to-leader term [1]'),
             leader_distance=p.get('leader_distance_m', 0.0, 'a_i0, desired distance to the leader [m]'),
-            plant_model=p.get('plant_model', 'single_integrator', "simulated robot: 'single_integrator' or 'perfect'"),
-            tracking_gain=p.get('tracking_gain_per_s', 2.0, 'tracking gain k of the plant [1/s]'),
+            plant_model=p.get('plant_model', 'single_integrator',
+                              "simulated robot 'single_integrator', 'double_integrator', 'unicycle' or 'perfect', "
+                              "or 'external': drive a base over cmd_vel, its pose from odom or mocap_pose"),
+            tracking_gain=p.get('tracking_gain_per_s', 2.0,
+                                'tracking gain k [1/s]; the double integrator\'s natural frequency (k_p = k^2)'),
             max_speed=p.get('max_speed_mps', 1.0, 'speed limit of the plant [m/s]'),
+            damping=p.get('damping_per_s', 4.0, 'double integrator: velocity gain k_d (2 k: critical) [1/s]'),
+            max_accel=p.get('max_accel_mps2', 2.0,
+                            'double integrator: acceleration limit; unicycle: forward speed rate limit [m/s^2]'),
+            look_ahead=p.get('look_ahead_m', 0.2, 'unicycle: look-ahead distance L of the tracked point [m]'),
+            max_turn_rate=p.get('max_turn_rate_radps', 3.0, 'unicycle: yaw rate limit [rad/s]'),
+            initial_heading=p.get('initial_heading_rad', 0.0,
+                                  'heading at the start [rad; world frame, about z] (simulated plants)'),
+            pose_source=p.get('pose_source', 'odometry',
+                              "external: 'odometry' (nav_msgs/Odometry on odom) or 'pose_stamped' "
+                              '(geometry_msgs/PoseStamped on mocap_pose)'),
+            external_kinematics=p.get('external_kinematics', 'unicycle',
+                                      "external: 'unicycle' (differential drive: linear.x, angular.z) or "
+                                      "'holonomic' (linear.x, linear.y)"),
+            odom_frame=p.get('odom_frame', 'odom', 'external: frame id the incoming pose must have (REP-105)'),
+            odom_origin=p.get('odom_origin_m', [0.0, 0.0],
+                              "external: position of odom_frame's origin [m; world frame], 2 or 3 numbers"),
+            odom_yaw=p.get('odom_yaw_rad', 0.0, "external: yaw of odom_frame in the world frame [rad]"),
             stale_timeout=p.get('stale_timeout_s', 1.0, 'inputs older than this are stale: hold still [s]'),
             coordination_law=p.get('coordination_law', 'gradient',
                                    "'gradient' (descend the sensed terms of F, Sec. 2) or 'social_potential' "
@@ -135,27 +232,82 @@ class RobotAgentNode(Node):
             return
         self._leader = (self.get_clock().now().nanoseconds, conv.stamp_seconds(msg.header.stamp), x0, v0, msg.running)
 
+    def _odom_to_world(self, position: np.ndarray, yaw: float) -> tuple[np.ndarray, float]:
+        """A pose in ``odom_frame`` ``((3,) [m], yaw [rad])`` in the world frame (the static offset)."""
+        c, s = math.cos(self.config.odom_yaw), math.sin(self.config.odom_yaw)
+        world = self._odom_origin + np.array([c * position[0] - s * position[1], s * position[0] + c * position[1],
+                                              0.0 if self._planar else position[2]])
+        heading = math.remainder(self.config.odom_yaw + yaw, 2.0 * math.pi)
+        return world, heading
+
+    def _on_external_pose(self, header, pose, what: str) -> None:
+        try:
+            if header.frame_id != self.config.odom_frame:
+                raise conv.BadMessage(f'header.frame_id must be {self.config.odom_frame!r} (odom_frame), '
+                                      f'got {header.frame_id!r}')
+            position = conv.check_finite('position', conv.from_point(pose.position))
+            q = pose.orientation
+            conv.check_finite('orientation', np.array([q.x, q.y, q.z, q.w]))
+        except conv.BadMessage as exc:
+            self._drop(what, exc)
+            return
+        world, heading = self._odom_to_world(position, conv.yaw(q))
+        stamp = header.stamp if (header.stamp.sec or header.stamp.nanosec) else None
+        self._external_pose = (self.get_clock().now().nanoseconds, stamp, world, heading)
+
+    def _on_odometry(self, msg: Odometry) -> None:
+        self._on_external_pose(msg.header, msg.pose.pose, 'odometry')
+
+    def _on_mocap_pose(self, msg: PoseStamped) -> None:
+        self._on_external_pose(msg.header, msg.pose, 'mocap pose')
+
     def _leader_at(self, t: float) -> np.ndarray:
         """x0 at time ``t`` [s], extrapolated from the latest leader state [m; world]."""
         _, stamp, x0, v0, _ = self._leader
         return x0 + v0 * (t - stamp)
 
     # -- the control tick -------------------------------------------------------------------
+    def _current_pose(self, now_ns: int):
+        """``(position (3,) [m; world], heading [rad], pose stamp or None)``, or None (external, no fresh pose)."""
+        if not self.config.external:
+            return conv.to3(self._plant.position(self._state)), self._heading, None
+        if self._external_pose is None:
+            self.get_logger().warn(f'waiting for the first pose on {self._pose_topic}', throttle_duration_sec=5.0)
+            return None
+        received, stamp, position, heading = self._external_pose
+        age = (now_ns - received) * 1e-9
+        if age > self.config.stale_timeout:
+            self.get_logger().warn(f'holding still: the pose on {self._pose_topic} is {age:.2f} s old (stale after '
+                                   f'{self.config.stale_timeout} s)', throttle_duration_sec=5.0)
+            return None
+        return position, heading, stamp
+
     def _tick(self) -> None:
         now = self.get_clock().now()
         now_ns = now.nanoseconds
         dt = self._period if self._last_tick_ns is None else min(2.0 * self._period, (now_ns - self._last_tick_ns) * 1e-9)
         self._last_tick_ns = now_ns
         cfg = self.config
-        position = self._plant.position(self._state)
         status = RobotStatus()
         status.robot_id = cfg.robot_id
         status.partners_total = len(cfg.partner_ids)
         status.dropped_messages = self._dropped
+        pose = self._current_pose(now_ns)
+        if pose is None:                                  # an external base without a fresh pose
+            self._hold_base()
+            if self._external_pose is not None and self._ref_tilde is not None and self._leader is not None:
+                status.state = RobotStatus.STATE_HOLDING
+                _, _, position, _ = self._external_pose
+                ref_world = self._leader_at(now_ns * 1e-9) + self._ref_tilde
+                status.tracking_error = float(np.linalg.norm(position - ref_world))
+                self._publish(now, position, ref_world, self._ref_tilde, status, publish_pose=False)
+            return
+        position, heading, pose_stamp = pose
 
         if self._leader is None:
             status.state = RobotStatus.STATE_WAITING
-            self._publish(now, position, position, np.zeros(3), status)
+            self._hold_base()
+            self._publish(now, position, position, np.zeros(3), status, heading, pose_stamp)
             return
         t = now_ns * 1e-9
         leader_age = (now_ns - self._leader[0]) * 1e-9
@@ -168,18 +320,25 @@ class RobotAgentNode(Node):
         status.tracking_error = rho
         if not self._leader[4]:
             status.state = RobotStatus.STATE_READY        # the leader waits for every robot
-            self._publish(now, position, ref_world, self._ref_tilde, status)
+            self._hold_base()
+            self._publish(now, position, ref_world, self._ref_tilde, status, heading, pose_stamp)
             return
         if leader_age > cfg.stale_timeout or neigh_age > cfg.stale_timeout or dt <= 0.0:
             status.state = RobotStatus.STATE_HOLDING
             self.get_logger().warn(
                 f'holding still: leader data {leader_age:.2f} s old, neighbour data {neigh_age:.2f} s old '
                 f'(stale after {cfg.stale_timeout} s)', throttle_duration_sec=5.0)
-            self._publish(now, position, ref_world, self._ref_tilde, status)
+            self._hold_base()
+            self._publish(now, position, ref_world, self._ref_tilde, status, heading, pose_stamp)
             return
 
-        # Neighbours in the leader frame, each with x0 at the time its pose was taken.
+        # Neighbours in the leader frame, each with x0 at the time its pose was taken, placed
+        # around this robot's reference (what is sensed is relative to the robot).
         _, ids, sensed, stamps = self._neighbours
+        if self._planar:
+            sensed = np.array(sensed)
+            sensed[:, 2] = 0.0                            # a planar robot: sensor noise off the plane is dropped
+        own = self._ref_tilde if cfg.plant_model == 'perfect' else position - x0
         where = {int(j): k for k, j in enumerate(ids)}
         rows = np.array([where.get(int(j), -1) for j in cfg.partner_ids], dtype=np.int64)
         mask = rows >= 0
@@ -187,12 +346,14 @@ class RobotAgentNode(Node):
         rate = float(path_rate(cfg.path_rate_c, cfg.alpha, rho))
         if self._potential is None:
             partner_tilde = sensed[rows] - np.array([self._leader_at(ts) for ts in stamps[rows]]).reshape(-1, 3)
+            partner_tilde = place_relative(partner_tilde[None], self._ref_tilde[None], own[None])[0]
             terms = terms_for_robot(cfg.partner_weights[mask], cfg.partner_distances[mask], partner_tilde,
                                     cfg.leader_weight, cfg.leader_distance)
             step = advance_references(self._ref_tilde[None, :], terms, np.array([rate * dt]))
             used = rows
         else:
             sensed_tilde = sensed - np.array([self._leader_at(ts) for ts in stamps]).reshape(-1, 3)
+            sensed_tilde = place_relative(sensed_tilde[None], self._ref_tilde[None], own[None])[0]
             terms = social_terms_for_robot(sensed_tilde, cfg.sensing_range, self._potential)
             step = advance_social(self._ref_tilde[None, :], terms, np.array([rate * dt]))
             used = np.arange(len(ids))
@@ -208,18 +369,59 @@ class RobotAgentNode(Node):
         status.path_advance = float(step.advanced[0])
         status.sensed_pose_age = float(t - stamps[used].min()) if used.size else 0.0
         # Everything published describes the instant `now` (the tick's start), then the state advances.
-        self._publish(now, position, ref_world, self._ref_tilde, status)
-        self._state = self._plant.step(self._state, ref_world, (new_world - ref_world) / dt, dt)
+        self._publish(now, position, ref_world, self._ref_tilde, status, heading, pose_stamp)
+        velocity = (new_world - ref_world) / dt
+        if cfg.external:
+            self._cmd_pub.publish(self._command(position, heading, ref_world, velocity, dt))
+        else:
+            self._state = self._plant.step(self._state, ref_world, velocity, dt)
+            new_position = conv.to3(self._plant.position(self._state))
+            if isinstance(self._plant, Unicycle):
+                self._heading = float(self._plant.heading(self._state))
+            else:
+                self._heading = float(motion_heading(position, new_position, np.array(self._heading), dt))
         self._ref_tilde = new_tilde
 
-    def _publish(self, now, position, reference, reference_tilde, status: RobotStatus) -> None:
+    # -- external base ----------------------------------------------------------------------
+    def _command(self, position: np.ndarray, heading: float, reference: np.ndarray, velocity: np.ndarray,
+                 dt: float) -> Twist:
+        """The base's body-frame command that tracks ``reference`` (3,) moving at ``velocity`` (3,) [m, m/s; world]."""
+        cmd = Twist()
+        ctrl = self._controller
+        if isinstance(ctrl, Unicycle):
+            # One step of the look-ahead plant from the measured pose and the last commanded speed:
+            # its speed and yaw change over dt are the command (with every limit of the plant).
+            state = np.array([position[0], position[1], heading, self._speed])
+            new = ctrl.step(state, reference, velocity, dt)
+            self._speed = float(new[3])
+            cmd.linear.x = self._speed
+            cmd.angular.z = float((new[2] - heading) / dt)
+            return cmd
+        u = ctrl.command(position[None, :], reference[None, :], velocity[None, :])[0]    # world [m/s]
+        c, s = math.cos(heading), math.sin(heading)
+        cmd.linear.x = float(c * u[0] + s * u[1])       # world -> body: rotate by -heading
+        cmd.linear.y = float(-s * u[0] + c * u[1])
+        cmd.linear.z = 0.0 if self._planar else float(u[2])
+        return cmd
+
+    def _hold_base(self) -> None:
+        """External base: stand still (zero cmd_vel)."""
+        if self.config.external:
+            self._speed = 0.0
+            self._cmd_pub.publish(Twist())
+
+    def _publish(self, now, position, reference, reference_tilde, status: RobotStatus, heading: float = 0.0,
+                 pose_stamp=None, publish_pose: bool = True) -> None:
         stamp = now.to_msg()
         status.header.stamp = stamp
         status.header.frame_id = names.WORLD_FRAME
         status.position = conv.point(position)
         status.reference = conv.point(reference)
         status.reference_relative = conv.point(reference_tilde)
-        self._pose_pub.publish(conv.pose_stamped(position, stamp))
+        if publish_pose:
+            pose = conv.pose_stamped(position, stamp if pose_stamp is None else pose_stamp)
+            pose.pose.orientation = conv.quaternion_from_yaw(heading)
+            self._pose_pub.publish(pose)
         self._ref_pub.publish(conv.pose_stamped(reference, stamp))
         self._status_pub.publish(status)
 
