@@ -206,6 +206,7 @@ def test_external_holonomic_base_from_mocap_commands_body_frame_and_stops_when_s
     import rclpy
     from formation_msgs.msg import LeaderState, NeighbourSet, RobotStatus
     from geometry_msgs.msg import PoseStamped, Twist
+    from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from rclpy.parameter import Parameter
@@ -213,18 +214,26 @@ def test_external_holonomic_base_from_mocap_commands_body_frame_and_stops_when_s
     from formation_ros.qos import STREAM_QOS
     from robot_agent.node import RobotAgentNode
 
+    # A context of its own, destroyed at the end: a participant left alive in this process would
+    # announce its topics to the next test's graph on the same (re-leased) domain.
     lease = lease_domain()
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    rclpy.init(domain_id=lease.domain_id, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    executor = SingleThreadedExecutor()
+    context = Context()
+    rclpy.init(context=context, domain_id=lease.domain_id,
+               signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    executor = SingleThreadedExecutor(context=context)
+    nodes = []
     try:
         stale = 0.5
-        agent = RobotAgentNode(namespace='/robot_1', parameter_overrides=[Parameter(k, value=v) for k, v in {
-            'robot_id': 1, 'initial_position_m': [1.0, 2.0], 'partner_ids': [2], 'partner_weights': [1.0],
-            'partner_distances_m': [1.0], 'plant_model': 'external', 'external_kinematics': 'holonomic',
-            'pose_source': 'pose_stamped', 'odom_frame': 'world', 'odom_origin_m': [0.0, 0.0],
-            'tracking_gain_per_s': 2.0, 'max_speed_mps': 1.0, 'stale_timeout_s': stale}.items()])
-        io = Node('test_io')
+        agent = RobotAgentNode(namespace='/robot_1', context=context, parameter_overrides=[
+            Parameter(k, value=v) for k, v in {
+                'robot_id': 1, 'initial_position_m': [1.0, 2.0], 'partner_ids': [2], 'partner_weights': [1.0],
+                'partner_distances_m': [1.0], 'plant_model': 'external', 'external_kinematics': 'holonomic',
+                'pose_source': 'pose_stamped', 'odom_frame': 'world', 'odom_origin_m': [0.0, 0.0],
+                'tracking_gain_per_s': 2.0, 'max_speed_mps': 1.0, 'stale_timeout_s': stale}.items()])
+        nodes.append(agent)
+        io = Node('test_io', context=context)
+        nodes.append(io)
         leader_pub = io.create_publisher(LeaderState, names.LEADER_STATE, STREAM_QOS)
         neigh_pub = io.create_publisher(NeighbourSet, '/robot_1/neighbours', STREAM_QOS)
         mocap_pub = io.create_publisher(PoseStamped, '/robot_1/mocap_pose', STREAM_QOS)
@@ -274,6 +283,9 @@ def test_external_holonomic_base_from_mocap_commands_body_frame_and_stops_when_s
         late = [m for t, m in commands if t > stop + stale + 0.3]
         assert late and all(m.linear.x == m.linear.y == m.angular.z == 0.0 for m in late)
     finally:
-        executor.shutdown()
-        rclpy.try_shutdown()
+        executor.shutdown(timeout_sec=1.0)
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        context.destroy()
         lease.release()

@@ -62,6 +62,7 @@ import numpy as np
 from formation_msgs.msg import LeaderState, NeighbourSet, RobotStatus
 from geometry_msgs.msg import PoseStamped, Twist
 from nav_msgs.msg import Odometry
+from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
@@ -89,8 +90,8 @@ class RobotAgentNode(Node):
     """One robot; many may share a process (see :mod:`robot_agent.host`)."""
 
     def __init__(self, node_name: str = 'robot_agent', namespace: str | None = None,
-                 parameter_overrides: list[Parameter] | None = None) -> None:
-        super().__init__(node_name, namespace=namespace, parameter_overrides=parameter_overrides)
+                 parameter_overrides: list[Parameter] | None = None, context: Context | None = None) -> None:
+        super().__init__(node_name, namespace=namespace, parameter_overrides=parameter_overrides, context=context)
         p = ParameterReader(self)
         T = Parameter.Type
         self.config = self._read_config(p, T)
