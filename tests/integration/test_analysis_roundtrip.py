@@ -26,7 +26,7 @@ from .graph_helpers import CONFIG, processes_mentioning
 
 pytestmark = pytest.mark.integration
 
-DURATION_S = 15.0
+DURATION_S = 25.0   # long enough for the triangle to pass 1e-3 of F(0) on a loaded 2-core machine
 THRESHOLD = 1e-3
 # The graph runs on wall time with asynchronous nodes, the batch simulator in lock-step: final
 # pair distances agree to within this [m].

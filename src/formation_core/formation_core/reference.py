@@ -12,8 +12,9 @@ formation partners j, plus its leader term::
     f_i(y) = sum_{j sensed} w_ij (|y - p_j|^2 - a_ij^2)^2 + w_i0 (|y|^2 - a_i0^2)^2,
 
 whose gradient equals dF/dx~_id whenever all of i's partners are sensed and track perfectly
-(``p_j = x~_jd``). Sensing the *true* partner positions is what a range sensor gives; the batch
-simulator and the robot node both use this same model.
+(``p_j = x~_jd``). A range sensor measures partners relative to the robot; the batch simulator
+and the robot node place them around the robot's own reference,
+``p_j = x~_id + (x~_j - x~_i)`` (:func:`formation_core.simulate.place_relative`).
 
 Integration scheme (why not plain Euler). F is quartic: its curvature grows with the square of
 the distances, so an Euler step of fixed size diverges from far-off starts; and the robots step
