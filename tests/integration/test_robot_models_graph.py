@@ -193,6 +193,15 @@ def test_noisy_sensor_graph_runs_with_finite_metrics(tmp_path):
     labels = {_label(int(msg.graph_class)) for _, _, _, msg in read_bag(out / 'bag', topics=[names.FORMATION_STATUS])}
     assert 'global' in labels
 
+    # The analysis says how far the outcome moved from the ideal sensor on the same scenario.
+    from formation_coordinator.analysis.command import analyze_run
+    result = analyze_run(out, out_dir=tmp_path / 'analysis')
+    ideal = result.metrics.scalars['ideal_sensor_comparison']
+    assert ideal['ideal_final_graph_class'] == 'global'
+    assert ideal['ideal_formation_value_reference_ratio'] < 1e-6          # the ideal sensor converges
+    assert math.isfinite(ideal['max_final_pair_distance_difference_m'])
+    assert ideal['max_final_pair_distance_difference_m'] < 0.2            # noise moves it, by centimetres
+
 
 def test_external_holonomic_base_from_mocap_commands_body_frame_and_stops_when_stale(tmp_path, monkeypatch):
     """In process: a holonomic base facing +y, its pose from motion capture in the world frame.

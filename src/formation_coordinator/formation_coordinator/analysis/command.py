@@ -26,7 +26,7 @@ from formation_core.scenario import Scenario, ScenarioError
 from ..bagio import BagError
 from .arrays import AnalysisError, RunArrays, load_run
 from .figures import write_figures
-from .metrics import RunMetrics, compute_metrics
+from .metrics import RunMetrics, compute_metrics, ideal_sensor_comparison
 from .report import markdown_summary, report_dict, write_report
 
 
@@ -76,6 +76,9 @@ def analyze_run(path: str | pathlib.Path, out_dir: str | pathlib.Path | None = N
     """Analyse one run folder or bag: figures, ``analysis.json`` and ``summary.md`` into ``out_dir``."""
     arrays = load_run(path, scenario)
     metrics = compute_metrics(arrays, threshold=threshold)
+    comparison = ideal_sensor_comparison(arrays, metrics)
+    if comparison is not None:
+        metrics.scalars['ideal_sensor_comparison'] = comparison
     out = default_analysis_dir(path) if out_dir is None else pathlib.Path(out_dir)
     figures = write_figures(arrays, metrics, out, snapshot_times)
     json_path, md_path = write_report(arrays, metrics, out, figures)
@@ -100,6 +103,11 @@ def _headline(result: AnalysisResult) -> list[str]:
                                        (f"holds; prediction came true: {cert['came_true']}" if cert['holds']
                                         else 'does not hold (no prediction)')),
     ]
+    ideal = s.get('ideal_sensor_comparison')
+    if ideal:
+        lines.append(f"vs the ideal sensor (batch simulator): class {ideal['ideal_final_graph_class']}, "
+                     f"F ratio {ideal['ideal_formation_value_reference_ratio']:.2e}; final pair distances differ "
+                     f"by up to {ideal['max_final_pair_distance_difference_m']:.3g} m")
     comp = result.arrays.completeness
     if not comp.complete:
         lines.append('warning: incomplete bag: ' + '; '.join(comp.notes))

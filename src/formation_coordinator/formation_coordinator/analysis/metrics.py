@@ -400,3 +400,32 @@ def compute_metrics(arrays: RunArrays, threshold: float = 1e-3, tracking_bound: 
         formation_value_reference_recorded=arrays.formation_value_reference_recorded,
         class_segments=tuple(segments), start_index=start, certificate=cert, certificate_observed_rho=cert_obs,
         scalars=scalars)
+
+
+def ideal_sensor_comparison(arrays: RunArrays, metrics: RunMetrics) -> dict | None:
+    """How far the run's outcome is from the same scenario with the paper's ideal sensor.
+
+    ``None`` when the scenario's sensing is already ideal. Otherwise the batch simulator runs the
+    scenario for the run's duration with ``ideal_sensor=True`` and the result compares: the final
+    class, F_ref(end) / F_ref(0) of both, and the largest difference of final pair distances [m]
+    (recorded run minus ideal-sensor run).
+    """
+    from formation_core.formation import pair_distances
+    from formation_core.simulate import simulate
+
+    scenario = arrays.scenario
+    if scenario.sensing.model.ideal:
+        return None
+    duration = float(arrays.time[-1] - arrays.time[0])
+    ideal = simulate(scenario, duration=duration, ideal_sensor=True)
+    f_ideal = ideal.formation_value_reference
+    recorded_final = arrays.positions[-1][:, :scenario.dimension]
+    diff = pair_distances(recorded_final, scenario.formation) - pair_distances(ideal.positions[-1], scenario.formation)
+    s = metrics.scalars
+    return {
+        'ideal_final_graph_class': ideal.final_class.label,
+        'final_graph_class': s['final_graph_class'],
+        'ideal_formation_value_reference_ratio': float(f_ideal[-1] / f_ideal[0]) if f_ideal[0] > 0 else None,
+        'formation_value_reference_ratio': s['formation_value_reference_ratio'],
+        'max_final_pair_distance_difference_m': float(np.max(np.abs(diff))) if diff.size else 0.0,
+    }
