@@ -52,6 +52,26 @@ def _ros_args(params: dict) -> list[str]:
     return args
 
 
+def test_double_integrator_triangle_graph_converges_and_matches_batch(tmp_path):
+    # Example 2.1 with double-integrator robots (critically damped; acceleration limited).
+    data = yaml.safe_load((CONFIG / 'triangle.yaml').read_text())
+    data['name'] = 'triangle_double_integrator'
+    data['robot_model'] = {'type': 'double_integrator', 'tracking_gain': 2.0, 'max_speed': 1.0, 'max_accel': 2.0}
+    path = tmp_path / 'triangle_double_integrator.yaml'
+    path.write_text(yaml.safe_dump(data))
+    scenario = load_scenario(path)
+    out = tmp_path / 'run'
+    summary = run_scenario(path, RunOptions(out_dir=out, duration=DURATION_S, quiet=True))
+    assert processes_mentioning(str(out)) == []
+    assert summary['formation_value_end'] < F_RATIO * summary['formation_value_start'], summary
+    assert summary['final_graph_class'] == 'global'
+    batch = simulate(scenario, duration=DURATION_S)
+    assert batch.tracking_error.max() < 0.5                       # bounded (Corollary 2.1)
+    graph_final = final_positions(out / 'bag', scenario.ids)[:, :2]
+    np.testing.assert_allclose(pair_distances(graph_final, scenario.formation),
+                               pair_distances(batch.positions[-1], scenario.formation), atol=SHAPE_TOLERANCE_M)
+
+
 def test_unicycle_triangle_graph_converges_and_matches_batch(tmp_path):
     path = CONFIG / 'triangle_unicycle.yaml'
     scenario = load_scenario(path)
