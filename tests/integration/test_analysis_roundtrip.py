@@ -121,7 +121,7 @@ def test_analyze_command_writes_figures_and_reports_a_truncated_bag(paper_runs, 
     comp = truncated.completeness
     assert not comp.complete and not comp.footer_present and comp.metadata_present
     assert sum(comp.missing.values()) > 0.3 * sum(comp.messages_in_metadata.values())
-    assert 1.0 < truncated.time[-1] < arrays.time[-1] - 1.0
+    assert truncated.time[-1] > 1.0 and truncated.time[-1] < arrays.time[-1] - 1.0
     np.testing.assert_allclose(truncated.positions[0], arrays.positions[0])
 
     assert run_analyze(parser.parse_args(['analyze', str(cut), '--scenario', str(run / 'scenario.yaml'),

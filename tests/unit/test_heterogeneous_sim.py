@@ -207,7 +207,7 @@ def test_sensing_dataclass_default_is_ideal():
 # ---------------------------------------------------------------------- the robot node's parameters
 
 def test_robot_parameters_carry_each_robots_model_and_heading():
-    config = pytest.importorskip('robot_agent.config')
+    from robot_agent import config
     sc = load_scenario(CONFIG / 'hexagon_mixed.yaml')
     params = {int(i): config.robot_parameters(sc, int(i)) for i in sc.ids}
     assert [params[i]['plant_model'] for i in range(6)] == (['single_integrator'] * 2 + ['double_integrator'] * 2
@@ -258,7 +258,7 @@ def build_config(config, params: dict, **override):
     ({'plant_model': 'external', 'initial_position_m': [0.0, 0.0, 1.0]}, 'planar'),
 ])
 def test_robot_config_rejects_bad_plant_parameters_by_name(override, name):
-    config = pytest.importorskip('robot_agent.config')
+    from robot_agent import config
     params = config.robot_parameters(load_scenario(CONFIG / 'triangle_unicycle.yaml'), 1)
     build_config(config, params)                     # valid as emitted
     with pytest.raises(ValueError, match=name):
@@ -266,7 +266,7 @@ def test_robot_config_rejects_bad_plant_parameters_by_name(override, name):
 
 
 def test_external_controllers_are_the_core_plants():
-    config = pytest.importorskip('robot_agent.config')
+    from robot_agent import config
     from formation_core.plants import SingleIntegrator, Unicycle
     params = config.robot_parameters(load_scenario(CONFIG / 'triangle_unicycle.yaml'), 1)
     uni = build_config(config, params, plant_model='external').external_controller()
