@@ -262,10 +262,10 @@ class RobotAgentNode(Node):
     def _on_mocap_pose(self, msg: PoseStamped) -> None:
         self._on_external_pose(msg.header, msg.pose, 'mocap pose')
 
-    def _leader_at(self, t: float) -> np.ndarray:
-        """x0 at time ``t`` [s], extrapolated from the latest leader state [m; world]."""
+    def _leader_at(self, t) -> np.ndarray:
+        """x0 at time(s) ``t`` [s], ``(3,)`` or ``(K, 3)``, extrapolated from the latest leader state [m; world]."""
         _, stamp, x0, v0, _ = self._leader
-        return x0 + v0 * (t - stamp)
+        return x0 + v0 * (np.asarray(t, dtype=float) - stamp)[..., None]
 
     # -- the control tick -------------------------------------------------------------------
     def _current_pose(self, now_ns: int):
@@ -345,16 +345,15 @@ class RobotAgentNode(Node):
         mask = rows >= 0
         rows = rows[mask]
         rate = float(path_rate(cfg.path_rate_c, cfg.alpha, rho))
+        # Every sensed robot in the leader frame (x0 at its pose's stamp), placed around our reference.
+        sensed_tilde = (sensed - self._leader_at(stamps)).reshape(-1, 3)
+        sensed_tilde = place_relative(sensed_tilde[None], self._ref_tilde[None], own[None])[0]
         if self._potential is None:
-            partner_tilde = sensed[rows] - np.array([self._leader_at(ts) for ts in stamps[rows]]).reshape(-1, 3)
-            partner_tilde = place_relative(partner_tilde[None], self._ref_tilde[None], own[None])[0]
-            terms = terms_for_robot(cfg.partner_weights[mask], cfg.partner_distances[mask], partner_tilde,
+            terms = terms_for_robot(cfg.partner_weights[mask], cfg.partner_distances[mask], sensed_tilde[rows],
                                     cfg.leader_weight, cfg.leader_distance)
             step = advance_references(self._ref_tilde[None, :], terms, np.array([rate * dt]))
             used = rows
         else:
-            sensed_tilde = sensed - np.array([self._leader_at(ts) for ts in stamps]).reshape(-1, 3)
-            sensed_tilde = place_relative(sensed_tilde[None], self._ref_tilde[None], own[None])[0]
             terms = social_terms_for_robot(sensed_tilde, cfg.sensing_range, self._potential)
             step = advance_social(self._ref_tilde[None, :], terms, np.array([rate * dt]))
             used = np.arange(len(ids))
