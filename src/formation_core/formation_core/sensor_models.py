@@ -123,3 +123,37 @@ class DelayLine:
             else:
                 break
         return best
+
+
+class SensingStage:
+    """One sensing round per tick, as the sensor simulator node and the batch simulator do it.
+
+    Holds the :class:`DelayLine` of the world and the seeded generator, so that the node and the
+    simulator, fed the same ticks, draw the same numbers in the same order.
+
+    Args:
+        model: the :class:`SensorModel`. ranges: ``(m,)`` delta_i [m].
+        seed: seed of ``np.random.default_rng`` (the only source of randomness).
+    """
+
+    def __init__(self, model: SensorModel, ranges: np.ndarray, seed: int) -> None:
+        self.model = model
+        self.ranges = np.asarray(ranges, dtype=float)
+        self.rng = np.random.default_rng(int(seed))
+        self._history = DelayLine(model.latency)
+
+    def sense(self, t: float, positions: np.ndarray, headings: np.ndarray, tag=None):
+        """Sense the world of ``t - latency``: ``(adjacency (m, m), measured (m, m, n) [m; world], tag)``.
+
+        Args:
+            t: the tick's time [s]. positions: ``(m, n)`` true positions at ``t`` [m; world frame]
+                (NaN rows: robots not known, never sensed). headings: ``(m,)`` [rad].
+            tag: anything that describes this world sample (the simulator passes x0, the node the
+                pose stamps); returned with the delayed sample, so the caller knows which instant
+                it measured.
+        """
+        self._history.push(t, (np.array(positions, dtype=float), np.array(headings, dtype=float), tag))
+        # Tick times k dt carry rounding: a sample exactly `latency` old must count as that old.
+        pos_d, head_d, tag_d = self._history.delayed(t + 1e-9)
+        adj, measured = self.model.sense(pos_d, self.ranges, self.rng, head_d)
+        return adj, measured, tag_d
