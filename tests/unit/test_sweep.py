@@ -1,27 +1,30 @@
-"""Unit tests of formation_core.sweep (ROS-free sweeps) and the ``formation sweep`` command.
+"""Unit tests of formation_coordinator.sweep (ROS-free sweeps) and the ``formation sweep`` command.
 
-Specs and scenarios are written in memory (inline scenario mappings); tables go to tmp_path.
+Specs and scenarios are written in memory (inline scenario mappings); tables go to tmp_path. The
+cases run in this process (the inline engine) or in a process pool; the Dask engine, worker
+failures, failing cases and the Parquet table are tested in test_sweep_engines.py.
 """
 
 import argparse
 import copy
-import io
 
 import numpy as np
 import pytest
 
-from formation_core.sweep import (
+from formation_core.sweep_maths import converge_time
+from formation_coordinator.sweep import (
     CLASS_LABELS,
     COLUMNS,
     SweepSpecError,
+    SweepTableError,
     class_counts,
-    converge_time,
     phase_grid,
     read_results,
     run_sweep,
     sweep_cases,
     sweep_spec_from_dict,
 )
+from formation_coordinator.sweep import command as sweep_command
 
 HEXAGON = {
     'name': 'hexagon', 'dimension': 2, 'duration': 8.0,
@@ -52,7 +55,7 @@ def small_spec(**override):
 @pytest.fixture(scope='module')
 def small_table(tmp_path_factory):
     out = tmp_path_factory.mktemp('sweep')
-    report = run_sweep(small_spec(), out, workers=2)
+    report = run_sweep(small_spec(), out, 'inline')
     return out, report
 
 
@@ -89,7 +92,7 @@ def test_section_3_1_guarantee_holds_on_many_random_starts(tmp_path):
     # condition must stay global all along (perfect tracking, the certificate's setting).
     spec = small_spec(laws={'gradient': {'type': 'gradient'}}, delta_over_size=[1.02, 1.05, 1.1, 1.2],
                       spread=[0.005, 0.01, 0.02, 0.03], seeds=3, duration=10.0)
-    rows = run_sweep(spec, tmp_path, workers=2).rows
+    rows = run_sweep(spec, tmp_path, 'pool', workers=2).rows
     held = [r for r in rows if r['certificate_holds'] == 'true']
     assert len(held) >= 10
     assert all(r['always_global'] == 'true' for r in held), [r for r in held if r['always_global'] != 'true']
@@ -97,10 +100,10 @@ def test_section_3_1_guarantee_holds_on_many_random_starts(tmp_path):
 
 def test_same_seed_gives_the_byte_identical_table(small_table, tmp_path):
     out, _ = small_table
-    run_sweep(small_spec(), tmp_path / 'one_worker', workers=1)
+    run_sweep(small_spec(), tmp_path / 'pool', 'pool', workers=2)
     first = (out / 'results.csv').read_bytes()
-    assert (tmp_path / 'one_worker' / 'results.csv').read_bytes() == first
-    run_sweep(small_spec(seed=8), tmp_path / 'other_seed', workers=1)
+    assert (tmp_path / 'pool' / 'results.csv').read_bytes() == first
+    run_sweep(small_spec(seed=8), tmp_path / 'other_seed', 'inline')
     assert (tmp_path / 'other_seed' / 'results.csv').read_bytes() != first
 
 
@@ -114,10 +117,10 @@ def test_resuming_skips_finished_cases(small_table, tmp_path):
     kept = [lines[0]] + [ln for k, ln in enumerate(lines[1:]) if k not in (1, 5, 6)]
     kept.append(lines[2][:25])               # a row cut off mid-write by an interruption
     (resumed / 'results.csv').write_text(''.join(kept))
-    again = run_sweep(small_spec(), resumed, workers=1)
+    again = run_sweep(small_spec(), resumed, 'inline')
     assert again.ran == 3 and again.skipped == len(report.rows) - 3
     assert (resumed / 'results.csv').read_bytes() == full
-    done = run_sweep(small_spec(), resumed, workers=2)
+    done = run_sweep(small_spec(), resumed, 'pool', workers=2)
     assert done.ran == 0 and done.skipped == len(report.rows)
     assert (resumed / 'results.csv').read_bytes() == full
 
@@ -125,7 +128,7 @@ def test_resuming_skips_finished_cases(small_table, tmp_path):
 def test_a_table_of_another_spec_is_not_mixed_in(small_table):
     out, _ = small_table
     with pytest.raises(SweepSpecError, match='different sweep spec'):
-        run_sweep(small_spec(seeds=3), out, workers=1)
+        run_sweep(small_spec(seeds=3), out, 'inline')
 
 
 def test_cases_are_keyed_so_laws_and_ranges_share_their_starts():
@@ -150,7 +153,7 @@ def test_per_robot_range_profile_scales_each_range(tmp_path):
     # Figure 2 (b): robot 0 sees 2.6 m, the others 1.2 m (delta / size 0.6 of the 2 m hexagon).
     spec = small_spec(laws={'gradient': {'type': 'gradient'}}, delta_over_size=[1.0], spread=[0.02], seeds=1,
                       profiles={'one_long': [1.3, 0.6, 0.6, 0.6, 0.6, 0.6]})
-    (row,) = run_sweep(spec, tmp_path, workers=1).rows
+    (row,) = run_sweep(spec, tmp_path, 'inline').rows
     assert row['profile'] == 'one_long' and row['final_class'] == 'weakly_connected'
     assert row['certificate_holds'] == 'false'
 
@@ -210,7 +213,7 @@ def test_read_results_ignores_a_row_cut_off_mid_write(tmp_path):
     path.write_text(','.join(COLUMNS) + '\n' + ','.join(['0'] + ['x'] * (len(COLUMNS) - 1)) + '\n1,hex')
     assert [r['case_id'] for r in read_results(path)] == ['0']
     path.write_text('a,b\n')
-    with pytest.raises(SweepSpecError, match='not a sweep results table'):
+    with pytest.raises(SweepTableError, match='not a sweep results table'):
         read_results(path)
 
 
@@ -218,7 +221,6 @@ def test_read_results_ignores_a_row_cut_off_mid_write(tmp_path):
 
 def test_sweep_command_writes_the_table_and_the_phase_diagram(tmp_path, capsys):
     import yaml
-    sweep_command = pytest.importorskip('formation_coordinator.sweep_command')
     (tmp_path / 'hexagon.yaml').write_text(yaml.safe_dump(HEXAGON))
     spec = {'name': 'cli', 'scenarios': {'hexagon': 'hexagon.yaml'}, 'laws': LAWS, 'delta_over_size': [0.7, 1.6],
             'spread': [0.02], 'seeds': 1, 'duration': 2.0}
@@ -226,23 +228,45 @@ def test_sweep_command_writes_the_table_and_the_phase_diagram(tmp_path, capsys):
     parser = argparse.ArgumentParser()
     sweep_command.add_sweep_parser(parser.add_subparsers(dest='command'))
     args = parser.parse_args(['sweep', str(tmp_path / 'spec.yaml'), '--out', str(tmp_path / 'out'),
-                              '--workers', '1', '--no-progress'])
+                              '--engine', 'inline', '--quiet'])
     assert args.handler is sweep_command.run_sweep
     assert sweep_command.run_sweep(args) == 0
-    out = capsys.readouterr().out
-    assert 'sweep cli: 4 cases (4 run now, 0 already in the table)' in out
-    for name in ('results.csv', 'phase_diagram.png', 'phase_diagram.svg', 'sweep_spec.json'):
+    captured = capsys.readouterr()
+    lines = captured.out.splitlines()
+    assert lines[0] == 'inline (this process, one case at a time)'
+    assert lines[1].startswith('sweep cli: 4 cases (4 run now, 0 already in the table) in ')
+    assert captured.err == ''                       # --quiet: no progress lines
+    for name in ('results.csv', 'results.parquet', 'phase_diagram.png', 'phase_diagram.svg', 'sweep_spec.json'):
         assert (tmp_path / 'out' / name).stat().st_size > 0
+    assert not (tmp_path / 'out' / 'errors.txt').exists()
     assert sweep_command.run_sweep(args) == 0
-    assert '(0 run now, 4 already in the table)' in capsys.readouterr().out
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == 'no engine started: all 4 cases are in the table'
+    assert '(0 run now, 4 already in the table)' in lines[1]
 
 
-def test_progress_bar_line():
-    sweep_command = pytest.importorskip('formation_coordinator.sweep_command')
-    stream = io.StringIO()
-    bar = sweep_command.ProgressBar(stream, width=8, period=0.0)
-    assert bar.line(37, 120, 0, 12.0) == '[##......] 37/120 cases, 12 s elapsed, ETA 27 s'
-    assert bar.line(10, 20, 10, 0.0) == '[####....] 10/20 cases (10 from an earlier run), 0 s elapsed, ETA ?'
-    bar(5, 10, 0, 1.0)
-    bar(10, 10, 0, 2.0)
-    assert stream.getvalue().splitlines()[-1].startswith('[########] 10/10 cases')
+@pytest.mark.parametrize('argv, message', [
+    (['--workers', '0'], 'workers must be an integer >= 1, got 0'),
+    (['--engine', 'inline', '--workers', '2'], 'the inline engine runs one case at a time'),
+    (['--engine', 'pool', '--scheduler', 'tcp://127.0.0.1:8786'], "a scheduler address is for the dask engine"),
+    (['--scheduler', 'not an address'], "scheduler must be an address like tcp://HOST:PORT, got 'not an address'"),
+])
+def test_sweep_command_rejects_bad_engine_options(tmp_path, argv, message):
+    parser = argparse.ArgumentParser()
+    sweep_command.add_sweep_parser(parser.add_subparsers(dest='command'))
+    import yaml
+    (tmp_path / 'spec.yaml').write_text(yaml.safe_dump({'name': 'x', 'scenarios': {'h': HEXAGON}, 'laws': LAWS,
+                                                        'delta_over_size': [1.0], 'spread': [0.1]}))
+    args = parser.parse_args(['sweep', str(tmp_path / 'spec.yaml'), '--out', str(tmp_path / 'out'), *argv])
+    with pytest.raises(ValueError) as info:
+        sweep_command.run_sweep(args)
+    assert message in str(info.value)
+    assert not (tmp_path / 'out').exists()          # nothing written before the options are checked
+
+
+def test_workers_and_scheduler_exclude_each_other(tmp_path, capsys):
+    parser = argparse.ArgumentParser()
+    sweep_command.add_sweep_parser(parser.add_subparsers(dest='command'))
+    with pytest.raises(SystemExit):
+        parser.parse_args(['sweep', 'spec.yaml', '--out', 'o', '--workers', '2', '--scheduler', 'tcp://h:1'])
+    assert 'not allowed with argument' in capsys.readouterr().err

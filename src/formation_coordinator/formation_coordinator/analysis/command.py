@@ -1,12 +1,16 @@
 """Stage 5: the ``formation analyze`` and ``formation figures`` subcommands.
 
-``formation analyze RUN_DIR_OR_BAG [--out DIR] [--threshold 1e-3] [--scenario FILE]``
+``formation analyze RUN_DIR_OR_BAG [--out DIR] [--threshold 1e-3] [--scenario FILE] [--quiet]``
     bag -> arrays -> metrics -> figures + ``analysis.json`` + ``summary.md`` in DIR (default
     ``RUN_DIR/analysis/``; for a bag outside a run folder, ``<bag>_analysis/`` beside it).
-``formation figures OUT_DIR [--duration S]``
+``formation figures OUT_DIR [--duration S] [--quiet]``
     runs the paper's four scenarios as graph runs (``runner.run_scenario``), analyses each into
     ``OUT_DIR/<scenario>/`` (the run folder itself in ``OUT_DIR/<scenario>/run/``) and writes
     ``OUT_DIR/index.md`` and ``OUT_DIR/index.json``.
+
+Progress (:mod:`formation_coordinator.progress`, on stderr): ``analyze`` stage by stage (reading
+the bag, metrics, the ideal-sensor comparison, figures, report), ``figures`` scenario by scenario
+(with failures). A bar on a terminal, plain lines every 10 s otherwise, nothing with ``--quiet``.
 
 cli.py wires them with :func:`add_analyze_parser` / :func:`run_analyze` and
 :func:`add_figures_parser` / :func:`run_figures`; both return an exit code (0 ok, 1 a run
@@ -23,7 +27,9 @@ from dataclasses import dataclass
 
 from formation_core.scenario import Scenario, ScenarioError
 
-from ..bagio import BagError
+from formation_bag import BagError
+
+from ..progress import Progress, progress
 from .arrays import AnalysisError, RunArrays, load_run
 from .figures import write_figures
 from .metrics import RunMetrics, compute_metrics, ideal_sensor_comparison
@@ -71,17 +77,36 @@ def default_analysis_dir(path: str | pathlib.Path) -> pathlib.Path:
     return bag_dir.parent / f'{bag_dir.name}_analysis'
 
 
+#: The stages of :func:`analyze_run`, as its progress shows them.
+ANALYSIS_STAGES = ('read bag', 'metrics', 'ideal sensor', 'figures', 'report')
+
+
 def analyze_run(path: str | pathlib.Path, out_dir: str | pathlib.Path | None = None, threshold: float = 1e-3,
-                scenario: str | pathlib.Path | Scenario | None = None, snapshot_times=None) -> AnalysisResult:
-    """Analyse one run folder or bag: figures, ``analysis.json`` and ``summary.md`` into ``out_dir``."""
+                scenario: str | pathlib.Path | Scenario | None = None, snapshot_times=None,
+                bar: Progress | None = None) -> AnalysisResult:
+    """Analyse one run folder or bag: figures, ``analysis.json`` and ``summary.md`` into ``out_dir``.
+
+    ``bar``: a :class:`~formation_coordinator.progress.Progress` of ``len(ANALYSIS_STAGES)`` units,
+    advanced after each stage (its ``stage`` postfix names the one running).
+    """
+    def stage(k: int) -> None:
+        if bar is not None:
+            bar.update(1 if k else 0, stage=ANALYSIS_STAGES[k] if k < len(ANALYSIS_STAGES) else 'done')
+
+    stage(0)
     arrays = load_run(path, scenario)
+    stage(1)
     metrics = compute_metrics(arrays, threshold=threshold)
+    stage(2)
     comparison = ideal_sensor_comparison(arrays, metrics)
     if comparison is not None:
         metrics.scalars['ideal_sensor_comparison'] = comparison
+    stage(3)
     out = default_analysis_dir(path) if out_dir is None else pathlib.Path(out_dir)
     figures = write_figures(arrays, metrics, out, snapshot_times)
+    stage(4)
     json_path, md_path = write_report(arrays, metrics, out, figures)
+    stage(5)
     return AnalysisResult(arrays, metrics, out, figures, json_path, md_path)
 
 
@@ -127,13 +152,15 @@ def add_analyze_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument('--threshold', type=float, default=1e-3,
                    help='time-to-threshold level as a fraction of F(0) (default 1e-3)')
     p.add_argument('--scenario', help='scenario file (default: scenario.yaml of the run folder)')
+    p.add_argument('--quiet', '-q', action='store_true', help='no progress bar or progress lines')
     return p
 
 
 def run_analyze(args: argparse.Namespace) -> int:
     """``formation analyze``; returns the exit code (0, or 2 for a path or scenario it cannot analyse)."""
     try:
-        result = analyze_run(args.run, args.out, threshold=args.threshold, scenario=args.scenario)
+        with progress(len(ANALYSIS_STAGES), 'analyze', 'stage', args.quiet) as bar:
+            result = analyze_run(args.run, args.out, threshold=args.threshold, scenario=args.scenario, bar=bar)
     except (AnalysisError, BagError, ScenarioError) as exc:
         print(f'formation analyze: error: {exc}', file=sys.stderr)
         return 2
@@ -153,6 +180,7 @@ def add_figures_parser(subparsers) -> argparse.ArgumentParser:
                                           'each into OUT_DIR/<scenario>/, with OUT_DIR/index.md.')
     p.add_argument('out_dir', metavar='OUT_DIR')
     p.add_argument('--duration', type=float, help="run length of each scenario [s] (default: each scenario's)")
+    p.add_argument('--quiet', '-q', action='store_true', help='no progress and no per-scenario lines')
     return p
 
 
@@ -168,7 +196,9 @@ def produce_paper_figures(out_dir: str | pathlib.Path, duration: float | None = 
                           quiet: bool = False) -> dict:
     """Run and analyse the four paper scenarios into ``out_dir``; returns the index (also ``index.json``).
 
-    A scenario whose graph run fails is listed with its error; the others still run.
+    A scenario whose graph run fails is listed with its error; the others still run. Progress:
+    scenario by scenario (:func:`~formation_coordinator.progress.progress`; off with ``quiet``);
+    under a terminal's bar the runner's own lines are left out (they would break the bar).
     """
     from ..runner import RunFailed, RunOptions, run_scenario
     out = pathlib.Path(out_dir)
@@ -179,27 +209,34 @@ def produce_paper_figures(out_dir: str | pathlib.Path, duration: float | None = 
         if run_dir.exists() and any(run_dir.iterdir()):
             raise AnalysisError(f'{run_dir} already holds a run: choose an empty OUT_DIR')
     entries = []
-    for ps in PAPER_SCENARIOS:
-        name = pathlib.Path(ps.file).stem
-        folder = out / name
-        entry = {'scenario': name, 'file': ps.file, 'figure': ps.figure, 'expected_class': ps.expected_class,
-                 'expected_to_converge': ps.converges, 'folder': name}
-        if not quiet:
-            print(f'[formation figures] {name} ({ps.figure}) ...', flush=True)
-        try:
-            run_scenario(paths[ps.file], RunOptions(out_dir=folder / 'run', duration=duration, quiet=quiet))
-            result = analyze_run(folder / 'run', folder, threshold=threshold)
-        except (RunFailed, AnalysisError, BagError) as exc:
-            entry['error'] = str(exc)
+    failed = 0
+    with progress(len(PAPER_SCENARIOS), 'figures', 'scenario', quiet) as bar:
+        for ps in PAPER_SCENARIOS:
+            name = pathlib.Path(ps.file).stem
+            folder = out / name
+            entry = {'scenario': name, 'file': ps.file, 'figure': ps.figure, 'expected_class': ps.expected_class,
+                     'expected_to_converge': ps.converges, 'folder': name}
+            bar.update(0, scenario=name)
+            if not quiet:
+                bar.write(f'[formation figures] {name} ({ps.figure}) ...')
+            try:
+                run_scenario(paths[ps.file], RunOptions(out_dir=folder / 'run', duration=duration,
+                                                        quiet=quiet or bar.mode == 'bar'))
+                result = analyze_run(folder / 'run', folder, threshold=threshold)
+            except (RunFailed, AnalysisError, BagError) as exc:
+                entry['error'] = str(exc)
+                entries.append(entry)
+                failed += 1
+                if not quiet:
+                    bar.write(f'[formation figures] {name}: failed: {exc}', file=sys.stderr)
+                bar.update(1, failed=failed)
+                continue
+            entry.update(paper_index_entry(ps, result, out))
             entries.append(entry)
             if not quiet:
-                print(f'[formation figures] {name}: failed: {exc}', file=sys.stderr, flush=True)
-            continue
-        entry.update(paper_index_entry(ps, result, out))
-        entries.append(entry)
-        if not quiet:
-            for line in _headline(result):
-                print(f'  {line}', flush=True)
+                for line in _headline(result):
+                    bar.write(f'  {line}')
+            bar.update(1, failed=failed)
     index = {'threshold': threshold, 'duration_s': duration, 'scenarios': entries}
     write_index(out, index)
     return index
@@ -280,7 +317,7 @@ def run_figures(args: argparse.Namespace) -> int:
         print(f'formation figures: error: --duration must be > 0, got {args.duration}', file=sys.stderr)
         return 2
     try:
-        index = produce_paper_figures(args.out_dir, duration=args.duration)
+        index = produce_paper_figures(args.out_dir, duration=args.duration, quiet=args.quiet)
     except (AnalysisError, ScenarioError) as exc:
         print(f'formation figures: error: {exc}', file=sys.stderr)
         return 2
@@ -293,6 +330,6 @@ def run_figures(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
-__all__ = ['PAPER_SCENARIOS', 'AnalysisResult', 'PaperScenario', 'add_analyze_parser', 'add_figures_parser',
+__all__ = ['ANALYSIS_STAGES', 'PAPER_SCENARIOS', 'AnalysisResult', 'PaperScenario', 'add_analyze_parser', 'add_figures_parser',
            'analyze_run', 'default_analysis_dir', 'index_markdown', 'markdown_summary', 'paper_index_entry',
            'produce_paper_figures', 'run_analyze', 'run_figures', 'write_index']
