@@ -9,6 +9,7 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>formation_core</exec_depend>
+  <exec_depend>formation_bag</exec_depend>
   <exec_depend>formation_ros</exec_depend>
   <exec_depend>formation_msgs</exec_depend>
   <exec_depend>robot_agent</exec_depend>
@@ -16,8 +17,6 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
-  <exec_depend>python3-rosbags</exec_depend>
-  <exec_depend>python3-mcap</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

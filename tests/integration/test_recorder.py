@@ -1,5 +1,6 @@
 """The recorder as a process: a clean stop gives a complete rosbag2 bag that rosbags reads back
-in full; a SIGKILL loses at most about one flush period.
+in full; a SIGKILL loses at most about one flush period; a recorder restarted with append:=true
+after a SIGKILL continues the same bag in a second file.
 
 Each test runs the installed ``recorder`` executable and a small publisher process (LeaderState
 on /formation/leader, PoseStamped on /robot_1/pose at 20 Hz) on its own leased domain id (40-59)
@@ -18,12 +19,11 @@ import sys
 import time
 
 import pytest
-import yaml
 from mcap.records import Message
 from mcap.stream_reader import StreamReader
 from rosbags.rosbag2 import Reader
 
-from formation_coordinator import bagio
+import formation_bag
 from formation_coordinator.processes import ProcessGroup, dds_environment, lease_domain
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
@@ -97,10 +97,7 @@ def wait_for(predicate, timeout_s: float, what: str, procs=()):
 
 
 def read_metadata(bag: pathlib.Path) -> dict | None:
-    try:
-        return yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
-    except (OSError, yaml.YAMLError, TypeError, KeyError):
-        return None
+    return formation_bag.read_metadata(bag)[0]
 
 
 def metadata_count(bag: pathlib.Path) -> int:
@@ -130,9 +127,9 @@ def graph(tmp_path):
         lease.release()
 
 
-def start_recorder(group: ProcessGroup, bag: pathlib.Path):
-    return group.start('recorder', [str(RECORDER), '--ros-args', '-p', f'output_dir:={bag}',
-                                    '-p', f'flush_period_s:={FLUSH_PERIOD_S}'])
+def start_recorder(group: ProcessGroup, bag: pathlib.Path, name: str = 'recorder', append: bool = False):
+    return group.start(name, [str(RECORDER), '--ros-args', '-p', f'output_dir:={bag}',
+                              '-p', f'flush_period_s:={FLUSH_PERIOD_S}', '-p', f'append:={str(append).lower()}'])
 
 
 def start_publisher(group: ProcessGroup, duration_s: float, ack_timeout_s: float):
@@ -157,9 +154,9 @@ def test_clean_stop_gives_a_complete_bag(graph):
 
     recorded = json.loads((bag / 'recorder_counts.json').read_text())
     assert recorded == sent
-    assert bagio.bag_complete(bag)
-    assert bagio.topic_counts(bag) == sent
-    messages = list(bagio.read_bag(bag))
+    assert formation_bag.bag_complete(bag)
+    assert formation_bag.topic_counts(bag) == sent
+    messages = list(formation_bag.read_bag(bag))
     assert len(messages) == total
     types = {m.topic: m.msgtype for m in messages}
     assert types == {LEADER_TOPIC: 'formation_msgs/msg/LeaderState', POSE_TOPIC: 'geometry_msgs/msg/PoseStamped'}
@@ -205,7 +202,7 @@ def test_sigkill_loses_at_most_about_one_flush_period(graph):
     sent_before_kill = {t: sum(1 for s in stamps if s < kill_ns) for t, stamps in report['stamps_ns'].items()}
 
     assert not (bag / 'recorder_counts.json').exists()
-    assert not bagio.bag_complete(bag)
+    assert not formation_bag.bag_complete(bag)
     meta = read_metadata(bag)
     assert meta is not None and meta['version'] == 9 and meta['storage_identifier'] == 'mcap'
     mcap_file = bag / meta['relative_file_paths'][0]
@@ -219,8 +216,8 @@ def test_sigkill_loses_at_most_about_one_flush_period(graph):
             for record in StreamReader(f).records:
                 raw += isinstance(record, Message)
 
-    recovered = bagio.topic_counts(bag)
-    messages = list(bagio.read_bag(bag))
+    recovered = formation_bag.topic_counts(bag)
+    messages = list(formation_bag.read_bag(bag))
     assert len(messages) == raw == sum(recovered.values())
     for topic in (LEADER_TOPIC, POSE_TOPIC):
         assert recovered[topic] >= flushed.get(topic, 0) > 0          # all that metadata.yaml promised
@@ -229,11 +226,69 @@ def test_sigkill_loses_at_most_about_one_flush_period(graph):
     assert leader_s0 == [float(k) for k in range(recovered[LEADER_TOPIC])]
     lost_s = (kill_ns - max(m.timestamp_ns for m in messages)) * 1e-9
     assert lost_s < FLUSH_PERIOD_S + 0.5, f'last recovered message {lost_s:.3f} s before the kill'
-    with pytest.raises(Exception):                    # rosbags needs the footer: why bagio falls back
+    with pytest.raises(Exception):                    # rosbags needs the footer: why formation_bag walks the file
         with Reader(bag) as reader:
             list(reader.messages())
     print(f'\nSIGKILL: sent before kill {sent_before_kill}, metadata.yaml {flushed}, recovered {recovered}, '
           f'last recovered message {lost_s:.3f} s before the kill')
+
+
+def test_restarted_with_append_the_recorder_continues_the_bag(graph):
+    """SIGKILL mid-run, then a new recorder with append:=true on the same output_dir: one bag of two
+    files, the first rewritten whole, counts cumulative, the gap between the files reported."""
+    group, bag = graph
+    first = start_recorder(group, bag)
+    publisher = start_publisher(group, duration_s=6.0, ack_timeout_s=0.0)
+    wait_for(lambda: metadata_count(bag) >= 40, 30.0, 'metadata.yaml to count 40 messages', [first, publisher])
+    os.killpg(first.popen.pid, signal.SIGKILL)
+    first.popen.wait(timeout=10.0)
+    flushed = metadata_count(bag)
+    second = start_recorder(group, bag, name='recorder_2', append=True)
+
+    def second_file_written():
+        meta = read_metadata(bag)
+        return meta and len(meta['files']) == 2 and meta['files'][1]['message_count'] > 0
+    wait_for(second_file_written, 30.0, 'the restarted recorder to write its file', [second, publisher])
+    wait_for(lambda: publisher.popen.poll() is not None, 60.0, 'the publisher to finish', [second, publisher])
+    codes = group.stop(stages=[[second]], sigint_grace=10.0)
+    assert codes['recorder_2'] == 0, second.log_tail(30)
+    assert 'continuing the bag' in second.log_path.read_text()
+    sent = publisher_report(publisher)['sent']
+
+    meta = read_metadata(bag)
+    assert meta['relative_file_paths'] == ['bag_0.mcap', 'bag_1.mcap']
+    assert formation_bag.bag_complete(bag)                     # bag_0 rewritten whole, bag_1 closed
+    counts = formation_bag.topic_counts(bag)
+    assert json.loads((bag / 'recorder_counts.json').read_text()) == counts
+    assert {t['topic_metadata']['name']: t['message_count'] for t in meta['topics_with_message_count']} == counts
+    assert [f['message_count'] for f in meta['files']] == [
+        sum(formation_bag.topic_counts(bag / f['path']).values()) for f in meta['files']]
+    assert meta['files'][0]['message_count'] >= flushed
+    with Reader(bag) as reader:                                # one bag for rosbag2 readers
+        assert reader.message_count == sum(counts.values()) == sum(1 for _ in reader.messages())
+
+    # Each file holds a contiguous run k = 0, 1, 2, ... of each topic (s0 = k, x = k); the run between
+    # them is what the recorder missed, and the gap between the files says how long that was.
+    missed = {}
+    for topic, value in ((LEADER_TOPIC, lambda m: m.s0), (POSE_TOPIC, lambda m: m.pose.position.x)):
+        runs = [[int(value(m.msg)) for m in formation_bag.read_bag(bag / name, topics=[topic])]
+                for name in meta['relative_file_paths']]
+        for run in runs:
+            assert run == list(range(run[0], run[0] + len(run))), (topic, run)
+        assert runs[0][0] == 0 and runs[1][-1] == sent[topic] - 1, topic
+        missed[topic] = runs[1][0] - runs[0][-1] - 1
+        assert sent[topic] - counts[topic] == missed[topic] > 0, topic
+    # The gap is in receive time: the last message before the kill to the first after the restart.
+    # The first messages after it are published since the new subscription matched and can arrive
+    # in one burst up to the publisher's KEEP_LAST depth (10) late; before the kill they were on time.
+    (gap,) = formation_bag.file_gaps(bag)
+    stamps = [[m.timestamp_ns for m in formation_bag.read_bag(bag / name)] for name in meta['relative_file_paths']]
+    assert (gap.before, gap.after, gap.end_ns, gap.start_ns) == ('bag_0.mcap', 'bag_1.mcap', max(stamps[0]),
+                                                                 min(stamps[1]))
+    published_gap_s = (missed[LEADER_TOPIC] + 1) / RATE_HZ
+    assert published_gap_s - 0.05 <= gap.gap_s <= published_gap_s + 10 / RATE_HZ + 0.25, (gap.gap_s, published_gap_s)
+    print(f'\nrestart: sent {sent}, recorded {counts} in 2 files; missed {missed} (published over '
+          f'{published_gap_s:.3f} s), gap {gap.gap_s:.3f} s between the files')
 
 
 def test_refuses_a_non_empty_output_dir(tmp_path):
@@ -242,10 +297,12 @@ def test_refuses_a_non_empty_output_dir(tmp_path):
     (bag / 'other.txt').write_text('not ours')
     lease = lease_domain(first=40, last=59)
     try:
-        result = subprocess.run([str(RECORDER), '--ros-args', '-p', f'output_dir:={bag}'],
-                                env=dds_environment(lease.domain_id), capture_output=True, text=True, timeout=60)
+        results = [subprocess.run([str(RECORDER), '--ros-args', '-p', f'output_dir:={bag}', '-p', f'append:={a}'],
+                                  env=dds_environment(lease.domain_id), capture_output=True, text=True, timeout=60)
+                   for a in ('false', 'true')]
     finally:
         lease.release()
-    assert result.returncode == 2, result.stdout + result.stderr
-    assert 'output_dir' in result.stderr + result.stdout
+    for result, why in zip(results, ('must not exist or be an empty directory', 'holds no rosbag2 bag to continue')):
+        assert result.returncode == 2, result.stdout + result.stderr
+        assert 'output_dir' in result.stderr + result.stdout and why in result.stderr + result.stdout
     assert sorted(p.name for p in bag.iterdir()) == ['other.txt']

@@ -29,9 +29,9 @@ import numpy as np
 import pytest
 import yaml
 
+from formation_bag import iter_raw_messages, read_metadata
 from formation_core.scenario import load_scenario
 from formation_coordinator.processes import ProcessGroup, dds_environment, find_executable, lease_domain
-from formation_coordinator.repair import iter_raw_messages, read_metadata
 from formation_coordinator.replay import (add_replay_parser, qos_from_offered, replay_bag, run_replay,
                                           select_topics)
 from formation_coordinator.runner import RunOptions, run_scenario

@@ -21,10 +21,10 @@ from mcap.reader import make_reader
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 
-from formation_coordinator import bagio
-from formation_coordinator.bagwriter import METADATA_FILE, ROSBAG2_VERSION, Rosbag2McapWriter
-from formation_coordinator.repair import (BagRepairError, add_repair_parser, format_report, inspect_bag,
-                                          iter_raw_messages, normalize_qos, repair_bag, run_repair)
+import formation_bag
+from formation_bag import (METADATA_FILE, ROSBAG2_VERSION, BagWriteError, NotABagError, Rosbag2McapWriter,
+                           format_report, inspect_bag, iter_raw_messages, normalize_qos, repair_bag)
+from formation_coordinator.repair import add_repair_parser, run_repair
 
 STORE = get_typestore(Stores.ROS2_JAZZY)
 POSE = 'geometry_msgs/msg/PoseStamped'
@@ -142,8 +142,8 @@ def assert_repaired(repaired: pathlib.Path, expected, report) -> None:
         assert [q.reliability.name.lower() for q in conn.ext.offered_qos_profiles] == [q['reliability'] for q in offered]
         assert [q.durability.name.lower() for q in conn.ext.offered_qos_profiles] == [q['durability'] for q in offered]
     assert inspect_bag(repaired).complete
-    assert bagio.bag_complete(repaired)
-    assert sum(1 for _ in bagio.read_bag(repaired)) == len(expected)      # what `formation analyze` reads
+    assert formation_bag.bag_complete(repaired)
+    assert sum(1 for _ in formation_bag.read_bag(repaired)) == len(expected)      # what `formation analyze` reads
 
 
 # --- the writer -------------------------------------------------------------------------------------
@@ -169,12 +169,16 @@ def test_writer_round_trip_through_rosbags(intact):
 def test_writer_rejects_duplicate_and_unknown_topics(tmp_path):
     with Rosbag2McapWriter(tmp_path / 'bag') as writer:
         writer.add_topic('/a', FLOAT, STORE.generate_msgdef(FLOAT, ros_version=2)[0])
-        with pytest.raises(ValueError, match="'/a' is already registered"):
+        with pytest.raises(BagWriteError, match="'/a' is already registered"):
             writer.add_topic('/a', FLOAT, '')
-        with pytest.raises(ValueError, match="'/b' is not registered"):
+        with pytest.raises(BagWriteError, match="'/b' is not registered"):
             writer.write('/b', 0, b'')
-    with pytest.raises(ValueError, match='compression'):
+    with pytest.raises(BagWriteError, match='closed'):
+        writer.write('/a', 0, b'')
+    with pytest.raises(BagWriteError, match='compression'):
         Rosbag2McapWriter(tmp_path / 'other', compression='gzip')
+    with pytest.raises(BagWriteError, match='must not exist or be an empty directory'):
+        Rosbag2McapWriter(tmp_path / 'bag')                      # a bag is there: only append continues it
 
 
 def test_flush_makes_data_readable_before_close(tmp_path):
@@ -239,9 +243,9 @@ def test_truncated_bag_is_reported_and_repaired(intact, tmp_path, where):
     text = format_report(report)
     assert 'DAMAGED' in text and f'reading stopped at byte {f.read_until_byte}' in text
 
-    # bagio (the analysis reader) reads the same messages from the damaged bag as it is.
+    # The analysis reader reads the same messages from the damaged bag as it is.
     if where not in ('in_magic',):
-        assert sum(1 for _ in bagio.read_bag(damaged)) == len(expected)
+        assert sum(1 for _ in formation_bag.read_bag(damaged)) == len(expected)
 
     report = repair_bag(damaged, tmp_path / 'fixed')
     if expected:
@@ -304,15 +308,19 @@ def test_corrupt_chunk_in_the_middle_is_skipped(intact, tmp_path):
 def test_not_a_bag_and_bad_output(tmp_path, intact):
     bag, _, _ = intact
     (tmp_path / 'empty').mkdir()
-    with pytest.raises(BagRepairError, match='no MCAP file'):
+    with pytest.raises(NotABagError, match='no MCAP file'):
         inspect_bag(tmp_path / 'empty')
-    with pytest.raises(BagRepairError, match='does not exist'):
+    with pytest.raises(NotABagError, match='does not exist'):
         repair_bag(tmp_path / 'nothing', tmp_path / 'out')
     assert not (tmp_path / 'out').exists()
     (tmp_path / 'full').mkdir()
     (tmp_path / 'full' / 'x').write_text('x')
-    with pytest.raises(BagRepairError, match='must not exist or be an empty directory'):
+    with pytest.raises(BagWriteError, match='must not exist or be an empty directory'):
         repair_bag(bag, tmp_path / 'full')
+    assert sorted(p.name for p in (tmp_path / 'full').iterdir()) == ['x']
+    (tmp_path / 'notes.txt').write_text('not a bag')
+    with pytest.raises(NotABagError, match='notes.txt.*not a bag'):
+        formation_bag.read_bag(tmp_path / 'notes.txt').__next__()
 
 
 def test_normalize_qos_accepts_version_8_text():

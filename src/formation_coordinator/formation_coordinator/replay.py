@@ -9,8 +9,10 @@ schedule, or as fast as possible (``rate`` 0 or None). With ``publish_clock`` it
 ``/clock`` (rosgraph_msgs/Clock, best effort, depth 1 as rosbag2's player) with the bag time at
 ``clock_rate_hz``, so nodes started with ``use_sim_time:=true`` follow the bag's clock.
 
-The bag may be damaged (a recorder killed with SIGKILL): its readable part is replayed
-(:mod:`.repair` reads it record by record). The message times are the recorder's receive times.
+The bag is read with :mod:`formation_bag` (no ROS there): it may have several files (a split
+bag, or one continued by a restarted recorder), replayed one after the other with the recorded
+gap between them, and it may be damaged (a recorder killed with SIGKILL): its readable part is
+replayed. The message times are the recorder's receive times.
 
 Topics are chosen by name or pattern: a pattern selects a topic if it equals the name, or matches
 it as a shell pattern (``fnmatch``: ``/robot_*/pose``), or as a Python regular expression
@@ -30,7 +32,6 @@ from __future__ import annotations
 
 import argparse
 import fnmatch
-import importlib
 import math
 import os
 import pathlib
@@ -46,7 +47,7 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 
-from . import repair
+from formation_bag import BagError, iter_raw_messages, message_class, normalize_qos, open_raw
 
 CLOCK_TOPIC = '/clock'
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
@@ -93,7 +94,7 @@ def qos_from_offered(offered: Sequence[dict] | str) -> QoSProfile:
     Unknown policies take rclpy's defaults; a missing KEEP_LAST depth is 10. ``offered`` may also
     be metadata version 8's YAML text.
     """
-    profiles = repair.normalize_qos(offered if isinstance(offered, str) else list(offered))
+    profiles = normalize_qos(offered if isinstance(offered, str) else list(offered))
     first = profiles[0] if profiles else {}
     history = _policy(HistoryPolicy, first.get('history'), HistoryPolicy.KEEP_LAST)
     depth = max((int(p.get('depth', 0) or 0) for p in profiles), default=0) or DEFAULT_DEPTH
@@ -113,31 +114,6 @@ def qos_from_offered(offered: Sequence[dict] | str) -> QoSProfile:
                       liveliness=liveliness,
                       avoid_ros_namespace_conventions=bool(first.get('avoid_ros_namespace_conventions', False)),
                       **kwargs)
-
-
-def message_type(msgtype: str):
-    """The installed Python class of ``pkg/msg/Type`` (rosidl_runtime_py if present, else importlib).
-
-    Raises ``LookupError`` naming the type if its package is not installed.
-    """
-    try:
-        from rosidl_runtime_py.utilities import get_message
-    except ImportError:
-        get_message = None
-    if get_message is not None:
-        try:
-            return get_message(msgtype)
-        except (AttributeError, ModuleNotFoundError, ValueError) as exc:
-            raise LookupError(f'message type {msgtype!r} is not installed: {exc}') from None
-    parts = msgtype.split('/')
-    if len(parts) == 2:
-        parts = [parts[0], 'msg', parts[1]]
-    if len(parts) != 3 or not all(parts):
-        raise LookupError(f'cannot interpret message type {msgtype!r} (expected pkg/msg/Type)')
-    try:
-        return getattr(importlib.import_module(f'{parts[0]}.{parts[1]}'), parts[2])
-    except (ImportError, AttributeError) as exc:
-        raise LookupError(f'message type {msgtype!r} is not installed: {exc}') from None
 
 
 def select_topics(available: Sequence[str], patterns: Sequence[str] | None) -> list[str]:
@@ -218,7 +194,7 @@ class BagReplayer:
         self.rate = rate if rate else None
         self.clock_period = 1.0 / clock_rate_hz if publish_clock else None
         self._log = log
-        raw_topics, self.report = repair.open_raw(self.bag)
+        raw_topics, self.report = open_raw(self.bag)
         selected = select_topics(list(raw_topics), topics)
         if publish_clock and CLOCK_TOPIC in selected:
             raise ReplayError(f'the bag records {CLOCK_TOPIC} itself: replay it as a topic, or leave out '
@@ -226,7 +202,7 @@ class BagReplayer:
         classes = {}
         for name in selected:
             try:
-                classes[name] = message_type(raw_topics[name].msgtype)
+                classes[name] = message_class(raw_topics[name].msgtype)
             except LookupError as exc:
                 if topics is not None:
                     raise ReplayError(f'cannot replay {name}: {exc}') from None
@@ -347,7 +323,7 @@ class BagReplayer:
         last messages. Ctrl-C stops the replay (``interrupted`` is set).
         """
         result = ReplayResult(str(self.bag), self.rate, list(self.topics), {name: 0 for name in self.topics})
-        messages = repair.iter_raw_messages(self.bag, topics=list(self.topics))
+        messages = iter_raw_messages(self.bag, topics=list(self.topics))
         lateness_sum = 0.0
         t_ref = wall0 = None
         last_ns = None
@@ -475,7 +451,7 @@ def run_replay(args) -> int:
         result = replay_bag(args.bag, rate=args.rate, topics=args.topics, publish_clock=args.clock is not None,
                             clock_rate_hz=args.clock or 40.0, wait_for=wait_for, wait_timeout_s=args.wait_timeout,
                             domain_id=args.domain_id)
-    except (ValueError, repair.BagRepairError) as exc:
+    except (ValueError, BagError) as exc:
         print(f'formation replay: error: {exc}', file=sys.stderr)
         return 2
     except ReplayError as exc:

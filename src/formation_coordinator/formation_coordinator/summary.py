@@ -2,15 +2,12 @@
 
 from __future__ import annotations
 
-from collections import Counter
-
 import numpy as np
 
+from formation_bag import file_gaps, file_spans, read_bag, topic_counts
 from formation_core.scenario import Scenario
 from formation_core.sensing import GraphClass
 from formation_ros import names
-
-from .bagio import read_bag
 
 CLASS_UNKNOWN = 255
 
@@ -37,8 +34,10 @@ def class_timeline(times: np.ndarray, classes: np.ndarray) -> list[tuple[float, 
 
 
 def summarize_run(bag_dir, scenario: Scenario, duration: float) -> dict:
-    """The run summary: F at start and end (of the references), classes, s0, message counts."""
-    counts = Counter(topic for topic, _, _, _ in read_bag(bag_dir))
+    """The run summary: F at start and end (of the references), classes, s0, message counts, and
+    the bag's files with the gaps between them (a recorder restarted during the run)."""
+    counts = topic_counts(bag_dir)
+    spans = file_spans(bag_dir)
     st = formation_status_arrays(bag_dir)
     valid = st['graph_class'] != CLASS_UNKNOWN
     summary = {
@@ -47,6 +46,8 @@ def summarize_run(bag_dir, scenario: Scenario, duration: float) -> dict:
         'duration_s': duration,
         'messages_recorded': int(sum(counts.values())),
         'message_counts': dict(sorted(counts.items())),
+        'bag_files': [span.path.name for span in spans],
+        'bag_file_gaps_s': [round(gap.gap_s, 3) for gap in file_gaps(bag_dir, spans)],
     }
     if not np.any(valid):
         summary.update(formation_value_start=None, formation_value_end=None, final_graph_class=None,
@@ -81,4 +82,7 @@ def format_summary(summary: dict) -> str:
         lines.append(f"final class: {summary['final_graph_class']}")
         lines.append(f"s0: {summary['s0_start']:.3f} -> {summary['s0_end']:.3f} (travelled {summary['s0_travelled']:.3f})")
     lines.append(f"messages recorded: {summary['messages_recorded']} on {len(summary['message_counts'])} topics")
+    if summary.get('bag_file_gaps_s'):
+        lines.append(f"bag: {len(summary['bag_files'])} files (the recorder was restarted); not recorded between "
+                     f"them: {', '.join(f'{g:g} s' for g in summary['bag_file_gaps_s'])}")
     return '\n'.join(lines)

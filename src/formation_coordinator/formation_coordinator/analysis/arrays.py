@@ -1,7 +1,8 @@
 """Stage 1 of the analysis: a recorded bag -> numpy arrays (:class:`RunArrays`).
 
-Messages are decoded with :func:`formation_coordinator.bagio.read_bag` (types from the bag's own
-embedded definitions, so no workspace is needed). Nothing is computed here beyond unit-free
+Messages are decoded with :func:`formation_bag.read_bag` (types from the bag's own embedded
+definitions, so no workspace is needed), every file of the bag in order (a bag continued by a
+restarted recorder has several; :attr:`Completeness.file_gaps_s` says how long each pause was). Nothing is computed here beyond unit-free
 rearranging and resampling; the maths is in :mod:`.metrics`.
 
 Time. ``t = 0`` is the leader's start: the header stamp of the first ``/formation/leader``
@@ -33,8 +34,8 @@ Frames: ``positions``, ``references``, ``leader_position`` are world-frame [m];
 computes them. 2-D scenarios keep the first two components (the nodes publish z = 0).
 
 A truncated bag (a recorder killed with SIGKILL leaves an MCAP without summary and footer) is
-read as far as it is whole (bagio's stream fallback); :class:`Completeness` says what was read
-against what ``metadata.yaml`` claims.
+read as far as it is whole (formation_bag walks it record by record); :class:`Completeness` says
+what was read against what ``metadata.yaml`` claims.
 """
 
 from __future__ import annotations
@@ -45,13 +46,12 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import yaml
 
+from formation_bag import (bag_complete, file_gaps, file_spans, is_whole_mcap, looks_like_bag, metadata_topics,
+                           read_bag, read_metadata, storage_files, topic_counts)
 from formation_core.scenario import Scenario, load_scenario
 from formation_core.sensing import weak_components
 from formation_ros import names
-
-from ..bagio import bag_complete, read_bag, topic_counts
 
 CLASS_UNKNOWN = 255          # formation_msgs/FormationStatus.CLASS_UNKNOWN
 STATE_TRACKING = 0           # formation_msgs/RobotStatus.STATE_TRACKING
@@ -70,11 +70,11 @@ class Completeness:
     """What of the bag was readable.
 
     Attributes:
-        closed_properly: :func:`bagio.bag_complete`: metadata.yaml present and every MCAP file
-            ends with its footer (the recorder was stopped cleanly).
+        closed_properly: :func:`formation_bag.bag_complete`: metadata.yaml present and every MCAP
+            file ends with its footer and summary (the recorder was stopped cleanly).
         metadata_present: the bag directory has a ``metadata.yaml``.
         footer_present: every MCAP file ends with its summary/footer.
-        messages_read: messages readable per topic (:func:`bagio.topic_counts`).
+        messages_read: messages readable per topic (:func:`formation_bag.topic_counts`).
         messages_in_metadata: per topic as ``metadata.yaml`` states (None: no readable metadata).
             A killed recorder's metadata is from its last flush.
         missing: per topic, ``messages_in_metadata - messages_read`` where positive.
@@ -87,6 +87,10 @@ class Completeness:
         leader_started: a running ``/formation/leader`` message was found (else t = 0 is the first
             robot status and the run never started moving).
         notes: human-readable remarks (what was lost, fall-backs taken).
+        bag_files: the bag's storage files on disk, in order (more than one: a split bag, or a
+            recorder restarted during the run).
+        file_gaps_s: between consecutive files, the time from the last message of one to the
+            first of the next [s] (:func:`formation_bag.file_gaps`): what a restarted recorder missed.
     """
 
     closed_properly: bool
@@ -100,6 +104,8 @@ class Completeness:
     notes: tuple[str, ...] = ()
     max_status_gap_s: dict[str, float] = field(default_factory=dict)
     run_duration_s: float | None = None
+    bag_files: tuple[str, ...] = ()
+    file_gaps_s: tuple[float, ...] = ()
 
     @classmethod
     def in_memory(cls) -> Completeness:
@@ -123,6 +129,7 @@ class Completeness:
             'missing': dict(sorted(self.missing.items())), 'recorded_span_s': self.recorded_span_s,
             'leader_started': self.leader_started, 'max_status_gap_s': dict(self.max_status_gap_s),
             'run_duration_s': self.run_duration_s,
+            'bag_files': list(self.bag_files), 'file_gaps_s': list(self.file_gaps_s),
             'notes': list(self.notes),
         }
 
@@ -291,7 +298,7 @@ def resolve_run(path: str | pathlib.Path, scenario: str | pathlib.Path | Scenari
         raise AnalysisError(f'{str(path)!r} does not exist')
     if path.is_dir() and (path / 'bag').is_dir():
         bag, candidates = path / 'bag', [path / 'scenario.yaml']
-    elif path.is_file() or (path / 'metadata.yaml').is_file() or any(path.glob('*.mcap')) or any(path.glob('*.db3')):
+    elif looks_like_bag(path):
         bag = path
         base = path.parent if path.is_dir() else path.parent.parent
         candidates = [path / 'scenario.yaml', base / 'scenario.yaml'] if path.is_dir() else [base / 'scenario.yaml']
@@ -309,14 +316,9 @@ def resolve_run(path: str | pathlib.Path, scenario: str | pathlib.Path | Scenari
 
 
 def _metadata_counts(bag: pathlib.Path) -> dict[str, int] | None:
-    meta = bag / 'metadata.yaml' if bag.is_dir() else None
-    if meta is None or not meta.is_file():
-        return None
-    try:
-        info = yaml.safe_load(meta.read_text())['rosbag2_bagfile_information']
-        return {t['topic_metadata']['name']: int(t['message_count']) for t in info['topics_with_message_count']}
-    except (yaml.YAMLError, KeyError, TypeError, ValueError):
-        return None
+    """Messages per topic as metadata.yaml states them; None without a readable metadata.yaml."""
+    info, _ = read_metadata(bag) if bag.is_dir() else (None, None)
+    return None if info is None else {name: t.count for name, t in metadata_topics(info).items()}
 
 
 def _run_duration(bag: pathlib.Path) -> float | None:
@@ -337,12 +339,11 @@ def _xyz(p) -> tuple[float, float, float]:
     return (float(p.x), float(p.y), float(p.z))
 
 
-def _collect(bag: pathlib.Path, scenario: Scenario) -> tuple[dict[str, list], dict[str, int], list[int]]:
-    """Decode the topics the analysis uses; count every topic (:func:`bagio.topic_counts`)."""
+def _collect(bag: pathlib.Path, scenario: Scenario) -> tuple[dict[str, list], list[int]]:
+    """Decode the topics the analysis uses."""
     ids = [int(i) for i in scenario.ids]
     status_topics = {names.robot_topic(i, names.STATUS): k for k, i in enumerate(ids)}
     rows: dict[str, list] = {'leader': [], 'graph': [], 'status': [], **{f'robot{k}': [] for k in range(len(ids))}}
-    counts = topic_counts(bag)
     log_times: list[int] = []
     index = {i: k for k, i in enumerate(ids)}
     wanted = [*status_topics, names.LEADER_STATE, names.SENSING_GRAPH, names.FORMATION_STATUS]
@@ -369,7 +370,7 @@ def _collect(bag: pathlib.Path, scenario: Scenario) -> tuple[dict[str, list], di
         elif topic == names.FORMATION_STATUS:
             rows['status'].append((_stamp_ns(msg.header), int(msg.graph_class), float(msg.formation_value_reference),
                                    float(msg.formation_value_true), int(msg.weak_component_count)))
-    return rows, counts, log_times
+    return rows, log_times
 
 
 def _sorted(rows: list) -> list:
@@ -394,10 +395,13 @@ def load_run(path: str | pathlib.Path, scenario: str | pathlib.Path | Scenario |
     dt = 1.0 / sc.rates.control_hz if dt is None else float(dt)
     if not dt > 0:
         raise AnalysisError(f'dt must be > 0, got {dt}')
-    rows, counts, log_times = _collect(bag, sc)
+    rows, log_times = _collect(bag, sc)
     closed = bag_complete(bag)
-    files = [bag] if bag.is_file() else sorted(bag.glob('*.mcap'))
-    footer = all(bag_complete(f) for f in files)
+    spans = file_spans(bag)
+    counts = topic_counts(bag, spans)
+    gaps = file_gaps(bag, spans)
+    footer = all(is_whole_mcap(s.path) for s in spans)
+    gone = [f.name for f in storage_files(bag) if not f.is_file()]
     m, n, ids = sc.size, sc.dimension, [int(i) for i in sc.ids]
     notes: list[str] = []
 
@@ -496,19 +500,24 @@ def load_run(path: str | pathlib.Path, scenario: str | pathlib.Path | Scenario |
     meta = _metadata_counts(bag)
     missing = {} if meta is None else {t: c - counts.get(t, 0) for t, c in meta.items() if c > counts.get(t, 0)}
     if not footer:
-        notes.append('the MCAP file has no summary/footer (recorder killed?): read up to the last complete record')
+        notes.append('an MCAP file has no summary/footer (recorder killed?): read up to its last complete record')
+    if gone:
+        notes.append(f'metadata.yaml lists files that are missing: {gone}')
+    if gaps:
+        notes.append(f'the bag has {len(spans)} files (a recorder restarted during the run?); not recorded between '
+                     'them: ' + ', '.join(f'{g.gap_s:.2f} s ({g.before} -> {g.after})' for g in gaps))
     if bag.is_dir() and meta is None:
         notes.append('no readable metadata.yaml: cannot tell how many messages were lost')
     if missing:
         notes.append(f'{sum(missing.values())} messages listed in metadata.yaml were not readable '
                      f'(on {len(missing)} topics)')
     span = (max(log_times) - min(log_times)) * 1e-9 if log_times else 0.0
-    gaps = {}
+    status_gaps = {}
     for k in range(m):
         stamps = rel([r[0] for r in robots[k]])
         stamps = np.concatenate([[0.0], stamps[stamps > 0]]) if stamps.size else stamps
-        gaps[str(ids[k])] = float(np.max(np.diff(stamps))) if stamps.size > 1 else 0.0
-    stalled = {i: round(g, 2) for i, g in gaps.items() if g > sc.stale_timeout}
+        status_gaps[str(ids[k])] = float(np.max(np.diff(stamps))) if stamps.size > 1 else 0.0
+    stalled = {i: round(g, 2) for i, g in status_gaps.items() if g > sc.stale_timeout}
     run_duration = _run_duration(bag)
     if run_duration is not None and end < run_duration - max(sc.stale_timeout, 0.1 * run_duration):
         notes.append(f'robot statuses end {end:.2f} s after the start of a {run_duration:g} s run: '
@@ -519,8 +528,9 @@ def load_run(path: str | pathlib.Path, scenario: str | pathlib.Path | Scenario |
     completeness = Completeness(
         closed_properly=closed, metadata_present=bag.is_dir() and (bag / 'metadata.yaml').is_file(),
         footer_present=footer, messages_read=counts, messages_in_metadata=meta, missing=missing,
-        recorded_span_s=float(span), leader_started=bool(running), notes=tuple(notes), max_status_gap_s=gaps,
-        run_duration_s=run_duration)
+        recorded_span_s=float(span), leader_started=bool(running), notes=tuple(notes),
+        max_status_gap_s=status_gaps, run_duration_s=run_duration, bag_files=tuple(s.path.name for s in spans),
+        file_gaps_s=tuple(round(g.gap_s, 6) for g in gaps))
 
     return RunArrays(
         scenario=sc, bag_path=bag, start_stamp_ns=int(start_ns), dt=dt, time=time,
