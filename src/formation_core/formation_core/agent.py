@@ -15,22 +15,25 @@ batch simulator all m):
 4. the plant input: the reference at the tick's start and its velocity over the tick,
    ``(x0(t_{k+1}) + x~_id(t_{k+1}) - x_id(t_k)) / dt`` (the plant tracks it with feed-forward).
 
-A robot's neighbours arrive as padded lists: ``ids (r, J)`` (``-1`` where a row has fewer than J)
-with ``positions (r, J, n)``. The gradient law finds its partners among them by id, so the same
-function serves one robot with its own neighbour message and a whole team with a dense or a
-sparse neighbour table. Padding contributes exact zeros, so one robot computes the same numbers
-alone as in a batch.
+Two entry points, one computation. :func:`agent_step` takes a robot's neighbours as padded lists,
+``ids (r, J)`` (``-1`` where a row has fewer than J) with ``positions (r, J, n)``: the robot node
+passes its own neighbour message (r = 1). It finds each formation partner among them by id (a
+sorted-key lookup, ``O((rJ + S) log rJ)``) and hands over to :func:`agent_step_edges`, which takes
+the sensed partners per formation slot and the social law's neighbours as flat edge lists: the
+batch simulator calls it with all m robots and memory that grows with the edges. Padding and
+unsensed partners contribute exact zeros, so one robot computes the same numbers alone as in a batch.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 
-from .potentials import NeighbourTerms, SocialPotential, advance_social, neighbour_terms
-from .reference import LocalTerms, advance_references, path_rate
+from .potentials import EdgeNeighbourTerms, NeighbourTerms, SocialPotential, advance_social_edges, neighbour_terms
+from .reference import PairTerms, advance_pairs, path_rate
 
 #: Below this speed [m/s] a robot without a heading of its own keeps its last direction of motion.
 MIN_HEADING_SPEED = 1e-3
@@ -91,6 +94,8 @@ class Team:
         social_terms: the potentials' parameters of the social rows (:class:`NeighbourTerms` with
             empty neighbour arrays), or None when no row is social.
         perfect: ``(r,)`` bool, perfect tracking: the robot's own position is its reference.
+        slot_rows, slot_ids, slot_weights, slot_distances: ``(S,)`` the partner table's entries
+            as flat slots, row-major (derived; what :func:`agent_step_edges` indexes).
     """
 
     ids: np.ndarray
@@ -104,6 +109,31 @@ class Team:
     social: np.ndarray
     social_terms: NeighbourTerms | None
     perfect: np.ndarray
+    slot_rows: np.ndarray = dataclasses.field(init=False, repr=False)
+    slot_ids: np.ndarray = dataclasses.field(init=False, repr=False)
+    slot_weights: np.ndarray = dataclasses.field(init=False, repr=False)
+    slot_distances: np.ndarray = dataclasses.field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        # The partner table as flat slots, row-major (a robot's partners in its table order):
+        # slot s is robot slot_rows[s]'s partner slot_ids[s] with w_ij, a_ij.
+        valid = np.asarray(self.partner_ids) >= 0
+        rows, cols = np.nonzero(valid)
+        object.__setattr__(self, 'slot_rows', rows.astype(np.intp))
+        object.__setattr__(self, 'slot_ids', np.asarray(self.partner_ids, dtype=np.int64)[rows, cols])
+        object.__setattr__(self, 'slot_weights', np.asarray(self.partner_weights, dtype=float)[rows, cols])
+        object.__setattr__(self, 'slot_distances', np.asarray(self.partner_distances, dtype=float)[rows, cols])
+
+    @functools.cached_property
+    def _split(self):
+        """Rows and slots of each law, and each row's index within its law's subset."""
+        social = np.asarray(self.social, dtype=bool)
+        grad_rows, social_rows = np.flatnonzero(~social), np.flatnonzero(social)
+        index = np.empty(social.size, dtype=np.intp)
+        index[grad_rows] = np.arange(grad_rows.size)
+        index[social_rows] = np.arange(social_rows.size)
+        grad_slots = np.flatnonzero(~social[self.slot_rows])
+        return grad_rows, social_rows, index, grad_slots, index[self.slot_rows[grad_slots]]
 
     @property
     def size(self) -> int:
@@ -128,13 +158,26 @@ def make_team(ids, c: float, alpha, partners: list[tuple[np.ndarray, np.ndarray,
         ranges: ``(r,)`` delta_i [m] (the social potential's cut-off). perfect: ``(r,)`` bool.
     """
     ids = np.asarray(ids, dtype=np.int64)
+    counts = np.array([len(p[0]) for p in partners], dtype=np.intp)
+    cat = (lambda k, dtype: np.concatenate([np.asarray(p[k], dtype=dtype).reshape(-1) for p in partners])
+           if partners else np.zeros(0, dtype))
+    return _team(ids, c, alpha, np.repeat(np.arange(ids.shape[0]), counts), cat(0, np.int64), cat(1, float),
+                 cat(2, float), leader_weights, leader_distances, laws, potentials, ranges, perfect)
+
+
+def _team(ids, c, alpha, slot_rows, slot_ids, slot_weights, slot_distances, leader_weights, leader_distances,
+          laws, potentials, ranges, perfect) -> Team:
+    """A :class:`Team` from flat partner slots sorted by row (vectorised; see :func:`make_team`)."""
+    ids = np.asarray(ids, dtype=np.int64)
     r = ids.shape[0]
-    k_max = max((len(p[0]) for p in partners), default=0)
+    slot_rows = np.asarray(slot_rows, dtype=np.intp)
+    counts = np.bincount(slot_rows, minlength=r)
+    k_max = int(counts.max()) if r else 0
+    col = np.arange(slot_rows.size) - (np.cumsum(counts) - counts)[slot_rows]
     pid = np.full((r, k_max), -1, dtype=np.int64)
     pw, pa = np.zeros((r, k_max)), np.ones((r, k_max))
-    for row, (j, w, a) in enumerate(partners):
-        pid[row, :len(j)], pw[row, :len(j)], pa[row, :len(j)] = j, w, a
-    social = np.array([law == SOCIAL_POTENTIAL for law in laws], dtype=bool)
+    pid[slot_rows, col], pw[slot_rows, col], pa[slot_rows, col] = slot_ids, slot_weights, slot_distances
+    social = np.array([law == SOCIAL_POTENTIAL for law in laws], dtype=bool).reshape(r)
     terms = None
     if np.any(social):
         rows = np.flatnonzero(social)
@@ -151,15 +194,12 @@ def team_from_scenario(scenario, perfect_tracking: bool = False) -> Team:
     """The whole team of a validated :class:`formation_core.scenario.Scenario`, in index order."""
     ids = scenario.ids
     form = scenario.formation
-    partners = []
-    for k in range(scenario.size):
-        j, w, a = form.partners(k)
-        partners.append((ids[j], w, a))
+    rows, partners, w, a = form.directed_pairs()          # each robot's partners in form.partners order
     laws = scenario.robot_laws
     models = scenario.robot_models
-    return make_team(ids, scenario.c, scenario.alphas, partners, form.leader_weights, form.leader_distances,
-                     [law.type for law in laws], [law.potential for law in laws], scenario.sensing_ranges,
-                     [perfect_tracking or model.type == 'perfect' for model in models])
+    return _team(ids, scenario.c, scenario.alphas, rows, ids[partners], w, a, form.leader_weights,
+                 form.leader_distances, [law.type for law in laws], [law.potential for law in laws],
+                 scenario.sensing_ranges, [perfect_tracking or model.type == 'perfect' for model in models])
 
 
 @dataclass(frozen=True, eq=False)
@@ -173,7 +213,8 @@ class AgentStep:
         gradient_norm: ``(r,)`` |grad f_i| before the step ([m^3]; social [m]).
         partners_sensed: ``(r,)`` formation partners among the sensed neighbours.
         limited: ``(r,)`` bool, the curvature bound cut the advance. path_advance: ``(r,)`` h_i [1].
-        neighbours_used: ``(r, J)`` bool, the sensed neighbours the law used.
+        neighbours_used: ``(r, J)`` bool, the sensed neighbours the law used (:func:`agent_step`;
+            None from :func:`agent_step_edges`).
         reference_world: ``(r, n)`` x_id(t_k) = x0(t_k) + x~_id(t_k) [m; world], the plant's reference.
         reference_velocity: ``(r, n)`` its velocity over the tick [m/s; world], the plant's feed-forward.
     """
@@ -186,15 +227,22 @@ class AgentStep:
     partners_sensed: np.ndarray
     limited: np.ndarray
     path_advance: np.ndarray
-    neighbours_used: np.ndarray
+    neighbours_used: np.ndarray | None
     reference_world: np.ndarray
     reference_velocity: np.ndarray
 
 
+def _row_norm(v: np.ndarray) -> np.ndarray:
+    """``(r,)`` the norm of each row of ``v`` ``(r, n)``, summed one coordinate at a time."""
+    s = v[:, 0] * v[:, 0]
+    for k in range(1, v.shape[1]):
+        s = s + v[:, k] * v[:, k]
+    return np.sqrt(s)
+
+
 def tracking_error(positions: np.ndarray, x0: np.ndarray, references_tilde: np.ndarray) -> np.ndarray:
     """``(r,)`` rho_i = |x_i - (x0 + x~_id)| [m] of positions and references ``(r, n)`` [m]."""
-    return np.linalg.norm(np.asarray(positions, dtype=float) - (np.asarray(x0, dtype=float) + references_tilde),
-                          axis=1)
+    return _row_norm(np.asarray(positions, dtype=float) - (np.asarray(x0, dtype=float) + references_tilde))
 
 
 def aggregate_error(rho: np.ndarray) -> float:
@@ -205,6 +253,9 @@ def aggregate_error(rho: np.ndarray) -> float:
 def agent_step(team: Team, references: np.ndarray, positions: np.ndarray, neighbour_ids: np.ndarray,
                neighbour_tilde: np.ndarray, x0: np.ndarray, x0_next: np.ndarray, dt: float) -> AgentStep:
     """One tick of r robots: implements eqs. (4)-(7) in the leader frame, then the plant input.
+
+    Finds each robot's formation partners among its sensed neighbours by id and calls
+    :func:`agent_step_edges`.
 
     Args:
         team: the robots' parameters (:class:`Team`, r rows).
@@ -217,46 +268,115 @@ def agent_step(team: Team, references: np.ndarray, positions: np.ndarray, neighb
         dt: the tick [s], > 0.
     """
     y = np.asarray(references, dtype=float)
+    r, n = y.shape
+    nid = np.asarray(neighbour_ids, dtype=np.int64).reshape(r, -1)
+    j_max = nid.shape[1]
+    tilde = np.asarray(neighbour_tilde, dtype=float).reshape(r * j_max, n)
+    present = nid >= 0
+    slots = team.slot_rows.size
+    sensed = np.zeros(slots, dtype=bool)
+    flat = np.zeros(slots, dtype=np.intp)
+    partner_tilde = np.zeros((slots, n))
+    if slots and j_max and present.any():
+        # Partners by id: sort the (row, id) keys of what was sensed, look every slot up.
+        span = int(max(nid.max(), team.slot_ids.max())) + 1
+        keys = np.where(present, np.arange(r)[:, None] * span + nid, -1).reshape(-1)
+        order = np.argsort(keys, kind='stable')              # equal ids: the first column, as listed
+        sorted_keys = keys[order]
+        query = team.slot_rows * span + team.slot_ids
+        pos = np.minimum(np.searchsorted(sorted_keys, query), sorted_keys.size - 1)
+        sensed = sorted_keys[pos] == query
+        flat = order[pos]
+        partner_tilde[sensed] = tilde[flat[sensed]]
+    social_mask = present & np.asarray(team.social, dtype=bool)[:, None]
+    social_flat = np.flatnonzero(social_mask.reshape(-1))
+    step = agent_step_edges(team, y, positions, sensed, partner_tilde, social_flat // max(j_max, 1),
+                            tilde[social_flat], x0, x0_next, dt)
+    used = social_mask.reshape(-1).copy()
+    by_gradient = sensed & ~np.asarray(team.social, dtype=bool)[team.slot_rows]
+    used[flat[by_gradient]] = True
+    return dataclasses.replace(step, neighbours_used=used.reshape(r, j_max))
+
+
+def agent_step_edges(team: Team, references: np.ndarray, positions: np.ndarray, partner_sensed: np.ndarray,
+                     partner_tilde: np.ndarray, neighbour_rows: np.ndarray, neighbour_tilde: np.ndarray,
+                     x0: np.ndarray, x0_next: np.ndarray, dt: float, rho: np.ndarray | None = None) -> AgentStep:
+    """One tick of r robots from edge lists: implements eqs. (4)-(7) in the leader frame, then the plant input.
+
+    The computation of :func:`agent_step` (which calls this), with what was sensed given per
+    formation slot and per edge instead of padded tables: memory and time grow with the slots
+    and edges, not with r x J.
+
+    Args:
+        team: the robots' parameters (:class:`Team`, r rows, S = ``team.slot_rows.size`` partner slots).
+        references: ``(r, n)`` x~_id(t_k) [m; leader frame]. Not mutated.
+        positions: ``(r, n)`` x_i(t_k) [m; world frame].
+        partner_sensed: ``(S,)`` bool, robot ``slot_rows[s]`` senses its partner ``slot_ids[s]``.
+        partner_tilde: ``(S, n)`` that partner's measured position in the leader frame [m] (any
+            finite value where not sensed).
+        neighbour_rows: ``(Q,)`` the observing row of each sensed neighbour of a social-potential
+            robot (rows of gradient robots are not allowed), in the order of the neighbours' sum.
+        neighbour_tilde: ``(Q, n)`` its measured position in the leader frame [m].
+        x0, x0_next: ``(n,)`` x0(t_k) and x0(t_{k+1}) [m; world frame]. dt: the tick [s], > 0.
+        rho: ``(r,)`` :func:`tracking_error` of these positions and references, if the caller has it.
+    """
+    y = np.asarray(references, dtype=float)
     x0 = np.asarray(x0, dtype=float)
-    rho = tracking_error(positions, x0, y)
+    pos = np.asarray(positions, dtype=float)
+    r, n = y.shape
+    rho = tracking_error(pos, x0, y) if rho is None else rho
     rate = path_rate(team.c, team.alpha, rho)
     advance = rate * dt
-    own = np.where(team.perfect[:, None], y, np.asarray(positions, dtype=float) - x0)
-    placed = place_relative(neighbour_tilde, y, own)
-    nid = np.asarray(neighbour_ids, dtype=np.int64)
-    present = nid >= 0
-    r, n = y.shape
+    own = pos - x0
+    if np.any(team.perfect):
+        own = np.where(team.perfect[:, None], y, own)
+    offset = y - own                                       # place_relative: sensed + (x~_id - x~_i)
+    partner_sensed = np.asarray(partner_sensed, dtype=bool)
+    partners_sensed = np.bincount(team.slot_rows, weights=partner_sensed, minlength=r)[:r].astype(np.int64)
+    grad_rows, social_rows, index, grad_slots, grad_slot_rows = team._split
+    if social_rows.size == 0:                              # every robot on the gradient law
+        step = advance_pairs(y, _partner_terms(team, offset, team.slot_rows, team.slot_rows, partner_sensed,
+                                               partner_tilde, slice(None), None), advance)
+        return _agent_result(step, rho, rate, partners_sensed, x0, x0_next, y, dt)
     new = np.empty_like(y)
     value, gnorm = np.zeros(r), np.zeros(r)
     limited, advanced = np.zeros(r, dtype=bool), np.zeros(r)
-    used = np.zeros(nid.shape, dtype=bool)
-    # Formation partners among the sensed: (r, K, J) matches by id.
-    match = (team.partner_ids[:, :, None] == nid[:, None, :]) & present[:, None, :]
-    found = match.any(axis=2)
-    partners_sensed = found.sum(axis=1)
-    grad_rows = np.flatnonzero(~team.social)
     if grad_rows.size:
         g = grad_rows
-        slot = np.argmax(match[g], axis=2)                                    # (g, K)
-        others = np.take_along_axis(placed[g], slot[:, :, None], axis=1) if nid.shape[1] else \
-            np.zeros(slot.shape + (n,))
-        terms = LocalTerms(others=others, weights=np.where(found[g], team.partner_weights[g], 0.0),
-                           distances=team.partner_distances[g], leader_weights=team.leader_weights[g],
-                           leader_distances=team.leader_distances[g])
-        step = advance_references(y[g], terms, advance[g])
+        step = advance_pairs(y[g], _partner_terms(team, offset, team.slot_rows[grad_slots], grad_slot_rows,
+                                                  partner_sensed[grad_slots], partner_tilde[grad_slots], g,
+                                                  grad_slots), advance[g])
         new[g], limited[g], advanced[g], value[g] = step.references, step.limited, step.advanced, step.value
-        gnorm[g] = np.linalg.norm(step.gradient, axis=1)
-        used[g] = match[g].any(axis=1)
-    social_rows = np.flatnonzero(team.social)
-    if social_rows.size:
-        q = social_rows
-        terms = dataclasses.replace(team.social_terms, others=placed[q], sensed=present[q])
-        step = advance_social(y[q], terms, advance[q])
-        new[q], limited[q], advanced[q], value[q] = step.references, step.limited, step.advanced, step.value
-        gnorm[q] = np.linalg.norm(step.gradient, axis=1)
-        used[q] = present[q]
+        gnorm[g] = _row_norm(step.gradient)
+    q = social_rows
+    rows = np.asarray(neighbour_rows, dtype=np.intp)
+    placed = np.asarray(neighbour_tilde, dtype=float).reshape(rows.size, n) + np.take(offset, rows, axis=0)
+    st = team.social_terms
+    terms = EdgeNeighbourTerms(rows=index[rows], others=placed, ranges=st.ranges, spacing=st.spacing,
+                               width=st.width, gain=st.gain, taper=st.taper, leader_gain=st.leader_gain)
+    step = advance_social_edges(y[q], terms, advance[q])
+    new[q], limited[q], advanced[q], value[q] = step.references, step.limited, step.advanced, step.value
+    gnorm[q] = _row_norm(step.gradient)
     ref_world = x0 + y
     velocity = (np.asarray(x0_next, dtype=float) + new - ref_world) / dt
     return AgentStep(references=new, tracking_error=rho, s_rate=rate, value=value, gradient_norm=gnorm,
                      partners_sensed=partners_sensed, limited=limited, path_advance=advanced,
-                     neighbours_used=used, reference_world=ref_world, reference_velocity=velocity)
+                     neighbours_used=None, reference_world=ref_world, reference_velocity=velocity)
+
+
+def _partner_terms(team: Team, offset, team_rows, rows, sensed, tilde, robots, slots) -> PairTerms:
+    """The gradient law's :class:`PairTerms`: sensed partners placed around the own reference."""
+    sl = slice(None) if slots is None else slots
+    placed = np.asarray(tilde, dtype=float) + np.take(offset, team_rows, axis=0)
+    return PairTerms(rows=rows, others=placed, weights=np.where(sensed, team.slot_weights[sl], 0.0),
+                     distances=team.slot_distances[sl], leader_weights=team.leader_weights[robots],
+                     leader_distances=team.leader_distances[robots])
+
+
+def _agent_result(step, rho, rate, partners_sensed, x0, x0_next, y, dt) -> AgentStep:
+    ref_world = x0 + y
+    velocity = (np.asarray(x0_next, dtype=float) + step.references - ref_world) / dt
+    return AgentStep(references=step.references, tracking_error=rho, s_rate=rate, value=step.value,
+                     gradient_norm=_row_norm(step.gradient),
+                     partners_sensed=partners_sensed, limited=step.limited, path_advance=step.advanced,
+                     neighbours_used=None, reference_world=ref_world, reference_velocity=velocity)

@@ -96,6 +96,18 @@ class Formation:
         other = np.where(sel[:, 0] == i, sel[:, 1], sel[:, 0])
         return other, self.weights[mask], self.distances[mask]
 
+    def directed_pairs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Every pair seen from both robots: ``(rows (2P,), partners (2P,), w (2P,), a (2P,))``.
+
+        Grouped by robot in index order; a robot's entries are in pair order, as :meth:`partners`
+        lists them (vectorised: no loop over robots).
+        """
+        rows = self.pairs.reshape(-1)
+        other = self.pairs[:, ::-1].reshape(-1)
+        order = np.argsort(rows, kind='stable')
+        return (rows[order], other[order], np.repeat(self.weights, 2)[order],
+                np.repeat(self.distances, 2)[order])
+
     def active_pairs(self) -> np.ndarray:
         """``(P', 2)`` the pairs with ``w_ij > 0``: those that shape the formation."""
         return self.pairs[self.weights > 0]

@@ -245,16 +245,7 @@ def pair_energy(r, delta, spacing, width, gain=1.0, taper=0.2):
 def social_value_and_gradient(y: np.ndarray, terms: NeighbourTerms) -> tuple[np.ndarray, np.ndarray]:
     """f_i and grad f_i at own references ``y`` ``(m, n)``: ``((m,) [m^2], (m, n) [m])``."""
     y = np.asarray(y, dtype=float)
-    d = y[:, None, :] - terms.others
-    r = np.sqrt(np.einsum('mkn,mkn->mk', d, d))
-    col = (slice(None), None)
-    u, slope = pair_energy(r, terms.ranges[col], terms.spacing[col], terms.width[col], terms.gain[col],
-                           terms.taper[col])
-    u = np.where(terms.sensed, u, 0.0)
-    slope = np.where(terms.sensed, slope, 0.0)
-    value = u.sum(axis=1) + 0.5 * terms.leader_gain * np.einsum('mn,mn->m', y, y)
-    grad = np.einsum('mk,mkn->mn', slope, d) + terms.leader_gain[:, None] * y
-    return value, grad
+    return _SocialGeometry(y, edge_terms(terms)).value_and_gradient(y)
 
 
 def pair_hessian_bound(lo, hi, delta, spacing, width, gain=1.0, taper=0.2):
@@ -304,12 +295,8 @@ def social_curvature_bound(y: np.ndarray, terms: NeighbourTerms, reach: np.ndarr
     neighbours contribute nothing.
     """
     y = np.asarray(y, dtype=float)
-    reach = np.broadcast_to(np.asarray(reach, dtype=float), (y.shape[0],))[:, None]
-    r = np.linalg.norm(y[:, None, :] - terms.others, axis=2)
-    col = (slice(None), None)
-    b = pair_hessian_bound(r - reach, r + reach, terms.ranges[col], terms.spacing[col], terms.width[col],
-                           terms.gain[col], terms.taper[col])
-    return 2.0 * np.sum(np.where(terms.sensed, b, 0.0), axis=1) + terms.leader_gain
+    reach = np.broadcast_to(np.asarray(reach, dtype=float), (y.shape[0],))
+    return _SocialGeometry(y, edge_terms(terms)).curvature(reach)
 
 
 def advance_social(references: np.ndarray, terms: NeighbourTerms, path_advance: np.ndarray) -> ReferenceStep:
@@ -328,13 +315,98 @@ def advance_social(references: np.ndarray, terms: NeighbourTerms, path_advance: 
         A :class:`~formation_core.reference.ReferenceStep`; ``value`` is f_i [m^2] and ``gradient``
         grad f_i [m] before the step.
     """
+    return advance_social_edges(references, edge_terms(terms), path_advance)
+
+
+# --- the sparse form: one entry per (robot, sensed neighbour) --------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class EdgeNeighbourTerms:
+    """:class:`NeighbourTerms` as a flat edge list (memory grows with the sensed edges, not m x max K).
+
+    Attributes:
+        rows: ``(E,)`` int, the observing robot (0..m-1) of each edge.
+        others: ``(E, n)`` the sensed neighbour's position p_j [m; leader frame].
+        ranges, spacing, width, gain, taper, leader_gain: ``(m,)`` per robot, as in :class:`NeighbourTerms`.
+    """
+
+    rows: np.ndarray
+    others: np.ndarray
+    ranges: np.ndarray
+    spacing: np.ndarray
+    width: np.ndarray
+    gain: np.ndarray
+    taper: np.ndarray
+    leader_gain: np.ndarray
+
+
+def edge_terms(terms: NeighbourTerms) -> EdgeNeighbourTerms:
+    """The sensed entries of the padded :class:`NeighbourTerms`, row-major, as :class:`EdgeNeighbourTerms`."""
+    sensed = np.asarray(terms.sensed, dtype=bool)
+    rows, cols = np.nonzero(sensed)
+    others = np.asarray(terms.others, dtype=float)
+    return EdgeNeighbourTerms(rows=rows, others=others[rows, cols].reshape(rows.size, others.shape[-1]),
+                              ranges=terms.ranges, spacing=terms.spacing, width=terms.width, gain=terms.gain,
+                              taper=terms.taper, leader_gain=terms.leader_gain)
+
+
+def _sum_rows(rows: np.ndarray, values: np.ndarray, m: int) -> np.ndarray:
+    return np.bincount(rows, weights=values, minlength=m)[:m]
+
+
+class _SocialGeometry:
+    """Per-edge distances and potential parameters at own references y, computed once per step."""
+
+    def __init__(self, y: np.ndarray, terms: EdgeNeighbourTerms) -> None:
+        self.m, self.n = y.shape
+        self.terms = terms
+        self.rows = rows = np.asarray(terms.rows, dtype=np.intp)
+        self.d = np.take(y, rows, axis=0) - terms.others
+        s = self.d[:, 0] * self.d[:, 0]
+        for k in range(1, self.n):
+            s = s + self.d[:, k] * self.d[:, k]
+        self.r = np.sqrt(s)
+        self.params = tuple(np.take(np.asarray(v, dtype=float), rows) for v in
+                            (terms.ranges, terms.spacing, terms.width, terms.gain, terms.taper))
+
+    def value_and_gradient(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        u, slope = pair_energy(self.r, *self.params)
+        k0 = np.asarray(self.terms.leader_gain, dtype=float)
+        y2 = y[:, 0] * y[:, 0]
+        for k in range(1, self.n):
+            y2 = y2 + y[:, k] * y[:, k]
+        value = _sum_rows(self.rows, u, self.m) + 0.5 * k0 * y2
+        grad = np.empty((self.m, self.n))
+        for k in range(self.n):
+            grad[:, k] = _sum_rows(self.rows, slope * self.d[:, k], self.m) + k0 * y[:, k]
+        return value, grad
+
+    def curvature(self, reach: np.ndarray | None) -> np.ndarray:
+        delta, spacing, width, gain, taper = self.params
+        reach_e = 0.0 if reach is None else np.take(reach, self.rows)
+        b = pair_hessian_bound(self.r - reach_e, self.r + reach_e, delta, spacing, width, gain, taper)
+        return 2.0 * _sum_rows(self.rows, b, self.m) + self.terms.leader_gain
+
+
+def social_value_and_gradient_edges(y: np.ndarray, terms: EdgeNeighbourTerms) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`social_value_and_gradient` from an edge list."""
+    y = np.asarray(y, dtype=float)
+    return _SocialGeometry(y, terms).value_and_gradient(y)
+
+
+def advance_social_edges(references: np.ndarray, terms: EdgeNeighbourTerms, path_advance: np.ndarray) -> ReferenceStep:
+    """:func:`advance_social` with the sensed neighbours as an edge list (the same step)."""
     y = np.asarray(references, dtype=float)
     want = np.array(np.broadcast_to(path_advance, (y.shape[0],)), dtype=float)
-    value, grad = social_value_and_gradient(y, terms)
-    gnorm = np.linalg.norm(grad, axis=1)
+    geo = _SocialGeometry(y, terms)
+    value, grad = geo.value_and_gradient(y)
+    g2 = grad[:, 0] * grad[:, 0]
+    for k in range(1, grad.shape[1]):
+        g2 = g2 + grad[:, k] * grad[:, k]
+    gnorm = np.sqrt(g2)
     with np.errstate(divide='ignore'):
-        h0 = np.minimum(want, 1.0 / social_curvature_bound(y, terms))
-        h = np.minimum(want, 1.0 / social_curvature_bound(y, terms, 2.0 * h0 * gnorm))
+        h0 = np.minimum(want, 1.0 / geo.curvature(None))
+        h = np.minimum(want, 1.0 / geo.curvature(2.0 * h0 * gnorm))
     return ReferenceStep(references=y - h[:, None] * grad, advanced=h, limited=h < want,
                          value=value, gradient=grad)
 

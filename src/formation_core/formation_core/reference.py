@@ -81,14 +81,127 @@ class ReferenceStep:
     gradient: np.ndarray
 
 
+@dataclass(frozen=True, eq=False)
+class PairTerms:
+    """Each robot's terms of F as a flat list, one entry per (robot, sensed partner): the sparse form.
+
+    :class:`LocalTerms` pads every robot to K partners; here a robot has as many entries as it has
+    partners (CSR-like, entries of a robot need not be contiguous), so memory grows with the
+    formation's pairs, not with m x max K. Entries with weight 0 (a partner not sensed)
+    contribute exact zeros.
+
+    Attributes:
+        rows: ``(S,)`` int, the robot (0..m-1) each entry belongs to.
+        others: ``(S, n)`` the sensed partner position p_j [m; leader frame].
+        weights: ``(S,)`` w_ij (0 where not sensed) [1]. distances: ``(S,)`` a_ij [m].
+        leader_weights: ``(m,)`` w_i0 [1]. leader_distances: ``(m,)`` a_i0 [m].
+    """
+
+    rows: np.ndarray
+    others: np.ndarray
+    weights: np.ndarray
+    distances: np.ndarray
+    leader_weights: np.ndarray
+    leader_distances: np.ndarray
+
+
+def pair_terms(terms: LocalTerms) -> PairTerms:
+    """The padded :class:`LocalTerms` ``(m, K)`` as :class:`PairTerms` (row-major, padding kept with weight 0)."""
+    others = np.asarray(terms.others, dtype=float)
+    m, k = others.shape[:2]
+    return PairTerms(rows=np.repeat(np.arange(m), k), others=others.reshape(m * k, -1),
+                     weights=np.asarray(terms.weights, dtype=float).reshape(-1),
+                     distances=np.asarray(terms.distances, dtype=float).reshape(-1),
+                     leader_weights=np.asarray(terms.leader_weights, dtype=float),
+                     leader_distances=np.asarray(terms.leader_distances, dtype=float))
+
+
+def _sum_rows(rows: np.ndarray, values: np.ndarray, m: int) -> np.ndarray:
+    """``(m,)`` the sum of ``values`` (S,) per robot ``rows`` (S,)."""
+    return np.bincount(rows, weights=values, minlength=m)[:m]
+
+
+def _sq(v: np.ndarray) -> np.ndarray:
+    """``|v|^2`` over the last axis, one coordinate at a time."""
+    s = v[..., 0] * v[..., 0]
+    for k in range(1, v.shape[-1]):
+        s = s + v[..., k] * v[..., k]
+    return s
+
+
+class _Geometry:
+    """The per-entry quantities of :class:`PairTerms` at own references y, computed once per step."""
+
+    def __init__(self, y: np.ndarray, terms: PairTerms) -> None:
+        self.m, self.n = y.shape
+        self.rows = np.asarray(terms.rows, dtype=np.intp)
+        self.d = np.take(y, self.rows, axis=0) - terms.others                 # (S, n) y_i - p_j
+        self.d2 = _sq(self.d)
+        self.a2 = terms.distances ** 2
+        self.w = terms.weights
+        self.w0 = terms.leader_weights
+        self.leader = bool(np.any(self.w0 != 0))                              # else the leader terms are exact 0
+        self.r = None
+        if self.leader:
+            self.y2 = _sq(y)
+            self.a02 = terms.leader_distances ** 2
+
+    def value_and_gradient(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        e = self.d2 - self.a2
+        we = self.w * e
+        value = _sum_rows(self.rows, we * e, self.m)
+        grad = np.empty((self.m, self.n))
+        for k in range(self.n):
+            grad[:, k] = 4.0 * _sum_rows(self.rows, we * self.d[:, k], self.m)
+        if self.leader:
+            e0 = self.y2 - self.a02
+            value = value + self.w0 * e0 ** 2
+            grad += 4.0 * (self.w0 * e0)[:, None] * y
+        return value, grad
+
+    def curvature(self, reach: np.ndarray | None) -> np.ndarray:
+        """R_i of :func:`curvature_bound` with ``reach`` ``(m,)`` [m] (None: 0)."""
+        if self.r is None:
+            self.r = np.sqrt(self.d2)
+        r = self.r if reach is None else self.r + np.take(reach, self.rows)
+        pair = self.w * np.maximum(12.0 * r ** 2 - 4.0 * self.a2, 4.0 * self.a2)
+        total = 2.0 * _sum_rows(self.rows, pair, self.m)
+        if self.leader:
+            r0 = np.sqrt(self.y2) if reach is None else np.sqrt(self.y2) + reach
+            total = total + self.w0 * np.maximum(12.0 * r0 ** 2 - 4.0 * self.a02, 4.0 * self.a02)
+        return total
+
+
+def pair_value_and_gradient(y: np.ndarray, terms: PairTerms) -> tuple[np.ndarray, np.ndarray]:
+    """f_i and grad f_i at own references ``y`` ``(m, n)``: ``((m,) [m^4], (m, n) [m^3])``."""
+    y = np.asarray(y, dtype=float)
+    return _Geometry(y, terms).value_and_gradient(y)
+
+
+def pair_curvature_bound(y: np.ndarray, terms: PairTerms, reach: np.ndarray | float = 0.0) -> np.ndarray:
+    """``(m,)`` R_i of :func:`curvature_bound` from each robot's own entries of :class:`PairTerms`."""
+    y = np.asarray(y, dtype=float)
+    reach = np.broadcast_to(np.asarray(reach, dtype=float), (y.shape[0],))
+    return _Geometry(y, terms).curvature(reach)
+
+
+def advance_pairs(references: np.ndarray, terms: PairTerms, path_advance: np.ndarray) -> ReferenceStep:
+    """:func:`advance_references` with the terms as :class:`PairTerms` (the sparse form; the same step)."""
+    y = np.asarray(references, dtype=float)
+    want = np.array(np.broadcast_to(path_advance, (y.shape[0],)), dtype=float)
+    geo = _Geometry(y, terms)
+    value, grad = geo.value_and_gradient(y)
+    gnorm = np.sqrt(_sq(grad))
+    with np.errstate(divide='ignore'):
+        h0 = np.minimum(want, 1.0 / geo.curvature(None))
+        h = np.minimum(want, 1.0 / geo.curvature(2.0 * h0 * gnorm))
+    return ReferenceStep(references=y - h[:, None] * grad, advanced=h, limited=h < want,
+                         value=value, gradient=grad)
+
+
 def local_value_and_gradient(y: np.ndarray, terms: LocalTerms) -> tuple[np.ndarray, np.ndarray]:
     """f_i and grad f_i at own references ``y`` ``(m, n)``: ``((m,) [m^4], (m, n) [m^3])``."""
-    d = y[:, None, :] - terms.others
-    e = np.einsum('mkn,mkn->mk', d, d) - terms.distances**2
-    e0 = np.einsum('mn,mn->m', y, y) - terms.leader_distances**2
-    value = np.sum(terms.weights * e**2, axis=1) + terms.leader_weights * e0**2
-    grad = 4.0 * np.einsum('mk,mkn->mn', terms.weights * e, d) + 4.0 * (terms.leader_weights * e0)[:, None] * y
-    return value, grad
+    return pair_value_and_gradient(y, pair_terms(terms))
 
 
 def curvature_bound(y: np.ndarray, terms: LocalTerms, reach: np.ndarray | float = 0.0) -> np.ndarray:
@@ -100,14 +213,7 @@ def curvature_bound(y: np.ndarray, terms: LocalTerms, reach: np.ndarray | float 
     diagonal block and its off-diagonal block with partner j, each with norm <= b; the leader
     term only the diagonal block. ``R_i = sum_j 2 b_ij + b_i0`` with ``r = |d| + reach``.
     """
-    reach = np.broadcast_to(np.asarray(reach, dtype=float), (y.shape[0],))
-    r = np.linalg.norm(y[:, None, :] - terms.others, axis=2) + reach[:, None]
-    a2 = terms.distances**2
-    pair = terms.weights * np.maximum(12.0 * r**2 - 4.0 * a2, 4.0 * a2)
-    r0 = np.linalg.norm(y, axis=1) + reach
-    a02 = terms.leader_distances**2
-    lead = terms.leader_weights * np.maximum(12.0 * r0**2 - 4.0 * a02, 4.0 * a02)
-    return 2.0 * np.sum(pair, axis=1) + lead
+    return pair_curvature_bound(y, pair_terms(terms), reach)
 
 
 def path_rate(c: float, alpha: np.ndarray, rho: np.ndarray) -> np.ndarray:
@@ -129,15 +235,7 @@ def advance_references(references: np.ndarray, terms: LocalTerms, path_advance: 
     Returns:
         A :class:`ReferenceStep`.
     """
-    y = np.asarray(references, dtype=float)
-    want = np.array(np.broadcast_to(path_advance, (y.shape[0],)), dtype=float)
-    value, grad = local_value_and_gradient(y, terms)
-    gnorm = np.linalg.norm(grad, axis=1)
-    with np.errstate(divide='ignore'):
-        h0 = np.minimum(want, 1.0 / curvature_bound(y, terms))
-        h = np.minimum(want, 1.0 / curvature_bound(y, terms, 2.0 * h0 * gnorm))
-    return ReferenceStep(references=y - h[:, None] * grad, advanced=h, limited=h < want,
-                         value=value, gradient=grad)
+    return advance_pairs(references, pair_terms(terms), path_advance)
 
 
 def terms_for_robot(

@@ -18,11 +18,12 @@ neighbour is always one within range.
 from __future__ import annotations
 
 import collections
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 
-from .sensing import distance_matrix, sensing_adjacency
+from .sensing import Candidates, NeighbourSearch, candidate_distances
 
 
 @dataclass(frozen=True, eq=False)
@@ -63,9 +64,63 @@ class SensorModel:
         return (self.noise_std == 0 and self.noise_std_per_m == 0 and self.p_near == 1 and self.p_far == 1
                 and self.fov >= 2.0 * np.pi and self.latency == 0)
 
+    @property
+    def random(self) -> bool:
+        """The model draws random numbers (detection below 1 or noise)."""
+        return self.p_near < 1 or self.p_far < 1 or self.noise_std > 0 or self.noise_std_per_m > 0
+
+    def sense_edges(self, positions: np.ndarray, ranges: np.ndarray, rng: np.random.Generator,
+                    headings: np.ndarray | None = None, candidates: Candidates | None = None) -> EdgeSensing:
+        """One sensing round over all robots, as an edge list.
+
+        Every draw is per ordered pair within range, in ``(observer, observed)`` index order, so
+        the numbers drawn depend only on the positions, not on how the candidates were found:
+        ``rng.random(E_in)`` for detection (when ``p_near`` or ``p_far`` is below 1), then
+        ``rng.standard_normal((E, n))`` for the noise on the E detected pairs (when a noise std is
+        above 0). :meth:`sense` is this function made dense.
+
+        Args:
+            positions: ``(m, n)`` true positions [m; world frame] (already delayed by the caller
+                if there is latency; NaN rows: robots not known, never sensed). ranges: ``(m,)`` delta_i [m].
+            rng: the random generator (the only source of randomness).
+            headings: ``(m,)`` headings [rad; world frame], needed when ``fov < 2 pi``.
+            candidates: the pairs to test (:meth:`formation_core.sensing.NeighbourSearch.candidates`
+                of ``positions``); default every ordered pair.
+        """
+        x = np.asarray(positions, dtype=float)
+        if candidates is None:
+            candidates = NeighbourSearch(ranges, 'dense').candidates(x)
+        dist = candidate_distances(x, candidates)
+        ok = dist <= candidates.src_range
+        if self.p_near < 1 or self.p_far < 1 or self.fov < 2.0 * np.pi:
+            inside = np.flatnonzero(ok)
+            keep = np.ones(inside.size, dtype=bool)
+            src_in = candidates.src[inside]
+            if self.p_near < 1 or self.p_far < 1:
+                d_in = dist[inside]
+                p = self.p_near + (self.p_far - self.p_near) * np.clip(d_in / candidates.src_range[inside], 0.0, 1.0)
+                keep &= rng.random(inside.size) < p
+            if self.fov < 2.0 * np.pi:
+                if headings is None:
+                    raise ValueError('a field of view below 2 pi needs the robots\' headings')
+                dst_in = candidates.dst[inside]
+                d = np.take(x[:, :2], dst_in, axis=0) - np.take(x[:, :2], src_in, axis=0)
+                bearing = np.arctan2(d[:, 1], d[:, 0]) - np.take(np.asarray(headings, dtype=float), src_in)
+                off = np.abs((bearing + np.pi) % (2.0 * np.pi) - np.pi)
+                keep &= off <= 0.5 * self.fov
+            ok = np.zeros_like(ok)
+            ok[inside[keep]] = True
+        measured = None
+        if self.noise_std > 0 or self.noise_std_per_m > 0:
+            edge = np.flatnonzero(ok)
+            std = self.noise_std + self.noise_std_per_m * dist[edge]
+            measured = np.take(x, candidates.dst[edge], axis=0)
+            measured += rng.standard_normal(measured.shape) * std[:, None]
+        return EdgeSensing(candidates=candidates, detected=ok, distance=dist, positions=x, noisy=measured)
+
     def sense(self, positions: np.ndarray, ranges: np.ndarray, rng: np.random.Generator,
               headings: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """One sensing round over all robots.
+        """One sensing round over all robots, dense (:meth:`sense_edges`, the same draws).
 
         Args:
             positions: ``(m, n)`` true positions [m; world frame] (already delayed by the caller
@@ -77,25 +132,55 @@ class SensorModel:
             ``(adjacency (m, m) bool, sensed (m, m, n))``: ``sensed[i, j]`` is robot i's
             measurement of robot j's position [m; world frame] (meaningful where adjacent).
         """
-        x = np.asarray(positions, dtype=float)
+        return self.sense_edges(positions, ranges, rng, headings).dense()
+
+
+@dataclass(frozen=True, eq=False)
+class EdgeSensing:
+    """One sensing round as an edge list over the candidate pairs.
+
+    Attributes:
+        candidates: the pairs tested (:class:`formation_core.sensing.Candidates`, sorted by
+            ``(src, dst)``).
+        detected: ``(C,)`` bool: the candidate is an edge (within range, detected, in view).
+        distance: ``(C,)`` true distance of each candidate [m].
+        positions: ``(m, n)`` the world that was sensed [m; world frame].
+        noisy: ``(E, n)`` the measured positions of the edges in order [m; world frame], or None
+            when the model adds no noise (a measurement is then the true position).
+    """
+
+    candidates: Candidates
+    detected: np.ndarray
+    distance: np.ndarray
+    positions: np.ndarray
+    noisy: np.ndarray | None
+
+    @functools.cached_property
+    def src(self) -> np.ndarray:
+        """``(E,)`` the observing robot of each edge (sorted with ``dst`` by ``(src, dst)``)."""
+        return self.candidates.src[self.detected]
+
+    @functools.cached_property
+    def dst(self) -> np.ndarray:
+        """``(E,)`` the observed robot of each edge."""
+        return self.candidates.dst[self.detected]
+
+    @property
+    def measured(self) -> np.ndarray:
+        """``(E, n)`` robot src[e]'s measurement of robot dst[e] [m; world frame]."""
+        if self.noisy is not None:
+            return self.noisy
+        return np.take(self.positions, self.dst, axis=0)
+
+    def dense(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(adjacency (m, m) bool, sensed (m, m, n))`` as :meth:`SensorModel.sense` returns them."""
+        x = self.positions
         m = x.shape[0]
-        adj = sensing_adjacency(x, ranges)
-        dist = distance_matrix(x)
-        r = np.asarray(ranges, dtype=float)[:, None]
-        if self.p_near < 1 or self.p_far < 1:
-            p = self.p_near + (self.p_far - self.p_near) * np.clip(dist / r, 0.0, 1.0)
-            adj &= rng.random((m, m)) < p
-        if self.fov < 2.0 * np.pi:
-            if headings is None:
-                raise ValueError('a field of view below 2 pi needs the robots\' headings')
-            d = x[None, :, :2] - x[:, None, :2]
-            bearing = np.arctan2(d[..., 1], d[..., 0]) - np.asarray(headings, dtype=float)[:, None]
-            off = np.abs((bearing + np.pi) % (2.0 * np.pi) - np.pi)
-            adj &= off <= 0.5 * self.fov
+        adj = np.zeros((m, m), dtype=bool)
+        adj[self.src, self.dst] = True
         sensed = np.broadcast_to(x[None, :, :], (m, m, x.shape[1])).copy()
-        std = self.noise_std + self.noise_std_per_m * dist
-        if np.any(std > 0):
-            sensed += rng.standard_normal(sensed.shape) * std[..., None]
+        if self.noisy is not None:
+            sensed[self.src, self.dst] = self.noisy
         return adj, sensed
 
 
@@ -128,19 +213,35 @@ class DelayLine:
 class SensingStage:
     """One sensing round per tick, as the sensor simulator node and the batch simulator do it.
 
-    Holds the :class:`DelayLine` of the world and the seeded generator, so that the node and the
-    simulator, fed the same ticks, draw the same numbers in the same order.
+    Holds the :class:`DelayLine` of the world, the seeded generator and the neighbour search,
+    so that the node (:meth:`sense`, dense) and the simulator (:meth:`sense_edges`, edge lists),
+    fed the same ticks, draw the same numbers in the same order: both run
+    :meth:`SensorModel.sense_edges`, whose draws do not depend on the search method.
 
     Args:
         model: the :class:`SensorModel`. ranges: ``(m,)`` delta_i [m].
         seed: seed of ``np.random.default_rng`` (the only source of randomness).
+        neighbour_search: :class:`formation_core.sensing.NeighbourSearch` method (``'auto'``,
+            ``'dense'`` or ``'spatial'``).
     """
 
-    def __init__(self, model: SensorModel, ranges: np.ndarray, seed: int) -> None:
+    def __init__(self, model: SensorModel, ranges: np.ndarray, seed: int, neighbour_search: str = 'auto') -> None:
         self.model = model
         self.ranges = np.asarray(ranges, dtype=float)
         self.rng = np.random.default_rng(int(seed))
+        self.search = NeighbourSearch(self.ranges, neighbour_search)
         self._history = DelayLine(model.latency)
+
+    def sense_edges(self, t: float, positions: np.ndarray, headings: np.ndarray, tag=None):
+        """Sense the world of ``t - latency``: ``(EdgeSensing, headings (m,) [rad], tag)`` of that world.
+
+        Args: as :meth:`sense`.
+        """
+        self._history.push(t, (np.array(positions, dtype=float), np.array(headings, dtype=float), tag))
+        # Tick times k dt carry rounding: a sample exactly `latency` old must count as that old.
+        pos_d, head_d, tag_d = self._history.delayed(t + 1e-9)
+        edges = self.model.sense_edges(pos_d, self.ranges, self.rng, head_d, self.search.candidates(pos_d))
+        return edges, head_d, tag_d
 
     def sense(self, t: float, positions: np.ndarray, headings: np.ndarray, tag=None):
         """Sense the world of ``t - latency``: ``(adjacency (m, m), measured (m, m, n) [m; world], tag)``.
@@ -152,8 +253,6 @@ class SensingStage:
                 pose stamps); returned with the delayed sample, so the caller knows which instant
                 it measured.
         """
-        self._history.push(t, (np.array(positions, dtype=float), np.array(headings, dtype=float), tag))
-        # Tick times k dt carry rounding: a sample exactly `latency` old must count as that old.
-        pos_d, head_d, tag_d = self._history.delayed(t + 1e-9)
-        adj, measured = self.model.sense(pos_d, self.ranges, self.rng, head_d)
+        edges, _, tag_d = self.sense_edges(t, positions, headings, tag)
+        adj, measured = edges.dense()
         return adj, measured, tag_d
