@@ -224,12 +224,12 @@ def test_append_continues_a_killed_bag_in_a_new_file(tmp_path):
     with pytest.raises(BagWriteError, match="'/robot_2/pose' has type geometry_msgs/msg/PoseStamped"):
         writer.add_topic('/robot_2/pose', FLOAT, STORE.generate_msgdef(FLOAT, ros_version=2)[0])
     writer.add_topic('/extra', FLOAT, STORE.generate_msgdef(FLOAT, ros_version=2)[0], TOPICS['/formation/value'][1])
-    TOPICS_NOW = dict(TOPICS, **{'/extra': TOPICS['/formation/value']})
+    topics_now = dict(TOPICS, **{'/extra': TOPICS['/formation/value']})
     start = flushed[-1][1] + GAP_NS
     later = []
     for k, topic in enumerate(['/robot_1/pose', '/robot_2/pose', '/extra', '/formation/note'] * 15):
         t = start + k * STEP_NS
-        data = cdr(TOPICS_NOW[topic][0], 1000 + k)
+        data = cdr(topics_now[topic][0], 1000 + k)
         writer.write(topic, t, data)                             # topics of bag_0 not re-added: registered here
         later.append((topic, t, data))
     writer.close()
@@ -350,3 +350,51 @@ def test_message_definition_of_an_installed_type_decodes_like_the_typestore():
         assert [f[0] for f in fields] == [f[0] for f in STORE.fielddefs[name][1]], name
     assert set(types) == {'geometry_msgs/msg/PoseStamped', 'std_msgs/msg/Header', 'builtin_interfaces/msg/Time',
                           'geometry_msgs/msg/Pose', 'geometry_msgs/msg/Point', 'geometry_msgs/msg/Quaternion'}
+
+
+# --- what the analysis and the run summary make of a continued bag ----------------------------------------
+
+def test_analysis_and_summary_of_a_bag_continued_after_a_kill(tmp_path):
+    """The synthetic 3 s triangle run of test_analysis_metrics, its recorder killed at 1.2 s and
+    restarted at 1.5 s: analysed as one run, complete, with the gap reported."""
+    from test_analysis_metrics import START_NS, STEP_NS as TICK_NS, _messages, _typestore, triangle_dict
+
+    from formation_coordinator.analysis.arrays import load_run
+    from formation_coordinator.summary import format_summary, summarize_run
+    from formation_core.scenario import scenario_from_dict
+
+    ts = _typestore()
+    messages = _messages(ts)
+    before = [m for m in messages if m[2] < START_NS + 12 * TICK_NS]
+    after = [m for m in messages if m[2] >= START_NS + 15 * TICK_NS]
+
+    def record(writer, part):
+        for topic, msgtype, ns, msg in part:
+            if topic not in writer.topics:                       # the continued writer knows bag_0's topics
+                writer.add_topic(topic, msgtype, ts.generate_msgdef(msgtype)[0])
+            writer.write(topic, ns + 1_000_000, ts.serialize_cdr(msg, msgtype))
+
+    live = Rosbag2McapWriter(tmp_path / 'live' / 'bag')
+    record(live, before)
+    live.flush()
+    bag = tmp_path / 'run' / 'bag'
+    shutil.copytree(tmp_path / 'live' / 'bag', bag)              # killed after that flush
+    live.close()
+    with Rosbag2McapWriter(bag, append=True) as writer:
+        record(writer, after)
+    gap_s = (after[0][2] - before[-1][2]) * 1e-9
+
+    scenario = scenario_from_dict(triangle_dict())
+    comp = load_run(bag, scenario=scenario).completeness
+    assert comp.complete and comp.bag_files == ('bag_0.mcap', 'bag_1.mcap')
+    assert comp.file_gaps_s == (pytest.approx(gap_s, abs=1e-9),)
+    assert comp.messages_read == {t: len(v) for t, v in by_topic(m[:3] for m in before + after).items()}
+    assert any('2 files' in note and 'bag_0.mcap -> bag_1.mcap' in note for note in comp.notes), comp.notes
+    assert comp.to_dict()['file_gaps_s'] == [pytest.approx(gap_s, abs=1e-9)]
+
+    summary = summarize_run(bag, scenario, 3.0)
+    assert summary['bag_files'] == ['bag_0.mcap', 'bag_1.mcap']
+    assert summary['bag_file_gaps_s'] == [round(gap_s, 3)]
+    assert summary['messages_recorded'] == len(before) + len(after)
+    assert summary['final_graph_class'] == 'disconnected'          # the last status comes from bag_1
+    assert 'the recorder was restarted' in format_summary(summary)
