@@ -23,26 +23,43 @@ numbers are the same; the order is the graph's, so a lock-step run equals this s
 
 Headings (for a field of view): a unicycle's own heading; any other robot faces its direction of
 motion (:func:`formation_core.agent.motion_heading`), starting from ``Scenario.initial_headings``.
+
+Scale (issue 13): nothing in a tick is m x m or loops over robots or pairs in Python. The sensor
+tests candidate pairs from :class:`formation_core.sensing.NeighbourSearch` (all pairs for small
+teams, a cKDTree Verlet list for swarms; ``neighbour_search``); each robot's formation partners
+are looked up among them once per rebuild of that list; the law runs on partner slots and edge
+lists (:func:`formation_core.agent.agent_step_edges`, the computation the node's
+:func:`~formation_core.agent.agent_step` runs); the class comes from the edges
+(:class:`formation_core.sensing.EdgeClassifier`), recomputed only when the digraph changed. The
+result stores the recorded ticks (``record_every``, ``record``) and the sensing digraph as edge
+lists, one per change, so its memory is robots x recorded ticks + edges.
 """
 
 from __future__ import annotations
 
-import dataclasses
+import functools
+import time as _time
 from dataclasses import dataclass
 
 import numpy as np
 
-from .agent import MIN_HEADING_SPEED, agent_step, aggregate_error, motion_heading, place_relative, \
+from .agent import MIN_HEADING_SPEED, agent_step_edges, aggregate_error, motion_heading, place_relative, \
     team_from_scenario, tracking_error
 from .formation import formation_value
 from .paths import advance_leader
 from .plants import Unicycle
-from .potentials import min_pairwise_distance
 from .scenario import PERFECT_MODEL, RobotModel, Scenario
-from .sensing import GraphClass, classify
+from .sensing import EdgeClassifier, GraphClass, classify, min_pair_distance
 from .sensor_models import SensingStage, SensorModel
 
-__all__ = ['MIN_HEADING_SPEED', 'SimulationResult', 'classify_all', 'motion_heading', 'place_relative', 'simulate']
+__all__ = ['MIN_HEADING_SPEED', 'RECORDABLE', 'SimulationResult', 'classify_all', 'motion_heading', 'place_relative',
+           'simulate']
+
+#: The per-robot arrays :func:`simulate` can record (``record``); 'edges' is the sensing digraph.
+RECORDABLE = ('positions', 'references', 'tracking_error', 'limited', 'headings', 'edges')
+
+#: :attr:`SimulationResult.adjacency` is built only up to this many booleans (T x m x m).
+ADJACENCY_MAX_CELLS = 1 << 28
 
 
 @dataclass(frozen=True, eq=False)
@@ -72,36 +89,51 @@ class SimulationResult:
     """Arrays over T recorded ticks (the initial state included), m robots, n dimensions.
 
     Attributes:
-        time: ``(T,)`` [s]. positions, references: ``(T, m, n)`` [m; world frame].
+        time: ``(T,)`` [s]. ticks: ``(T,)`` int, the tick k of each record (t = k dt).
+        positions, references: ``(T, m, n)`` [m; world frame].
         leader: ``(T, n)`` x0 [m; world frame]. s0: ``(T,)``.
-        tracking_error: ``(T, m)`` rho_i [m]. adjacency: ``(T, m, m)`` bool sensing digraph.
+        tracking_error: ``(T, m)`` rho_i [m].
         formation_value_reference: ``(T,)`` F(x~_d) [m^4]. formation_value_true: ``(T,)`` F(x~) [m^4].
         graph_class: ``(T,)`` int, :class:`GraphClass` values. limited: ``(T, m)`` bool, step cut by the curvature bound.
-        pair_distance_min: ``(T,)`` the smallest distance between two robots' true positions [m]
-            (:func:`formation_core.potentials.min_pairwise_distance`), the collision metric.
+        pair_distance_min: ``(T,)`` the smallest distance between two robots' true positions [m], the
+            collision metric (``inf`` for one robot).
         headings: ``(T, m)`` theta_i [rad; world frame]: a unicycle's heading, else the direction of motion.
-        adjacency is what the sensor detected (with an imperfect sensor: after dropout, field of view
-        and latency), the digraph the robots acted on.
+        size: m. final_positions, final_references: ``(m, n)`` at the last tick [m; world frame]
+            (always kept, whatever was recorded).
+        graph_index: ``(T,)`` int: record k's sensing digraph is stored graph ``graph_index[k]``
+            (one stored graph per change); graph_offsets: ``(G + 1,)``; edge_from, edge_to:
+            ``(sum E,)`` int32 robot indices, graph g's edges are ``graph_offsets[g]:graph_offsets[g + 1]``,
+            sorted by (from, to). :meth:`edges` reads them; :attr:`adjacency` makes them dense.
+        The sensing digraph is what the sensor detected (with an imperfect sensor: after dropout,
+        field of view and latency), the digraph the robots acted on. An array that was not recorded
+        (``simulate(record=...)``) is None.
     """
 
     time: np.ndarray
-    positions: np.ndarray
-    references: np.ndarray
+    ticks: np.ndarray
+    positions: np.ndarray | None
+    references: np.ndarray | None
     leader: np.ndarray
     s0: np.ndarray
-    tracking_error: np.ndarray
-    adjacency: np.ndarray
+    tracking_error: np.ndarray | None
     formation_value_reference: np.ndarray
     formation_value_true: np.ndarray
     graph_class: np.ndarray
-    limited: np.ndarray
+    limited: np.ndarray | None
     pair_distance_min: np.ndarray
-    headings: np.ndarray
+    headings: np.ndarray | None
+    size: int
+    final_positions: np.ndarray
+    final_references: np.ndarray
+    graph_index: np.ndarray | None
+    graph_offsets: np.ndarray | None
+    edge_from: np.ndarray | None
+    edge_to: np.ndarray | None
 
     @property
     def tracking_error_bound(self) -> np.ndarray:
         """``(m,)`` max over the run of rho_i [m]: the bound rho of Corollary 2.1 each robot kept."""
-        return self.tracking_error.max(axis=0)
+        return self._recorded('tracking_error').max(axis=0)
 
     @property
     def final_class(self) -> GraphClass:
@@ -109,8 +141,68 @@ class SimulationResult:
 
     @property
     def min_distance(self) -> float:
-        """The closest approach of two robots over the whole run [m] (``inf`` for one robot)."""
+        """The closest approach of two robots over the recorded ticks [m] (``inf`` for one robot)."""
         return float(self.pair_distance_min.min())
+
+    def _recorded(self, name: str) -> np.ndarray:
+        value = getattr(self, name)
+        if value is None:
+            raise ValueError(f'{name} was not recorded (simulate(record=...) must include {name!r})')
+        return value
+
+    def edges(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(src (E,), dst (E,))`` int64: the sensing digraph of record ``k``, sorted by (src, dst)."""
+        index = self._recorded('graph_index')
+        g = int(index[k])
+        lo, hi = int(self.graph_offsets[g]), int(self.graph_offsets[g + 1])
+        return self.edge_from[lo:hi].astype(np.int64), self.edge_to[lo:hi].astype(np.int64)
+
+    @property
+    def edge_counts(self) -> np.ndarray:
+        """``(T,)`` number of sensed edges at each record."""
+        index = self._recorded('graph_index')
+        return np.diff(self.graph_offsets)[index]
+
+    @functools.cached_property
+    def adjacency(self) -> np.ndarray:
+        """``(T, m, m)`` bool sensing digraph of every record, built from the edge lists on first use.
+
+        Raises ValueError when the edges were not recorded or T x m x m exceeds
+        :data:`ADJACENCY_MAX_CELLS` (use :meth:`edges` for large teams).
+        """
+        index = self._recorded('graph_index')
+        t_len, m = index.shape[0], self.size
+        if t_len * m * m > ADJACENCY_MAX_CELLS:
+            raise ValueError(f'adjacency of {t_len} records x {m} x {m} robots exceeds {ADJACENCY_MAX_CELLS} '
+                             'booleans: read the edge lists with SimulationResult.edges(k)')
+        graphs = np.zeros((len(self.graph_offsets) - 1, m, m), dtype=bool)
+        g = np.repeat(np.arange(len(self.graph_offsets) - 1), np.diff(self.graph_offsets))
+        graphs[g, self.edge_from, self.edge_to] = True
+        return graphs[index]
+
+
+def _check_record(record) -> frozenset:
+    if record is None:
+        return frozenset(RECORDABLE)
+    if isinstance(record, str):
+        record = (record,)
+    chosen = frozenset(record)
+    unknown = sorted(chosen - set(RECORDABLE))
+    if unknown:
+        raise ValueError(f'record must name arrays among {", ".join(RECORDABLE)}, got {unknown}')
+    return chosen
+
+
+def _formation_values(world: np.ndarray, leader: np.ndarray, form) -> np.ndarray:
+    """``(T,)`` F of ``world - leader`` ``(T, m, n)``, in chunks of ticks (bounded temporaries)."""
+    t_len = world.shape[0]
+    per_tick = max(1, (len(form.pairs) + world.shape[1]) * world.shape[2])
+    chunk = max(1, (1 << 22) // per_tick)
+    out = np.empty(t_len)
+    for lo in range(0, t_len, chunk):
+        hi = min(t_len, lo + chunk)
+        out[lo:hi] = formation_value(world[lo:hi] - leader[lo:hi, None, :], form)
+    return out
 
 
 def simulate(
@@ -122,8 +214,12 @@ def simulate(
     initial_positions: np.ndarray | None = None,
     ideal_sensor: bool = False,
     seed: int | None = None,
+    record_every: int = 1,
+    record=None,
+    neighbour_search: str = 'auto',
+    profile: dict | None = None,
 ) -> SimulationResult:
-    """Run ``scenario`` for ``duration`` [s] (default: the scenario's) and return every tick.
+    """Run ``scenario`` for ``duration`` [s] (default: the scenario's) and return the recorded ticks.
 
     Args:
         perfect_tracking: if true, robots sit on their references (Theorem 2.1's assumption) whatever
@@ -134,79 +230,217 @@ def simulate(
         ideal_sensor: ignore the scenario's ``sensing`` section and use the paper's ideal threshold
             (no noise, dropout, field of view or latency): the reference outcome to compare with.
         seed: override of the scenario's ``sensing.seed``.
+        record_every: record every this many ticks (int >= 1); tick 0 and the last tick always.
+        record: the per-robot arrays to keep, a subset of :data:`RECORDABLE` (default all); the
+            others are None in the result. The scalar series (time, leader, s0, F, class, closest
+            approach) are always kept.
+        neighbour_search: ``'auto'``, ``'dense'`` or ``'spatial'``
+            (:class:`formation_core.sensing.NeighbourSearch`); all give the same run.
+        profile: a dict that receives the wall time [s] spent in 'setup', 'sensing', 'descent'
+            (leader, law, plants, headings), 'classification' and 'recording' (added to any
+            values it holds).
     """
+    clock = _time.perf_counter
+    t_start = clock()
     duration = scenario.duration if duration is None else float(duration)
     dt = 1.0 / scenario.rates.control_hz
     steps = int(round(duration / dt))
+    if isinstance(record_every, bool) or not isinstance(record_every, (int, np.integer)) or record_every < 1:
+        raise ValueError(f'record_every must be an integer >= 1, got {record_every!r}')
+    keep = _check_record(record)
     form = scenario.formation
     m, n = scenario.size, scenario.dimension
     groups = _plant_groups((PERFECT_MODEL,) * m if perfect_tracking else scenario.robot_models)
     team = team_from_scenario(scenario, perfect_tracking)
-    ids = scenario.ids
-    stage = SensingStage(SensorModel() if ideal_sensor else scenario.sensing.model,
-                         np.full(m, np.inf) if full_sensing else scenario.sensing_ranges,
-                         scenario.sensing.seed if seed is None else int(seed))
+    model = SensorModel() if ideal_sensor else scenario.sensing.model
+    stage = SensingStage(model, np.full(m, np.inf) if full_sensing else scenario.sensing_ranges,
+                         scenario.sensing.seed if seed is None else int(seed), neighbour_search)
     lead = scenario.leader
+    classifier = EdgeClassifier(form)
+    record_ticks = np.unique(np.append(np.arange(0, steps + 1, int(record_every)), steps))
+    t_len = record_ticks.size
+    is_recorded = np.zeros(steps + 1, dtype=bool)
+    is_recorded[record_ticks] = True
 
-    x0_pos = scenario.initial_positions if initial_positions is None else np.asarray(initial_positions, float)
+    # Partner slots in robot indices; each active formation pair's two slots (i -> j, j -> i).
+    ids = scenario.ids
+    by_id = np.argsort(ids)
+    slot_partner = by_id[np.searchsorted(ids[by_id], team.slot_ids)]
+    slot_key = team.slot_rows * m + slot_partner
+    slot_order = np.argsort(slot_key, kind='stable')
+    pairs = classifier.pairs
+    pair_forward = slot_order[np.searchsorted(slot_key[slot_order], pairs[:, 0] * m + pairs[:, 1])]
+    pair_backward = slot_order[np.searchsorted(slot_key[slot_order], pairs[:, 1] * m + pairs[:, 0])]
+    social = np.asarray(team.social, dtype=bool)
+    any_social, all_social = bool(social.any()), bool(social.all())
+
+    single = len(groups) == 1
+    need_headings = 'headings' in keep or model.fov < 2.0 * np.pi
+    x_start = scenario.initial_positions if initial_positions is None else np.asarray(initial_positions, float)
     heading = scenario.initial_headings
-    states = [g.plant.initial_state(x0_pos[g.rows], heading[g.rows]) if g.has_heading
-              else g.plant.initial_state(x0_pos[g.rows]) for g in groups]
+    states = [g.plant.initial_state(x_start[g.rows], heading[g.rows]) if g.has_heading
+              else g.plant.initial_state(x_start[g.rows]) for g in groups]
 
     def positions_and_headings(previous_pos, previous_heading):
-        pos_, head_ = np.empty((m, n)), np.array(previous_heading, dtype=float)
-        for g, st in zip(groups, states):
-            pos_[g.rows] = g.plant.position(st)
-        if previous_pos is not None:
-            head_ = motion_heading(previous_pos, pos_, head_, dt)
-        for g, st in zip(groups, states):
-            if g.has_heading:
-                head_[g.rows] = g.plant.heading(st)
+        if single:
+            pos_ = np.array(groups[0].plant.position(states[0]), dtype=float)
+        else:
+            pos_ = np.empty((m, n))
+            for g, st in zip(groups, states):
+                pos_[g.rows] = g.plant.position(st)
+        head_ = previous_heading
+        if need_headings:
+            if previous_pos is not None:
+                head_ = motion_heading(previous_pos, pos_, head_, dt)
+            for g, st in zip(groups, states):
+                if g.has_heading:
+                    head_ = np.array(head_, dtype=float)
+                    head_[g.rows] = g.plant.heading(st)
         return pos_, head_
 
-    def sense(t, pos_, head_, x0_):
-        """What every robot senses at ``t``: adjacency (m, m), ids (m, m) and measurements (m, m, n) [m; leader frame]."""
-        adj_, measured, x0_d = stage.sense(t, pos_, head_, x0_)
-        return adj_, np.where(adj_, ids[None, :], -1), measured - x0_d
+    slot_lookup = {'version': None}
 
+    def sense(t, pos_, head_, x0_):
+        """This tick's sensing, per partner slot and (social robots) per edge, in the leader frame."""
+        es, _, x0_d = stage.sense_edges(t, pos_, head_, x0_)
+        cand = es.candidates
+        if slot_lookup['version'] != cand.version:       # the candidates changed: find the slots again
+            where = np.searchsorted(cand.key, slot_key)
+            where = np.minimum(where, max(cand.key.size - 1, 0))
+            listed = cand.key[where] == slot_key if cand.key.size else np.zeros(slot_key.size, dtype=bool)
+            slot_lookup.update(version=cand.version, where=where, listed=listed)
+        where, listed = slot_lookup['where'], slot_lookup['listed']
+        sensed_ = es.detected[where] & listed if es.detected.size else np.zeros(slot_key.size, dtype=bool)
+        if es.noisy is None:
+            partner_tilde = np.take(es.positions, slot_partner, axis=0) - x0_d
+        elif es.noisy.shape[0]:
+            edge_of = np.cumsum(es.detected) - 1
+            partner_tilde = np.take(es.noisy, np.maximum(edge_of[where], 0), axis=0) - x0_d
+        else:
+            partner_tilde = np.zeros((slot_key.size, n))
+        rows_q, tilde_q = np.zeros(0, dtype=np.intp), np.zeros((0, n))
+        if any_social:
+            rows_q, measured = es.src, es.measured
+            if not all_social:
+                mine = social[rows_q]
+                rows_q, measured = rows_q[mine], measured[mine]
+            tilde_q = measured - x0_d
+        return es, sensed_, partner_tilde, rows_q, tilde_q
+
+    spent = dict.fromkeys(('setup', 'sensing', 'descent', 'classification', 'recording'), 0.0)
     s0 = float(lead.s0_initial)
     x0 = lead.path.position(s0)
     pos, heading = positions_and_headings(None, heading)
     ref_tilde = pos - x0          # references start on the robots
 
-    out = {k: [] for k in ('time', 'positions', 'references', 'leader', 's0', 'tracking_error',
-                           'adjacency', 'limited', 'headings')}
+    rec = {'time': np.empty(t_len), 'leader': np.empty((t_len, n)), 's0': np.empty(t_len),
+           'graph_class': np.empty(t_len, dtype=np.int64), 'pair_distance_min': np.empty(t_len)}
+    shapes = {'positions': (t_len, m, n), 'references': (t_len, m, n), 'tracking_error': (t_len, m),
+              'limited': (t_len, m), 'headings': (t_len, m)}
+    for name, shape in shapes.items():
+        if name in keep:
+            rec[name] = np.empty(shape, dtype=bool if name == 'limited' else float)
+    bulk_values = 'positions' in keep and 'references' in keep
+    if not bulk_values:
+        rec['formation_value_reference'], rec['formation_value_true'] = np.empty(t_len), np.empty(t_len)
+    graphs = {'index': np.empty(t_len, dtype=np.int64), 'from': [], 'to': [], 'last': None}
+    classified = {'key': None, 'class': None}
+    edges_kept = 'edges' in keep
 
-    def record(*values):
-        for key, val in zip(out, values):
-            out[key].append(np.copy(val))
+    def same_graph(last, es):
+        if last is None:
+            return False
+        version, detected, src, dst = last
+        if version == es.candidates.version:
+            return np.array_equal(detected, es.detected)
+        return np.array_equal(src, es.src) and np.array_equal(dst, es.dst)
 
-    adj, sensed_ids, sensed_tilde = sense(0.0, pos, heading, x0)
-    record(0.0, pos, x0 + ref_tilde, x0, s0, np.zeros(m), adj, np.zeros(m, dtype=bool), heading)
+    def record_tick(slot, k, pos_, ref_world, x0_, s0_, rho_, limited_, heading_, sensed_):
+        t0 = clock()
+        es, sensed_slots = sensed_[0], sensed_[1]
+        if classified['key'] is not None and same_graph(classified['key'], es):
+            label = classified['class']
+        else:
+            label = int(classifier.classify_sensed(sensed_slots[pair_forward], sensed_slots[pair_backward],
+                                                   lambda: (es.src, es.dst)))
+            classified.update({'key': (es.candidates.version, es.detected, es.src, es.dst), 'class': label})
+        t1 = clock()
+        rec['time'][slot], rec['leader'][slot], rec['s0'][slot], rec['graph_class'][slot] = k * dt, x0_, s0_, label
+        if model.latency == 0:                        # the sensed world is this tick's: reuse its distances
+            rec['pair_distance_min'][slot] = min_pair_distance(pos_, es.candidates, es.distance)
+        else:
+            rec['pair_distance_min'][slot] = min_pair_distance(pos_)
+        for name, value in (('positions', pos_), ('references', ref_world), ('tracking_error', rho_),
+                            ('limited', limited_), ('headings', heading_)):
+            if name in rec:
+                rec[name][slot] = value
+        if not bulk_values:
+            rec['formation_value_reference'][slot] = formation_value(ref_world - x0_, form)
+            rec['formation_value_true'][slot] = formation_value(pos_ - x0_, form)
+        if edges_kept:
+            if same_graph(graphs['last'], es):
+                graphs['index'][slot] = len(graphs['from']) - 1
+            else:
+                graphs['from'].append(es.src.astype(np.int32))
+                graphs['to'].append(es.dst.astype(np.int32))
+                graphs['last'] = (es.candidates.version, es.detected, es.src, es.dst)
+                graphs['index'][slot] = len(graphs['from']) - 1
+        spent['classification'] += t1 - t0
+        spent['recording'] += clock() - t1
+
+    t0 = clock()
+    spent['setup'] += t0 - t_start
+    sensed = sense(0.0, pos, heading, x0)
+    t1 = clock()
+    spent['sensing'] += t1 - t0
+    record_tick(0, 0, pos, x0 + ref_tilde, x0, s0, np.zeros(m), np.zeros(m, dtype=bool), heading, sensed)
+    slot = 1
+    rho = tracking_error(pos, x0, ref_tilde)
     for k in range(1, steps + 1):
+        t0 = clock()
         # The graph's order: statuses of t_{k-1} -> the leader's s0(t_k) -> every robot's step.
-        rho_a = aggregate_error(tracking_error(pos, x0, ref_tilde))
-        s0_new = advance_leader(lead.path, s0, rho_a, lead.c0, lead.alpha0, dt)
+        s0_new = advance_leader(lead.path, s0, aggregate_error(rho), lead.c0, lead.alpha0, dt)
         x0_new = lead.path.position(s0_new)
-        step = agent_step(team, ref_tilde, pos, sensed_ids, sensed_tilde, x0, x0_new, dt)
-        states = [g.plant.step(st, step.reference_world[g.rows], step.reference_velocity[g.rows], dt)
-                  for g, st in zip(groups, states)]
+        step = agent_step_edges(team, ref_tilde, pos, sensed[1], sensed[2], sensed[3], sensed[4], x0, x0_new, dt,
+                                rho=rho)
+        if single:
+            states[0] = groups[0].plant.step(states[0], step.reference_world, step.reference_velocity, dt)
+        else:
+            states = [g.plant.step(st, step.reference_world[g.rows], step.reference_velocity[g.rows], dt)
+                      for g, st in zip(groups, states)]
         ref_tilde, s0, x0 = step.references, s0_new, x0_new
         pos, heading = positions_and_headings(pos, heading)
-        adj, sensed_ids, sensed_tilde = sense(k * dt, pos, heading, x0)
-        record(k * dt, pos, x0 + ref_tilde, x0, s0, tracking_error(pos, x0, ref_tilde), adj, step.limited, heading)
+        rho = tracking_error(pos, x0, ref_tilde)
+        t1 = clock()
+        sensed = sense(k * dt, pos, heading, x0)
+        t2 = clock()
+        spent['descent'] += t1 - t0
+        spent['sensing'] += t2 - t1
+        if is_recorded[k]:
+            record_tick(slot, k, pos, x0 + ref_tilde, x0, s0, rho, step.limited, heading, sensed)
+            slot += 1
 
-    arrays = {key: np.array(val) for key, val in out.items()}
-    ref_tilde_all = arrays['references'] - arrays['leader'][:, None, :]
-    true_tilde_all = arrays['positions'] - arrays['leader'][:, None, :]
-    classes = classify_all(arrays['adjacency'], form)
-    return SimulationResult(
-        formation_value_reference=formation_value(ref_tilde_all, form),
-        formation_value_true=formation_value(true_tilde_all, form),
-        graph_class=classes,
-        pair_distance_min=min_pairwise_distance(arrays['positions']),
-        **arrays,
-    )
+    t0 = clock()
+    if bulk_values:
+        rec['formation_value_reference'] = _formation_values(rec['references'], rec['leader'], form)
+        rec['formation_value_true'] = _formation_values(rec['positions'], rec['leader'], form)
+    graph_fields = dict(graph_index=None, graph_offsets=None, edge_from=None, edge_to=None)
+    if edges_kept:
+        sizes = np.array([a.size for a in graphs['from']], dtype=np.int64)
+        graph_fields = dict(graph_index=graphs['index'], graph_offsets=np.concatenate([[0], np.cumsum(sizes)]),
+                            edge_from=np.concatenate(graphs['from']), edge_to=np.concatenate(graphs['to']))
+    result = SimulationResult(
+        time=rec['time'], ticks=record_ticks, positions=rec.get('positions'), references=rec.get('references'),
+        leader=rec['leader'], s0=rec['s0'], tracking_error=rec.get('tracking_error'),
+        formation_value_reference=rec['formation_value_reference'], formation_value_true=rec['formation_value_true'],
+        graph_class=rec['graph_class'], limited=rec.get('limited'), pair_distance_min=rec['pair_distance_min'],
+        headings=rec.get('headings'), size=m, final_positions=pos.copy(), final_references=x0 + ref_tilde,
+        **graph_fields)
+    spent['recording'] += clock() - t0
+    if profile is not None:
+        for key, value in spent.items():
+            profile[key] = profile.get(key, 0.0) + value
+    return result
 
 
 def classify_all(adjacency: np.ndarray, formation) -> np.ndarray:
