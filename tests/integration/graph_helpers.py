@@ -35,3 +35,55 @@ def final_positions(bag_dir: pathlib.Path, robot_ids) -> np.ndarray:
         p = msg.pose.position
         out[topics[topic]] = (p.x, p.y, p.z)
     return out
+
+
+def lockstep_arrays(bag_dir: pathlib.Path, scenario) -> dict[str, np.ndarray]:
+    """Per-tick arrays of a lock-step run's bag, in the batch simulator's layout.
+
+    Every message of tick k carries the stamp t_k; a tick-0 message may have been announced
+    several times before the start (identical copies): the last one of each stamp is kept.
+    Returns ``time (T,)``, ``positions``/``references`` ``(T, m, n)`` [m; world], ``s0 (T,)``,
+    ``graph_class (T,)`` and ``adjacency (T, m, m)``, T the ticks present in every stream.
+    """
+    from formation_bag.reader import read_bag as read
+    from formation_core.sensing import classify
+
+    ids = [int(i) for i in scenario.ids]
+    index = {i: k for k, i in enumerate(ids)}
+    hz = scenario.rates.control_hz
+    m, n = scenario.size, scenario.dimension
+    status_topics = {names.robot_topic(i, names.STATUS): index[i] for i in ids}
+    states: dict[int, dict[int, tuple]] = {}
+    s0: dict[int, float] = {}
+    graphs: dict[int, np.ndarray] = {}
+
+    def tick(stamp) -> int:
+        return round((stamp.sec + stamp.nanosec * 1e-9) * hz)
+
+    topics = [*status_topics, names.LEADER_STATE, names.SENSING_GRAPH]
+    for topic, _, _, msg in read(bag_dir, topics=topics):
+        k = tick(msg.header.stamp)
+        if topic in status_topics:
+            if msg.state in (2,):              # STATE_WAITING: no reference yet
+                continue
+            p, r = msg.position, msg.reference
+            states.setdefault(k, {})[status_topics[topic]] = ((p.x, p.y, p.z), (r.x, r.y, r.z))
+        elif topic == names.LEADER_STATE:
+            s0[k] = float(msg.s0)
+        else:
+            adj = np.zeros((m, m), dtype=bool)
+            for i, j in zip(msg.edge_from, msg.edge_to):
+                adj[index[int(i)], index[int(j)]] = True
+            graphs[k] = adj
+    ticks = sorted(k for k in states if len(states[k]) == m and k in s0 and k in graphs)
+    pos = np.array([[states[k][j][0] for j in range(m)] for k in ticks]).reshape(-1, m, 3)[:, :, :n]
+    ref = np.array([[states[k][j][1] for j in range(m)] for k in ticks]).reshape(-1, m, 3)[:, :, :n]
+    adjacency = np.array([graphs[k] for k in ticks]).reshape(-1, m, m)
+    return {
+        'tick': np.array(ticks, dtype=np.int64),
+        'positions': pos,
+        'references': ref,
+        's0': np.array([s0[k] for k in ticks]),
+        'adjacency': adjacency,
+        'graph_class': np.array([int(classify(a, scenario.formation)) for a in adjacency], dtype=np.int64),
+    }

@@ -56,8 +56,12 @@ def _cmd_run(args, scenario_name: str) -> int:
     path = resolve_scenario(scenario_name)
     scenario = load_scenario(path)
     out = pathlib.Path(args.out) if args.out else default_out_dir(scenario, repo_root())
+    rtf = args.real_time_factor
+    if rtf is None:
+        rtf = 1.0 if args.command == 'demo' else 0.0
     options = RunOptions(out_dir=out, duration=args.duration, domain_id=args.domain_id, hosting=args.hosting,
-                         startup_timeout=args.startup_timeout, markers=args.markers)
+                         startup_timeout=args.startup_timeout, markers=args.markers, clock=args.clock,
+                         real_time_factor=rtf, step_timeout=args.step_timeout)
     try:
         summary = run_scenario(path, options)
     except RunFailed as exc:
@@ -124,6 +128,15 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument('--startup-timeout', type=float, default=60.0, help='deadline for the graph to come up [s]')
         p.add_argument('--markers', action='store_true',
                        help='also publish /formation/markers (RViz/Foxglove; see config/foxglove_layout.json)')
+        p.add_argument('--clock', choices=('lockstep', 'wall'), default='lockstep',
+                       help='lockstep (default): tick by tick on sim time, equal to `batch`; wall: free-running '
+                            'nodes on wall time (external bases, robots started by hand)')
+        p.add_argument('--real-time-factor', type=float, default=None, metavar='R',
+                       help='lock-step pacing: sim time runs at most R x wall time; 0: as fast as possible '
+                            '(default: 0 for run, 1 for demo)')
+        p.add_argument('--step-timeout', type=float, default=5.0, metavar='S',
+                       help='lock-step: wall time a node waits for a tick\'s input before going on without the '
+                            'late robot (listed in summary.json under not_lockstep_ticks) [s]')
 
     p = sub.add_parser('run', help='run a scenario as a ROS 2 node graph and record it')
     p.add_argument('scenario')

@@ -13,22 +13,40 @@ status is older than ``stale_timeout`` keeps contributing its last reported rho_
 the leader neither runs away from a lost robot nor stops dead, and is listed in
 ``stale_robot_ids`` (and warned about, throttled). Statuses from an unknown robot id, for
 another robot's namespace, or with non-finite values are dropped and counted.
+
+Lock-step (``clock_mode:=lockstep``): the leader is the run's clock. Until the start it announces
+its state of t_0 (``running = false``) every 0.5 s of wall time. Once started and holding every
+robot's status stamped t_k, it publishes ``/clock`` = t_k and then its state of t_(k+1):
+s0(t_(k+1)) from rho_a(t_k) (eq. 8 over the statuses of t_k, :func:`formation_core.agent.aggregate_error`),
+the batch simulator's arithmetic. With ``real_time_factor`` R > 0 the clock never runs ahead of
+R x wall time; 0 runs as fast as the graph allows. A robot whose status of t_k has not come
+within ``step_timeout_s`` of wall time is listed in that state's ``stale_robot_ids`` and its last
+rho_i is used (the tick is not lock-step, and the log says so). After ``duration_s`` the clock
+stops at the last tick.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from formation_msgs.msg import LeaderState, RobotStatus
+from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Empty
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from formation_core.agent import aggregate_error
 from formation_core.paths import advance_leader, leader_rate, leader_velocity
 from formation_core.scenario import load_scenario
 from formation_ros import conversions as conv
 from formation_ros import names
-from formation_ros.node_main import ParameterReader, main_for
-from formation_ros.qos import LATCHED_QOS, STREAM_QOS
+from formation_ros.lockstep import CLOCK_MODES, TickInbox, Ticks
+from formation_ros.node_main import ConfigError, ParameterReader, main_for
+from formation_ros.qos import LATCHED_QOS, stream_qos
+
+CLOCK_TOPIC = '/clock'
 
 
 class LeaderNode(Node):
@@ -38,6 +56,17 @@ class LeaderNode(Node):
         scenario_file = p.get('scenario_file', Parameter.Type.STRING, 'scenario YAML: path, c0, alpha0, robots')
         self._started = not p.get('start_on_command', False,
                                    'wait for std_msgs/Empty on /formation/start before moving')
+        self._clock_mode = p.get('clock_mode', 'wall', "'wall' (timer at leader_hz) or 'lockstep' (the run's clock)")
+        self._step_timeout = p.get('step_timeout_s', 5.0, 'lockstep: wall time to wait for a tick\'s statuses [s]')
+        self._rtf = p.get('real_time_factor', 0.0, 'lockstep: pace the clock to R x wall time; 0: as fast as possible')
+        duration = p.get('duration_s', 0.0, 'lockstep: stop the clock after this run time [s]; 0: the scenario\'s')
+        if self._clock_mode not in CLOCK_MODES:
+            raise ConfigError(f'clock_mode must be one of {CLOCK_MODES}, got {self._clock_mode!r}')
+        for name, value in (('step_timeout_s', self._step_timeout), ('real_time_factor', self._rtf),
+                            ('duration_s', duration)):
+            if not (math.isfinite(value) and value >= 0) or (name == 'step_timeout_s' and value == 0):
+                raise ConfigError(f'{name} must be a finite number {">" if name == "step_timeout_s" else ">="} 0, '
+                                  f'got {value}')
         self.scenario = sc = load_scenario(scenario_file)
         self._lead = sc.leader
         self._ids = sc.ids
@@ -47,12 +76,16 @@ class LeaderNode(Node):
         self._s0 = float(sc.leader.s0_initial)
         self._last_ns: int | None = None
         self._period = 1.0 / sc.rates.leader_hz
-        self._pub = self.create_publisher(LeaderState, names.LEADER_STATE, STREAM_QOS)
+        qos = stream_qos(self._clock_mode)
+        self._pub = self.create_publisher(LeaderState, names.LEADER_STATE, qos)
         for k, robot_id in enumerate(self._ids):
             self.create_subscription(RobotStatus, names.robot_topic(robot_id, names.STATUS),
-                                     lambda msg, k=k: self._on_status(k, msg), STREAM_QOS)
+                                     lambda msg, k=k: self._on_status(k, msg), qos)
         self.create_subscription(Empty, names.START, self._on_start, LATCHED_QOS)
-        self.create_timer(self._period, self._tick)
+        if self._clock_mode == 'lockstep':
+            self._init_lockstep(duration or sc.duration)
+        else:
+            self.create_timer(self._period, self._tick)
         self.get_logger().info(
             f'leader on {type(sc.leader.path).__name__} from s0={self._s0}, c0={sc.leader.c0} m/s, '
             f'alpha0={sc.leader.alpha0}/m, {sc.size} robots, {sc.rates.leader_hz} Hz, stale after {sc.stale_timeout} s')
@@ -61,6 +94,8 @@ class LeaderNode(Node):
         if not self._started:
             self.get_logger().info('start command received')
         self._started = True
+        if self._clock_mode == 'lockstep':
+            self._advance_lockstep()
 
     def _on_status(self, k: int, msg: RobotStatus) -> None:
         try:
@@ -72,8 +107,112 @@ class LeaderNode(Node):
             self._dropped += 1
             self.get_logger().warn(f'dropped status ({self._dropped} so far): {exc}', throttle_duration_sec=5.0)
             return
+        if self._clock_mode == 'lockstep':
+            tick = self._ticks.index(msg.header.stamp)
+            if tick is None:
+                self._dropped += 1
+                self.get_logger().warn(f'dropped status of robot {msg.robot_id}: its stamp is not a tick',
+                                       throttle_duration_sec=5.0)
+            elif tick >= self._k:
+                self._inbox.put(tick, k, float(msg.tracking_error))
+                self._advance_lockstep()
+            return
         self._rho[k] = msg.tracking_error
         self._seen[k] = self.get_clock().now().nanoseconds * 1e-9
+
+    # -- lock-step: the run's clock -------------------------------------------------------------
+    def _init_lockstep(self, duration: float) -> None:
+        self._ticks = Ticks(self.scenario.rates.control_hz)
+        self._final = int(round(duration * self._ticks.hz))
+        self._k = 0                                    # the tick whose statuses are awaited
+        self._inbox = TickInbox(self.scenario.size)
+        self._rho = np.zeros(self.scenario.size)       # last rho_i per robot [m] (rho(t_0) = 0)
+        self._wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self._waiting_since: float | None = None       # wall time [s] the wait for tick k began
+        self._wall_start: float | None = None          # wall time [s] of t_0, for the pacing
+        self._late_ticks = 0
+        self._pace_timer = None
+        self._clock_pub = self.create_publisher(ClockMsg, CLOCK_TOPIC, 10)
+        self._publish_state(0, running=False)
+        self._hello = self.create_timer(0.5, self._announce, clock=self._wall)
+        self.create_timer(0.25, self._check_timeout, clock=self._wall)
+
+    def _announce(self) -> None:
+        if self._k > 0:
+            self._hello.cancel()
+        else:
+            self._publish_state(0, running=False)
+
+    def _publish_state(self, tick: int, running: bool, stale: list[int] = ()) -> None:
+        lead = self._lead
+        rate = leader_rate(lead.path, self._s0, float(np.sum(self._rho)), lead.c0, lead.alpha0) if running else 0.0
+        msg = LeaderState()
+        msg.header.stamp = self._ticks.stamp(tick)
+        msg.header.frame_id = names.WORLD_FRAME
+        msg.s0 = self._s0
+        msg.s0_rate = rate
+        msg.rho_a = float(np.sum(self._rho))
+        msg.running = running
+        msg.position = conv.point(lead.path.position(self._s0))
+        msg.velocity = conv.vector3(leader_velocity(lead.path, self._s0, rate))
+        msg.robots_reporting = int(self.scenario.size - len(stale))
+        msg.stale_robot_ids = [int(i) for i in stale]
+        self._pub.publish(msg)
+
+    def _wall_now(self) -> float:
+        return self._wall.now().nanoseconds * 1e-9
+
+    def _advance_lockstep(self, late: bool = False) -> None:
+        """Close every tick whose statuses are in: /clock = t_k, then the state of t_(k+1)."""
+        while self._started and self._k <= self._final and (self._inbox.complete(self._k) or late):
+            if self._rtf > 0 and self._k > 0 and self._wall_start is not None:
+                early = self._wall_start + self._ticks.time(self._k) / self._rtf - self._wall_now()
+                if early > 0:
+                    self._pace_later(early)
+                    return
+            k = self._k
+            missing = self._inbox.missing(k)
+            for j, rho in self._inbox.get(k).items():
+                self._rho[j] = rho
+            stale = self._ids[missing].tolist() if missing else []
+            if stale:
+                self._late_ticks += 1
+                self.get_logger().error(f'tick {k} (t = {self._ticks.time(k):.3f} s) not lock-step: no status of robots '
+                                        f'{stale} within {self._step_timeout} s; using their last rho_i '
+                                        f'({self._late_ticks} such ticks so far)')
+            self._clock_pub.publish(ClockMsg(clock=self._ticks.stamp(k)))
+            if k == 0:
+                self._wall_start = self._wall_now()
+            if k == self._final:
+                self.get_logger().info(f'lock-step run finished: tick {k}, t = {self._ticks.time(k):.3f} s, '
+                                       f'{self._late_ticks} ticks not lock-step')
+                self._k = k + 1
+                return
+            lead = self._lead
+            self._s0 = advance_leader(lead.path, self._s0, aggregate_error(self._rho), lead.c0, lead.alpha0,
+                                      self._ticks.dt)
+            self._publish_state(k + 1, running=True, stale=stale)
+            self._inbox.drop_before(k + 1)
+            self._k = k + 1
+            self._waiting_since = self._wall_now()
+            late = False
+
+    def _pace_later(self, delay: float) -> None:
+        if self._pace_timer is not None:
+            return
+
+        def fire():
+            self._pace_timer.cancel()
+            self.destroy_timer(self._pace_timer)
+            self._pace_timer = None
+            self._advance_lockstep()
+        self._pace_timer = self.create_timer(delay, fire, clock=self._wall)
+
+    def _check_timeout(self) -> None:
+        if self._k == 0 or self._k > self._final or self._waiting_since is None or self._pace_timer is not None:
+            return
+        if self._wall_now() - self._waiting_since > self._step_timeout:
+            self._advance_lockstep(late=True)
 
     def _tick(self) -> None:
         now = self.get_clock().now()

@@ -6,12 +6,18 @@ positions (relative to the x0 each robot used at that instant), and the class an
 simulator has seen every robot once, the class is ``CLASS_UNKNOWN``; afterwards a robot whose
 pose goes stale is unsensed, hence isolated in the digraph. Messages with unknown robot ids or non-finite values are dropped
 and counted.
+
+Lock-step (``clock_mode:=lockstep``): the timer runs on the run's clock (``use_sim_time``) and
+each status describes one tick: at sim time t the monitor publishes the state of the tick t_k
+= t, stamped t_k, as soon as it holds every robot's status, the sensing graph and the leader
+state of t_k (never a mix of ticks).
 """
 
 from __future__ import annotations
 
 import numpy as np
 from formation_msgs.msg import FormationStatus, LeaderState, RobotStatus, SensingGraph
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -20,8 +26,9 @@ from formation_core.scenario import load_scenario
 from formation_core.sensing import classify, mutually_sensed_pairs, strong_components, weak_components
 from formation_ros import conversions as conv
 from formation_ros import names
-from formation_ros.node_main import ParameterReader, main_for
-from formation_ros.qos import STREAM_QOS
+from formation_ros.lockstep import CLOCK_MODES, TickInbox, Ticks
+from formation_ros.node_main import ConfigError, ParameterReader, main_for
+from formation_ros.qos import stream_qos
 
 
 class MonitorNode(Node):
@@ -29,6 +36,9 @@ class MonitorNode(Node):
         super().__init__('monitor')
         p = ParameterReader(self)
         scenario_file = p.get('scenario_file', Parameter.Type.STRING, 'scenario YAML: robots and formation')
+        self._clock_mode = p.get('clock_mode', 'wall', "'wall' (latest inputs) or 'lockstep' (one tick at a time)")
+        if self._clock_mode not in CLOCK_MODES:
+            raise ConfigError(f'clock_mode must be one of {CLOCK_MODES}, got {self._clock_mode!r}')
         self.scenario = sc = load_scenario(scenario_file)
         self._ids = sc.ids
         self._index = {int(i): k for k, i in enumerate(self._ids)}
@@ -40,12 +50,22 @@ class MonitorNode(Node):
         self._x0: np.ndarray | None = None
         self._s0 = float('nan')
         self._dropped = 0
-        self._pub = self.create_publisher(FormationStatus, names.FORMATION_STATUS, STREAM_QOS)
+        self._lockstep = self._clock_mode == 'lockstep'
+        if self._lockstep:
+            self._ticks = Ticks(sc.rates.control_hz)
+            self._inbox = TickInbox(m)                 # tick -> robot -> (x~_id, x~_i)
+            self._graphs: dict[int, np.ndarray] = {}   # tick -> adjacency
+            self._leaders: dict[int, tuple] = {}       # tick -> (s0, x0)
+            self._pending: int | None = 0              # the tick to publish once complete (t_0 first)
+            self._tick0: FormationStatus | None = None # re-announced until the clock runs (late joiners)
+            self._hello = self.create_timer(0.5, self._announce, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        qos = stream_qos(self._clock_mode)
+        self._pub = self.create_publisher(FormationStatus, names.FORMATION_STATUS, qos)
         for k, robot_id in enumerate(self._ids):
             self.create_subscription(RobotStatus, names.robot_topic(robot_id, names.STATUS),
-                                     lambda msg, k=k: self._on_status(k, msg), STREAM_QOS)
-        self.create_subscription(SensingGraph, names.SENSING_GRAPH, self._on_graph, STREAM_QOS)
-        self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader, STREAM_QOS)
+                                     lambda msg, k=k: self._on_status(k, msg), qos)
+        self.create_subscription(SensingGraph, names.SENSING_GRAPH, self._on_graph, qos)
+        self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader, qos)
         self.create_timer(1.0 / sc.rates.monitor_hz, self._tick)
         self.get_logger().info(f'monitoring {m} robots, {len(sc.formation.active_pairs())} formation pairs, '
                                f'{sc.rates.monitor_hz} Hz')
@@ -68,6 +88,12 @@ class MonitorNode(Node):
             return
         if msg.state == RobotStatus.STATE_WAITING:
             return
+        if self._lockstep:
+            tick = self._ticks.index(msg.header.stamp)
+            if tick is not None:
+                self._inbox.put(tick, k, (ref, pos))
+                self._publish_pending()
+            return
         self._ref_tilde[k], self._position[k] = ref, pos
         self._seen[k] = self.get_clock().now().nanoseconds * 1e-9
 
@@ -85,22 +111,68 @@ class MonitorNode(Node):
         except conv.BadMessage as exc:
             self._drop(exc)
             return
+        if self._lockstep:
+            tick = self._ticks.index(msg.header.stamp)
+            if tick is not None:
+                self._graphs[tick] = adj
+                self._publish_pending()
+            return
         # Until the sensor has seen every robot once, missing robots are start-up, not isolation.
         if self._adjacency is not None or np.all(np.isfinite(np.asarray(msg.positions, dtype=float))):
             self._adjacency = adj
 
     def _on_leader(self, msg: LeaderState) -> None:
         try:
-            self._s0, _, self._x0, _ = conv.leader_arrays(msg)
+            s0, _, x0, _ = conv.leader_arrays(msg)
         except conv.BadMessage as exc:
             self._drop(exc)
+            return
+        if self._lockstep:
+            tick = self._ticks.index(msg.header.stamp)
+            if tick is not None:
+                self._leaders[tick] = (s0, x0)
+                self._publish_pending()
+            return
+        self._s0, self._x0 = s0, x0
+
+    def _announce(self) -> None:
+        if self.get_clock().now().nanoseconds > 0:
+            self._hello.cancel()
+        elif self._tick0 is not None:
+            self._pub.publish(self._tick0)
+
+    def _publish_pending(self) -> None:
+        """Lock-step: publish the awaited tick once every input of it is in."""
+        k = self._pending
+        if k is None or not (self._inbox.complete(k) and k in self._graphs and k in self._leaders):
+            return
+        rows = self._inbox.get(k)
+        for j, (ref, pos) in rows.items():
+            self._ref_tilde[j], self._position[j] = ref, pos
+        self._adjacency = self._graphs[k]
+        self._s0, self._x0 = self._leaders[k]
+        self._seen[:] = self._ticks.time(k)
+        self._pending = None
+        self._inbox.drop_before(k + 1)
+        for store in (self._graphs, self._leaders):
+            for old in [j for j in store if j < k]:
+                del store[old]
+        msg = self._evaluate(self._ticks.stamp(k), self._ticks.time(k))
+        if k == 0:
+            self._tick0 = msg
 
     def _tick(self) -> None:
         now = self.get_clock().now()
-        t = now.nanoseconds * 1e-9
+        if self._lockstep:
+            self._pending = round(now.nanoseconds * 1e-9 * self._ticks.hz)
+            self._publish_pending()
+            return
+        self._evaluate(now.to_msg(), now.nanoseconds * 1e-9)
+
+    def _evaluate(self, stamp, t: float) -> FormationStatus:
         form = self.scenario.formation
         msg = FormationStatus()
-        msg.header.stamp = now.to_msg()
+        msg.header.stamp = stamp
         msg.header.frame_id = names.WORLD_FRAME
         msg.robot_ids = self._ids.astype(np.uint32).tolist()
         msg.formation_pairs = int(len(form.active_pairs()))
@@ -123,6 +195,7 @@ class MonitorNode(Node):
             msg.strong_component = strong.astype(np.uint32).tolist()
             msg.formation_pairs_sensed = int(np.sum(mutually_sensed_pairs(adj, form)))
         self._pub.publish(msg)
+        return msg
 
 
 main = main_for(MonitorNode, 'monitor')

@@ -10,10 +10,15 @@ and the recorder has subscribed to every topic, then tells the leader to start
 (monitor and leader, then the sensor, then the robots, the recorder last; SIGINT, then escalation) also on failure or
 Ctrl-C, and summarises the recorded bag.
 
-Time: the graph runs on wall time. Every node takes time from its own clock, so the same nodes
-run on ``use_sim_time`` with a ``/clock`` (e.g. replaying a bag); the runner does not publish a
-``/clock`` because its processes are independent and free-running: a simulated clock only helps
-when something steps the whole graph in lock-step, and nothing does here.
+Clocks (``RunOptions.clock``, README "Lock-step and wall time"):
+
+* ``lockstep`` (the default): the graph is a synchronous dataflow over ticks t_k = k / control_hz
+  and computes exactly what the batch simulator computes, at any load. Every node runs on
+  ``use_sim_time``; the leader publishes ``/clock`` = t_k once every robot's status of t_k is in
+  (``real_time_factor`` paces it; 0: as fast as the machine allows). The run ends at the last
+  tick; the runner then waits until the recorder has written every tick.
+* ``wall``: every node runs free on its own wall-clock timer with the latest inputs (external
+  bases, robots started by hand or on other machines).
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ import datetime
 import json
 import os
 import pathlib
+import re
 import shutil
 import time
 from dataclasses import dataclass
@@ -31,7 +37,17 @@ import yaml
 from formation_core.scenario import Scenario, load_scenario
 from formation_ros import names
 
+from range_sensor_sim.config import sensor_parameters
+from robot_agent.config import robot_parameters
+
 from .processes import ProcessGroup, dds_environment, find_executable, lease_domain
+from .watcher import GraphWatcher
+
+CLOCKS = ('lockstep', 'wall')
+#: LOCALHOST discovery reaches the first 32 participants of a host (ENVIRONMENT.md): the runner's
+#: watcher and the shared nodes (recorder, leader, monitor, sensor, markers) take these.
+LOCALHOST_PARTICIPANTS = 32
+SHARED_PARTICIPANTS = 6
 
 
 @dataclass(frozen=True)
@@ -49,6 +65,10 @@ class RunOptions:
         external_robots: ids of robots the runner does not start but waits for (started by hand,
             e.g. with ``ros2 run robot_agent robot_agent``, or on another machine).
         markers: also start the ``markers`` node (``/formation/markers`` for RViz/Foxglove).
+        clock: ``'lockstep'`` (default: equal to the batch simulator) or ``'wall'`` (free-running).
+        real_time_factor: lock-step pacing, sim time / wall time at most this; 0: as fast as possible.
+        step_timeout: lock-step: wall time [s] a node waits for a tick's input before it goes on
+            without the late robot (the tick is then listed as not lock-step).
     """
 
     out_dir: pathlib.Path
@@ -61,6 +81,9 @@ class RunOptions:
     external_robots: tuple[int, ...] = ()
     markers: bool = False
     quiet: bool = False
+    clock: str = 'lockstep'
+    real_time_factor: float = 0.0
+    step_timeout: float = 5.0
 
 
 class RunFailed(RuntimeError):
@@ -72,24 +95,51 @@ def default_out_dir(scenario: Scenario, root: pathlib.Path) -> pathlib.Path:
     return root / 'runs' / f'{scenario.name}-{stamp}'
 
 
-def robot_params_file(scenario: Scenario, robot_id: int, path: pathlib.Path) -> pathlib.Path:
-    """Write robot ``robot_id``'s ``--params-file`` (node ``/robot_<id>/robot_agent``)."""
-    from robot_agent.config import robot_parameters
-    params = {f'{names.robot_namespace(robot_id)}/robot_agent': {'ros__parameters': robot_parameters(scenario, robot_id)}}
-    path.write_text(yaml.safe_dump(params, sort_keys=False))
+def write_params_file(path: pathlib.Path, node: str, params: dict) -> pathlib.Path:
+    """Write a ``--params-file`` giving node ``node`` (a full name, or ``/**``) ``params``."""
+    path.write_text(yaml.safe_dump({node: {'ros__parameters': params}}, sort_keys=False))
     return path
 
 
-def sensor_arguments(scenario: Scenario) -> list[str]:
-    """``-p`` items of range_sensor_sim for the scenario's ``sensing`` section (the ideal sensor by default)."""
-    model, seed = scenario.sensing.model, scenario.sensing.seed
-    values = {'noise_std_m': model.noise_std, 'noise_std_per_m': model.noise_std_per_m,
-              'detection_p_near': model.p_near, 'detection_p_far': model.p_far, 'fov_rad': model.fov,
-              'latency_s': model.latency}
-    args = []
-    for name, value in values.items():
-        args += ['-p', f'{name}:={float(value)!r}']
-    return args + ['-p', f'seed:={int(seed)}']
+def robot_params_file(scenario: Scenario, robot_id: int, path: pathlib.Path, clock: str = 'wall') -> pathlib.Path:
+    """Write robot ``robot_id``'s ``--params-file`` (node ``/robot_<id>/robot_agent``)."""
+    params = robot_parameters(scenario, robot_id, clock)
+    params['use_sim_time'] = clock == 'lockstep'
+    return write_params_file(path, f'{names.robot_namespace(robot_id)}/robot_agent', params)
+
+
+def check_options(scenario: Scenario, options: RunOptions) -> float:
+    """Validate ``options`` against ``scenario`` (nothing started yet); return the duration [s]."""
+    if options.hosting not in ('process', 'shared'):
+        raise ValueError(f"hosting must be 'process' or 'shared', got {options.hosting!r}")
+    if options.clock not in CLOCKS:
+        raise ValueError(f"clock must be one of {CLOCKS}, got {options.clock!r}")
+    duration = scenario.duration if options.duration is None else float(options.duration)
+    if not duration > 0:
+        raise ValueError(f'duration must be > 0, got {duration}')
+    if not (options.real_time_factor >= 0 and options.real_time_factor < float('inf')):
+        raise ValueError(f'real_time_factor must be a finite number >= 0 (0: as fast as possible), '
+                         f'got {options.real_time_factor}')
+    if not options.step_timeout > 0:
+        raise ValueError(f'step_timeout must be > 0 [s], got {options.step_timeout}')
+    max_robots = LOCALHOST_PARTICIPANTS - SHARED_PARTICIPANTS
+    if options.hosting == 'process' and options.discovery_range == 'LOCALHOST' and scenario.size > max_robots:
+        raise ValueError(f'{scenario.size} robot processes exceed LOCALHOST discovery ({LOCALHOST_PARTICIPANTS} '
+                         f'participants per host, {max_robots} robots besides the runner and the shared nodes): '
+                         f'use --hosting shared')
+    unknown = sorted(set(options.external_robots) - set(int(i) for i in scenario.ids))
+    if unknown:
+        raise ValueError(f'external_robots {unknown} are not robots of the scenario {scenario.ids.tolist()}')
+    if options.clock == 'lockstep':
+        if options.external_robots:
+            raise ValueError('external robots run on wall time: use --clock wall')
+        rates = scenario.rates
+        for name in ('leader_hz', 'sensor_hz'):
+            if getattr(rates, name) != rates.control_hz:
+                raise ValueError(f'rates.{name} must equal rates.control_hz ({rates.control_hz:g} Hz) in a lock-step '
+                                 f'run (the sensor and the leader act once per control tick), got '
+                                 f'{getattr(rates, name):g}: change the scenario or use --clock wall')
+    return duration
 
 
 def _log(options: RunOptions, text: str) -> None:
@@ -105,96 +155,112 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions) -> dict:
         RunFailed: the graph did not come up in time or a process exited early.
     """
     scenario = load_scenario(scenario_path)
-    if options.hosting not in ('process', 'shared'):
-        raise ValueError(f"hosting must be 'process' or 'shared', got {options.hosting!r}")
-    duration = scenario.duration if options.duration is None else float(options.duration)
-    if not duration > 0:
-        raise ValueError(f'duration must be > 0, got {duration}')
-    max_robots = 32 - 5
-    if options.hosting == 'process' and options.discovery_range == 'LOCALHOST' and scenario.size > max_robots:
-        raise ValueError(f'{scenario.size} robot processes exceed LOCALHOST discovery (32 participants per host, '
-                         f'{max_robots} robots with the runner and 4 shared nodes): use --hosting shared')
-    unknown = sorted(set(options.external_robots) - set(int(i) for i in scenario.ids))
-    if unknown:
-        raise ValueError(f'external_robots {unknown} are not robots of the scenario {scenario.ids.tolist()}')
+    duration = check_options(scenario, options)
+    lockstep = options.clock == 'lockstep'
     out = pathlib.Path(options.out_dir)
     if out.exists() and any(out.iterdir()):
         raise ValueError(f'run folder {out} exists and is not empty')
-    (out / 'params').mkdir(parents=True, exist_ok=True)
+    params_dir = out / 'params'
+    params_dir.mkdir(parents=True, exist_ok=True)
     scenario_copy = out / 'scenario.yaml'
     shutil.copyfile(scenario_path, scenario_copy)
+    ticks = int(round(duration * scenario.rates.control_hz))
 
     lease = lease_domain(options.domain_id)
     env = dds_environment(lease.domain_id, options.discovery_range)
+    pace = ('as fast as possible' if options.real_time_factor == 0 else f'at {options.real_time_factor:g} x real time')
     _log(options, f'scenario {scenario.name}: {scenario.size} robots, {duration:g} s, domain {lease.domain_id}, '
-                  f'robots hosted {"one per process" if options.hosting == "process" else "in one process"}')
+                  f'robots hosted {"one per process" if options.hosting == "process" else "in one process"}, '
+                  + (f'lock-step ({ticks} ticks, {pace})' if lockstep else 'wall time'))
     group = ProcessGroup(out / 'logs', env)
     watcher = None
+    timing = {}
     try:
         sc = str(scenario_copy)
         ids = [int(i) for i in scenario.ids]
+        common = {'use_sim_time': lockstep}
+        clock = {'clock_mode': options.clock}
+
+        def start_node(name, package, executable, params):
+            path = write_params_file(params_dir / f'{name}.yaml', '/**', {**common, **params})
+            group.start(name, [str(find_executable(package, executable)), '--ros-args', '--params-file', str(path)])
+
         # Shared nodes first: they hold low DDS participant ids and so hear every robot.
-        group.start('recorder', [str(find_executable('formation_coordinator', 'recorder')), '--ros-args',
-                                 '-p', f'output_dir:={out / "bag"}'])
-        group.start('leader', [str(find_executable('formation_coordinator', 'leader')), '--ros-args',
-                               '-p', f'scenario_file:={sc}', '-p', 'start_on_command:=true'])
-        group.start('monitor', [str(find_executable('formation_coordinator', 'monitor')), '--ros-args',
-                                '-p', f'scenario_file:={sc}'])
-        group.start('range_sensor_sim', [
-            str(find_executable('range_sensor_sim', 'range_sensor_sim')), '--ros-args',
-            '-p', f'robot_ids:={json.dumps(ids)}',
-            '-p', f'sensing_ranges_m:={json.dumps([float(r) for r in scenario.sensing_ranges])}',
-            '-p', f'rate_hz:={float(scenario.rates.sensor_hz)}',
-            '-p', f'stale_timeout_s:={float(scenario.stale_timeout)}',
-            *sensor_arguments(scenario)])
+        # The recorder logs receive times on wall time (its discovery and flush timers are wall timers).
+        start_node('recorder', 'formation_coordinator', 'recorder', {'output_dir': str(out / 'bag'),
+                                                                      'use_sim_time': False})
+        start_node('leader', 'formation_coordinator', 'leader', {
+            'scenario_file': sc, 'start_on_command': True, **clock, 'duration_s': float(duration),
+            'step_timeout_s': float(options.step_timeout), 'real_time_factor': float(options.real_time_factor)})
+        start_node('monitor', 'formation_coordinator', 'monitor', {'scenario_file': sc, **clock})
+        start_node('range_sensor_sim', 'range_sensor_sim', 'range_sensor_sim',
+                   sensor_parameters(scenario, options.clock, options.step_timeout))
         if options.markers:
-            group.start('markers', [str(find_executable('formation_coordinator', 'markers')), '--ros-args',
-                                    '-p', f'scenario_file:={sc}'])
+            start_node('markers', 'formation_coordinator', 'markers', {'scenario_file': sc})
         local_ids = [i for i in ids if i not in options.external_robots]
         if options.external_robots:
             _log(options, f'waiting for robots {list(options.external_robots)} to be started outside the runner')
         if options.hosting == 'process':
             exe = str(find_executable('robot_agent', 'robot_agent'))
             for robot_id in local_ids:
-                params = robot_params_file(scenario, robot_id, out / 'params' / f'robot_{robot_id}.yaml')
+                params = robot_params_file(scenario, robot_id, params_dir / f'robot_{robot_id}.yaml', options.clock)
                 group.start(f'robot_{robot_id}', [
                     exe, '--ros-args', '-r', f'__ns:={names.robot_namespace(robot_id)}',
                     '--params-file', str(params), *options.extra_robot_args])
         elif local_ids:
-            group.start('robot_host', [
-                str(find_executable('robot_agent', 'robot_host')), '--ros-args', '-p', f'scenario_file:={sc}',
-                '-p', f'robot_ids:={json.dumps(local_ids)}', *options.extra_robot_args])
+            path = write_params_file(params_dir / 'robot_host.yaml', '/**', {
+                **common, **clock, 'scenario_file': sc, 'robot_ids': local_ids})
+            group.start('robot_host', [str(find_executable('robot_agent', 'robot_host')), '--ros-args',
+                                       '--params-file', str(path), *options.extra_robot_args])
 
-        from .watcher import GraphWatcher
         watcher = GraphWatcher(lease.domain_id, options.discovery_range, ids)
         deadline = time.monotonic() + options.startup_timeout
 
         def wait_for(condition, what):
             while not condition():
-                _raise_if_failed(group)
+                _raise_if_failed(group, watcher)
                 if time.monotonic() > deadline:
                     missing = watcher.not_tracking()
                     raise RunFailed(f'graph did not come up within {options.startup_timeout:g} s: {what()}'
                                     + _tails(group, ['recorder'] + [f'robot_{i}' for i in missing]))
                 watcher.spin(0.1)
 
-        # 1. every robot reports, the monitor knows the class and the recorder hears every topic;
-        # 2. start; 3. every robot tracks.
-        wait_for(lambda: (len(watcher.reporting()) == len(ids) and watcher.monitor_ready()
+        # 1. every robot reports (lock-step: READY, it holds its inputs of t_0), the monitor knows the
+        # class and the recorder hears every topic; 2. start; 3. every robot tracks.
+        reporting = watcher.ready if lockstep else watcher.reporting
+        wait_for(lambda: (len(reporting()) == len(ids) and watcher.monitor_ready()
                           and not watcher.unrecorded_topics()),
-                 lambda: f'robots reporting {watcher.reporting()} of {ids}, monitor ready {watcher.monitor_ready()}, '
-                         f'topics not yet recorded {watcher.unrecorded_topics()}')
+                 lambda: f'robots {"ready" if lockstep else "reporting"} {reporting()} of {ids}, monitor ready '
+                         f'{watcher.monitor_ready()}, topics not yet recorded {watcher.unrecorded_topics()}')
         watcher.send_start()
+        wall_start = time.monotonic()
         wait_for(watcher.all_tracking, lambda: f'robots {watcher.not_tracking()} never reported tracking')
         _log(options, f'graph up: all {len(ids)} robots tracking; running for {duration:g} s')
-        end = time.monotonic() + duration
         next_report = time.monotonic() + 5.0
-        while time.monotonic() < end:
-            _raise_if_failed(group)
-            watcher.spin(0.1)
-            if time.monotonic() >= next_report:
-                next_report += 5.0
-                _log(options, watcher.progress_line())
+        if lockstep:
+            final_ns = round(ticks * 1e9 / scenario.rates.control_hz)
+            while (watcher.clock_ns or 0) < final_ns:
+                _raise_if_failed(group, watcher)
+                watcher.spin(0.1)
+                if time.monotonic() >= next_report:
+                    next_report += 5.0
+                    _log(options, _lockstep_progress(watcher, wall_start, duration, scenario.size))
+            wall = time.monotonic() - wall_start
+            timing = {'wall_time_s': wall, 'real_time_factor': duration / wall,
+                      'robot_ticks_per_s': scenario.size * ticks / wall}
+            _log(options, f'last tick reached in {wall:.1f} s of wall time: real-time factor '
+                          f'{timing["real_time_factor"]:.2f}, {timing["robot_ticks_per_s"]:.0f} robot-ticks/s')
+            drained = _wait_for_recorder(out / 'bag', ids, ticks + 1, group, timeout=60.0)
+            if not drained:
+                _log(options, 'warning: the recorder had not written every tick 60 s after the last one')
+        else:
+            end = time.monotonic() + duration
+            while time.monotonic() < end:
+                _raise_if_failed(group, watcher)
+                watcher.spin(0.1)
+                if time.monotonic() >= next_report:
+                    next_report += 5.0
+                    _log(options, watcher.progress_line())
     finally:
         if watcher is not None:
             watcher.close()
@@ -209,18 +275,74 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions) -> dict:
     summary = summarize_run(out / 'bag', scenario, duration)
     summary['domain_id'] = lease.domain_id
     summary['hosting'] = options.hosting
+    summary['clock'] = options.clock
     summary['exit_codes'] = codes
+    if lockstep:
+        summary.update(timing)
+        summary['ticks'] = ticks
+        summary['not_lockstep_ticks'] = not_lockstep_ticks(out / 'logs')
     (out / 'summary.json').write_text(json.dumps(summary, indent=2) + '\n')
     if bad:
         _log(options, f'warning: processes ended abnormally at stop (killed after the grace period): {bad}')
     return summary
 
 
-def _raise_if_failed(group: ProcessGroup) -> None:
+_NOT_LOCKSTEP = re.compile(r'tick (\d+) \(t = ([0-9.]+) s\) not lock-step: no (pose|status) of robots \[([0-9, ]*)\]')
+
+
+def not_lockstep_ticks(log_dir: pathlib.Path) -> list[dict]:
+    """Every tick a node went on without a late robot (from the leader's and the sensor's logs)."""
+    found = []
+    for node in ('leader', 'range_sensor_sim'):
+        path = pathlib.Path(log_dir) / f'{node}.log'
+        if not path.is_file():
+            continue
+        for match in _NOT_LOCKSTEP.finditer(path.read_text(errors='replace')):
+            found.append({'node': node, 'tick': int(match.group(1)), 'time_s': float(match.group(2)),
+                          'missing': match.group(3),
+                          'robots': [int(v) for v in match.group(4).replace(',', ' ').split()]})
+    return sorted(found, key=lambda e: (e['tick'], e['node']))
+
+
+def _lockstep_progress(watcher: GraphWatcher, wall_start: float, duration: float, robots: int) -> str:
+    t = (watcher.clock_ns or 0) * 1e-9
+    wall = max(time.monotonic() - wall_start, 1e-9)
+    return f't = {t:.2f} / {duration:g} s, real-time factor {t / wall:.2f}; ' + watcher.progress_line()
+
+
+def _wait_for_recorder(bag: pathlib.Path, ids: list[int], expected: int, group: ProcessGroup,
+                       timeout: float) -> bool:
+    """Wait until the recorder's metadata.yaml counts ``expected`` statuses of every robot."""
+    topics = [names.robot_topic(i, names.STATUS) for i in ids]
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        counts = _recorded_counts(bag)
+        if all(counts.get(t, 0) >= expected for t in topics):
+            time.sleep(1.0)                              # one more flush period for the other topics
+            return True
+        if not any(p.alive() for p in group.processes if p.name == 'recorder'):
+            return False
+        time.sleep(0.25)
+    return False
+
+
+def _recorded_counts(bag: pathlib.Path) -> dict[str, int]:
+    try:
+        meta = yaml.safe_load((bag / 'metadata.yaml').read_text())
+        topics = meta['rosbag2_bagfile_information']['topics_with_message_count']
+        return {t['topic_metadata']['name']: int(t['message_count']) for t in topics}
+    except (OSError, KeyError, TypeError, yaml.YAMLError):
+        return {}
+
+
+def _raise_if_failed(group: ProcessGroup, watcher: GraphWatcher | None = None) -> None:
     dead = group.failed()
     if dead:
         proc = dead[0]
-        raise RunFailed(f'{proc.name} exited with code {proc.popen.returncode} before the run ended'
+        when = ''
+        if watcher is not None and watcher.clock_ns is not None:
+            when = f' (last lock-step tick t = {watcher.clock_ns * 1e-9:.3f} s)'
+        raise RunFailed(f'{proc.name} exited with code {proc.popen.returncode} before the run ended{when}'
                         + _tails(group, [p.name for p in dead]))
 
 

@@ -6,6 +6,8 @@ import os
 
 import rclpy
 from formation_msgs.msg import FormationStatus, RobotStatus
+from rosgraph_msgs.msg import Clock
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Empty
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
@@ -34,8 +36,27 @@ class GraphWatcher:
         self._node.create_subscription(FormationStatus, names.FORMATION_STATUS,
                                        lambda msg: setattr(self, 'latest_status', msg), STREAM_QOS)
 
+        self.clock_ns: int | None = None              # the lock-step run's last /clock [ns]
+        self._node.create_subscription(Clock, '/clock', self._on_clock,
+                                       QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
         self._start_pub = self._node.create_publisher(Empty, names.START, LATCHED_QOS)
         self._robot_ids = list(robot_ids)
+
+    def _on_clock(self, msg: Clock) -> None:
+        self.clock_ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+
+    def in_state(self, state: int) -> list[int]:
+        """Robots whose last status had ``state`` (a RobotStatus.STATE_*)."""
+        return [i for i, s in self._state.items() if s == state]
+
+    def ready(self) -> list[int]:
+        """Robots that report ``STATE_READY`` (lock-step: they hold their inputs of t_0)."""
+        return self.in_state(RobotStatus.STATE_READY)
+
+    def unsubscribed_topics(self, node_name: str, topics: list[str]) -> list[str]:
+        """Of ``topics``, those that node ``node_name`` has not subscribed to yet."""
+        return [t for t in topics if not any(
+            info.node_name == node_name for info in self._node.get_subscriptions_info_by_topic(t))]
 
     def send_start(self) -> None:
         """Let the leader start (it also waits for every robot's first status)."""
@@ -54,8 +75,7 @@ class GraphWatcher:
         topics = [names.LEADER_STATE, names.SENSING_GRAPH, names.FORMATION_STATUS]
         for robot_id in self._robot_ids:
             topics += names.robot_topics(robot_id)
-        return [t for t in topics if not any(
-            info.node_name == recorder_name for info in self._node.get_subscriptions_info_by_topic(t))]
+        return self.unsubscribed_topics(recorder_name, topics)
 
     def spin(self, timeout: float) -> None:
         self._executor.spin_once(timeout_sec=timeout)

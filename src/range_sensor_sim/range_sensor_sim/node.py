@@ -13,7 +13,16 @@ Imperfect sensing (all optional; the defaults are the paper's ideal threshold), 
 ``noise_std_m`` + ``noise_std_per_m`` * range Gaussian noise per axis, a detection probability
 falling linearly from ``detection_p_near`` to ``detection_p_far`` at delta_i, a field of view
 ``fov_rad`` around each robot's heading (the yaw of its pose), and a latency ``latency_s`` (the
-world is sensed as it was that long ago). The published sensing graph is what was detected.
+world is sensed as it was that long ago). The published sensing graph is what was detected. The world is sensed in the scenario's
+``dimension`` (2 or 3), so a seeded sensor draws the batch simulator's numbers.
+
+Clocks (``clock_mode``): ``wall`` senses the latest poses on a timer at ``rate_hz``;
+``lockstep`` senses tick k once it holds every robot's pose stamped t_k (robots in
+``robot_ids`` order, the scenario's), and publishes every neighbour set and the graph stamped
+t_k. A robot whose pose of t_k has not come within ``step_timeout_s`` of wall time is left out of
+tick k (unsensed, its row of ``positions`` NaN in the graph) and the tick is logged as not
+lock-step. Until the run starts, tick 0's output is re-sent (not re-drawn) whenever a robot
+re-announces its pose of t_0, so that late-matched robots get it.
 """
 
 from __future__ import annotations
@@ -23,14 +32,16 @@ import math
 import numpy as np
 from formation_msgs.msg import NeighbourSet, SensingGraph
 from geometry_msgs.msg import PoseStamped
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from formation_core.sensor_models import DelayLine, SensorModel
+from formation_core.sensor_models import SensingStage, SensorModel
 from formation_ros import conversions as conv
 from formation_ros import names
+from formation_ros.lockstep import CLOCK_MODES, TickInbox, Ticks
 from formation_ros.node_main import ConfigError, ParameterReader, main_for
-from formation_ros.qos import STREAM_QOS
+from formation_ros.qos import stream_qos
 
 
 class RangeSensorSimNode(Node):
@@ -51,6 +62,16 @@ class RangeSensorSimNode(Node):
             latency=p.get('latency_s', 0.0, 'the world is sensed as it was this long ago [s]'),
         )
         seed = p.get('seed', 0, 'seed of the sensor noise and detection draws')
+        self._dimension = p.get('dimension', 3, 'n: the world is sensed in R^n (2 or 3; noise is drawn per axis)')
+        self._clock_mode = p.get('clock_mode', 'wall', "'wall' (timer, latest poses) or 'lockstep' (tick by tick)")
+        self._step_timeout = p.get('step_timeout_s', 5.0,
+                                   'lockstep: wall time to wait for a tick\'s poses before leaving robots out [s]')
+        if self._clock_mode not in CLOCK_MODES:
+            raise ConfigError(f'clock_mode must be one of {CLOCK_MODES}, got {self._clock_mode!r}')
+        if self._dimension not in (2, 3):
+            raise ConfigError(f'dimension must be 2 or 3, got {self._dimension}')
+        if not (math.isfinite(self._step_timeout) and self._step_timeout > 0):
+            raise ConfigError(f'step_timeout_s must be a finite number > 0, got {self._step_timeout}')
         try:
             self._model = SensorModel(**model)
         except ValueError as exc:
@@ -64,50 +85,127 @@ class RangeSensorSimNode(Node):
             raise ConfigError(f'rate_hz must be a finite number > 0, got {rate}')
         if not (math.isfinite(self._stale) and self._stale > 0):
             raise ConfigError(f'stale_timeout_s must be a finite number > 0, got {self._stale}')
-        order = np.argsort(ids)
-        self._ids = np.asarray(ids, dtype=np.int64)[order]
-        self._ranges = np.asarray(ranges, dtype=float)[order]
+        # Robots in the given order (the scenario's): the order of the seeded draws.
+        self._ids = np.asarray(ids, dtype=np.int64)
+        self._ranges = np.asarray(ranges, dtype=float)
         m = len(self._ids)
         self._positions = np.full((m, 3), np.nan)     # latest pose per robot [m; world]
         self._stamps = np.full(m, -np.inf)            # receive time [s]
         self._headings = np.zeros(m)                  # yaw of each pose [rad; world]
-        self._history = DelayLine(self._model.latency)
+        self._stage = SensingStage(self._model, self._ranges, seed)
         self._pose_stamps = np.zeros(m)               # each pose's own header stamp [s]
         self._dropped = 0
         self._pubs = []
+        qos = stream_qos(self._clock_mode)
         for k, robot_id in enumerate(self._ids):
             self.create_subscription(PoseStamped, names.robot_topic(robot_id, names.POSE),
-                                     lambda msg, k=k: self._on_pose(k, msg), STREAM_QOS)
-            self._pubs.append(self.create_publisher(NeighbourSet, names.robot_topic(robot_id, names.NEIGHBOURS),
-                                                    STREAM_QOS))
-        self._graph_pub = self.create_publisher(SensingGraph, names.SENSING_GRAPH, STREAM_QOS)
-        self.create_timer(1.0 / rate, self._tick)
+                                     lambda msg, k=k: self._on_pose(k, msg), qos)
+            self._pubs.append(self.create_publisher(NeighbourSet, names.robot_topic(robot_id, names.NEIGHBOURS), qos))
+        self._graph_pub = self.create_publisher(SensingGraph, names.SENSING_GRAPH, qos)
+        if self._clock_mode == 'lockstep':
+            self._ticks = Ticks(rate)
+            self._k = 0                                # the next tick to sense
+            self._inbox = TickInbox(m)
+            self._waiting_since = None                 # wall time [s] the wait for tick k began
+            self._tick0: list | None = None            # tick 0's messages, re-sent until the run starts
+            self._last_resend = 0.0
+            self._late_ticks = 0
+            self._wall = Clock(clock_type=ClockType.STEADY_TIME)
+            self.create_timer(0.25, self._check_timeout, clock=self._wall)
+        else:
+            self.create_timer(1.0 / rate, self._tick)
         self.get_logger().info(f'sensing {m} robots {self._ids.tolist()} with ranges {self._ranges.tolist()} m '
-                               f'at {rate} Hz; ' + ('ideal threshold' if self._model.ideal else f'{self._model}'))
+                               f'at {rate} Hz ({self._clock_mode}); ' + ('ideal threshold' if self._model.ideal else f'{self._model}'))
+
+    def _drop(self, k: int, exc: Exception) -> None:
+        self._dropped += 1
+        self.get_logger().warn(f'dropped pose of robot {self._ids[k]} ({self._dropped} so far): {exc}',
+                               throttle_duration_sec=5.0)
 
     def _on_pose(self, k: int, msg: PoseStamped) -> None:
         try:
-            self._positions[k] = conv.pose_position(msg)
-            self._pose_stamps[k] = conv.stamp_seconds(msg.header.stamp)
-            self._headings[k] = conv.yaw(msg.pose.orientation)
+            position = conv.pose_position(msg)
+            heading = conv.yaw(msg.pose.orientation)
         except conv.BadMessage as exc:
-            self._dropped += 1
-            self.get_logger().warn(f'dropped pose of robot {self._ids[k]} ({self._dropped} so far): {exc}',
-                                   throttle_duration_sec=5.0)
+            self._drop(k, exc)
             return
+        if self._clock_mode == 'lockstep':
+            self._on_pose_lockstep(k, msg.header.stamp, position, heading)
+            return
+        self._positions[k] = position
+        self._pose_stamps[k] = conv.stamp_seconds(msg.header.stamp)
+        self._headings[k] = heading
         self._stamps[k] = self.get_clock().now().nanoseconds * 1e-9
+
+    # -- lock-step ------------------------------------------------------------------------------
+    def _on_pose_lockstep(self, k: int, stamp, position: np.ndarray, heading: float) -> None:
+        tick = self._ticks.index(stamp)
+        if tick is None:
+            self._drop(k, conv.BadMessage(f'header.stamp {conv.stamp_seconds(stamp):.9f} s is not a tick of '
+                                          f'{self._ticks.hz} Hz'))
+            return
+        if tick < self._k:
+            if tick == 0 and self._tick0 is not None and self._k == 1:
+                self._resend_tick0()                   # a robot still announces t_0: it may have missed it
+            return
+        if self._waiting_since is None:
+            self._waiting_since = self._wall.now().nanoseconds * 1e-9
+        self._inbox.put(tick, k, (position, heading))
+        while self._inbox.complete(self._k):
+            self._sense_tick(self._k)
+
+    def _resend_tick0(self) -> None:
+        now = self._wall.now().nanoseconds * 1e-9
+        if now - self._last_resend >= 0.25:
+            self._last_resend = now
+            for pub, msg in zip([*self._pubs, self._graph_pub], self._tick0):
+                pub.publish(msg)
+
+    def _check_timeout(self) -> None:
+        """Leave out the robots whose pose of tick k is ``step_timeout_s`` late (not lock-step)."""
+        if self._waiting_since is None or self._k == 0:
+            return                                     # tick 0 waits for the start, however long
+        waited = self._wall.now().nanoseconds * 1e-9 - self._waiting_since
+        if waited > self._step_timeout:
+            missing = [int(self._ids[j]) for j in self._inbox.missing(self._k)]
+            self._late_ticks += 1
+            self.get_logger().error(f'tick {self._k} (t = {self._ticks.time(self._k):.3f} s) not lock-step: no pose '
+                                    f'of robots {missing} within {self._step_timeout} s; sensing without them '
+                                    f'({self._late_ticks} such ticks so far)')
+            self._sense_tick(self._k)
+
+    def _sense_tick(self, tick: int) -> None:
+        m = len(self._ids)
+        positions, headings = np.full((m, 3), np.nan), np.zeros(m)
+        for j, (pos, head) in self._inbox.get(tick).items():
+            positions[j], headings[j] = pos, head
+        t = self._ticks.time(tick)
+        stamps = np.full(m, t)
+        msgs = self._publish(self._ticks.stamp(tick), t, positions, headings, stamps, np.isfinite(positions[:, 0]))
+        if tick == 0:
+            self._tick0 = msgs
+        self._inbox.drop_before(tick + 1)
+        self._k = tick + 1
+        self._waiting_since = self._wall.now().nanoseconds * 1e-9 if self._inbox.get(self._k) else None
 
     def _tick(self) -> None:
         now = self.get_clock().now()
         t = now.nanoseconds * 1e-9
         fresh = (t - self._stamps) <= self._stale
-        self._history.push(t, (self._positions.copy(), self._pose_stamps.copy(), self._headings.copy(), fresh))
-        positions, pose_stamps, headings, fresh = self._history.delayed(t)
-        known = np.where(fresh[:, None], positions, np.nan)
-        adj, sensed = self._model.sense(known, self._ranges, self._rng, headings)
+        self._publish(now.to_msg(), t, np.where(fresh[:, None], self._positions, np.nan), self._headings,
+                      self._pose_stamps, fresh)
+
+    def _publish(self, stamp, t: float, positions: np.ndarray, headings: np.ndarray, pose_stamps: np.ndarray,
+                 fresh: np.ndarray) -> list:
+        """Sense the world of ``t`` (delayed by the latency) and publish every neighbour set and the graph."""
+        n = self._dimension
+        adj, sensed, (pose_stamps, fresh, known) = self._stage.sense(
+            t, positions[:, :n], headings, (pose_stamps.copy(), fresh.copy(), positions.copy()))
         adj &= fresh[:, None] & fresh[None, :]
-        dist = np.linalg.norm(sensed - positions[:, None, :], axis=2)   # measured ranges [m]
-        stamp = now.to_msg()
+        dist = np.linalg.norm(sensed - known[:, None, :n], axis=2)   # measured ranges [m]
+        if n < 3:
+            sensed = np.concatenate([sensed, np.zeros(sensed.shape[:2] + (3 - n,))], axis=2)
+        msgs = []
         for k, pub in enumerate(self._pubs):
             cols = np.flatnonzero(adj[k])
             msg = NeighbourSet()
@@ -120,6 +218,7 @@ class RangeSensorSimNode(Node):
             msg.distances = dist[k, cols].tolist()
             msg.stamps = pose_stamps[cols].tolist()
             pub.publish(msg)
+            msgs.append(msg)
         src, dst = np.nonzero(adj)
         graph = SensingGraph()
         graph.header.stamp = stamp
@@ -130,6 +229,8 @@ class RangeSensorSimNode(Node):
         graph.edge_from = self._ids[src].astype(np.uint32).tolist()
         graph.edge_to = self._ids[dst].astype(np.uint32).tolist()
         self._graph_pub.publish(graph)
+        msgs.append(graph)
+        return msgs
 
 
 main = main_for(RangeSensorSimNode, 'range_sensor_sim')

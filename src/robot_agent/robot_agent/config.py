@@ -25,6 +25,7 @@ PLANT_MODELS = MODEL_TYPES + (EXTERNAL,)
 COORDINATION_LAWS = LAW_TYPES
 POSE_SOURCES = ('odometry', 'pose_stamped')
 EXTERNAL_KINEMATICS = ('unicycle', 'holonomic')
+CLOCK_MODES = ('lockstep', 'wall')
 
 
 def _positive(name: str, value: float) -> float:
@@ -68,6 +69,7 @@ class RobotAgentConfig:
     odom_frame: str = 'odom'
     odom_origin: tuple[float, ...] = (0.0, 0.0)
     odom_yaw: float = 0.0
+    clock_mode: str = 'wall'
 
     def __post_init__(self) -> None:
         if self.robot_id < 0:
@@ -95,6 +97,8 @@ class RobotAgentConfig:
             raise ConfigError(f'leader_distance_m must be finite and >= 0, got {self.leader_distance}')
         self._check_plant(pos.shape[0])
         self._check_law()
+        if self.clock_mode not in CLOCK_MODES:
+            raise ConfigError(f'clock_mode must be one of {CLOCK_MODES}, got {self.clock_mode!r}')
         object.__setattr__(self, 'initial_position', pos)
         object.__setattr__(self, 'odom_origin', tuple(float(v) for v in self.odom_origin))
         object.__setattr__(self, 'partner_ids', np.asarray(self.partner_ids, dtype=np.int64))
@@ -198,7 +202,7 @@ class RobotAgentConfig:
         return SingleIntegrator(gain=self.tracking_gain, max_speed=self.max_speed)
 
 
-def robot_parameters(scenario, robot_id: int) -> dict:
+def robot_parameters(scenario, robot_id: int, clock_mode: str = 'wall') -> dict:
     """The robot agent's ROS parameters for robot ``robot_id`` of a validated scenario.
 
     The plant is the robot's own model (``robots[k].robot_model``, else the scenario's) with every
@@ -229,6 +233,7 @@ def robot_parameters(scenario, robot_id: int) -> dict:
         'max_turn_rate_radps': float(model.max_turn_rate),
         'initial_heading_rad': float(scenario.initial_headings[k]),
         'stale_timeout_s': float(scenario.stale_timeout),
+        'clock_mode': clock_mode,
     }
     law = scenario.robot_laws[k]
     params['coordination_law'] = law.type

@@ -26,12 +26,15 @@ def build_robot_nodes() -> list[Node]:
     p = ParameterReader(host)
     scenario_file = p.get('scenario_file', Parameter.Type.STRING, 'scenario YAML the robots come from')
     ids = p.get('robot_ids', Parameter.Type.INTEGER_ARRAY, 'ids of the robots this process hosts')
+    clock_mode = p.get('clock_mode', 'wall', "'wall' or 'lockstep': the robots' clock mode (README)")
     scenario = load_scenario(scenario_file)
     if not ids:
         raise ConfigError('robot_ids must list at least one robot')
     nodes: list[Node] = [host]
     for robot_id in ids:
-        overrides = [Parameter(k, value=v) for k, v in robot_parameters(scenario, int(robot_id)).items()]
+        values = robot_parameters(scenario, int(robot_id), clock_mode)
+        values['use_sim_time'] = bool(host.get_parameter('use_sim_time').value)
+        overrides = [Parameter(k, value=v) for k, v in values.items()]
         nodes.append(RobotAgentNode(namespace=names.robot_namespace(robot_id), parameter_overrides=overrides))
     host.get_logger().info(f'hosting {len(ids)} robots {list(ids)} from {scenario_file}')
     return nodes

@@ -65,16 +65,17 @@ from nav_msgs.msg import Odometry
 from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.clock import Clock, ClockType
 from rclpy.qos import qos_profile_sensor_data
 
+from formation_core.agent import AgentStep, agent_step, make_team, motion_heading, tracking_error
 from formation_core.plants import Unicycle
-from formation_core.potentials import advance_social, social_terms_for_robot
-from formation_core.reference import advance_references, path_rate, terms_for_robot
-from formation_core.simulate import motion_heading, place_relative
+from formation_core.reference import path_rate
 from formation_ros import conversions as conv
 from formation_ros import names
-from formation_ros.node_main import ParameterReader, main_for
-from formation_ros.qos import STREAM_QOS
+from formation_ros.lockstep import Ticks
+from formation_ros.node_main import ConfigError, ParameterReader, main_for
+from formation_ros.qos import stream_qos
 
 from .config import RobotAgentConfig
 
@@ -118,21 +119,33 @@ class RobotAgentNode(Node):
         self._dropped = 0
         self._period = 1.0 / cfg.control_rate_hz
         self._potential = cfg.potential() if cfg.coordination_law == 'social_potential' else None
+        self._team = make_team([cfg.robot_id], cfg.path_rate_c, [cfg.alpha],
+                               [(cfg.partner_ids, cfg.partner_weights, cfg.partner_distances)], [cfg.leader_weight],
+                               [cfg.leader_distance], [cfg.coordination_law], [self._potential],
+                               [max(cfg.sensing_range, 1e-9)], [cfg.plant_model == 'perfect'])
+        self._lockstep = cfg.clock_mode == 'lockstep'
+        if self._lockstep and cfg.external:
+            raise ConfigError("clock_mode 'lockstep' needs a simulated plant: an external base runs on wall time "
+                              "(clock_mode:=wall)")
+        qos = stream_qos(cfg.clock_mode)
 
-        self._pose_pub = self.create_publisher(PoseStamped, names.POSE, STREAM_QOS)
-        self._ref_pub = self.create_publisher(PoseStamped, names.REFERENCE, STREAM_QOS)
-        self._status_pub = self.create_publisher(RobotStatus, names.STATUS, STREAM_QOS)
-        self.create_subscription(NeighbourSet, names.NEIGHBOURS, self._on_neighbours, STREAM_QOS)
-        self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader, STREAM_QOS)
+        self._pose_pub = self.create_publisher(PoseStamped, names.POSE, qos)
+        self._ref_pub = self.create_publisher(PoseStamped, names.REFERENCE, qos)
+        self._status_pub = self.create_publisher(RobotStatus, names.STATUS, qos)
+        self.create_subscription(NeighbourSet, names.NEIGHBOURS, self._on_neighbours, qos)
+        self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader, qos)
         if cfg.external:
-            self._cmd_pub = self.create_publisher(Twist, CMD_VEL, STREAM_QOS)
+            self._cmd_pub = self.create_publisher(Twist, CMD_VEL, qos)
             if cfg.pose_source == 'odometry':
                 self._pose_topic = self.create_subscription(Odometry, ODOM, self._on_odometry,
                                                             EXTERNAL_POSE_QOS).topic_name
             else:
                 self._pose_topic = self.create_subscription(PoseStamped, MOCAP_POSE, self._on_mocap_pose,
                                                             EXTERNAL_POSE_QOS).topic_name
-        self.create_timer(self._period, self._tick)
+        if self._lockstep:
+            self._init_lockstep()
+        else:
+            self.create_timer(self._period, self._tick)
         law = cfg.coordination_law
         if self._potential is not None:
             pot = self._potential
@@ -141,7 +154,8 @@ class RobotAgentNode(Node):
         self.get_logger().info(
             f'robot {cfg.robot_id}: start {cfg.initial_position.tolist()} m, {len(cfg.partner_ids)} partners '
             f'{cfg.partner_ids.tolist()}, law {law}, c={cfg.path_rate_c}/s alpha={cfg.alpha}/m, '
-            f'plant {self._plant_summary()}, {cfg.control_rate_hz} Hz, stale after {cfg.stale_timeout} s')
+            f'plant {self._plant_summary()}, {cfg.control_rate_hz} Hz, '
+            + ('lock-step ticks' if self._lockstep else f'wall time, stale after {cfg.stale_timeout} s'))
 
     def _plant_summary(self) -> str:
         cfg = self.config
@@ -209,6 +223,9 @@ class RobotAgentNode(Node):
                                   'social potential: the cut-off tapers over [(1 - w) delta_i, delta_i], w in (0, 1) [1]'),
             potential_leader_gain=p.get('potential_leader_gain', 0.0,
                                         'social potential: tether k0/2 |x~_id|^2 to the virtual leader, k0 >= 0 [1]'),
+            clock_mode=p.get('clock_mode', 'wall',
+                             "'wall': step on a wall-time timer with the latest inputs; 'lockstep': step tick k "
+                             'once the neighbour set of t_k and the leader state of t_(k+1) are in (README)'),
         )
 
     # -- inputs: validate, cache ------------------------------------------------------------
@@ -223,6 +240,9 @@ class RobotAgentNode(Node):
         except conv.BadMessage as exc:
             self._drop('neighbour set', exc)
             return
+        if self._lockstep:
+            self._lockstep_input(self._inbox_neighbours, msg.header.stamp, (ids, pos, stamps), 'neighbour set')
+            return
         self._neighbours = (self.get_clock().now().nanoseconds, ids, pos, stamps)
 
     def _on_leader(self, msg: LeaderState) -> None:
@@ -230,6 +250,9 @@ class RobotAgentNode(Node):
             _, _, x0, v0 = conv.leader_arrays(msg)
         except conv.BadMessage as exc:
             self._drop('leader state', exc)
+            return
+        if self._lockstep:
+            self._lockstep_input(self._inbox_leader, msg.header.stamp, (x0, msg.running), 'leader state')
             return
         self._leader = (self.get_clock().now().nanoseconds, conv.stamp_seconds(msg.header.stamp), x0, v0, msg.running)
 
@@ -333,54 +356,149 @@ class RobotAgentNode(Node):
             self._publish(now, position, ref_world, self._ref_tilde, status, heading, pose_stamp)
             return
 
-        # Neighbours in the leader frame, each with x0 at the time its pose was taken, placed
-        # around this robot's reference (what is sensed is relative to the robot).
+        # Neighbours in the leader frame, each with x0 at the time its pose was taken.
         _, ids, sensed, stamps = self._neighbours
-        if self._planar:
-            sensed = np.array(sensed)
-            sensed[:, 2] = 0.0                            # a planar robot: sensor noise off the plane is dropped
-        own = self._ref_tilde if cfg.plant_model == 'perfect' else position - x0
-        where = {int(j): k for k, j in enumerate(ids)}
-        rows = np.array([where.get(int(j), -1) for j in cfg.partner_ids], dtype=np.int64)
-        mask = rows >= 0
-        rows = rows[mask]
-        rate = float(path_rate(cfg.path_rate_c, cfg.alpha, rho))
-        # Every sensed robot in the leader frame (x0 at its pose's stamp), placed around our reference.
-        sensed_tilde = (sensed - self._leader_at(stamps)).reshape(-1, 3)
-        sensed_tilde = place_relative(sensed_tilde[None], self._ref_tilde[None], own[None])[0]
-        if self._potential is None:
-            terms = terms_for_robot(cfg.partner_weights[mask], cfg.partner_distances[mask], sensed_tilde[rows],
-                                    cfg.leader_weight, cfg.leader_distance)
-            step = advance_references(self._ref_tilde[None, :], terms, np.array([rate * dt]))
-            used = rows
-        else:
-            terms = social_terms_for_robot(sensed_tilde, cfg.sensing_range, self._potential)
-            step = advance_social(self._ref_tilde[None, :], terms, np.array([rate * dt]))
-            used = np.arange(len(ids))
-        new_tilde = step.references[0]
-        new_world = self._leader_at(t + dt) + new_tilde
-
-        status.state = RobotStatus.STATE_TRACKING
-        status.s_rate = rate
-        status.gradient_norm = float(np.linalg.norm(step.gradient[0]))
-        status.local_formation_value = float(step.value[0])
-        status.partners_sensed = int(mask.sum())
-        status.step_limited = bool(step.limited[0])
-        status.path_advance = float(step.advanced[0])
-        status.sensed_pose_age = float(t - stamps[used].min()) if used.size else 0.0
+        step = self._step(position, x0, self._leader_at(t + dt), ids, sensed, self._leader_at(stamps), dt)
+        self._fill_step_status(status, step)
+        status.sensed_pose_age = float(t - stamps[step.neighbours_used[0]].min()) if step.neighbours_used.any() else 0.0
         # Everything published describes the instant `now` (the tick's start), then the state advances.
         self._publish(now, position, ref_world, self._ref_tilde, status, heading, pose_stamp)
-        velocity = (new_world - ref_world) / dt
         if cfg.external:
-            self._cmd_pub.publish(self._command(position, heading, ref_world, velocity, dt))
+            self._cmd_pub.publish(self._command(position, heading, step.reference_world[0],
+                                                step.reference_velocity[0], dt))
         else:
-            self._state = self._plant.step(self._state, ref_world, velocity, dt)
-            new_position = conv.to3(self._plant.position(self._state))
-            if isinstance(self._plant, Unicycle):
-                self._heading = float(self._plant.heading(self._state))
-            else:
-                self._heading = float(motion_heading(position, new_position, np.array(self._heading), dt))
-        self._ref_tilde = new_tilde
+            self._advance_plant(position, step, dt)
+        self._ref_tilde = step.references[0]
+
+    # -- the step both clocks share -----------------------------------------------------------
+    def _step(self, position: np.ndarray, x0: np.ndarray, x0_next: np.ndarray, ids: np.ndarray,
+              sensed: np.ndarray, x0_sensed: np.ndarray, dt: float) -> AgentStep:
+        """One tick of :func:`formation_core.agent.agent_step` for this robot (3-D, z = 0 when planar).
+
+        ``sensed`` ``(J, 3)`` [m; world] are the neighbours' measured positions and ``x0_sensed``
+        ``(J, 3)`` the leader's position at the instant each was measured.
+        """
+        sensed = np.array(sensed, dtype=float).reshape(-1, 3)
+        if self._planar:
+            sensed[:, 2] = 0.0                            # a planar robot: sensor noise off the plane is dropped
+        sensed_tilde = sensed - np.asarray(x0_sensed, dtype=float).reshape(-1, 3)
+        return agent_step(self._team, self._ref_tilde[None, :], position[None, :], np.asarray(ids)[None, :],
+                          sensed_tilde[None], x0, x0_next, dt)
+
+    def _fill_step_status(self, status: RobotStatus, step: AgentStep) -> None:
+        status.state = RobotStatus.STATE_TRACKING
+        status.s_rate = float(step.s_rate[0])
+        status.gradient_norm = float(step.gradient_norm[0])
+        status.local_formation_value = float(step.value[0])
+        status.partners_sensed = int(step.partners_sensed[0])
+        status.step_limited = bool(step.limited[0])
+        status.path_advance = float(step.path_advance[0])
+
+    def _advance_plant(self, position: np.ndarray, step: AgentStep, dt: float) -> None:
+        """The simulated plant tracks the step's reference with its feed-forward; the heading rule."""
+        self._state = self._plant.step(self._state, step.reference_world[0], step.reference_velocity[0], dt)
+        new_position = conv.to3(self._plant.position(self._state))
+        if isinstance(self._plant, Unicycle):
+            self._heading = float(self._plant.heading(self._state))
+        else:
+            self._heading = float(motion_heading(position, new_position, np.array(self._heading), dt))
+
+    # -- lock-step ----------------------------------------------------------------------------
+    def _init_lockstep(self) -> None:
+        """Tick k steps once the neighbour set of t_k and the leader state of t_(k+1) are in.
+
+        Until the first step the robot announces its state of t_0 every 0.5 s of wall time (so
+        that every node, whenever it matched, hears it) as ``STATE_WAITING``, then ``STATE_READY``
+        once it holds the neighbour set and the leader state of t_0.
+        """
+        self._ticks = Ticks(self.config.control_rate_hz)
+        self._k = 0                                    # the tick the state describes
+        self._x0_history: dict[int, np.ndarray] = {}   # tick -> x0 [m; world]
+        self._inbox_neighbours: dict[int, tuple] = {}
+        self._inbox_leader: dict[int, tuple] = {}
+        self._last_step = None
+        self._ref_tilde = None
+        self._hello = self.create_timer(0.5, self._announce, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _lockstep_input(self, inbox: dict, stamp, value, what: str) -> None:
+        k = self._ticks.index(stamp)
+        if k is None or k < self._k:
+            self._drop(what, conv.BadMessage(f'header.stamp {conv.stamp_seconds(stamp):.9f} s is not a tick '
+                                             f'>= {self._k} of {self._ticks.hz} Hz'))
+            return
+        inbox[k] = value
+        if inbox is self._inbox_leader:
+            self._x0_history[k] = value[0]
+            if self._ref_tilde is None and k == 0:
+                self._ref_tilde = self._position() - value[0]     # the reference starts on the robot
+        while self._k in self._inbox_neighbours and self._inbox_leader.get(self._k + 1, (None, False))[1]:
+            self._lockstep_step()
+
+    def _position(self) -> np.ndarray:
+        return conv.to3(self._plant.position(self._state))
+
+    def _announce(self) -> None:
+        if self._k > 0:
+            self._hello.cancel()
+            return
+        ready = 0 in self._inbox_neighbours and 0 in self._x0_history
+        self._publish_lockstep(RobotStatus.STATE_READY if ready else RobotStatus.STATE_WAITING)
+
+    def _lockstep_step(self) -> None:
+        k, dt = self._k, self._ticks.dt
+        ids, sensed, stamps = self._inbox_neighbours.pop(k)
+        x0_sensed = np.array([self._x0_history[self._tick_of(s)] for s in stamps]).reshape(-1, 3)
+        position = self._position()
+        step = self._step(position, self._x0_history[k], self._x0_history[k + 1], ids, sensed, x0_sensed, dt)
+        self._advance_plant(position, step, dt)
+        self._ref_tilde = step.references[0]
+        self._last_step = (step, float(self._ticks.time(k) - stamps[step.neighbours_used[0]].min())
+                           if step.neighbours_used.any() else 0.0)
+        self._k = k + 1
+        self._inbox_leader.pop(k, None)
+        for old in [j for j in self._x0_history if j < k - 1000]:
+            del self._x0_history[old]
+        self._publish_lockstep(RobotStatus.STATE_TRACKING)
+
+    def _tick_of(self, stamp_s: float) -> int:
+        """The tick of a sensed pose's stamp; the oldest known tick for one before it (never, in a
+        lock-step run: the sensor stamps every measurement with a past tick's pose stamp)."""
+        k = self._ticks.index_of_seconds(stamp_s)
+        return k if k in self._x0_history else min(self._x0_history)
+
+    def _publish_lockstep(self, state: int) -> None:
+        """Pose, reference and status of tick ``self._k``; the step fields describe the step that led here."""
+        cfg, k = self.config, self._k
+        status = RobotStatus()
+        status.robot_id = cfg.robot_id
+        status.partners_total = len(cfg.partner_ids)
+        status.dropped_messages = self._dropped
+        status.state = state
+        if self._last_step is not None:
+            step, age = self._last_step
+            self._fill_step_status(status, step)
+            status.sensed_pose_age = age
+        position = self._position()
+        x0 = self._x0_history.get(k)
+        if x0 is None or self._ref_tilde is None:
+            ref_tilde, ref_world = np.zeros(3), position
+        else:
+            ref_tilde, ref_world = self._ref_tilde, x0 + self._ref_tilde
+            rho = tracking_error(position[None], x0, ref_tilde[None])
+            status.tracking_error = float(rho[0])
+            status.s_rate = float(path_rate(cfg.path_rate_c, cfg.alpha, rho)[0])
+        status.state = state
+        stamp = self._ticks.stamp(k)
+        status.header.stamp = stamp
+        status.header.frame_id = names.WORLD_FRAME
+        status.position = conv.point(position)
+        status.reference = conv.point(ref_world)
+        status.reference_relative = conv.point(ref_tilde)
+        pose = conv.pose_stamped(position, stamp)
+        pose.pose.orientation = conv.quaternion_from_yaw(self._heading)
+        self._pose_pub.publish(pose)
+        self._ref_pub.publish(conv.pose_stamped(ref_world, stamp))
+        self._status_pub.publish(status)
 
     # -- external base ----------------------------------------------------------------------
     def _command(self, position: np.ndarray, heading: float, reference: np.ndarray, velocity: np.ndarray,

@@ -1,0 +1,70 @@
+"""Lock-step ticks: the stamps every node of a lock-step run agrees on, and per-tick inboxes.
+
+In a lock-step run (README, "Lock-step and wall time") tick k is the instant
+``t_k = k / control_hz``; every message of tick k carries exactly the stamp :func:`tick_stamp`
+``(k)`` (integer nanoseconds, so that a ``/clock`` at t_k fires a sim-time timer of the same
+period exactly once), and a node acts on tick k only once it holds every input stamped t_k.
+The maths uses ``t_k = k * (1 / control_hz)`` as a float, as the batch simulator does.
+"""
+
+from __future__ import annotations
+
+from builtin_interfaces.msg import Time
+
+CLOCK_MODES = ('lockstep', 'wall')
+
+
+class Ticks:
+    """The tick grid of one run: ``control_hz`` [Hz] -> stamps and back."""
+
+    def __init__(self, control_hz: float) -> None:
+        self.hz = float(control_hz)
+        self.dt = 1.0 / self.hz                      # [s], the simulator's dt
+
+    def time(self, k: int) -> float:
+        """t_k [s] as the batch simulator computes it (``k * dt``)."""
+        return k * self.dt
+
+    def nanoseconds(self, k: int) -> int:
+        """t_k [ns], the exact stamp of tick k."""
+        return round(k * 1e9 / self.hz)
+
+    def stamp(self, k: int) -> Time:
+        ns = self.nanoseconds(k)
+        return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+    def index(self, stamp) -> int | None:
+        """The tick k whose stamp is ``stamp`` (builtin_interfaces/Time), or None if it is none."""
+        ns = int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+        k = round(ns * self.hz / 1e9)
+        return k if k >= 0 and self.nanoseconds(k) == ns else None
+
+    def index_of_seconds(self, t: float) -> int | None:
+        """The tick of a stamp given in seconds (a NeighbourSet's ``stamps``), within 1 us."""
+        k = round(t * self.hz)
+        return k if k >= 0 and abs(self.nanoseconds(k) * 1e-9 - t) < 1e-6 else None
+
+
+class TickInbox:
+    """Per-tick slots, one per expected sender: complete when every sender of tick k has arrived."""
+
+    def __init__(self, senders: int) -> None:
+        self.senders = int(senders)
+        self._slots: dict[int, dict[int, object]] = {}
+
+    def put(self, k: int, sender: int, value) -> None:
+        self._slots.setdefault(k, {})[sender] = value
+
+    def complete(self, k: int) -> bool:
+        return len(self._slots.get(k, ())) == self.senders
+
+    def get(self, k: int) -> dict[int, object]:
+        return self._slots.get(k, {})
+
+    def missing(self, k: int) -> list[int]:
+        have = self._slots.get(k, {})
+        return [s for s in range(self.senders) if s not in have]
+
+    def drop_before(self, k: int) -> None:
+        for old in [j for j in self._slots if j < k]:
+            del self._slots[old]

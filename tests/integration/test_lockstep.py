@@ -1,0 +1,147 @@
+"""Integration: lock-step graph runs compute exactly what the batch simulator computes.
+
+Every scenario runs as a real node graph (one process per robot, own DDS domain) on the
+lock-step clock; the bag's per-tick positions, references, s0 and sensing classes must equal
+``simulate()`` of the same scenario, at any load.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+from formation_core.formation import formation_value
+from formation_core.scenario import load_scenario
+from formation_core.simulate import simulate
+from formation_coordinator.runner import RunOptions, run_scenario
+
+from .graph_helpers import CONFIG, lockstep_arrays, processes_mentioning
+
+pytestmark = pytest.mark.integration
+
+POSITION_TOLERANCE_M = 1e-9
+S0_TOLERANCE = 1e-9
+EQUALITY_DURATION_S = 8.0
+
+SCENARIOS = ['triangle', 'hexagon_global', 'hexagon_weak', 'hexagon_disconnected', 'hexagon_local',
+             'triangle_unicycle', 'hexagon_mixed', 'triangle_noisy']
+
+
+def run_lockstep(path, out, duration, **options):
+    return run_scenario(path, RunOptions(out_dir=out, duration=duration, quiet=True, **options))
+
+
+def assert_equals_batch(path, out, duration):
+    scenario = load_scenario(path)
+    graph = lockstep_arrays(out / 'bag', scenario)
+    batch = simulate(scenario, duration=duration)
+    ticks = int(round(duration * scenario.rates.control_hz))
+    # Every tick of the run is in the bag: 0..N.
+    np.testing.assert_array_equal(graph['tick'], np.arange(ticks + 1))
+    np.testing.assert_allclose(graph['positions'], batch.positions, rtol=0, atol=POSITION_TOLERANCE_M)
+    np.testing.assert_allclose(graph['references'], batch.references, rtol=0, atol=POSITION_TOLERANCE_M)
+    np.testing.assert_allclose(graph['s0'], batch.s0, rtol=0, atol=S0_TOLERANCE)
+    np.testing.assert_array_equal(graph['graph_class'], batch.graph_class)
+    np.testing.assert_array_equal(graph['adjacency'], batch.adjacency)
+    return scenario, graph, batch
+
+
+@pytest.mark.parametrize('name', SCENARIOS)
+def test_lockstep_run_equals_batch(name, tmp_path):
+    out = tmp_path / 'run'
+    summary = run_lockstep(CONFIG / f'{name}.yaml', out, EQUALITY_DURATION_S)
+    assert processes_mentioning(str(out)) == []
+    assert summary['clock'] == 'lockstep'
+    assert summary['not_lockstep_ticks'] == [], summary['not_lockstep_ticks']
+    assert summary['real_time_factor'] > 0
+    assert_equals_batch(CONFIG / f'{name}.yaml', out, EQUALITY_DURATION_S)
+
+
+def perfect_variant(name: str, tmp_path) -> object:
+    """``config/<name>.yaml`` with perfect tracking (Theorem 2.1's assumption), written to tmp_path."""
+    data = yaml.safe_load((CONFIG / f'{name}.yaml').read_text())
+    data['name'] = f'{name}_perfect'
+    data['robot_model'] = {'type': 'perfect', 'tracking_gain': 1.0, 'max_speed': 1.0}
+    for robot in data['robots']:
+        robot.pop('robot_model', None)
+    path = tmp_path / f'{name}_perfect.yaml'
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+@pytest.mark.parametrize('name', ['triangle', 'hexagon_global'])
+def test_theorem_2_1_holds_in_graph_runs(name, tmp_path):
+    """Perfect tracking: F of the references is non-increasing tick by tick; the scenario's own
+    robots (single integrators) bring F below 1e-6 F(0) over the scenario's duration."""
+    path = perfect_variant(name, tmp_path)
+    scenario = load_scenario(path)
+    out = tmp_path / 'perfect'
+    run_lockstep(path, out, scenario.duration)
+    _, graph, _ = assert_equals_batch(path, out, scenario.duration)
+    leader = np.array([scenario.leader.path.position(s) for s in graph['s0']])
+    f = formation_value(graph['references'] - leader[:, None, :], scenario.formation)
+    assert np.all(np.diff(f) <= 1e-12 * f[0]), np.max(np.diff(f))
+    assert f[-1] < 1e-6 * f[0], (f[0], f[-1])
+
+    real = tmp_path / 'real'
+    own = load_scenario(CONFIG / f'{name}.yaml')
+    run_lockstep(CONFIG / f'{name}.yaml', real, own.duration)
+    _, graph, _ = assert_equals_batch(CONFIG / f'{name}.yaml', real, own.duration)
+    leader = np.array([own.leader.path.position(s) for s in graph['s0']])
+    f = formation_value(graph['references'] - leader[:, None, :], own.formation)
+    assert f[-1] < 1e-6 * f[0], (f[0], f[-1])
+
+
+def test_lockstep_equality_holds_under_load(tmp_path):
+    """Two CPU-bound processes load both cores; the run is slower, its numbers are the same."""
+    hogs = [subprocess.Popen([sys.executable, '-c', 'while True: pass'], start_new_session=True) for _ in range(2)]
+    try:
+        out = tmp_path / 'loaded'
+        summary = run_lockstep(CONFIG / 'hexagon_weak.yaml', out, EQUALITY_DURATION_S)
+    finally:
+        for hog in hogs:
+            os.killpg(hog.pid, signal.SIGKILL)
+            hog.wait()
+    assert summary['not_lockstep_ticks'] == []
+    assert_equals_batch(CONFIG / 'hexagon_weak.yaml', out, EQUALITY_DURATION_S)
+
+
+def test_killed_robot_fails_the_run_naming_it_and_the_tick(tmp_path):
+    """A robot process killed mid-run: the run does not hang; it fails naming the node and the tick."""
+    out = tmp_path / 'killed'
+    cmd = [sys.executable, '-m', 'formation_coordinator.cli', 'run', str(CONFIG / 'triangle.yaml'), '--out', str(out),
+           '--duration', '60', '--real-time-factor', '1.0']
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 90.0
+        victim = None
+        while victim is None and time.monotonic() < deadline:
+            log = out / 'logs' / 'leader.log'
+            robots = [line for line in processes_mentioning(str(out)) if '__ns:=/robot_2' in line]
+            if robots and log.is_file() and (out / 'bag').is_dir() and _clock_running(out):
+                victim = int(robots[0].split(':', 1)[0])
+            time.sleep(0.2)
+        assert victim is not None, 'the run never came up'
+        time.sleep(2.0)
+        os.kill(victim, signal.SIGKILL)
+        stdout, stderr = proc.communicate(timeout=60.0)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 1, (stdout, stderr)
+    assert 'robot_2 exited with code -9' in stderr, stderr
+    assert 'last lock-step tick t = ' in stderr, stderr
+    assert processes_mentioning(str(out)) == []
+
+
+def _clock_running(out) -> bool:
+    """The run is past its start: the leader logged the start command."""
+    return 'start command received' in (out / 'logs' / 'leader.log').read_text(errors='replace')
