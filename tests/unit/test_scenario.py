@@ -511,3 +511,198 @@ def test_issue_6_configs_load_with_their_models_and_sensing(name):
         assert sc.initial_headings[5] == pytest.approx(math.pi / 2, abs=1e-4)
     else:
         assert types == ['single_integrator'] * 3 and not sc.sensing.model.ideal and sc.sensing.seed == 7
+
+
+# --------------------------------------------------------------- bounds on what is meaningful (issue 14)
+
+SOCIAL = {'type': 'social_potential', 'spacing': 1.0}
+
+
+def _set(*changes):
+    """A mutation applying ``(path, value)`` changes in order (``with_`` paths)."""
+    def mutate(d):
+        for path, value in changes:
+            with_(d, path, value)
+        return d
+    return mutate
+
+
+def _sensor_rate(hz):
+    return _set(('rates.sensor_hz', hz), ('rates.leader_hz', hz), ('stale_timeout', 1.0 / hz + 1.0))
+
+
+def _n_robots(m):
+    def mutate(d):
+        d['robots'] = [{'id': k, 'initial_position': [float(k), 0.0], 'sensing_range': 3.0} for k in range(m)]
+        d['formation'] = {'shape': 'pairs', 'pairs': []}
+        return d
+    return mutate
+
+
+BOUNDS = [
+    # (test id, mutation at the bound (must load), mutation just beyond it, field the message must name)
+    ('position', _set(('robots[0].initial_position', [1e6, -1e6])), _set(('robots[0].initial_position[0]', 1.000001e6)),
+     'robots[0].initial_position[0]'),
+    ('position_negative', _set(('robots[1].initial_position[1]', -1e6)),
+     _set(('robots[1].initial_position[1]', -2**70)),
+     'robots[1].initial_position[1]'),
+    ('target', _set(('formation', {'shape': 'positions', 'targets': {1: [1e6, 0.0], 2: [0.0, 0.0], 3: [0.0, 1.0]}})),
+     _set(('formation', {'shape': 'positions', 'targets': {1: [1e6 + 1.0, 0.0], 2: [0.0, 0.0], 3: [0.0, 1.0]}})),
+     'formation.targets[1][0]'),
+    ('path_origin', _set(('leader.path.origin', [0.0, 1e6])), _set(('leader.path.origin', [0.0, 1e308])),
+     'leader.path.origin[1]'),
+    ('waypoint', _set(('leader.path', {'type': 'polyline', 'waypoints': [[0.0, 0.0], [1e6, 0.0]]})),
+     _set(('leader.path', {'type': 'polyline', 'waypoints': [[0.0, 0.0], [2e6, 0.0]]})), 'leader.path.waypoints[1][0]'),
+    ('direction_small', _set(('leader.path', {'type': 'straight_line', 'start': [0.0, 0.0], 'direction': [1e-3, 0.0]})),
+     _set(('leader.path', {'type': 'straight_line', 'start': [0.0, 0.0], 'direction': [9e-4, 0.0]})),
+     'leader.path.direction'),
+    ('direction_large', _set(('leader.path', {'type': 'straight_line', 'start': [0.0, 0.0], 'direction': [1e6, 0.0]})),
+     _set(('leader.path', {'type': 'straight_line', 'start': [0.0, 0.0], 'direction': [1.1e6, 0.0]})),
+     'leader.path.direction[0]'),
+    ('radius_small', _set(('leader.path', {'type': 'circle', 'center': [0.0, 0.0], 'radius': 1e-3})),
+     _set(('leader.path', {'type': 'circle', 'center': [0.0, 0.0], 'radius': 9e-4})), 'leader.path.radius'),
+    ('radius_large', _set(('leader.path', {'type': 'circle', 'center': [0.0, 0.0], 'radius': 1e6})),
+     _set(('leader.path', {'type': 'circle', 'center': [0.0, 0.0], 'radius': 2e6})), 'leader.path.radius'),
+    ('amplitude', _set(('leader.path.amplitude', -1e6)), _set(('leader.path.amplitude', -2e6)),
+     'leader.path.amplitude'),
+    ('period_small', _set(('leader.path.period', 1e-3)), _set(('leader.path.period', 5e-4)), 'leader.path.period'),
+    ('period_large', _set(('leader.path.period', 1e6)), _set(('leader.path.period', 1e7)), 'leader.path.period'),
+    ('s0_initial', _set(('leader.s0_initial', -1e6)), _set(('leader.s0_initial', 1.5e6)), 'leader.s0_initial'),
+    ('s0_leader_start', _set(('leader.path', {'type': 'straight_line', 'start': [0.0, 0.0], 'direction': [10.0, 0.0]}),
+                             ('leader.s0_initial', 1e5)),
+     _set(('leader.path', {'type': 'straight_line', 'start': [0.0, 0.0], 'direction': [10.0, 0.0]}),
+          ('leader.s0_initial', 2e5)), 'leader.s0_initial'),
+    ('c0', _set(('leader.c0', 1e3)), _set(('leader.c0', 1001.0)), 'leader.c0'),
+    ('alpha0', _set(('leader.alpha0', 1e6)), _set(('leader.alpha0', 2e6)), 'leader.alpha0'),
+    ('c', _set(('reference.c', 1e6)), _set(('reference.c', 1e300)), 'reference.c'),
+    ('alpha', _set(('robots[0].alpha', 1e6)), _set(('robots[0].alpha', 2e6)), 'robots[0].alpha'),
+    ('sensing_range_small', _set(('robots[2].sensing_range', 1e-3)), _set(('robots[2].sensing_range', 9e-4)),
+     'robots[2].sensing_range'),
+    ('sensing_range_large', _set(('robots[2].sensing_range', 1e6)), _set(('robots[2].sensing_range', 2e6)),
+     'robots[2].sensing_range'),
+    ('heading', _set(('robots[0].initial_heading', -4 * math.pi)), _set(('robots[0].initial_heading', 13.0)),
+     'robots[0].initial_heading'),
+    ('side_small', _set(('formation.side', 1e-3)), _set(('formation.side', 5e-4)), 'formation.side'),
+    ('side_large', _set(('formation.side', 1e6)), _set(('formation.side', 2e6)), 'formation.side'),
+    ('weight', _set(('formation.weight', 1e6)), _set(('formation.weight', 2e6)), 'formation.weight'),
+    ('leader_weight', _set(('formation.leader_weight', 1e6)), _set(('formation.leader_weight', 1e7)),
+     'formation.leader_weight'),
+    ('pair_distance_small', lambda d: with_(explicit_pairs(), 'formation.pairs[1].distance', 1e-3),
+     lambda d: with_(explicit_pairs(), 'formation.pairs[1].distance', 5e-4), 'formation.pairs[1].distance'),
+    ('pair_distance_large', lambda d: with_(explicit_pairs(), 'formation.pairs[1].distance', 1e6),
+     lambda d: with_(explicit_pairs(), 'formation.pairs[1].distance', 2e6), 'formation.pairs[1].distance'),
+    ('pair_weight', lambda d: with_(explicit_pairs(), 'formation.pairs[0].weight', 1e6),
+     lambda d: with_(explicit_pairs(), 'formation.pairs[0].weight', 2e6), 'formation.pairs[0].weight'),
+    ('leader_term_distance', lambda d: with_(explicit_pairs(), 'formation.leader_terms[0].distance', 1e6),
+     lambda d: with_(explicit_pairs(), 'formation.leader_terms[0].distance', 2e6),
+     'formation.leader_terms[0].distance'),
+    ('leader_term_weight', lambda d: with_(explicit_pairs(), 'formation.leader_terms[1].weight', 1e6),
+     lambda d: with_(explicit_pairs(), 'formation.leader_terms[1].weight', 2e6), 'formation.leader_terms[1].weight'),
+    ('spacing_small', _set(('law', dict(SOCIAL, spacing=1e-3))), _set(('law', dict(SOCIAL, spacing=5e-4))),
+     'law.spacing'),
+    ('spacing_large', _set(('law', dict(SOCIAL, spacing=1e6))), _set(('law', dict(SOCIAL, spacing=2e6))),
+     'law.spacing'),
+    ('repulsion_width', _set(('law', dict(SOCIAL, repulsion_width=1e6))),
+     _set(('law', dict(SOCIAL, repulsion_width=5e299))), 'law.repulsion_width'),
+    ('potential_gain', _set(('law', dict(SOCIAL, gain=1e6))), _set(('law', dict(SOCIAL, gain=2e6))), 'law.gain'),
+    ('leader_gain', _set(('robots[1].law', dict(SOCIAL, leader_gain=1e6))),
+     _set(('robots[1].law', dict(SOCIAL, leader_gain=2e6))), 'robots[1].law.leader_gain'),
+    ('taper_small', _set(('law', dict(SOCIAL, taper=0.01))), _set(('law', dict(SOCIAL, taper=0.005))), 'law.taper'),
+    ('taper_large', _set(('law', dict(SOCIAL, taper=0.99))), _set(('law', dict(SOCIAL, taper=0.995))), 'law.taper'),
+    ('max_speed', _set(('robot_model.max_speed', 1e3)), _set(('robot_model.max_speed', 1001.0)),
+     'robot_model.max_speed'),
+    ('tracking_gain', _set(('robot_model', dict(DOUBLE, tracking_gain=2.0))),
+     _set(('robot_model', dict(DOUBLE, tracking_gain=2e300))), 'robot_model.tracking_gain'),
+    ('damping', _set(('robot_model', dict(DOUBLE, damping=39.0))), _set(('robot_model', dict(DOUBLE, damping=2e6))),
+     'robot_model.damping'),
+    ('max_accel', _set(('robot_model', dict(DOUBLE, max_accel=1e4))),
+     _set(('robot_model', dict(DOUBLE, max_accel=2e4))),
+     'robot_model.max_accel'),
+    ('look_ahead_small', _set(('robots[0].robot_model', dict(UNICYCLE, look_ahead=1e-3))),
+     _set(('robots[0].robot_model', dict(UNICYCLE, look_ahead=5e-4))), 'robots[0].robot_model.look_ahead'),
+    ('look_ahead_large', _set(('robot_model', dict(UNICYCLE, look_ahead=1e6))),
+     _set(('robot_model', dict(UNICYCLE, look_ahead=2e6))), 'robot_model.look_ahead'),
+    ('max_turn_rate', _set(('robot_model', dict(UNICYCLE, max_turn_rate=1e3))),
+     _set(('robot_model', dict(UNICYCLE, max_turn_rate=2e3))), 'robot_model.max_turn_rate'),
+    ('control_rate', _set(('rates.control_hz', 1000.0)), _set(('rates.control_hz', 1001.0)), 'rates.control_hz'),
+    ('monitor_rate_low', _set(('rates.monitor_hz', 0.01)), _set(('rates.monitor_hz', 0.005)), 'rates.monitor_hz'),
+    ('sensor_rate_low', _sensor_rate(0.01), _set(('rates.sensor_hz', 0.005), ('stale_timeout', 201.0)),
+     'rates.sensor_hz'),
+    ('sensor_rate_high', _set(('rates.sensor_hz', 1000.0)), _set(('rates.sensor_hz', 1e6)), 'rates.sensor_hz'),
+    ('duration', _set(('duration', 86400.0)), _set(('duration', 86401.0)), 'duration'),
+    ('stale_timeout', _set(('stale_timeout', 3600.0)), _set(('stale_timeout', 3601.0)), 'stale_timeout'),
+    ('noise_std', _set(('sensing', {'noise_std': 3.0})), _set(('sensing', {'noise_std': 1e308})), 'sensing.noise_std'),
+    ('noise_std_per_m', _set(('sensing', {'noise_std_per_m': 1.0})), _set(('sensing', {'noise_std_per_m': 1.01})),
+     'sensing.noise_std_per_m'),
+    ('latency', _set(('sensing', {'latency': 10.0})), _set(('sensing', {'latency': 10.5})), 'sensing.latency'),
+    ('seed', _set(('sensing', {'seed': 2**63 - 1})), _set(('sensing', {'seed': 2**63})), 'sensing.seed'),
+    ('robot_id', _set(('robots[1].id', 2**32 - 1)), _set(('robots[1].id', 2**32)), 'robots[1].id'),
+    ('robot_count', _n_robots(1000), _n_robots(1001), 'robots'),
+    ('name_length', _set(('name', 'n' * 100)), _set(('name', 'n' * 101)), 'name'),
+]
+
+
+@pytest.mark.parametrize('at_bound, beyond, field', [pytest.param(a, b, f, id=i) for i, a, b, f in BOUNDS])
+def test_bound_admits_its_limit_and_names_the_field_beyond_it(at_bound, beyond, field):
+    scenario_from_dict(at_bound(valid()), 'test.yaml')           # the limit itself is valid
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict(beyond(valid()), 'test.yaml')
+    message = str(info.value)
+    assert message.startswith(f'test.yaml: {field}: '), message
+    assert re.search(r'must (be|have|list)|\|value\| must|puts the leader', message), message
+
+
+def test_bounded_scenarios_stay_finite_at_their_limits():
+    """The extremes the bounds admit together still give a finite 2 s simulation without a warning."""
+    d = valid()
+    for path, value in (('robots[0].initial_position', [1e6, -1e6]), ('robots[1].initial_position', [-1e6, 1e6]),
+                        ('formation.weight', 1e6), ('formation.leader_weight', 1e6), ('reference.c', 1e6),
+                        ('leader.c0', 1e3), ('leader.path.amplitude', 1e6), ('leader.path.period', 1e-3),
+                        ('robot_model.max_speed', 1e3), ('rates.control_hz', 1000.0), ('robots[2].sensing_range', 1e6),
+                        ('sensing', {'noise_std': 1e6, 'noise_std_per_m': 1.0, 'latency': 0.01})):
+        with_(d, path, value)
+    sc = scenario_from_dict(d)
+    result = simulate(sc, duration=2.0)
+    for name in ('positions', 'references', 'leader', 's0', 'formation_value_reference', 'formation_value_true'):
+        assert np.all(np.isfinite(getattr(result, name))), name
+
+
+def test_bound_messages_state_the_limit_and_the_value():
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict(with_(valid(), 'robots[0].initial_position', [1e308, 0.0]))
+    assert str(info.value) == ('<dict>: robots[0].initial_position[0]: |value| must be <= 1e+06 m (bound on what is '
+                               'physically meaningful), got 1e+308')
+    with pytest.raises(ScenarioError, match=r'rates\.control_hz: must be <= 1000 Hz .*, got 1000000\.0$'):
+        scenario_from_dict(with_(valid(), 'rates.control_hz', 1e6))
+    with pytest.raises(ScenarioError, match=r'sensing\.noise_std: must be <= the largest robots\[k\]\.sensing_range '
+                                            r'= 3 m .*got 1e\+308$'):
+        scenario_from_dict(with_(valid(), 'sensing', {'noise_std': 1e308}))
+
+
+def test_message_of_a_huge_or_deeply_nested_value_is_one_short_line():
+    nested = 1.0
+    for _ in range(5000):
+        nested = [nested]
+    for value in (nested, list(range(10**5)), 'x' * 10**5, {str(k): k for k in range(1000)}):
+        with pytest.raises(ScenarioError) as info:
+            scenario_from_dict(with_(valid(), 'duration', value))
+        message = str(info.value)
+        assert message.startswith('<dict>: duration: must be a finite number > 0, got ')
+        assert '\n' not in message and len(message) < 300, message[:400]
+
+
+def test_load_scenario_refuses_binary_and_too_deep_files(tmp_path):
+    binary = tmp_path / 'binary.yaml'
+    binary.write_bytes(b'name: x\n\xff\xfe\x00\x81garbage')
+    with pytest.raises(ScenarioError, match=re.escape(f'{binary}: not a text file (not UTF-8 at byte 8)')):
+        load_scenario(binary)
+    deep = tmp_path / 'deep.yaml'
+    deep.write_text('name: ' + '[' * 5000 + ']' * 5000 + '\n')
+    with pytest.raises(ScenarioError, match='nested too deeply'):
+        load_scenario(deep)
+    empty = tmp_path / 'empty.yaml'
+    empty.write_text('')
+    with pytest.raises(ScenarioError, match=re.escape(f'{empty}: <top level>: must be a mapping, got None')):
+        load_scenario(empty)
+    with pytest.raises(ScenarioError, match='cannot read the scenario file: Is a directory'):
+        load_scenario(tmp_path)

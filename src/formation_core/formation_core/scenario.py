@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import os
 import re
+import reprlib
 from dataclasses import dataclass
 from typing import Any
 
@@ -38,6 +39,32 @@ MODEL_TYPES = ('single_integrator', 'double_integrator', 'unicycle', 'perfect')
 DEFAULT_MAX_ACCEL = 2.0        # [m/s^2]
 DEFAULT_LOOK_AHEAD = 0.2       # [m]
 DEFAULT_MAX_TURN_RATE = 3.0    # [rad/s]
+
+# Bounds on what is physically meaningful (config/README.md, "Bounds"). Beyond them a scenario
+# is refused with a ScenarioError naming the field: a position of 1e308 m loads as a finite
+# number and overflows to NaN within a tick, a rate of 1 MHz or a noise std far beyond the
+# sensing range makes two simulated seconds take minutes. Inside them every quantity of a run
+# stays many orders of magnitude below float64's range (F of eq. 1 grows as w |x|^4).
+MAX_COORDINATE_M = 1e6          # |each coordinate| of a position, target or path point [m]
+MAX_LENGTH_M = 1e6              # ranges, distances, sides, radii, amplitudes, periods, spacings [m]
+MIN_LENGTH_M = 1e-3             # the smallest sensing range, pair distance, side, radius, period, ... [m]
+MAX_PATH_PARAMETER = 1e6        # |leader.s0_initial| [path parameter]
+MIN_PATH_SPEED = 1e-3           # |p0'| of a straight line (|direction|) [m per unit of s]
+MAX_SPEED_MPS = 1e3             # leader.c0, max_speed [m/s]
+MAX_ACCEL_MPS2 = 1e4            # max_accel [m/s^2]
+MAX_TURN_RATE_RADPS = 1e3       # max_turn_rate [rad/s]
+MAX_HEADING_RAD = 4.0 * math.pi  # |initial_heading| [rad]: two turns either way
+MAX_GAIN = 1e6                  # weights, c, alpha, alpha0, potential gains [their units]
+MIN_TAPER, MAX_TAPER = 0.01, 0.99   # the social potential's cut-off taper [1]
+MIN_RATE_HZ, MAX_RATE_HZ = 0.01, 1000.0  # every rate [Hz]
+MAX_DURATION_S = 86400.0        # duration [s]: one day
+MAX_STALE_TIMEOUT_S = 3600.0    # stale_timeout [s]
+MAX_LATENCY_S = 10.0            # sensing.latency [s]
+MAX_NOISE_PER_M = 1.0           # sensing.noise_std_per_m [m/m]; noise_std is bounded by the largest range
+MAX_ROBOTS = 1000               # robots in one scenario
+MAX_ROBOT_ID = 2**32 - 1        # robot ids travel as uint32 in formation_msgs
+MAX_SEED = 2**63 - 1            # sensing.seed is an int64 node parameter
+MAX_NAME_LENGTH = 100           # name [characters]: it names run folders
 
 
 @dataclass(frozen=True)
@@ -305,6 +332,20 @@ class _UniqueKeyLoader(yaml.SafeLoader):
         return super().construct_mapping(node, deep=deep)
 
 
+_SHOW = reprlib.Repr()
+_SHOW.maxlevel, _SHOW.maxlist, _SHOW.maxtuple, _SHOW.maxdict = 3, 8, 8, 8
+_SHOW.maxstring, _SHOW.maxother, _SHOW.maxlong = 80, 80, 40
+
+
+def _show(value: Any) -> str:
+    """``repr(value)``, shortened: a message stays one readable line whatever a file holds
+    (a 10,000-deep nested list would make ``repr`` itself fail)."""
+    try:
+        return _SHOW.repr(value)
+    except (RecursionError, ValueError):   # ValueError: an int too long to convert to str
+        return f'<{type(value).__name__}>'
+
+
 class _Checker:
     """Validation helpers that name ``source`` and the field path in every error."""
 
@@ -312,8 +353,30 @@ class _Checker:
         self.source = source
 
     def fail(self, path: str, rule: str, value: Any = None, *, show_value: bool = True) -> ScenarioError:
-        got = f', got {value!r}' if show_value else ''
+        got = f', got {_show(value)}' if show_value else ''
         return ScenarioError(f'{self.source}: {path}: {rule}{got}')
+
+    def bounded(self, v: float, raw: Any, path: str, low: float | None = None, high: float | None = None,
+                unit: str = '', *, magnitude: bool = False) -> float:
+        """``v`` if ``low <= v <= high`` (``|v| <= high`` with ``magnitude``), else a ScenarioError
+        naming the bound (see "Bounds" in config/README.md)."""
+        u = f' {unit}' if unit else ''
+        if magnitude and high is not None and abs(v) > high:
+            raise self.fail(path, f'|value| must be <= {high:g}{u} (bound on what is physically meaningful)', raw)
+        if not magnitude and high is not None and v > high:
+            raise self.fail(path, f'must be <= {high:g}{u} (bound on what is physically meaningful)', raw)
+        if low is not None and v < low:
+            raise self.fail(path, f'must be >= {low:g}{u} (bound on what is physically meaningful)', raw)
+        return v
+
+    def length(self, value: Any, path: str) -> float:
+        """A length > 0 in [MIN_LENGTH_M, MAX_LENGTH_M] [m]."""
+        return self.bounded(self.positive(value, path), value, path, MIN_LENGTH_M, MAX_LENGTH_M, 'm')
+
+    def gain(self, value: Any, path: str, unit: str = '', *, zero: bool = False) -> float:
+        """A gain or weight, > 0 (>= 0 with ``zero``) and <= MAX_GAIN."""
+        v = self.non_negative(value, path) if zero else self.positive(value, path)
+        return self.bounded(v, value, path, None, MAX_GAIN, unit)
 
     def mapping(self, value: Any, path: str, required: tuple[str, ...], optional: tuple[str, ...] = ()) -> dict:
         """``value`` as a dict with every ``required`` key and no key outside required + optional."""
@@ -348,11 +411,12 @@ class _Checker:
             raise self.fail(path, 'must be a finite number >= 0', value)
         return float(value)
 
-    def vector(self, value: Any, path: str, dimension: int) -> np.ndarray:
-        """A read-only ``(dimension,)`` float vector of finite numbers."""
+    def vector(self, value: Any, path: str, dimension: int, limit: float = MAX_COORDINATE_M) -> np.ndarray:
+        """A read-only ``(dimension,)`` float vector of finite numbers, each ``|x| <= limit`` [m]."""
         if not isinstance(value, (list, tuple)) or len(value) != dimension:
             raise self.fail(path, f'must be a list of {dimension} numbers (dimension is {dimension})', value)
-        v = np.array([self.number(x, f'{path}[{k}]') for k, x in enumerate(value)], dtype=float)
+        v = np.array([self.bounded(self.number(x, f'{path}[{k}]'), x, f'{path}[{k}]', high=limit, unit='m',
+                                   magnitude=True) for k, x in enumerate(value)], dtype=float)
         v.setflags(write=False)
         return v
 
@@ -360,6 +424,8 @@ class _Checker:
         """A robot id (int >= 0, not bool); with ``known`` (id -> index) it must be one of them."""
         if isinstance(value, bool) or not isinstance(value, int) or value < 0:
             raise self.fail(path, 'must be an integer robot id >= 0', value)
+        if value > MAX_ROBOT_ID:
+            raise self.fail(path, f'must be <= {MAX_ROBOT_ID} (robot ids travel as uint32 in formation_msgs)', value)
         if known is not None and value not in known:
             raise self.fail(path, f'names unknown robot id {value} (ids: {sorted(known)})', show_value=False)
         return int(value)
@@ -382,8 +448,12 @@ def load_scenario(path: str | os.PathLike) -> Scenario:
             data = yaml.load(stream, Loader=_UniqueKeyLoader)  # noqa: S506 (a SafeLoader subclass)
     except OSError as exc:
         raise ScenarioError(f'{source}: cannot read the scenario file: {exc.strerror or exc}') from exc
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f'{source}: not a text file (not UTF-8 at byte {exc.start})') from exc
     except yaml.YAMLError as exc:
-        raise ScenarioError(f'{source}: not valid YAML: {exc}') from exc
+        raise ScenarioError(f'{source}: not valid YAML: {" ".join(str(exc).split())}') from exc
+    except RecursionError as exc:
+        raise ScenarioError(f'{source}: not a scenario: YAML nested too deeply to parse') from exc
     return scenario_from_dict(data, source)
 
 
@@ -403,13 +473,18 @@ def scenario_from_dict(data: dict, source: str = '<dict>') -> Scenario:
     if not isinstance(name, str) or not _NAME_PATTERN.fullmatch(name):
         raise ck.fail('name', 'must be a non-empty string of letters, digits, "_", "." or "-" '
                       '(it names run folders)', name)
+    if len(name) > MAX_NAME_LENGTH:
+        raise ck.fail('name', f'must be at most {MAX_NAME_LENGTH} characters (it names run folders), got '
+                      f'{len(name)}', show_value=False)
     dimension = top['dimension']
     if isinstance(dimension, bool) or dimension not in (2, 3) or not isinstance(dimension, int):
         raise ck.fail('dimension', 'must be the integer 2 or 3', dimension)
-    duration = ck.positive(top['duration'], 'duration')
+    duration = ck.bounded(ck.positive(top['duration'], 'duration'), top['duration'], 'duration', None,
+                          MAX_DURATION_S, 's')
 
     rates = _rates(ck, top['rates'])
-    stale_timeout = ck.positive(top.get('stale_timeout', 1.0), 'stale_timeout')
+    stale_timeout = ck.bounded(ck.positive(top.get('stale_timeout', 1.0), 'stale_timeout'), top.get('stale_timeout'),
+                               'stale_timeout', None, MAX_STALE_TIMEOUT_S, 's')
     slowest_input = max(1.0 / rates.sensor_hz, 1.0 / rates.leader_hz)
     if stale_timeout <= slowest_input:
         raise ck.fail('stale_timeout', f'must be longer than the slowest input period '
@@ -420,10 +495,10 @@ def scenario_from_dict(data: dict, source: str = '<dict>') -> Scenario:
     formation = _formation(ck, top['formation'], index, dimension)
     leader = _leader(ck, top['leader'], dimension)
     reference = ck.mapping(top['reference'], 'reference', ('c',))
-    c = ck.positive(reference['c'], 'reference.c')
+    c = ck.gain(reference['c'], 'reference.c', '1/s')
     robot_model = _robot_model(ck, top['robot_model'], 'robot_model', rates, dimension)
     law = parse_law(top['law'], 'law', source) if 'law' in top else GRADIENT_LAW
-    sensing = _sensing(ck, top['sensing']) if 'sensing' in top else IDEAL_SENSING
+    sensing = _sensing(ck, top['sensing'], max(r.sensing_range for r in robots)) if 'sensing' in top else IDEAL_SENSING
     return Scenario(name=name, dimension=dimension, robots=robots, formation=formation, leader=leader, c=c,
                     robot_model=robot_model, rates=rates, duration=duration, stale_timeout=stale_timeout, law=law,
                     sensing=sensing)
@@ -432,12 +507,15 @@ def scenario_from_dict(data: dict, source: str = '<dict>') -> Scenario:
 def _rates(ck: _Checker, value: Any) -> Rates:
     fields = ('control_hz', 'leader_hz', 'sensor_hz', 'monitor_hz')
     raw = ck.mapping(value, 'rates', fields)
-    return Rates(**{f: ck.positive(raw[f], f'rates.{f}') for f in fields})
+    return Rates(**{f: ck.bounded(ck.positive(raw[f], f'rates.{f}'), raw[f], f'rates.{f}', MIN_RATE_HZ, MAX_RATE_HZ,
+                                  'Hz') for f in fields})
 
 
 def _robots(ck: _Checker, value: Any, dimension: int, rates: Rates) -> tuple[RobotSpec, ...]:
     if not isinstance(value, list) or not value:
         raise ck.fail('robots', 'must be a non-empty list of robots (at least 1 robot)', value)
+    if len(value) > MAX_ROBOTS:
+        raise ck.fail('robots', f'must list at most {MAX_ROBOTS} robots, got {len(value)}', show_value=False)
     robots: list[RobotSpec] = []
     first_seen: dict[int, int] = {}
     for k, item in enumerate(value):
@@ -452,12 +530,14 @@ def _robots(ck: _Checker, value: Any, dimension: int, rates: Rates) -> tuple[Rob
         robots.append(RobotSpec(
             id=robot_id,
             initial_position=ck.vector(raw['initial_position'], f'{path}.initial_position', dimension),
-            sensing_range=ck.positive(raw['sensing_range'], f'{path}.sensing_range'),
-            alpha=ck.positive(raw.get('alpha', 1.0), f'{path}.alpha'),
+            sensing_range=ck.length(raw['sensing_range'], f'{path}.sensing_range'),
+            alpha=ck.gain(raw.get('alpha', 1.0), f'{path}.alpha', '1/m'),
             law=parse_law(raw['law'], f'{path}.law', ck.source) if 'law' in raw else None,
             robot_model=(_robot_model(ck, raw['robot_model'], f'{path}.robot_model', rates, dimension)
                          if 'robot_model' in raw else None),
-            initial_heading=(ck.number(raw['initial_heading'], f'{path}.initial_heading')
+            initial_heading=(ck.bounded(ck.number(raw['initial_heading'], f'{path}.initial_heading'),
+                                        raw['initial_heading'], f'{path}.initial_heading', high=MAX_HEADING_RAD,
+                                        unit='rad', magnitude=True)
                              if 'initial_heading' in raw else None),
         ))
     return tuple(robots)
@@ -487,17 +567,19 @@ def parse_law(value: Any, path: str = 'law', source: str = '<dict>') -> Coordina
         ck.mapping(value, path, ('type',))
         return GRADIENT_LAW
     raw = ck.mapping(value, path, ('type', 'spacing'), _POTENTIAL_FIELDS[1:])
-    spacing = ck.positive(raw['spacing'], f'{path}.spacing')
-    width = ck.positive(raw.get('repulsion_width', 0.5 * spacing), f'{path}.repulsion_width')
+    spacing = ck.length(raw['spacing'], f'{path}.spacing')
+    width = ck.bounded(ck.positive(raw.get('repulsion_width', 0.5 * spacing), f'{path}.repulsion_width'),
+                       raw.get('repulsion_width'), f'{path}.repulsion_width', None, MAX_LENGTH_M, 'm')
     if width < MIN_WIDTH_FRACTION * spacing:
         raise ck.fail(f'{path}.repulsion_width', f'must be >= spacing / 4 = {MIN_WIDTH_FRACTION * spacing:g} m '
                       '(a narrower core is stiffer than the step can follow)', raw['repulsion_width'])
-    gain = ck.positive(raw.get('gain', 1.0), f'{path}.gain')
+    gain = ck.gain(raw.get('gain', 1.0), f'{path}.gain')
     taper = ck.number(raw.get('taper', 0.2), f'{path}.taper')
     if not 0.0 < taper < 1.0:
         raise ck.fail(f'{path}.taper', 'must be a number in (0, 1) (fraction of the range the cut-off tapers over)',
                       raw['taper'])
-    leader_gain = ck.non_negative(raw.get('leader_gain', 0.0), f'{path}.leader_gain')
+    ck.bounded(taper, raw.get('taper'), f'{path}.taper', MIN_TAPER, MAX_TAPER)
+    leader_gain = ck.gain(raw.get('leader_gain', 0.0), f'{path}.leader_gain', zero=True)
     return CoordinationLaw('social_potential', SocialPotential(spacing=spacing, repulsion_width=width, gain=gain,
                                                                taper=taper, leader_gain=leader_gain))
 
@@ -549,7 +631,7 @@ def _formation(ck: _Checker, value: Any, index: dict[int, int], dimension: int) 
     common = ('pairs', 'weight', 'leader_weight')
     if shape == 'regular_polygon':
         raw = ck.mapping(value, 'formation', ('shape', 'side'), common)
-        side = ck.positive(raw['side'], 'formation.side')
+        side = ck.length(raw['side'], 'formation.side')
         if m < 2:
             raise ck.fail('formation.shape', f'regular_polygon needs at least 2 robots, the scenario has {m}',
                           show_value=False)
@@ -559,8 +641,8 @@ def _formation(ck: _Checker, value: Any, index: dict[int, int], dimension: int) 
     pairs = _id_pairs(ck, raw.get('pairs', 'all'), 'formation.pairs', index)
     if isinstance(pairs, str) and pairs == 'ring' and m < 3:
         raise ck.fail('formation.pairs', f"'ring' needs at least 3 robots, the scenario has {m}", show_value=False)
-    weight = ck.non_negative(raw.get('weight', 1.0), 'formation.weight')
-    leader_weight = ck.non_negative(raw.get('leader_weight', 0.0), 'formation.leader_weight')
+    weight = ck.gain(raw.get('weight', 1.0), 'formation.weight', zero=True)
+    leader_weight = ck.gain(raw.get('leader_weight', 0.0), 'formation.leader_weight', zero=True)
     try:
         if shape == 'regular_polygon':
             return regular_polygon(m, side, pairs, weight, leader_weight, dimension)
@@ -596,8 +678,8 @@ def _explicit_pairs(ck: _Checker, value: dict, index: dict[int, int]) -> Formati
         path = f'formation.pairs[{k}]'
         term = ck.mapping(item, path, ('between', 'distance'), ('weight',))
         pairs.append(_one_pair(ck, term['between'], f'{path}.between', index))
-        distances.append(ck.positive(term['distance'], f'{path}.distance'))
-        weights.append(ck.non_negative(term.get('weight', 1.0), f'{path}.weight'))
+        distances.append(ck.length(term['distance'], f'{path}.distance'))
+        weights.append(ck.gain(term.get('weight', 1.0), f'{path}.weight', zero=True))
     _check_unique_pairs(ck, pairs, lambda k: f'formation.pairs[{k}].between')
     m = len(index)
     leader_weights, leader_distances = np.zeros(m), np.zeros(m)
@@ -613,8 +695,9 @@ def _explicit_pairs(ck: _Checker, value: dict, index: dict[int, int]) -> Formati
             raise ck.fail(f'{path}.robot', f'repeats robot {robot_id} of formation.leader_terms'
                           f'[{first_seen[robot_id]}] (one leader term per robot)', show_value=False)
         first_seen[robot_id] = k
-        leader_distances[index[robot_id]] = ck.non_negative(term['distance'], f'{path}.distance')
-        leader_weights[index[robot_id]] = ck.non_negative(term.get('weight', 1.0), f'{path}.weight')
+        leader_distances[index[robot_id]] = ck.bounded(ck.non_negative(term['distance'], f'{path}.distance'),
+                                                       term['distance'], f'{path}.distance', None, MAX_LENGTH_M, 'm')
+        leader_weights[index[robot_id]] = ck.gain(term.get('weight', 1.0), f'{path}.weight', zero=True)
     try:
         return Formation(pairs=np.array(pairs, dtype=np.int64).reshape(-1, 2), weights=np.array(weights),
                          distances=np.array(distances), leader_weights=leader_weights,
@@ -625,11 +708,19 @@ def _explicit_pairs(ck: _Checker, value: dict, index: dict[int, int]) -> Formati
 
 def _leader(ck: _Checker, value: Any, dimension: int) -> LeaderSpec:
     raw = ck.mapping(value, 'leader', ('path', 'c0'), ('s0_initial', 'alpha0'))
+    path = _path(ck, raw['path'], dimension)
+    s0 = ck.bounded(ck.number(raw.get('s0_initial', 0.0), 'leader.s0_initial'), raw.get('s0_initial'),
+                    'leader.s0_initial', high=MAX_PATH_PARAMETER, magnitude=True)
+    start = np.asarray(path.position(s0), dtype=float)
+    if not np.max(np.abs(start)) <= MAX_COORDINATE_M:
+        raise ck.fail('leader.s0_initial', f'puts the leader at p0(s0_initial) = {_show(start.tolist())} m: every '
+                      f'|coordinate| must be <= {MAX_COORDINATE_M:g} m (bound on what is physically meaningful)',
+                      raw.get('s0_initial'))
     return LeaderSpec(
-        path=_path(ck, raw['path'], dimension),
-        s0_initial=ck.number(raw.get('s0_initial', 0.0), 'leader.s0_initial'),
-        c0=ck.positive(raw['c0'], 'leader.c0'),
-        alpha0=ck.positive(raw.get('alpha0', 1.0), 'leader.alpha0'),
+        path=path,
+        s0_initial=s0,
+        c0=ck.bounded(ck.positive(raw['c0'], 'leader.c0'), raw['c0'], 'leader.c0', None, MAX_SPEED_MPS, 'm/s'),
+        alpha0=ck.gain(raw.get('alpha0', 1.0), 'leader.alpha0', '1/m'),
     )
 
 
@@ -645,19 +736,23 @@ def _path(ck: _Checker, value: Any, dimension: int) -> Path:
     try:
         if kind == 'straight_line':
             raw = ck.mapping(value, p, ('type', 'start', 'direction'))
-            direction = ck.vector(raw['direction'], f'{p}.direction', dimension)
+            direction = ck.vector(raw['direction'], f'{p}.direction', dimension, MAX_LENGTH_M)
             if not np.linalg.norm(direction) > 0:
                 raise ck.fail(f'{p}.direction', "must be non-zero (|p0'| != 0)", raw['direction'])
+            if not np.linalg.norm(direction) >= MIN_PATH_SPEED:
+                raise ck.fail(f'{p}.direction', f"must have a norm >= {MIN_PATH_SPEED:g} (|p0'|: the leader's s0 "
+                              "runs at c0 / |p0'|; bound on what is physically meaningful)", raw['direction'])
             return StraightLine(start=ck.vector(raw['start'], f'{p}.start', dimension), direction=direction)
         if kind == 'circle':
             raw = ck.mapping(value, p, ('type', 'center', 'radius'))
             return Circle(center=ck.vector(raw['center'], f'{p}.center', dimension),
-                          radius=ck.positive(raw['radius'], f'{p}.radius'))
+                          radius=ck.length(raw['radius'], f'{p}.radius'))
         if kind == 'sinusoid':
             raw = ck.mapping(value, p, ('type', 'origin', 'amplitude', 'period'))
             return Sinusoid(origin=ck.vector(raw['origin'], f'{p}.origin', dimension),
-                            amplitude=ck.number(raw['amplitude'], f'{p}.amplitude'),
-                            period=ck.positive(raw['period'], f'{p}.period'))
+                            amplitude=ck.bounded(ck.number(raw['amplitude'], f'{p}.amplitude'), raw['amplitude'],
+                                                 f'{p}.amplitude', high=MAX_LENGTH_M, unit='m', magnitude=True),
+                            period=ck.length(raw['period'], f'{p}.period'))
         raw = ck.mapping(value, p, ('type', 'waypoints'))
         points = raw['waypoints']
         if not isinstance(points, list) or len(points) < 2:
@@ -693,12 +788,15 @@ def _robot_model(ck: _Checker, value: Any, path: str, rates: Rates, dimension: i
     if kind == 'unicycle' and dimension != 2:
         raise ck.fail(f'{path}.type', f'a unicycle is planar: it needs dimension 2, the scenario has dimension '
                       f'{dimension}', show_value=False)
-    gain = ck.positive(raw.get('tracking_gain', rates.control_hz), f'{path}.tracking_gain')
-    max_speed = ck.positive(raw.get('max_speed', 1.0), f'{path}.max_speed')
-    damping = ck.positive(raw.get('damping', 2.0 * gain), f'{path}.damping')
-    max_accel = ck.positive(raw.get('max_accel', DEFAULT_MAX_ACCEL), f'{path}.max_accel')
-    look_ahead = ck.positive(raw.get('look_ahead', DEFAULT_LOOK_AHEAD), f'{path}.look_ahead')
-    max_turn_rate = ck.positive(raw.get('max_turn_rate', DEFAULT_MAX_TURN_RATE), f'{path}.max_turn_rate')
+    gain = ck.gain(raw.get('tracking_gain', rates.control_hz), f'{path}.tracking_gain', '1/s')
+    max_speed = ck.bounded(ck.positive(raw.get('max_speed', 1.0), f'{path}.max_speed'), raw.get('max_speed'),
+                           f'{path}.max_speed', None, MAX_SPEED_MPS, 'm/s')
+    damping = ck.gain(raw.get('damping', 2.0 * gain), f'{path}.damping', '1/s')
+    max_accel = ck.bounded(ck.positive(raw.get('max_accel', DEFAULT_MAX_ACCEL), f'{path}.max_accel'),
+                           raw.get('max_accel'), f'{path}.max_accel', None, MAX_ACCEL_MPS2, 'm/s^2')
+    look_ahead = ck.length(raw.get('look_ahead', DEFAULT_LOOK_AHEAD), f'{path}.look_ahead')
+    max_turn_rate = ck.bounded(ck.positive(raw.get('max_turn_rate', DEFAULT_MAX_TURN_RATE), f'{path}.max_turn_rate'),
+                               raw.get('max_turn_rate'), f'{path}.max_turn_rate', None, MAX_TURN_RATE_RADPS, 'rad/s')
     dt = 1.0 / rates.control_hz
     if kind == 'double_integrator':
         # Semi-implicit Euler of x'' = -k^2 x - k_d x' is stable iff k_d dt < 2 and
@@ -719,12 +817,22 @@ def _robot_model(ck: _Checker, value: Any, path: str, rates: Rates, dimension: i
 _SENSING_FIELDS = ('noise_std', 'noise_std_per_m', 'p_near', 'p_far', 'fov', 'latency', 'seed')
 
 
-def _sensing(ck: _Checker, value: Any) -> Sensing:
+def _sensing(ck: _Checker, value: Any, max_range: float) -> Sensing:
+    """The ``sensing`` section; ``max_range`` is the largest robot sensing range [m] (noise_std's bound)."""
     raw = ck.mapping(value, 'sensing', (), _SENSING_FIELDS)
     model = {}
     for name in ('noise_std', 'noise_std_per_m', 'latency'):
         if name in raw:
             model[name] = ck.non_negative(raw[name], f'sensing.{name}')
+    if 'noise_std' in model and model['noise_std'] > max_range:
+        raise ck.fail('sensing.noise_std', f'must be <= the largest robots[k].sensing_range = {max_range:g} m (a '
+                      'noise std beyond what the sensor can reach measures nothing; bound on what is physically '
+                      'meaningful)', raw['noise_std'])
+    if 'noise_std_per_m' in model:
+        ck.bounded(model['noise_std_per_m'], raw['noise_std_per_m'], 'sensing.noise_std_per_m', None,
+                   MAX_NOISE_PER_M, 'm/m')
+    if 'latency' in model:
+        ck.bounded(model['latency'], raw['latency'], 'sensing.latency', None, MAX_LATENCY_S, 's')
     for name in ('p_near', 'p_far'):
         if name in raw:
             v = ck.number(raw[name], f'sensing.{name}')
@@ -739,4 +847,6 @@ def _sensing(ck: _Checker, value: Any) -> Sensing:
     seed = raw.get('seed', 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ck.fail('sensing.seed', 'must be an integer >= 0', seed)
+    if seed > MAX_SEED:
+        raise ck.fail('sensing.seed', f'must be <= 2^63 - 1 = {MAX_SEED} (an int64 node parameter)', seed)
     return Sensing(model=SensorModel(**model), seed=int(seed))
