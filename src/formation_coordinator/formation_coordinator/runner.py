@@ -228,10 +228,19 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions) -> dict:
         # 1. every robot reports (lock-step: READY, it holds its inputs of t_0), the monitor knows the
         # class and the recorder hears every topic; 2. start; 3. every robot tracks.
         reporting = watcher.ready if lockstep else watcher.reporting
+        # Lock-step: tick 0 is announced until the start; start once the bag holds it on every topic.
+        graph_topics = [names.LEADER_STATE, names.SENSING_GRAPH, names.FORMATION_STATUS,
+                        *(t for i in ids for t in names.robot_topics(i))]
+
+        def not_in_bag():
+            counts = _recorded_counts(out / 'bag')
+            return [t for t in graph_topics if counts.get(t, 0) == 0] if lockstep else []
+
         wait_for(lambda: (len(reporting()) == len(ids) and watcher.monitor_ready()
-                          and not watcher.unrecorded_topics()),
+                          and not watcher.unrecorded_topics() and not not_in_bag()),
                  lambda: f'robots {"ready" if lockstep else "reporting"} {reporting()} of {ids}, monitor ready '
-                         f'{watcher.monitor_ready()}, topics not yet recorded {watcher.unrecorded_topics()}')
+                         f'{watcher.monitor_ready()}, topics not yet recorded {watcher.unrecorded_topics()}, '
+                         f'topics without a message in the bag {not_in_bag()}')
         watcher.send_start()
         wall_start = time.monotonic()
         wait_for(watcher.all_tracking, lambda: f'robots {watcher.not_tracking()} never reported tracking')
