@@ -15,7 +15,10 @@ import json
 import math
 import os
 import pathlib
+import shutil
 import signal
+import subprocess
+import sys
 import threading
 import time
 
@@ -69,6 +72,11 @@ def fail_case(target: int, spec, case):
     if case.case_id == target:
         raise ValueError(f'deliberate failure of case {target}')
     return run_case(spec, case)
+
+
+def no_row(target: int, spec, case):
+    """run_case, except that case ``target`` returns None (a broken case function)."""
+    return None if case.case_id == target else run_case(spec, case)
 
 
 def stall_once(marker_dir: str, target: int, spec, case):
@@ -127,6 +135,40 @@ def dask_client():
     cluster.close()
 
 
+@pytest.fixture
+def dask_processes(tmp_path):
+    """A ``dask scheduler`` and a ``dask worker`` process (2 worker processes, 1 thread each), started
+    as docs/sweeps.md starts them on other machines; yields the scheduler's address."""
+    exe = shutil.which('dask') or str(pathlib.Path(sys.executable).with_name('dask'))
+    scheduler_file = tmp_path / 'scheduler.json'
+    log = open(tmp_path / 'dask.log', 'w')
+    procs = []
+    try:
+        procs.append(subprocess.Popen([exe, 'scheduler', '--host', '127.0.0.1', '--port', '0', '--no-dashboard',
+                                       '--dashboard-address', ':0', '--scheduler-file', str(scheduler_file)],
+                                      stdout=log, stderr=subprocess.STDOUT))
+        deadline = time.monotonic() + 60.0
+        address = None
+        while address is None and time.monotonic() < deadline:
+            try:
+                address = json.loads(scheduler_file.read_text())['address']
+            except (OSError, ValueError, KeyError):
+                time.sleep(0.05)
+        assert address, f'no scheduler address in 60 s: {(tmp_path / "dask.log").read_text()}'
+        procs.append(subprocess.Popen([exe, 'worker', address, '--nworkers', '2', '--nthreads', '1',
+                                       '--no-dashboard'], stdout=log, stderr=subprocess.STDOUT))
+        yield address
+    finally:
+        for proc in reversed(procs):
+            proc.terminate()
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        log.close()
+
+
 def table_bytes(out: pathlib.Path) -> bytes:
     return (out / 'results.csv').read_bytes()
 
@@ -154,6 +196,18 @@ def test_cli_with_workers_1_gives_the_same_table_and_names_the_engine_first(refe
     out = capsys.readouterr().out.splitlines()
     assert out[0] == 'Dask LocalCluster, 1 worker'
     assert out[1].startswith(f'sweep engines: {CASES} cases ({CASES} run now, 0 already in the table)')
+    assert table_bytes(tmp_path / 'out') == table_bytes(reference)
+
+
+def test_cli_on_a_dask_scheduler_gives_the_same_table(reference, dask_processes, tmp_path, capsys):
+    (tmp_path / 'spec.yaml').write_text(yaml.safe_dump(SPEC))
+    parser = argparse.ArgumentParser()
+    sweep_command.add_sweep_parser(parser.add_subparsers(dest='command'))
+    args = parser.parse_args(['sweep', str(tmp_path / 'spec.yaml'), '--out', str(tmp_path / 'out'),
+                              '--scheduler', dask_processes, '--no-figure', '--quiet'])
+    assert sweep_command.run_sweep(args) == 0
+    first = capsys.readouterr().out.splitlines()[0]
+    assert first.startswith(f'Dask scheduler {dask_processes}, ') and 'worker' in first, first
     assert table_bytes(tmp_path / 'out') == table_bytes(reference)
 
 
@@ -232,6 +286,14 @@ def test_a_failing_case_is_recorded_with_its_error_and_the_rest_go_on(reference,
     assert again.ran == 1 and again.skipped == CASES - 1 and again.failed == 0
     assert table_bytes(tmp_path) == table_bytes(reference)
     assert not (tmp_path / 'errors.txt').exists()
+
+
+def test_a_case_function_that_returns_no_row_is_a_recorded_failure(tmp_path):
+    report = run_sweep(spec(), tmp_path, 'inline', case_function=functools.partial(no_row, FAILING_CASE))
+    assert report.failed == 1
+    (bad,) = [r for r in report.rows if r['error']]
+    assert int(bad['case_id']) == FAILING_CASE
+    assert bad['error'] == 'SweepTableError: the case function returned NoneType, not a row (dict of str)'
 
 
 # --- resuming -------------------------------------------------------------------------------------------------

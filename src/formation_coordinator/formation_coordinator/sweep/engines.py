@@ -232,15 +232,14 @@ class DaskEngine:
         try:
             for future in as_completed(futures):
                 case = by_key.pop(future.key)
-                if future.status == 'finished':
-                    yield Outcome(case, row=future.result())
-                elif future.status == 'cancelled':
-                    yield Outcome(case, error=SweepEngineError(f'case {case.case_id} was cancelled on the cluster'))
+                # result(), not the status: a finished case whose data went down with its worker
+                # before it was fetched is 'lost' now; result() waits for the recomputation.
+                try:
+                    row = future.result()
+                except Exception as exc:           # the case's own error, KilledWorker, cancelled
+                    yield Outcome(case, error=exc, traceback=_format_traceback(exc))
                 else:
-                    exc = future.exception()
-                    tb = future.traceback()
-                    text = ''.join(traceback.format_exception(type(exc), exc, tb)) if tb is not None else repr(exc)
-                    yield Outcome(case, error=exc, traceback=text)
+                    yield Outcome(case, row=row)
                 future.release()
         finally:
             if by_key:              # interrupted: the cluster should not go on with them

@@ -32,6 +32,7 @@ from .table import (
     PARQUET_FILE,
     RESULTS_FILE,
     RowAppender,
+    SweepTableError,
     read_results,
     sorted_rows,
     write_csv,
@@ -79,6 +80,16 @@ def _claim(out: pathlib.Path, spec: SweepSpec) -> None:
     elif table.exists():
         raise SweepSpecError(f'{table} exists without {FINGERPRINT_FILE}: cannot tell which spec wrote it')
     stamp.write_text(json.dumps({'fingerprint': fingerprint, 'spec': spec.payload()}, indent=1, sort_keys=True) + '\n')
+
+
+def _not_a_row(row) -> SweepTableError | None:
+    """Why ``row`` (what a case function returned) is not a row of the table; None if it is one."""
+    if not isinstance(row, dict):
+        return SweepTableError(f'the case function returned {type(row).__name__}, not a row (dict of str)')
+    missing = [k for k in COLUMNS if not isinstance(row.get(k), str)]
+    if missing:
+        return SweepTableError(f'the case function returned a row without string values for {missing}')
+    return None
 
 
 def run_sweep(
@@ -139,10 +150,11 @@ def run_sweep(
                         on_start(description, total, skipped)
                     with RowAppender(table) as appender:
                         for outcome in engine.run(case_function, spec, todo):
-                            if outcome.error is None:
+                            error = outcome.error if outcome.error is not None else _not_a_row(outcome.row)
+                            if error is None:
                                 row = {k: outcome.row[k] for k in COLUMNS}
                             else:
-                                row = failed_row(spec, outcome.case, outcome.error)
+                                row = failed_row(spec, outcome.case, error)
                                 failed += 1
                                 errors.write(f'case {outcome.case.case_id}: {row["error"]}\n{outcome.traceback}\n')
                                 errors.flush()
