@@ -242,7 +242,7 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions) -> dict:
                          f'{watcher.monitor_ready()}, topics not yet recorded {watcher.unrecorded_topics()}, '
                          f'topics without a message in the bag {not_in_bag()}')
         watcher.send_start()
-        wall_start = time.monotonic()
+        wall_start, epoch_start = time.monotonic(), time.time()
         wait_for(watcher.all_tracking, lambda: f'robots {watcher.not_tracking()} never reported tracking')
         _log(options, f'graph up: all {len(ids)} robots tracking; running for {duration:g} s')
         next_report = time.monotonic() + 5.0
@@ -256,7 +256,8 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions) -> dict:
                     _log(options, _lockstep_progress(watcher, wall_start, duration, scenario.size))
             wall = time.monotonic() - wall_start
             timing = {'wall_time_s': wall, 'real_time_factor': duration / wall,
-                      'robot_ticks_per_s': scenario.size * ticks / wall}
+                      'robot_ticks_per_s': scenario.size * ticks / wall,
+                      'ticks_wall_window': [epoch_start, epoch_start + wall]}   # [s since epoch]
             _log(options, f'last tick reached in {wall:.1f} s of wall time: real-time factor '
                           f'{timing["real_time_factor"]:.2f}, {timing["robot_ticks_per_s"]:.0f} robot-ticks/s')
             drained = _wait_for_recorder(out / 'bag', ids, ticks + 1, group, timeout=60.0)
