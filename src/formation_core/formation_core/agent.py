@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .potentials import EdgeNeighbourTerms, NeighbourTerms, SocialPotential, advance_social_edges, neighbour_terms
-from .reference import PairTerms, advance_pairs, path_rate
+from .reference import PairTerms, advance_pairs, path_rate, sum_rows
 
 #: Below this speed [m/s] a robot without a heading of its own keeps its last direction of motion.
 MIN_HEADING_SPEED = 1e-3
@@ -52,7 +52,7 @@ def motion_heading(previous: np.ndarray, current: np.ndarray, heading: np.ndarra
         dt: the tick [s], > 0.
     """
     d = np.asarray(current, dtype=float)[..., :2] - np.asarray(previous, dtype=float)[..., :2]
-    moving = np.linalg.norm(d, axis=-1) > min_speed * dt
+    moving = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]) > min_speed * dt
     return np.where(moving, np.arctan2(d[..., 1], d[..., 0]), heading)
 
 
@@ -113,6 +113,7 @@ class Team:
     slot_ids: np.ndarray = dataclasses.field(init=False, repr=False)
     slot_weights: np.ndarray = dataclasses.field(init=False, repr=False)
     slot_distances: np.ndarray = dataclasses.field(init=False, repr=False)
+    slot_uniform: int = dataclasses.field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         # The partner table as flat slots, row-major (a robot's partners in its table order):
@@ -123,6 +124,7 @@ class Team:
         object.__setattr__(self, 'slot_ids', np.asarray(self.partner_ids, dtype=np.int64)[rows, cols])
         object.__setattr__(self, 'slot_weights', np.asarray(self.partner_weights, dtype=float)[rows, cols])
         object.__setattr__(self, 'slot_distances', np.asarray(self.partner_distances, dtype=float)[rows, cols])
+        object.__setattr__(self, 'slot_uniform', _uniform(rows, valid.shape[0]))
 
     @functools.cached_property
     def _split(self):
@@ -133,7 +135,8 @@ class Team:
         index[grad_rows] = np.arange(grad_rows.size)
         index[social_rows] = np.arange(social_rows.size)
         grad_slots = np.flatnonzero(~social[self.slot_rows])
-        return grad_rows, social_rows, index, grad_slots, index[self.slot_rows[grad_slots]]
+        grad_slot_rows = index[self.slot_rows[grad_slots]]
+        return grad_rows, social_rows, index, grad_slots, grad_slot_rows, _uniform(grad_slot_rows, grad_rows.size)
 
     @property
     def size(self) -> int:
@@ -143,6 +146,14 @@ class Team:
     def partners_total(self) -> np.ndarray:
         """``(r,)`` number of formation partners of each robot."""
         return np.sum(self.partner_ids >= 0, axis=1)
+
+
+def _uniform(rows: np.ndarray, r: int) -> int:
+    """K if ``rows`` is ``repeat(arange(r), K)`` with K > 0, else 0 (:attr:`PairTerms.uniform`)."""
+    if r == 0 or rows.size == 0 or rows.size % r:
+        return 0
+    k = rows.size // r
+    return k if np.array_equal(rows, np.repeat(np.arange(r), k)) else 0
 
 
 def make_team(ids, c: float, alpha, partners: list[tuple[np.ndarray, np.ndarray, np.ndarray]], leader_weights,
@@ -332,11 +343,11 @@ def agent_step_edges(team: Team, references: np.ndarray, positions: np.ndarray, 
         own = np.where(team.perfect[:, None], y, own)
     offset = y - own                                       # place_relative: sensed + (x~_id - x~_i)
     partner_sensed = np.asarray(partner_sensed, dtype=bool)
-    partners_sensed = np.bincount(team.slot_rows, weights=partner_sensed, minlength=r)[:r].astype(np.int64)
-    grad_rows, social_rows, index, grad_slots, grad_slot_rows = team._split
+    partners_sensed = sum_rows(team.slot_rows, partner_sensed, r, team.slot_uniform).astype(np.int64)
+    grad_rows, social_rows, index, grad_slots, grad_slot_rows, grad_uniform = team._split
     if social_rows.size == 0:                              # every robot on the gradient law
         step = advance_pairs(y, _partner_terms(team, offset, team.slot_rows, team.slot_rows, partner_sensed,
-                                               partner_tilde, slice(None), None), advance)
+                                               partner_tilde, slice(None), None, team.slot_uniform), advance)
         return _agent_result(step, rho, rate, partners_sensed, x0, x0_next, y, dt)
     new = np.empty_like(y)
     value, gnorm = np.zeros(r), np.zeros(r)
@@ -345,7 +356,7 @@ def agent_step_edges(team: Team, references: np.ndarray, positions: np.ndarray, 
         g = grad_rows
         step = advance_pairs(y[g], _partner_terms(team, offset, team.slot_rows[grad_slots], grad_slot_rows,
                                                   partner_sensed[grad_slots], partner_tilde[grad_slots], g,
-                                                  grad_slots), advance[g])
+                                                  grad_slots, grad_uniform), advance[g])
         new[g], limited[g], advanced[g], value[g] = step.references, step.limited, step.advanced, step.value
         gnorm[g] = _row_norm(step.gradient)
     q = social_rows
@@ -364,19 +375,19 @@ def agent_step_edges(team: Team, references: np.ndarray, positions: np.ndarray, 
                      neighbours_used=None, reference_world=ref_world, reference_velocity=velocity)
 
 
-def _partner_terms(team: Team, offset, team_rows, rows, sensed, tilde, robots, slots) -> PairTerms:
+def _partner_terms(team: Team, offset, team_rows, rows, sensed, tilde, robots, slots, uniform) -> PairTerms:
     """The gradient law's :class:`PairTerms`: sensed partners placed around the own reference."""
     sl = slice(None) if slots is None else slots
     placed = np.asarray(tilde, dtype=float) + np.take(offset, team_rows, axis=0)
     return PairTerms(rows=rows, others=placed, weights=np.where(sensed, team.slot_weights[sl], 0.0),
                      distances=team.slot_distances[sl], leader_weights=team.leader_weights[robots],
-                     leader_distances=team.leader_distances[robots])
+                     leader_distances=team.leader_distances[robots], uniform=uniform)
 
 
 def _agent_result(step, rho, rate, partners_sensed, x0, x0_next, y, dt) -> AgentStep:
     ref_world = x0 + y
     velocity = (np.asarray(x0_next, dtype=float) + step.references - ref_world) / dt
     return AgentStep(references=step.references, tracking_error=rho, s_rate=rate, value=step.value,
-                     gradient_norm=_row_norm(step.gradient),
+                     gradient_norm=step.gradient_norm if step.gradient_norm is not None else _row_norm(step.gradient),
                      partners_sensed=partners_sensed, limited=step.limited, path_advance=step.advanced,
                      neighbours_used=None, reference_world=ref_world, reference_velocity=velocity)

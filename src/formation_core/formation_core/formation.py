@@ -119,11 +119,21 @@ def formation_value(x_tilde: np.ndarray, formation: Formation) -> np.ndarray:
     ``F = sum_pairs w_ij (|x~_i - x~_j|^2 - a_ij^2)^2 + sum_i w_i0 (|x~_i|^2 - a_i0^2)^2``.
     """
     x = np.asarray(x_tilde, dtype=float)
-    i, j = formation.pairs[:, 0], formation.pairs[:, 1]
-    d = x[..., i, :] - x[..., j, :]
-    e = np.einsum('...pk,...pk->...p', d, d) - formation.distances**2
-    e0 = np.einsum('...mk,...mk->...m', x, x) - formation.leader_distances**2
-    return np.sum(formation.weights * e**2, axis=-1) + np.sum(formation.leader_weights * e0**2, axis=-1)
+    d = np.take(x, formation.pairs[:, 0], axis=-2) - np.take(x, formation.pairs[:, 1], axis=-2)
+    e = _square_norm(d) - formation.distances**2
+    value = np.sum(formation.weights * e**2, axis=-1)
+    if np.any(formation.leader_weights != 0):
+        e0 = _square_norm(x) - formation.leader_distances**2
+        value = value + np.sum(formation.leader_weights * e0**2, axis=-1)
+    return value
+
+
+def _square_norm(v: np.ndarray) -> np.ndarray:
+    """``|v|^2`` over the last axis, one coordinate at a time (fast for n = 2, 3)."""
+    s = v[..., 0] * v[..., 0]
+    for k in range(1, v.shape[-1]):
+        s = s + v[..., k] * v[..., k]
+    return s
 
 
 def formation_gradient(x_tilde: np.ndarray, formation: Formation) -> np.ndarray:

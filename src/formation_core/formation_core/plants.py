@@ -57,9 +57,7 @@ class SingleIntegrator:
     def command(self, position, reference, reference_velocity) -> np.ndarray:
         """The saturated velocity command ``(m, n)`` [m/s; world frame]."""
         u = np.asarray(reference_velocity, dtype=float) + self.gain * (np.asarray(reference) - position)
-        speed = np.linalg.norm(u, axis=-1, keepdims=True)
-        scale = np.minimum(1.0, self.max_speed / np.maximum(speed, 1e-300))
-        return u * scale
+        return _saturate(u, self.max_speed)
 
     def step(self, state, reference, reference_velocity, dt):
         return state + dt * self.command(state, reference, reference_velocity)
@@ -68,10 +66,17 @@ class SingleIntegrator:
         return state
 
 
+def _norm_last(v: np.ndarray) -> np.ndarray:
+    """``|v|`` over the last axis (kept, length 1), summed one coordinate at a time (fast for n = 2, 3)."""
+    s = v[..., 0:1] * v[..., 0:1]
+    for k in range(1, v.shape[-1]):
+        s = s + v[..., k:k + 1] * v[..., k:k + 1]
+    return np.sqrt(s)
+
+
 def _saturate(v: np.ndarray, limit: float) -> np.ndarray:
     """Scale rows of ``v`` ``(m, n)`` down to norm <= limit."""
-    norm = np.linalg.norm(v, axis=-1, keepdims=True)
-    return v * np.minimum(1.0, limit / np.maximum(norm, 1e-300))
+    return v * np.minimum(1.0, limit / np.maximum(_norm_last(v), 1e-300))
 
 
 def _check_positive(obj, *names: str) -> None:

@@ -408,7 +408,7 @@ def advance_social_edges(references: np.ndarray, terms: EdgeNeighbourTerms, path
         h0 = np.minimum(want, 1.0 / geo.curvature(None))
         h = np.minimum(want, 1.0 / geo.curvature(2.0 * h0 * gnorm))
     return ReferenceStep(references=y - h[:, None] * grad, advanced=h, limited=h < want,
-                         value=value, gradient=grad)
+                         value=value, gradient=grad, gradient_norm=gnorm)
 
 
 def total_potential(x: np.ndarray, delta: float, potential: SocialPotential) -> np.ndarray:

@@ -72,6 +72,7 @@ class ReferenceStep:
         limited: ``(m,)`` bool, the curvature bound cut the advance below ds_i.
         value: ``(m,)`` f_i before the step [m^4].
         gradient: ``(m, n)`` grad f_i before the step [m^3].
+        gradient_norm: ``(m,)`` |grad f_i| [m^3] when the step computed it, else None.
     """
 
     references: np.ndarray
@@ -79,6 +80,7 @@ class ReferenceStep:
     limited: np.ndarray
     value: np.ndarray
     gradient: np.ndarray
+    gradient_norm: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -95,6 +97,9 @@ class PairTerms:
         others: ``(S, n)`` the sensed partner position p_j [m; leader frame].
         weights: ``(S,)`` w_ij (0 where not sensed) [1]. distances: ``(S,)`` a_ij [m].
         leader_weights: ``(m,)`` w_i0 [1]. leader_distances: ``(m,)`` a_i0 [m].
+        uniform: K > 0 if ``rows`` is ``repeat(arange(m), K)`` (every robot's K entries together),
+            else 0. Only a hint for speed: the per-robot sums are the same numbers either way
+            (added in entry order, starting from 0).
     """
 
     rows: np.ndarray
@@ -103,6 +108,7 @@ class PairTerms:
     distances: np.ndarray
     leader_weights: np.ndarray
     leader_distances: np.ndarray
+    uniform: int = 0
 
 
 def pair_terms(terms: LocalTerms) -> PairTerms:
@@ -113,11 +119,25 @@ def pair_terms(terms: LocalTerms) -> PairTerms:
                      weights=np.asarray(terms.weights, dtype=float).reshape(-1),
                      distances=np.asarray(terms.distances, dtype=float).reshape(-1),
                      leader_weights=np.asarray(terms.leader_weights, dtype=float),
-                     leader_distances=np.asarray(terms.leader_distances, dtype=float))
+                     leader_distances=np.asarray(terms.leader_distances, dtype=float), uniform=k)
 
 
-def _sum_rows(rows: np.ndarray, values: np.ndarray, m: int) -> np.ndarray:
-    """``(m,)`` the sum of ``values`` (S,) per robot ``rows`` (S,)."""
+#: Up to this many entries per robot, uniform layouts are summed column by column.
+_COLUMN_SUM_MAX = 8
+
+
+def sum_rows(rows: np.ndarray, values: np.ndarray, m: int, uniform: int = 0) -> np.ndarray:
+    """``(m,)`` the sum of ``values`` ``(S,)`` per robot ``rows`` ``(S,)``, added in entry order from 0.
+
+    ``np.bincount``; with a uniform layout of K <= 8 entries per robot (``uniform = K``, see
+    :class:`PairTerms`) the same additions column by column, which is faster for small K.
+    """
+    if 0 < uniform <= _COLUMN_SUM_MAX and values.size == m * uniform:
+        v = values.reshape(m, uniform)
+        total = 0.0 + v[:, 0]
+        for k in range(1, uniform):
+            total = total + v[:, k]
+        return total
     return np.bincount(rows, weights=values, minlength=m)[:m]
 
 
@@ -135,6 +155,7 @@ class _Geometry:
     def __init__(self, y: np.ndarray, terms: PairTerms) -> None:
         self.m, self.n = y.shape
         self.rows = np.asarray(terms.rows, dtype=np.intp)
+        self.uniform = terms.uniform
         self.d = np.take(y, self.rows, axis=0) - terms.others                 # (S, n) y_i - p_j
         self.d2 = _sq(self.d)
         self.a2 = terms.distances ** 2
@@ -149,10 +170,10 @@ class _Geometry:
     def value_and_gradient(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         e = self.d2 - self.a2
         we = self.w * e
-        value = _sum_rows(self.rows, we * e, self.m)
+        value = sum_rows(self.rows, we * e, self.m, self.uniform)
         grad = np.empty((self.m, self.n))
         for k in range(self.n):
-            grad[:, k] = 4.0 * _sum_rows(self.rows, we * self.d[:, k], self.m)
+            grad[:, k] = 4.0 * sum_rows(self.rows, we * self.d[:, k], self.m, self.uniform)
         if self.leader:
             e0 = self.y2 - self.a02
             value = value + self.w0 * e0 ** 2
@@ -165,7 +186,7 @@ class _Geometry:
             self.r = np.sqrt(self.d2)
         r = self.r if reach is None else self.r + np.take(reach, self.rows)
         pair = self.w * np.maximum(12.0 * r ** 2 - 4.0 * self.a2, 4.0 * self.a2)
-        total = 2.0 * _sum_rows(self.rows, pair, self.m)
+        total = 2.0 * sum_rows(self.rows, pair, self.m, self.uniform)
         if self.leader:
             r0 = np.sqrt(self.y2) if reach is None else np.sqrt(self.y2) + reach
             total = total + self.w0 * np.maximum(12.0 * r0 ** 2 - 4.0 * self.a02, 4.0 * self.a02)
@@ -196,7 +217,7 @@ def advance_pairs(references: np.ndarray, terms: PairTerms, path_advance: np.nda
         h0 = np.minimum(want, 1.0 / geo.curvature(None))
         h = np.minimum(want, 1.0 / geo.curvature(2.0 * h0 * gnorm))
     return ReferenceStep(references=y - h[:, None] * grad, advanced=h, limited=h < want,
-                         value=value, gradient=grad)
+                         value=value, gradient=grad, gradient_norm=gnorm)
 
 
 def local_value_and_gradient(y: np.ndarray, terms: LocalTerms) -> tuple[np.ndarray, np.ndarray]:

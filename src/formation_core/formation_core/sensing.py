@@ -17,14 +17,13 @@ Two forms of the same digraph:
 * edge lists: ``src (E,)``, ``dst (E,)`` robot indices, sorted by ``(src, dst)`` (the order of
   ``np.nonzero`` on the dense matrix), for swarms: :class:`NeighbourSearch` finds the candidate
   pairs without an m x m matrix (all pairs below :data:`DENSE_MAX_ROBOTS` robots, else a
-  ``scipy.spatial.cKDTree`` with a Verlet skin), and :class:`EdgeClassifier` classifies from
+  numpy cell grid, :func:`grid_pairs`, kept as a Verlet list with a skin), and :class:`EdgeClassifier` classifies from
   the edges (``scipy.sparse.csgraph`` on a CSR graph, and a shortcut that needs no graph search
   when the formation pairs alone connect the team).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import enum
 from dataclasses import dataclass
 
@@ -53,12 +52,17 @@ class GraphClass(enum.IntEnum):
         return self.name.lower()
 
 
-def _norm(d: np.ndarray) -> np.ndarray:
-    """``|d|`` over the last axis, one coordinate at a time (the same rounding for every shape)."""
+def _square(d: np.ndarray) -> np.ndarray:
+    """``|d|^2`` over the last axis, one coordinate at a time (the same rounding for every shape)."""
     s = d[..., 0] * d[..., 0]
     for k in range(1, d.shape[-1]):
         s = s + d[..., k] * d[..., k]
-    return np.sqrt(s)
+    return s
+
+
+def _norm(d: np.ndarray) -> np.ndarray:
+    """``|d|`` over the last axis, one coordinate at a time (the same rounding for every shape)."""
+    return np.sqrt(_square(d))
 
 
 def distance_matrix(x: np.ndarray) -> np.ndarray:
@@ -182,7 +186,7 @@ class EdgeClassifier:
         self.pairs = p
         self.forward_keys = p[:, 0] * m + p[:, 1]
         self.backward_keys = p[:, 1] * m + p[:, 0]
-        self.pairs_span = m <= 1 or (len(p) > 0 and weak_components_edges(p[:, 0], p[:, 1], m)[0] == 1)
+        self.pairs_span = m <= 1 or (len(p) > 0 and union_components(p[:, 0], p[:, 1], m) == 1)
 
     def classify_sensed(self, forward: np.ndarray, backward: np.ndarray, src=None, dst=None) -> GraphClass:
         """The class, given which active pairs are sensed i -> j (``forward``) and j -> i (``backward``).
@@ -238,7 +242,7 @@ class NeighbourSearch:
     """The candidate pairs of a range query, for m robots with ranges delta_i (one instance per stream).
 
     ``'dense'`` lists every ordered pair (no m x m matrix, but m (m - 1) entries); ``'spatial'``
-    queries a ``scipy.spatial.cKDTree`` for the pairs within ``max(delta) + skin`` and reuses the
+    finds the pairs within ``max(delta) + skin`` on a cell grid (:func:`grid_pairs`) and reuses the
     list (a Verlet list) until some pair may have closed the skin: robots' displacements since
     the build, their mean removed (the distances do not change under a common translation, e.g.
     the leader's), bound how much closer any two can have come. ``'auto'`` is dense up to
@@ -293,14 +297,12 @@ class NeighbourSearch:
 
     def _tree_pairs(self, x: np.ndarray, rows: np.ndarray | None) -> np.ndarray:
         """Sorted keys of the ordered pairs within the query radius (rows: the finite rows, or None: all)."""
-        from scipy.spatial import cKDTree
         pts = x if rows is None else x[rows]
-        half = cKDTree(pts).query_pairs(self._query_radius, output_type='ndarray').astype(np.int64)
-        if rows is not None:
-            half = rows[half]
-        m = self.size
-        a, b = half[:, 0], half[:, 1]
-        return np.sort(np.concatenate([a * m + b, b * m + a]))
+        keys = grid_pairs(pts, self._query_radius)
+        if rows is None:
+            return keys
+        k = pts.shape[0]                                 # rows ascending: the order is kept
+        return rows[keys // k] * self.size + rows[keys % k]
 
     def candidates(self, x: np.ndarray) -> Candidates:
         """The candidate pairs at positions ``x`` ``(m, n)`` [m] (NaN rows: robots not known, never sensed)."""
@@ -317,16 +319,83 @@ class NeighbourSearch:
             return self._make(keys // m, keys % m, self._query_radius * (1.0 - 1e-12))
         if self._cached is not None:
             moved = x - self._built_at
-            moved -= moved.mean(axis=0)
-            drift = float(_norm(moved).max()) if m else 0.0
+            moved -= (np.ones(m) @ moved) / m            # any common shift will do: take the mean
+            drift = float(np.sqrt(_square(moved).max())) if m else 0.0
             within = self._query_radius * (1.0 - 1e-12) - 2.0 * drift
             if within >= float(self.ranges.max()) * (1.0 + 1e-12):
-                return dataclasses.replace(self._cached, complete_within=within)
+                c = self._cached
+                return Candidates(c.src, c.dst, c.key, c.src_range, c.version, within)
         keys = self._tree_pairs(x, None)
         self._built_at = x.copy()
         self.rebuilds += 1
         self._cached = self._make(keys // m, keys % m, self._query_radius * (1.0 - 1e-12))
         return self._cached
+
+
+def _offsets(n: int) -> np.ndarray:
+    """``(3^n, n)`` every cell offset in {-1, 0, 1}^n."""
+    return np.stack(np.meshgrid(*([np.arange(-1, 2)] * n), indexing='ij'), axis=-1).reshape(-1, n)
+
+
+def grid_pairs(x: np.ndarray, radius: float) -> np.ndarray:
+    """Sorted keys ``i * m + j`` of every ordered pair ``i != j`` with ``|x_i - x_j| <= radius`` [m].
+
+    A uniform cell grid of side ``radius`` in numpy: the points are sorted by cell, and each point
+    meets the points of its 3^n neighbouring cells (``O(m + pairs)``, no m x m array). Falls back
+    to ``scipy.spatial.cKDTree`` when the grid's index would not fit an int64 (a spread of more
+    than ~10^6 radii per axis in 3-D).
+
+    Args:
+        x: ``(m, n)`` finite positions [m]. radius: > 0 [m].
+    """
+    x = np.asarray(x, dtype=float)
+    m, n = x.shape
+    if m < 2:
+        return np.zeros(0, dtype=np.int64)
+    cell = np.floor((x - x.min(axis=0)) / radius).astype(np.int64) + 1
+    dims = cell.max(axis=0) + 2
+    if float(np.prod(dims.astype(float))) > 2.0 ** 62:
+        from scipy.spatial import cKDTree
+        half = cKDTree(x).query_pairs(radius, output_type='ndarray').astype(np.int64)
+        a, b = half[:, 0], half[:, 1]
+        return np.sort(np.concatenate([a * m + b, b * m + a]))
+    stride = np.concatenate([np.cumprod(dims[::-1])[::-1][1:], [1]]).astype(np.int64)
+    key = cell @ stride
+    order = np.argsort(key, kind='stable')
+    sorted_key = key[order]
+    target = (key[:, None] + (_offsets(n) @ stride)[None, :]).reshape(-1)
+    lo = np.searchsorted(sorted_key, target, 'left')
+    count = np.searchsorted(sorted_key, target, 'right') - lo
+    total = int(count.sum())
+    src = np.repeat(np.repeat(np.arange(m, dtype=np.int64), 3 ** n), count)
+    first = np.repeat(lo - (np.cumsum(count) - count), count)
+    dst = order[first + np.arange(total)]
+    keep = src != dst
+    src, dst = src[keep], dst[keep]
+    near = _norm(np.take(x, src, axis=0) - np.take(x, dst, axis=0)) <= radius
+    return np.sort(src[near] * m + dst[near])
+
+
+def union_components(a: np.ndarray, b: np.ndarray, m: int) -> int:
+    """Number of connected components of the undirected graph with edges ``a - b`` on m nodes.
+
+    Hook-and-compress label propagation in numpy (every label only decreases, so it ends):
+    no scipy import, for the one-off checks of a formation's pairs.
+    """
+    a = np.asarray(a, dtype=np.int64)
+    b = np.asarray(b, dtype=np.int64)
+    parent = np.arange(m, dtype=np.int64)
+    while True:
+        pa, pb = parent[a], parent[b]
+        differ = pa != pb
+        if not differ.any():
+            return int(np.count_nonzero(parent == np.arange(m)))
+        np.minimum.at(parent, np.maximum(pa, pb)[differ], np.minimum(pa, pb)[differ])
+        while True:                                      # point every node at its root
+            jumped = parent[parent]
+            if np.array_equal(jumped, parent):
+                break
+            parent = jumped
 
 
 def candidate_distances(x: np.ndarray, candidates: Candidates) -> np.ndarray:
@@ -340,7 +409,7 @@ def min_pair_distance(x: np.ndarray, candidates: Candidates | None = None,
     """The smallest distance between two robots at positions ``x`` ``(m, n)`` [m] (``inf`` below 2 robots).
 
     With the candidate list of ``x`` (and its :func:`candidate_distances`) it is the smallest
-    listed distance whenever that is within ``complete_within``; otherwise a nearest-neighbour query.
+    listed distance whenever that is within ``complete_within``; otherwise a grid search of growing radius.
     """
     x = np.asarray(x, dtype=float)
     m = x.shape[0]
@@ -356,6 +425,10 @@ def min_pair_distance(x: np.ndarray, candidates: Candidates | None = None,
     if m <= DENSE_MAX_ROBOTS:
         i, j = np.triu_indices(m, k=1)
         return float(_norm(x[i] - x[j]).min())
-    from scipy.spatial import cKDTree
-    d, _ = cKDTree(x).query(x, k=2)
-    return float(d[:, 1].min())
+    spread = float(np.max(np.ptp(x, axis=0)))
+    radius = max(spread / np.sqrt(m), 1e-9 * max(spread, 1.0), 1e-300)
+    while True:                                          # widen until some pair is found
+        keys = grid_pairs(x, radius)
+        if keys.size:
+            return float(_norm(np.take(x, keys // m, axis=0) - np.take(x, keys % m, axis=0)).min())
+        radius *= 2.0

@@ -147,7 +147,8 @@ class SimulationResult:
     def _recorded(self, name: str) -> np.ndarray:
         value = getattr(self, name)
         if value is None:
-            raise ValueError(f'{name} was not recorded (simulate(record=...) must include {name!r})')
+            asked = 'edges' if name == 'graph_index' else name
+            raise ValueError(f'{asked} was not recorded (simulate(record=...) must include {asked!r})')
         return value
 
     def edges(self, k: int) -> tuple[np.ndarray, np.ndarray]:
