@@ -14,7 +14,11 @@ the inline engine (this process, one case at a time) as the baseline:
    (returns a ready row) through ``engine.run``, after a warm-up batch: the time per case is what
    the engine itself costs (submit, schedule, serialise, send back), without any simulation.
 
-Prints a table, writes ``bench/results/sweep_engines-<date>.json`` with every figure, the load
+3. **A small sweep**: the grid thinned by 6 (24 cases) at ``--small-duration`` (5 s) simulated
+   per case: the whole call's wall time, where the engine's start-up dominates.
+
+Every measurement is repeated ``--repeats`` times (default 2), the engines interleaved, so a burst
+of other load spreads over them; the tables show medians. Prints the tables, writes ``bench/results/sweep_engines-<date>.json`` with every figure, the load
 average before and after each measurement, and the versions. Asserts nothing about timing.
 Run it alone (the machine has 2 cores; see bench/README.md)::
 
@@ -31,6 +35,7 @@ import os
 import pathlib
 import platform
 import shutil
+import statistics
 import sys
 import tempfile
 import time
@@ -64,7 +69,7 @@ def loadavg() -> list[float]:
 
 def real_cases(spec, engine_name: str, workers: int | None, work: pathlib.Path) -> dict:
     """One run_sweep call of ``spec`` into a fresh folder; its figures."""
-    out = work / f'{engine_name}-{workers}'
+    out = pathlib.Path(tempfile.mkdtemp(prefix=f'{engine_name}-{workers}-', dir=work))
     marks: dict[str, float] = {}
 
     def on_start(description, total, skipped):
@@ -130,6 +135,9 @@ def main(argv=None) -> int:
     parser.add_argument('--workers', default='1,2', help='worker counts, comma-separated')
     parser.add_argument('--engines', default='dask,pool', help='engines besides the inline baseline')
     parser.add_argument('--noop', type=int, default=2000, help='no-op cases for the per-case overhead (0: skip)')
+    parser.add_argument('--repeats', type=int, default=2, help='whole rounds, engines interleaved; medians shown')
+    parser.add_argument('--small-duration', type=float, default=5.0,
+                        help='simulated seconds per case of the small sweep (the grid thinned by 6: 24 cases)')
     parser.add_argument('--output', help='JSON file (default bench/results/sweep_engines-<date>.json)')
     args = parser.parse_args(argv)
     workers = [int(w) for w in args.workers.split(',')]
@@ -142,52 +150,73 @@ def main(argv=None) -> int:
     print(f'{spec.name}: {n_cases} of {len(sweep_cases(full))} cases (grid thinned by {args.thin}), '
           f'{spec.duration:g} s simulated each; {os.cpu_count()} CPUs, load {loadavg()}', flush=True)
 
+    small = dataclasses.replace(thinned(full, 6), duration=args.small_duration)
+    print(f'small sweep: {len(sweep_cases(small))} cases of {small.duration:g} s; {args.repeats} repeat(s), '
+          'engines interleaved', flush=True)
+    configs = [('inline', None)] + [(e, n) for e in engines for n in workers]
     work = pathlib.Path(tempfile.mkdtemp(prefix='sweep_engines-'))
-    results, overheads = [], []
+    results, smalls, overheads = [], [], []
     try:
-        base = real_cases(spec, 'inline', None, work)
-        results.append(base)
-        reference = pathlib.Path(base['table']).read_bytes()
-        for engine in engines:
-            for n in workers:
+        for rep in range(args.repeats):
+            reference = None
+            for engine, n in configs:
                 r = real_cases(spec, engine, n, work)
-                r['table_identical_to_inline'] = pathlib.Path(r['table']).read_bytes() == reference
+                table = pathlib.Path(r.pop('table')).read_bytes()
+                reference = table if reference is None else reference
+                r.update(repeat=rep, table_identical_to_inline=table == reference)
                 results.append(r)
-        if args.noop:
-            overheads.append(overhead(spec, 'inline', None, args.noop))
-            for engine in engines:
-                for n in workers:
-                    overheads.append(overhead(spec, engine, n, args.noop))
+                r = real_cases(small, engine, n, work)
+                r.pop('table')
+                r.update(repeat=rep)
+                smalls.append(r)
+            if args.noop:
+                for engine, n in configs:
+                    overheads.append(dict(overhead(spec, engine, n, args.noop), repeat=rep))
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
-    print('\nreal cases (run_sweep: engine start, cases, CSV + Parquet)')
+    def med(rows, engine, n, key):
+        values = [r[key] for r in rows if r['engine'] == engine and r['workers'] == n]
+        return statistics.median(values) if values else float('nan')
+
+    def loads(rows, engine, n):
+        values = [x for r in rows if r['engine'] == engine and r['workers'] == n
+                  for x in (r['loadavg_before'][0], r['loadavg_after'][0])]
+        return f'{min(values):.1f}-{max(values):.1f}'
+
+    name = {(r['engine'], r['workers']): r['description'] for r in results}
+    print(f'\nreal cases: {n_cases} cases, run_sweep (engine start, cases, CSV + Parquet); medians of {args.repeats}')
     print(f'{"engine":<42} {"start s":>8} {"1st row s":>9} {"wall s":>8} {"cases/s":>8} {"steady/s":>9} '
-          f'{"identical":>9}  load before -> after')
-    for r in results:
-        same = r.get('table_identical_to_inline', True)
-        print(f'{r["description"]:<42} {r["engine_start_s"]:>8.2f} {r["first_row_s"]:>9.2f} {r["wall_s"]:>8.2f} '
-              f'{r["cases_per_s"]:>8.2f} {r["steady_cases_per_s"]:>9.2f} {str(same):>9}  '
-              f'{r["loadavg_before"][0]:.2f} -> {r["loadavg_after"][0]:.2f}')
+          f'{"identical":>9}  load')
+    for engine, n in configs:
+        same = all(r['table_identical_to_inline'] for r in results if r['engine'] == engine and r['workers'] == n)
+        print(f'{name[engine, n]:<42} {med(results, engine, n, "engine_start_s"):>8.2f} '
+              f'{med(results, engine, n, "first_row_s"):>9.2f} {med(results, engine, n, "wall_s"):>8.2f} '
+              f'{med(results, engine, n, "cases_per_s"):>8.2f} {med(results, engine, n, "steady_cases_per_s"):>9.2f} '
+              f'{str(same):>9}  {loads(results, engine, n)}')
+    print(f'\nsmall sweep: {len(sweep_cases(small))} cases of {small.duration:g} s, whole call; medians')
+    print(f'{"engine":<42} {"wall s":>8}  load')
+    for engine, n in configs:
+        print(f'{name[engine, n]:<42} {med(smalls, engine, n, "wall_s"):>8.2f}  {loads(smalls, engine, n)}')
     if overheads:
-        print(f'\nper-case overhead ({args.noop} no-op cases through engine.run)')
-        print(f'{"engine":<10} {"workers":>7} {"start+warm s":>12} {"run s":>7} {"ms/case":>8}  load before -> after')
-        for o in overheads:
-            print(f'{o["engine"]:<10} {str(o["workers"] or "-"):>7} {o["engine_start_and_warmup_s"]:>12.2f} '
-                  f'{o["run_s"]:>7.2f} '
-                  f'{o["per_case_ms"]:>8.3f}  {o["loadavg_before"][0]:.2f} -> {o["loadavg_after"][0]:.2f}')
+        print(f'\nper-case overhead ({args.noop} no-op cases through engine.run, after a warm-up); medians')
+        print(f'{"engine":<10} {"workers":>7} {"start+warm s":>12} {"run s":>7} {"ms/case":>8}  load')
+        for engine, n in configs:
+            print(f'{engine:<10} {str(n or "-"):>7} {med(overheads, engine, n, "engine_start_and_warmup_s"):>12.2f} '
+                  f'{med(overheads, engine, n, "run_s"):>7.2f} {med(overheads, engine, n, "per_case_ms"):>8.3f}  '
+                  f'{loads(overheads, engine, n)}')
 
     output = pathlib.Path(args.output) if args.output else (
         BENCH_DIR / 'results' / f'sweep_engines-{datetime.date.today().isoformat()}.json')
     output.parent.mkdir(parents=True, exist_ok=True)
-    for r in results:
-        r.pop('table')
     output.write_text(json.dumps({
         'benchmark': 'sweep_engines', 'date': datetime.datetime.now().isoformat(timespec='seconds'),
         'machine': {'cpus': os.cpu_count(), 'platform': platform.platform(), 'python': sys.version.split()[0]},
         'versions': {'dask': dask.__version__, 'distributed': distributed.__version__},
         'options': vars(args), 'spec': spec.name, 'cases_in_spec': len(sweep_cases(full)), 'cases_run': n_cases,
-        'simulated_s_per_case': spec.duration, 'real_cases': results, 'overhead': overheads,
+        'simulated_s_per_case': spec.duration, 'real_cases': results,
+        'small_sweep': {'cases': len(sweep_cases(small)), 'simulated_s_per_case': small.duration, 'runs': smalls},
+        'overhead': overheads,
     }, indent=1) + '\n')
     print(f'\nwrote {output}')
     return 0

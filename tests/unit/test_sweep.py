@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from formation_core.sweep_maths import converge_time
+from formation_coordinator.cli import sweep as sweep_command
 from formation_coordinator.sweep import (
     CLASS_LABELS,
     COLUMNS,
@@ -24,7 +25,6 @@ from formation_coordinator.sweep import (
     sweep_cases,
     sweep_spec_from_dict,
 )
-from formation_coordinator.sweep import command as sweep_command
 
 HEXAGON = {
     'name': 'hexagon', 'dimension': 2, 'duration': 8.0,

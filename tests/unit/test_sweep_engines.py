@@ -2,8 +2,8 @@
 this process; worker deaths, failing cases, resuming, the Parquet table.
 
 Every sweep here is small: 16 cases of a 4 s hexagon run (about 0.05 s each). The case functions
-given to the engines are defined in this module: the worker processes import it (they inherit
-this process's sys.path).
+given to the engines (to make a case fail or stall) are in sweep_case_functions.py beside this
+file: the worker processes import that small module (they inherit this process's sys.path).
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ import pyarrow.parquet as pq
 import pytest
 import yaml
 
+from formation_coordinator.cli import sweep as sweep_command
 from formation_coordinator.sweep import (
     COLUMNS,
     DaskEngine,
@@ -35,13 +36,13 @@ from formation_coordinator.sweep import (
     make_engine,
     phase_grid,
     read_results,
-    run_case,
     run_sweep,
     sweep_spec_from_dict,
 )
-from formation_coordinator.sweep import command as sweep_command
 from formation_coordinator.sweep.engines import local_cluster
 from formation_coordinator.sweep.table import PARQUET_METADATA_KEY, units
+
+from sweep_case_functions import fail_case, no_row, stall_once
 
 HEXAGON = {
     'name': 'hexagon', 'dimension': 2, 'duration': 4.0,
@@ -63,36 +64,6 @@ STALLED_CASE = 6
 
 def spec():
     return sweep_spec_from_dict(copy.deepcopy(SPEC), 'engines.yaml')
-
-
-# --- case functions the workers run -------------------------------------------------------------------------
-
-def fail_case(target: int, spec, case):
-    """run_case, except that case ``target`` raises."""
-    if case.case_id == target:
-        raise ValueError(f'deliberate failure of case {target}')
-    return run_case(spec, case)
-
-
-def no_row(target: int, spec, case):
-    """run_case, except that case ``target`` returns None (a broken case function)."""
-    return None if case.case_id == target else run_case(spec, case)
-
-
-def stall_once(marker_dir: str, target: int, spec, case):
-    """run_case; the first attempt at case ``target`` writes its pid to a marker and waits to be killed."""
-    if case.case_id == target:
-        marker = pathlib.Path(marker_dir) / f'case-{target}.pid'
-        try:
-            fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-        except FileExistsError:
-            pass                                  # the attempt after the kill runs the case
-        else:
-            os.write(fd, f'{os.getpid()}\n'.encode())
-            os.close(fd)
-            time.sleep(60.0)
-            raise RuntimeError('the test did not kill this worker')
-    return run_case(spec, case)
 
 
 class Killer(threading.Thread):

@@ -7,8 +7,9 @@ Stages, one module each:
 * :mod:`.engines`: where cases run (Dask, a process pool, this process);
 * :mod:`.table`: the columns with types and units, ``results.csv`` and ``results.parquet``;
 * :mod:`.run`: :func:`run_sweep`, resumable, written as results come back;
-* :mod:`.phase`: phase grids and the phase-diagram figure;
-* :mod:`.command`: the ``formation sweep`` subcommand.
+* :mod:`.phase`: phase grids and the phase-diagram figure.
+
+The ``formation sweep`` subcommand is :mod:`formation_coordinator.cli.sweep`.
 
 The maths a case needs (formation size, perturbed starts, convergence time) is in
 :mod:`formation_core.sweep_maths`; nothing here imports rclpy.
