@@ -197,7 +197,8 @@ def test_killing_a_dask_worker_mid_case_loses_no_case(reference, dask_client, tm
     killer.start()
     pids_before = set(dask_client.run(os.getpid).values())
     fn = functools.partial(stall_once, str(marker_dir), STALLED_CASE)
-    report = run_sweep(spec(), tmp_path / 'out', DaskEngine(client=dask_client), case_function=fn)
+    # Small batches: cases are still being sent while the worker dies.
+    report = run_sweep(spec(), tmp_path / 'out', DaskEngine(client=dask_client, batch=3), case_function=fn)
     killer.join(1.0)
     assert killer.killed in pids_before, 'the stalled case did not run in a worker process of the cluster'
     assert report.ran == CASES and report.failed == 0
@@ -226,7 +227,7 @@ def test_a_dead_pool_worker_stops_the_sweep_and_a_rerun_completes_it(reference, 
 
 def test_a_failing_case_is_recorded_with_its_error_and_the_rest_go_on(reference, dask_client, tmp_path):
     fn = functools.partial(fail_case, FAILING_CASE)
-    report = run_sweep(spec(), tmp_path, DaskEngine(client=dask_client), case_function=fn)
+    report = run_sweep(spec(), tmp_path, DaskEngine(client=dask_client, batch=2), case_function=fn)
     assert report.ran == CASES and report.failed == 1 and len(report.rows) == CASES
     good = {int(r['case_id']): r for r in read_results(reference / 'results.csv')}
     for row in report.rows:
@@ -327,6 +328,7 @@ def test_an_unreachable_scheduler_is_an_engine_error():
     (lambda: PoolEngine(workers=True), 'workers must be an integer >= 1, got True'),
     (lambda: DaskEngine(workers=2, scheduler='tcp://h:1'), 'give either a scheduler address or workers'),
     (lambda: DaskEngine(scheduler='h'), "scheduler must be an address like tcp://HOST:PORT, got 'h'"),
+    (lambda: DaskEngine(batch=1), 'batch must be an integer >= 2, got 1'),
 ])
 def test_bad_engine_options_are_named(call, message):
     with pytest.raises(ValueError) as info:

@@ -163,10 +163,12 @@ class DaskEngine:
         quiet: Dask's own log lines at ERROR only (default WARNING: restarted workers are reported).
         connect_timeout: how long to try to reach ``scheduler`` [s].
         worker_timeout: how long to wait for a first worker at ``scheduler`` [s].
+        batch: cases sent to the scheduler at a time (the next batch goes when half is back).
     """
 
     def __init__(self, workers: int | None = None, scheduler: str | None = None, client=None,
-                 quiet: bool = False, connect_timeout: float = 10.0, worker_timeout: float = 60.0) -> None:
+                 quiet: bool = False, connect_timeout: float = 10.0, worker_timeout: float = 60.0,
+                 batch: int = 2000) -> None:
         if scheduler is not None and workers is not None:
             raise ValueError('workers is the size of a LocalCluster: give either a scheduler address or workers')
         if scheduler is not None and not _ADDRESS.match(scheduler):
@@ -174,6 +176,9 @@ class DaskEngine:
         self.workers = None if scheduler is not None or client is not None else _check_workers(workers)
         self.scheduler, self.quiet = scheduler, quiet
         self.connect_timeout, self.worker_timeout = connect_timeout, worker_timeout
+        if isinstance(batch, bool) or not isinstance(batch, int) or batch < 2:
+            raise ValueError(f'batch must be an integer >= 2, got {batch!r}')
+        self.batch = batch
         self._given = client
         self.client = client
         self._cluster = None
@@ -226,12 +231,27 @@ class DaskEngine:
         spec_future = self.client.submit(_spec_value, spec, key=f'sweep-spec-{tag}', pure=False)
         # Deterministic keys: the dashboard shows the case ids; the same case of the same spec and
         # function is the same task (which it is: cases are deterministic).
-        keys = [f'{function_name(fn)}-{tag}-case-{c.case_id}' for c in cases]
-        futures = self.client.map(fn, [spec_future] * len(cases), list(cases), key=keys, pure=False)
-        by_key = {f.key: c for f, c in zip(futures, cases)}
+        name = function_name(fn)
+        pending = iter(cases)
+        live: dict[str, tuple] = {}          # key -> (future, case) submitted and not yet back
+
+        def submit(count: int) -> list:
+            batch = [c for _, c in zip(range(count), pending)]
+            if not batch:
+                return []
+            futures = self.client.map(fn, [spec_future] * len(batch), batch, pure=False,
+                                      key=[f'{name}-{tag}-case-{c.case_id}' for c in batch])
+            live.update({f.key: (f, c) for f, c in zip(futures, batch)})
+            return futures
+
+        # Cases go to the scheduler in batches, the next one while the last is still running: a
+        # sweep of 10^5 cases neither sends one huge graph nor waits for it before the first row.
+        stream = as_completed(submit(self.batch))
         try:
-            for future in as_completed(futures):
-                case = by_key.pop(future.key)
+            for future in stream:
+                _, case = live.pop(future.key)
+                if len(live) < self.batch // 2:
+                    stream.update(submit(self.batch))
                 # result(), not the status: a finished case whose data went down with its worker
                 # before it was fetched is 'lost' now; result() waits for the recomputation.
                 try:
@@ -242,8 +262,8 @@ class DaskEngine:
                     yield Outcome(case, row=row)
                 future.release()
         finally:
-            if by_key:              # interrupted: the cluster should not go on with them
-                self.client.cancel([f for f in futures if f.key in by_key])
+            if live:                # interrupted: the cluster should not go on with them
+                self.client.cancel([f for f, _ in live.values()])
             spec_future.release()
 
 
