@@ -228,7 +228,7 @@ def run_once(hosting: str, n: int, rate_hz: float, duration_s: float, work_dir: 
     scenario_path = run_dir.parent / f'{run_dir.name}.yaml'
     scenario_path.write_text(yaml.safe_dump(ring_scenario(n, rate_hz, duration_s), sort_keys=False))
     options = RunOptions(out_dir=run_dir / 'run', duration=duration_s, hosting=hosting, quiet=True,
-                         startup_timeout=startup_timeout_s(n))
+                         startup_timeout=startup_timeout_s(n), clock='wall')
     sampler = ProcSampler()
     sampler.start()
     started = time.monotonic()
