@@ -22,10 +22,10 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'leader = formation_coordinator.leader_node:main',
-            'monitor = formation_coordinator.monitor_node:main',
-            'recorder = formation_coordinator.recorder_node:main',
-            'markers = formation_coordinator.markers_node:main',
+            'leader = formation_coordinator.nodes.leader:main',
+            'monitor = formation_coordinator.nodes.monitor:main',
+            'recorder = formation_coordinator.nodes.recorder:main',
+            'markers = formation_coordinator.nodes.markers:main',
             'formation = formation_coordinator.cli:main',
         ],
     },

@@ -7,8 +7,10 @@ import pathlib
 
 import numpy as np
 
-from formation_coordinator.bagio import read_bag
-from formation_ros import names
+from formation_bag import read_bag
+from formation_core.simulate import classify_all
+from formation_ros import codes, names
+from formation_ros import conversions as conv
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 CONFIG = ROOT / 'config'
@@ -45,9 +47,6 @@ def lockstep_arrays(bag_dir: pathlib.Path, scenario) -> dict[str, np.ndarray]:
     Returns ``time (T,)``, ``positions``/``references`` ``(T, m, n)`` [m; world], ``s0 (T,)``,
     ``graph_class (T,)`` and ``adjacency (T, m, m)``, T the ticks present in every stream.
     """
-    from formation_bag.reader import read_bag as read
-    from formation_core.sensing import classify
-
     ids = [int(i) for i in scenario.ids]
     index = {i: k for k, i in enumerate(ids)}
     hz = scenario.rates.control_hz
@@ -61,20 +60,17 @@ def lockstep_arrays(bag_dir: pathlib.Path, scenario) -> dict[str, np.ndarray]:
         return round((stamp.sec + stamp.nanosec * 1e-9) * hz)
 
     topics = [*status_topics, names.LEADER_STATE, names.SENSING_GRAPH]
-    for topic, _, _, msg in read(bag_dir, topics=topics):
+    for topic, _, _, msg in read_bag(bag_dir, topics=topics):
         k = tick(msg.header.stamp)
         if topic in status_topics:
-            if msg.state in (2,):              # STATE_WAITING: no reference yet
+            st = conv.status_arrays(msg, validate=False)
+            if st.state == codes.STATE_WAITING:                   # no reference yet
                 continue
-            p, r = msg.position, msg.reference
-            states.setdefault(k, {})[status_topics[topic]] = ((p.x, p.y, p.z), (r.x, r.y, r.z))
+            states.setdefault(k, {})[status_topics[topic]] = (st.position, st.reference)
         elif topic == names.LEADER_STATE:
             s0[k] = float(msg.s0)
         else:
-            adj = np.zeros((m, m), dtype=bool)
-            for i, j in zip(msg.edge_from, msg.edge_to):
-                adj[index[int(i)], index[int(j)]] = True
-            graphs[k] = adj
+            graphs[k] = conv.graph_adjacency(msg, ids)
     ticks = sorted(k for k in states if len(states[k]) == m and k in s0 and k in graphs)
     pos = np.array([[states[k][j][0] for j in range(m)] for k in ticks]).reshape(-1, m, 3)[:, :, :n]
     ref = np.array([[states[k][j][1] for j in range(m)] for k in ticks]).reshape(-1, m, 3)[:, :, :n]
@@ -85,5 +81,5 @@ def lockstep_arrays(bag_dir: pathlib.Path, scenario) -> dict[str, np.ndarray]:
         'references': ref,
         's0': np.array([s0[k] for k in ticks]),
         'adjacency': adjacency,
-        'graph_class': np.array([int(classify(a, scenario.formation)) for a in adjacency], dtype=np.int64),
+        'graph_class': classify_all(adjacency, scenario.formation),
     }

@@ -17,7 +17,8 @@ from formation_core.formation import pair_distances
 from formation_core.scenario import load_scenario
 from formation_core.simulate import simulate
 from formation_coordinator.analysis.arrays import from_simulation, load_run
-from formation_coordinator.analysis.command import PAPER_SCENARIOS, add_analyze_parser, run_analyze
+from formation_coordinator.cli.analyze import add_analyze_parser, run_analyze
+from formation_coordinator.cli.figures import PAPER_SCENARIOS
 from formation_coordinator.analysis.figures import FIGURE_NAMES
 from formation_coordinator.analysis.metrics import compute_metrics
 from formation_coordinator.runner import RunOptions, run_scenario

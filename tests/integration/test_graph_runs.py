@@ -12,8 +12,8 @@ import yaml
 from formation_core.formation import pair_distances
 from formation_core.scenario import load_scenario
 from formation_core.simulate import simulate
-from formation_coordinator.bagio import read_bag, topic_counts
-from formation_coordinator.processes import ProcessGroup, dds_environment, find_executable, lease_domain
+from formation_bag import read_bag, topic_counts
+from formation_coordinator.runner.processes import ProcessGroup, dds_environment, find_executable, lease_domain
 from formation_coordinator.runner import RunFailed, RunOptions, run_scenario
 from robot_agent.config import robot_parameters
 

@@ -10,7 +10,7 @@ from formation_core.formation import pair_distances
 from formation_core.potentials import min_pairwise_distance
 from formation_core.scenario import load_scenario
 from formation_core.simulate import simulate
-from formation_coordinator.bagio import read_bag
+from formation_bag import read_bag
 from formation_coordinator.runner import RunOptions, run_scenario
 from formation_ros import names
 

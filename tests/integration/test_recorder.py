@@ -24,7 +24,7 @@ from mcap.stream_reader import StreamReader
 from rosbags.rosbag2 import Reader
 
 import formation_bag
-from formation_coordinator.processes import ProcessGroup, dds_environment, lease_domain
+from formation_coordinator.runner.processes import ProcessGroup, dds_environment, lease_domain
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 RECORDER = ROOT / 'install' / 'formation_coordinator' / 'lib' / 'formation_coordinator' / 'recorder'

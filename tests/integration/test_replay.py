@@ -31,12 +31,13 @@ import yaml
 
 from formation_bag import iter_raw_messages, read_metadata
 from formation_core.scenario import load_scenario
-from formation_coordinator.processes import ProcessGroup, dds_environment, find_executable, lease_domain
-from formation_coordinator.replay import (add_replay_parser, qos_from_offered, replay_bag, run_replay,
-                                          select_topics)
+from formation_coordinator.runner.processes import ProcessGroup, dds_environment, find_executable, lease_domain
+from formation_coordinator.cli.replay import add_replay_parser, run_replay
 from formation_coordinator.runner import RunOptions, run_scenario
-from formation_coordinator.summary import CLASS_UNKNOWN, formation_status_arrays
+from formation_coordinator.runner.replay import qos_from_offered, replay_bag, select_topics
+from formation_coordinator.runner.summary import formation_status_arrays
 from formation_ros import names
+from formation_ros.codes import CLASS_UNKNOWN
 
 from .graph_helpers import CONFIG, processes_mentioning
 

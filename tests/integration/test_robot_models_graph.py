@@ -18,8 +18,8 @@ import yaml
 from formation_core.formation import pair_distances
 from formation_core.scenario import load_scenario
 from formation_core.simulate import simulate
-from formation_coordinator.bagio import read_bag
-from formation_coordinator.processes import ProcessGroup, dds_environment, find_executable, lease_domain
+from formation_bag import read_bag
+from formation_coordinator.runner.processes import ProcessGroup, dds_environment, find_executable, lease_domain
 from formation_coordinator.runner import RunOptions, run_scenario
 from formation_ros import conversions as conv
 from formation_ros import names
@@ -214,7 +214,7 @@ def test_noisy_sensor_graph_runs_with_finite_metrics(tmp_path):
     assert 'global' in labels
 
     # The analysis says how far the outcome moved from the ideal sensor on the same scenario.
-    from formation_coordinator.analysis.command import analyze_run
+    from formation_coordinator.analysis.pipeline import analyze_run
     result = analyze_run(out, out_dir=tmp_path / 'analysis')
     ideal = result.metrics.scalars['ideal_sensor_comparison']
     assert ideal['ideal_final_graph_class'] == 'global'

@@ -13,7 +13,8 @@ from formation_core.scenario import scenario_from_dict
 from formation_core.simulate import simulate
 from formation_coordinator.analysis import figures as FIG
 from formation_coordinator.analysis.arrays import from_simulation
-from formation_coordinator.analysis.command import analyze_run, default_analysis_dir, index_markdown
+from formation_coordinator.analysis.pipeline import analyze_run, default_analysis_dir
+from formation_coordinator.cli.figures import index_markdown
 from formation_coordinator.analysis.metrics import compute_metrics
 from formation_coordinator.analysis.report import (JSON_NAME, MARKDOWN_NAME, markdown_summary, read_report,
                                                    report_dict, write_report)

@@ -21,10 +21,10 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from formation_core.formation import regular_polygon_positions
 from formation_core.scenario import scenario_from_dict
 from formation_core.sensing import GraphClass
-from formation_core.simulate import simulate
+from formation_core.simulate import classify_all, simulate
 from formation_coordinator.analysis import metrics as M
-from formation_coordinator.analysis.arrays import (CLASS_UNKNOWN, STATE_READY, RunArrays, from_simulation, hold,
-                                                   load_run)
+from formation_coordinator.analysis.arrays import RunArrays, from_simulation, hold, load_run
+from formation_ros.codes import CLASS_UNKNOWN, STATE_READY, class_label
 
 MSG_DIR = pathlib.Path(__file__).resolve().parents[2] / 'src' / 'formation_msgs' / 'msg'
 SIDE = 1.0
@@ -128,10 +128,10 @@ def test_class_timeline_segments_and_durations():
                    (2.5, 3.0, 'disconnected')]
     assert M.class_durations(seg) == pytest.approx({'unknown': 0.5, 'global': 1.0, 'weakly_connected': 1.0,
                                                     'disconnected': 0.5})
-    assert M.class_label(CLASS_UNKNOWN) == 'unknown' and M.class_label(1) == 'weakly_connected'
+    assert class_label(CLASS_UNKNOWN) == 'unknown' and class_label(1) == 'weakly_connected'
 
 
-def test_component_counts_and_classes_from_adjacency():
+def test_component_counts_and_classes_of_each_digraph():
     sc = scenario_from_dict(triangle_dict())
     full = np.ones((3, 3), dtype=bool) & ~np.eye(3, dtype=bool)
     one_way = full.copy()
@@ -140,7 +140,7 @@ def test_component_counts_and_classes_from_adjacency():
     isolated[2, :] = isolated[:, 2] = False                       # robot 3 alone: two components
     adj = np.stack([full, one_way, isolated])
     np.testing.assert_array_equal(M.component_counts(adj), [1, 1, 2])
-    np.testing.assert_array_equal(M.classes_from_adjacency(adj, sc.formation),
+    np.testing.assert_array_equal(classify_all(adj, sc.formation),
                                   [GraphClass.GLOBAL, GraphClass.WEAKLY_CONNECTED, GraphClass.DISCONNECTED])
 
 

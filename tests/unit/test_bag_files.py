@@ -360,7 +360,7 @@ def test_analysis_and_summary_of_a_bag_continued_after_a_kill(tmp_path):
     from test_analysis_metrics import START_NS, STEP_NS as TICK_NS, _messages, _typestore, triangle_dict
 
     from formation_coordinator.analysis.arrays import load_run
-    from formation_coordinator.summary import format_summary, summarize_run
+    from formation_coordinator.runner.summary import format_summary, summarize_run
     from formation_core.scenario import scenario_from_dict
 
     ts = _typestore()

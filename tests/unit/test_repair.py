@@ -24,7 +24,7 @@ from rosbags.typesys import Stores, get_typestore
 import formation_bag
 from formation_bag import (METADATA_FILE, ROSBAG2_VERSION, BagWriteError, NotABagError, Rosbag2McapWriter,
                            format_report, inspect_bag, iter_raw_messages, normalize_qos, repair_bag)
-from formation_coordinator.repair import add_repair_parser, run_repair
+from formation_coordinator.cli.repair import add_repair_parser, run_repair
 
 STORE = get_typestore(Stores.ROS2_JAZZY)
 POSE = 'geometry_msgs/msg/PoseStamped'

@@ -1,4 +1,9 @@
-"""Message <-> numpy conversion, and validation of every incoming message.
+"""Message <-> numpy conversion, and validation of every incoming message (no ROS imports).
+
+Every function here reads or fills fields by name, so it works alike on rclpy messages and on
+the dataclasses rosbags decodes from a bag (primitive arrays arrive as ``array.array`` or numpy
+arrays; ``np.asarray`` reads both without a copy). Building new message objects (``Point``,
+``PoseStamped``) is :mod:`formation_ros.messages`.
 
 Nodes work in 3-D: a 2-D scenario has z = 0 throughout (F, its gradient and the paths keep
 z = 0 exactly), so the numbers equal the batch simulator's in R^2. Incoming messages that are
@@ -8,8 +13,10 @@ the rule; nodes drop and count them, and they never reach the maths.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import NamedTuple
+
 import numpy as np
-from geometry_msgs.msg import Point, PoseStamped, Quaternion, Vector3
 
 from .names import WORLD_FRAME
 
@@ -18,34 +25,23 @@ class BadMessage(ValueError):
     """An invalid incoming message; the text names the field and the rule."""
 
 
+# --- fields -------------------------------------------------------------------------------------
+
 def to3(vector) -> np.ndarray:
     """A 2- or 3-vector as a 3-vector (z = 0 for 2-D)."""
     v = np.asarray(vector, dtype=float).reshape(-1)
     return v if v.shape[0] == 3 else np.concatenate([v, np.zeros(3 - v.shape[0])])
 
 
-def point(vector) -> Point:
-    v = to3(vector)
-    return Point(x=float(v[0]), y=float(v[1]), z=float(v[2]))
-
-
-def vector3(vector) -> Vector3:
-    v = to3(vector)
-    return Vector3(x=float(v[0]), y=float(v[1]), z=float(v[2]))
-
-
-def pose_stamped(vector, stamp, frame_id: str = WORLD_FRAME) -> PoseStamped:
-    """A PoseStamped at ``vector`` [m] with identity orientation."""
-    msg = PoseStamped()
-    msg.header.stamp = stamp
-    msg.header.frame_id = frame_id
-    msg.pose.position = point(vector)
-    msg.pose.orientation.w = 1.0
-    return msg
-
-
 def from_point(p) -> np.ndarray:
+    """``(3,)`` of a geometry_msgs/Point or Vector3."""
     return np.array([p.x, p.y, p.z], dtype=float)
+
+
+def set_xyz(target, vector) -> None:
+    """Set ``target.x, .y, .z`` (a Point or Vector3) from a 2- or 3-vector."""
+    v = to3(vector)
+    target.x, target.y, target.z = float(v[0]), float(v[1]), float(v[2])
 
 
 def yaw(q) -> float:
@@ -53,9 +49,20 @@ def yaw(q) -> float:
     return float(np.arctan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z)))
 
 
-def quaternion_from_yaw(theta: float) -> Quaternion:
-    """The rotation by ``theta`` [rad] about z."""
-    return Quaternion(x=0.0, y=0.0, z=float(np.sin(0.5 * theta)), w=float(np.cos(0.5 * theta)))
+def stamp_seconds(stamp) -> float:
+    """A builtin_interfaces/Time as seconds."""
+    return stamp.sec + 1e-9 * stamp.nanosec
+
+
+def stamp_nanoseconds(stamp) -> int:
+    """A builtin_interfaces/Time as integer nanoseconds."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def set_header(header, stamp, frame_id: str = WORLD_FRAME) -> None:
+    """Fill a std_msgs/Header."""
+    header.stamp = stamp
+    header.frame_id = frame_id
 
 
 def check_frame(header, field: str = 'header.frame_id') -> None:
@@ -69,11 +76,13 @@ def check_finite(name: str, value: np.ndarray) -> np.ndarray:
     return value
 
 
-def pose_position(msg: PoseStamped) -> np.ndarray:
+def pose_position(msg) -> np.ndarray:
     """Validated position ``(3,)`` [m; world] of a PoseStamped."""
     check_frame(msg.header)
     return check_finite('pose.position', from_point(msg.pose.position))
 
+
+# --- formation_msgs/NeighbourSet ----------------------------------------------------------------
 
 def neighbour_arrays(msg, expected_observer: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Validated ``(ids (K,), positions (K, 3) [m; world], stamps (K,) [s])`` of a formation_msgs/NeighbourSet."""
@@ -90,10 +99,114 @@ def neighbour_arrays(msg, expected_observer: int | None = None) -> tuple[np.ndar
     return ids, check_finite('positions', positions.reshape(-1, 3)), check_finite('stamps', stamps)
 
 
-def stamp_seconds(stamp) -> float:
-    """A builtin_interfaces/Time as seconds."""
-    return stamp.sec + 1e-9 * stamp.nanosec
+def fill_neighbour_set(msg, stamp, robot_id: int, sensing_range: float, ids: np.ndarray, positions: np.ndarray,
+                       distances: np.ndarray, stamps: np.ndarray) -> None:
+    """Fill a NeighbourSet: ``ids (K,)``, ``positions (K, 3)`` [m; world], ``distances (K,)`` [m], ``stamps (K,)`` [s]."""
+    set_header(msg.header, stamp)
+    msg.robot_id = int(robot_id)
+    msg.sensing_range = float(sensing_range)
+    msg.ids = np.asarray(ids).astype(np.uint32).tolist()
+    msg.positions = np.asarray(positions, dtype=float).reshape(-1).tolist()
+    msg.distances = np.asarray(distances, dtype=float).tolist()
+    msg.stamps = np.asarray(stamps, dtype=float).tolist()
 
+
+# --- formation_msgs/SensingGraph ----------------------------------------------------------------
+
+def graph_adjacency(msg, ids: Sequence[int], strict: bool = True) -> np.ndarray:
+    """``(m, m)`` bool adjacency of a formation_msgs/SensingGraph in the order of ``ids``: ``A[i, j]``, i senses j.
+
+    ``strict``: a robot or edge naming an id not in ``ids``, or unpaired edge lists, raise
+    :class:`BadMessage` (a node's input); otherwise such edges are left out (a bag read as it is).
+    """
+    index = {int(i): k for k, i in enumerate(ids)}
+    src, dst = np.asarray(msg.edge_from, dtype=np.int64), np.asarray(msg.edge_to, dtype=np.int64)
+    if strict:
+        unknown = sorted(set(np.asarray(msg.robot_ids, dtype=np.int64).tolist()) - set(index))
+        if unknown or len(src) != len(dst):
+            raise BadMessage(f'sensing graph names unknown robots {unknown} or has unpaired edges '
+                             f'({len(src)} edge_from, {len(dst)} edge_to)')
+    adj = np.zeros((len(index), len(index)), dtype=bool)
+    for i, j in zip(src.tolist(), dst.tolist()):
+        if i in index and j in index:
+            adj[index[i], index[j]] = True
+        elif strict:
+            raise BadMessage(f'edge {i}->{j} names an unknown robot')
+    return adj
+
+
+def graph_positions(msg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(robot_ids (K,), positions (K, 3) [m; world], sensing_ranges (K,) [m])`` of a SensingGraph.
+
+    A row of ``positions`` is NaN for a robot the sensor had no fresh pose of.
+    """
+    ids = np.asarray(msg.robot_ids, dtype=np.int64)
+    positions = np.asarray(msg.positions, dtype=float)
+    ranges = np.asarray(msg.sensing_ranges, dtype=float)
+    if positions.shape[0] != 3 * ids.shape[0] or ranges.shape[0] != ids.shape[0]:
+        raise BadMessage(f'positions and sensing_ranges must hold 3 and 1 numbers per robot id ({ids.shape[0]}), '
+                         f'got {positions.shape[0]} and {ranges.shape[0]}')
+    return ids, positions.reshape(-1, 3), ranges
+
+
+def fill_sensing_graph(msg, stamp, ids: np.ndarray, ranges: np.ndarray, positions: np.ndarray,
+                       adjacency: np.ndarray) -> None:
+    """Fill a SensingGraph from ``ids (m,)``, ``ranges (m,)`` [m], ``positions (m, 3)`` [m; world], ``adjacency (m, m)``."""
+    ids = np.asarray(ids)
+    src, dst = np.nonzero(adjacency)
+    set_header(msg.header, stamp)
+    msg.robot_ids = ids.astype(np.uint32).tolist()
+    msg.sensing_ranges = np.asarray(ranges, dtype=float).tolist()
+    msg.positions = np.asarray(positions, dtype=float).reshape(-1).tolist()
+    msg.edge_from = ids[src].astype(np.uint32).tolist()
+    msg.edge_to = ids[dst].astype(np.uint32).tolist()
+
+
+# --- formation_msgs/RobotStatus -----------------------------------------------------------------
+
+class StatusArrays(NamedTuple):
+    """One formation_msgs/RobotStatus as numbers."""
+
+    robot_id: int
+    state: int                      # a RobotStatus.STATE_* (formation_ros.codes)
+    stamp_ns: int                   # header stamp [ns]
+    position: np.ndarray            # (3,) x_i [m; world]
+    reference: np.ndarray           # (3,) x_id [m; world]
+    reference_relative: np.ndarray  # (3,) x~_id = x_id - x0 [m; leader frame]
+    tracking_error: float           # rho_i [m]
+
+    @property
+    def leader_position(self) -> np.ndarray:
+        """``(3,)`` the x0 the robot used at that tick [m; world]."""
+        return self.reference - self.reference_relative
+
+    @property
+    def position_relative(self) -> np.ndarray:
+        """``(3,)`` x~_i = x_i - x0 with the robot's own x0 [m; leader frame]."""
+        return self.position - self.leader_position
+
+
+def status_arrays(msg, expected_id: int | None = None, validate: bool = True) -> StatusArrays:
+    """A RobotStatus as :class:`StatusArrays`.
+
+    ``validate`` (a node's input): the frame is ``world``, the id is ``expected_id`` (if given)
+    and every number is finite, else :class:`BadMessage`; off for a bag read as it is.
+    """
+    if validate:
+        if expected_id is not None and int(msg.robot_id) != int(expected_id):
+            raise BadMessage(f"robot_id {msg.robot_id} published on robot {expected_id}'s status topic")
+        check_frame(msg.header)
+    out = StatusArrays(int(msg.robot_id), int(msg.state), stamp_nanoseconds(msg.header.stamp),
+                       from_point(msg.position), from_point(msg.reference), from_point(msg.reference_relative),
+                       float(msg.tracking_error))
+    if validate:
+        for name in ('position', 'reference', 'reference_relative'):
+            check_finite(name, getattr(out, name))
+        check_finite('tracking_error', np.array([out.tracking_error]))
+    return out
+
+
+# --- formation_msgs/LeaderState -----------------------------------------------------------------
 
 def leader_arrays(msg) -> tuple[float, float, np.ndarray, np.ndarray]:
     """Validated ``(s0, s0_rate, x0 (3,), v0 (3,))`` of a formation_msgs/LeaderState."""
@@ -101,3 +214,31 @@ def leader_arrays(msg) -> tuple[float, float, np.ndarray, np.ndarray]:
     s0, rate = check_finite('s0, s0_rate', np.array([msg.s0, msg.s0_rate]))
     return (float(s0), float(rate), check_finite('position', from_point(msg.position)),
             check_finite('velocity', from_point(msg.velocity)))
+
+
+def fill_leader_state(msg, stamp, s0: float, s0_rate: float, rho_a: float, running: bool, position: np.ndarray,
+                      velocity: np.ndarray, robots_reporting: int, stale_ids: Sequence[int]) -> None:
+    """Fill a LeaderState: s0 [1], ds0/dt [1/s], rho_a [m], x0 and v0 ``(2,)``/``(3,)`` [m, m/s; world]."""
+    set_header(msg.header, stamp)
+    msg.s0 = float(s0)
+    msg.s0_rate = float(s0_rate)
+    msg.rho_a = float(rho_a)
+    msg.running = bool(running)
+    set_xyz(msg.position, position)
+    set_xyz(msg.velocity, velocity)
+    msg.robots_reporting = int(robots_reporting)
+    msg.stale_robot_ids = [int(i) for i in stale_ids]
+
+
+# --- formation_msgs/FormationStatus -------------------------------------------------------------
+
+#: The numeric fields of a FormationStatus that summaries and the analysis read.
+FORMATION_STATUS_FIELDS = ('graph_class', 'formation_value_reference', 'formation_value_true', 's0',
+                           'weak_component_count', 'formation_pairs_sensed')
+
+
+def formation_status_row(msg) -> tuple[int, ...]:
+    """``(stamp_ns, *FORMATION_STATUS_FIELDS)`` of a FormationStatus (class 255: unknown)."""
+    return (stamp_nanoseconds(msg.header.stamp), int(msg.graph_class), float(msg.formation_value_reference),
+            float(msg.formation_value_true), float(msg.s0), int(msg.weak_component_count),
+            int(msg.formation_pairs_sensed))

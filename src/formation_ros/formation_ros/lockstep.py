@@ -11,8 +11,6 @@ from __future__ import annotations
 
 from builtin_interfaces.msg import Time
 
-CLOCK_MODES = ('lockstep', 'wall')
-
 
 class Ticks:
     """The tick grid of one run: ``control_hz`` [Hz] -> stamps and back."""

@@ -6,6 +6,10 @@ Per-robot topics are relative: a node started under ``-r __ns:=/robot_<id>`` res
 
 WORLD_FRAME = 'world'
 
+#: How a node steps (README, "Lock-step and wall time"): tick by tick on the run's clock, or free-running.
+CLOCK_MODES = ('lockstep', 'wall')
+CLOCK = '/clock'                 # rosgraph_msgs/Clock, the lock-step run's clock (published by the leader)
+
 # Relative, per robot (under /robot_<id>).
 POSE = 'pose'                    # geometry_msgs/PoseStamped, true pose [m; world]
 REFERENCE = 'reference'          # geometry_msgs/PoseStamped, reference x_id [m; world]
@@ -16,7 +20,8 @@ NEIGHBOURS = 'neighbours'        # formation_msgs/NeighbourSet, delivered by ran
 LEADER_STATE = '/formation/leader'          # formation_msgs/LeaderState
 SENSING_GRAPH = '/formation/sensing_graph'  # formation_msgs/SensingGraph
 FORMATION_STATUS = '/formation/status'      # formation_msgs/FormationStatus
-START = '/formation/start'                  # std_msgs/Empty: the leader may start (see leader_node)
+START = '/formation/start'                  # std_msgs/Empty: the leader may start (see nodes/leader.py)
+MARKERS = '/formation/markers'              # visualization_msgs/MarkerArray, for RViz and Foxglove
 
 
 def robot_topics(robot_id: int) -> list[str]:

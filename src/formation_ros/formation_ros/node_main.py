@@ -1,7 +1,15 @@
 """One way to run a node: init, build, spin, treat Ctrl-C/SIGTERM as normal, shut down.
 
-A configuration error while building the node (a bad parameter) is one fatal log line naming
-the parameter, value and rule, then exit code 2.
+A configuration error while building the node (a :class:`~formation_ros.config.ConfigError`
+from its config dataclass or a parameter outside its declared range, or a ``ScenarioError`` of
+its scenario file) is one fatal log line naming the parameter, value and rule, then exit code 2.
+Any other exception is a bug: it propagates with its traceback.
+
+Every node class of the graph is written the same way (as in ros2/demos): ``__init__(**kwargs)``
+passed to :class:`rclpy.node.Node` (so it takes ``parameter_overrides`` and ``context`` and can
+share a process), parameters declared with :class:`ParameterReader` (description, and a range
+where numeric), one validated frozen config dataclass built from them, then publishers,
+subscriptions and timers, then one info line.
 """
 
 from __future__ import annotations
@@ -10,13 +18,14 @@ import sys
 from collections.abc import Callable
 
 import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rcl_interfaces.msg import ParameterDescriptor
 
+from formation_core.scenario import ScenarioError
 
-class ConfigError(ValueError):
-    """A node parameter is invalid; the message names parameter, value and rule."""
+from .config import ConfigError
 
 
 def spin_nodes(build: Callable[[], list[Node]], name: str, args=None) -> int:
@@ -26,7 +35,7 @@ def spin_nodes(build: Callable[[], list[Node]], name: str, args=None) -> int:
     try:
         try:
             nodes = build()
-        except (ConfigError, ValueError) as exc:
+        except (ConfigError, ScenarioError) as exc:
             rclpy.logging.get_logger(name).fatal(f'invalid configuration: {exc}')
             return 2
         executor = SingleThreadedExecutor()
@@ -51,20 +60,42 @@ def main_for(node_class: type[Node], name: str) -> Callable[[], None]:
 
 
 class ParameterReader:
-    """Declare a node's parameters with descriptors, and read them."""
+    """Declare a node's parameters with descriptors (and ranges), and read them."""
 
     def __init__(self, node: Node) -> None:
         self._node = node
 
-    def get(self, name: str, default, description: str):
+    def get(self, name: str, default, description: str, low: float | None = None, high: float | None = None):
         """Declare ``name`` and return its value.
 
         ``default`` is a value (its type is the parameter's type) or a ``Parameter.Type`` for a
         required parameter or an array that may be empty; a required one left unset raises
-        :class:`ConfigError`.
+        :class:`ConfigError`. ``low``/``high``: the inclusive range of a numeric parameter
+        (``FloatingPointRange`` for a float default, ``IntegerRange`` for an int), shown by
+        ``ros2 param describe`` and enforced by rclpy; a value outside it, or of the wrong type,
+        raises :class:`ConfigError`. Strict rules (``> 0``) are the config dataclass's.
         """
         descriptor = ParameterDescriptor(description=description, read_only=True)
-        param = self._node.declare_parameter(name, default, descriptor)
+        bounds = 'its range'
+        if low is not None or high is not None:
+            if isinstance(default, bool) or not isinstance(default, (int, float)):
+                raise TypeError(f'parameter {name}: a range needs a numeric default, got {default!r}')
+            if isinstance(default, float):
+                descriptor.floating_point_range = [FloatingPointRange(
+                    from_value=float('-inf') if low is None else float(low),
+                    to_value=float('inf') if high is None else float(high), step=0.0)]
+            else:
+                descriptor.integer_range = [IntegerRange(
+                    from_value=-2**63 if low is None else int(low), to_value=2**63 - 1 if high is None else int(high),
+                    step=1)]
+            bounds = f'[{"-inf" if low is None else low}, {"inf" if high is None else high}]'
+            descriptor.additional_constraints = f'in {bounds}'
+        try:
+            param = self._node.declare_parameter(name, default, descriptor)
+        except InvalidParameterValueException as exc:
+            raise ConfigError(f'{name} must be in {bounds} (rclpy: {exc})') from None
+        except InvalidParameterTypeException as exc:
+            raise ConfigError(f'{name} has the wrong type: {exc}') from None
         value = param.value
         if value is None:
             raise ConfigError(f'parameter {name} is required: {description}')

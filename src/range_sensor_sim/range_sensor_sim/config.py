@@ -1,6 +1,74 @@
-"""range_sensor_sim's parameters for a scenario (no rclpy: the runner and the tests use it too)."""
+"""range_sensor_sim's validated configuration and its parameters for a scenario (no rclpy: the
+runner and the tests use it too)."""
 
 from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from formation_core.sensor_models import SensorModel
+from formation_ros.config import ConfigError, clock_mode, core_error, positive
+
+#: SensorModel field -> the node's parameter.
+MODEL_PARAMETERS = {'noise_std': 'noise_std_m', 'noise_std_per_m': 'noise_std_per_m', 'p_near': 'detection_p_near',
+                    'p_far': 'detection_p_far', 'fov': 'fov_rad', 'latency': 'latency_s'}
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """The sensor simulator's parameters (see :mod:`range_sensor_sim.node`)."""
+
+    robot_ids: tuple[int, ...]           # the robots sensed, in the order of the seeded draws (the scenario's)
+    sensing_ranges: tuple[float, ...]    # delta_i per robot, in robot_ids order [m]
+    rate_hz: float = 20.0                # wall: sensing rate; lockstep: the tick rate (control_hz) [Hz]
+    stale_timeout_s: float = 1.0         # wall: poses older than this are not sensed [s]
+    dimension: int = 3                   # the world is sensed in R^n (2 or 3)
+    noise_std_m: float = 0.0
+    noise_std_per_m: float = 0.0
+    detection_p_near: float = 1.0
+    detection_p_far: float = 1.0
+    fov_rad: float = 2.0 * math.pi
+    latency_s: float = 0.0
+    seed: int = 0
+    clock_mode: str = 'wall'
+    step_timeout_s: float = 5.0          # lockstep: wall time to wait for a tick's poses [s]
+
+    def __post_init__(self) -> None:
+        ids, ranges = tuple(int(i) for i in self.robot_ids), tuple(float(r) for r in self.sensing_ranges)
+        if not ids or len(set(ids)) != len(ids) or min(ids) < 0:
+            raise ConfigError(f'robot_ids must be distinct ids >= 0, at least one, got {list(ids)}')
+        if len(ranges) != len(ids) or not all(math.isfinite(r) and r > 0 for r in ranges):
+            raise ConfigError(f'sensing_ranges_m must hold one finite range > 0 per robot id ({len(ids)}), '
+                              f'got {list(ranges)}')
+        object.__setattr__(self, 'robot_ids', ids)
+        object.__setattr__(self, 'sensing_ranges', ranges)
+        positive('rate_hz', self.rate_hz)
+        positive('stale_timeout_s', self.stale_timeout_s)
+        positive('step_timeout_s', self.step_timeout_s)
+        clock_mode(self.clock_mode)
+        if self.dimension not in (2, 3):
+            raise ConfigError(f'dimension must be 2 or 3, got {self.dimension}')
+        self.model()
+
+    def model(self) -> SensorModel:
+        """The :class:`~formation_core.sensor_models.SensorModel` of these parameters (its rules, named by parameter)."""
+        values = {field: getattr(self, name) for field, name in MODEL_PARAMETERS.items()}
+        try:
+            return SensorModel(**values)
+        except ValueError as exc:
+            raise core_error(exc, MODEL_PARAMETERS) from None
+
+    @property
+    def ids(self) -> np.ndarray:
+        """``(m,)`` int64 robot ids."""
+        return np.asarray(self.robot_ids, dtype=np.int64)
+
+    @property
+    def ranges(self) -> np.ndarray:
+        """``(m,)`` delta_i [m]."""
+        return np.asarray(self.sensing_ranges, dtype=float)
 
 
 def sensor_parameters(scenario, clock_mode: str = 'wall', step_timeout: float = 5.0) -> dict:

@@ -36,58 +36,56 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from formation_core.sensor_models import SensingStage, SensorModel
+from formation_core.sensor_models import SensingStage
 from formation_ros import conversions as conv
 from formation_ros import names
-from formation_ros.lockstep import CLOCK_MODES, TickInbox, Ticks
-from formation_ros.node_main import ConfigError, ParameterReader, main_for
+from formation_ros.lockstep import TickInbox, Ticks
+from formation_ros.node_main import ParameterReader, main_for
 from formation_ros.qos import stream_qos
+
+from .config import SensorConfig
+
+
+def read_config(p: ParameterReader) -> SensorConfig:
+    """Declare the sensor simulator's parameters and build its config."""
+    T = Parameter.Type
+    return SensorConfig(
+        robot_ids=p.get('robot_ids', T.INTEGER_ARRAY, 'ids of the robots to sense, in the order of the seeded draws'),
+        sensing_ranges=p.get('sensing_ranges_m', T.DOUBLE_ARRAY, 'delta_i per robot, in robot_ids order [m]'),
+        rate_hz=p.get('rate_hz', 20.0, 'sensing rate (lockstep: the tick rate, control_hz) [Hz]', low=0.0),
+        stale_timeout_s=p.get('stale_timeout_s', 1.0, 'poses older than this are not sensed [s]', low=0.0),
+        noise_std_m=p.get('noise_std_m', 0.0, 'position noise std per axis at zero range [m]', low=0.0),
+        noise_std_per_m=p.get('noise_std_per_m', 0.0, 'additional noise std per metre of range [m/m]', low=0.0),
+        detection_p_near=p.get('detection_p_near', 1.0, 'detection probability at zero range [1]', low=0.0, high=1.0),
+        detection_p_far=p.get('detection_p_far', 1.0, 'detection probability at the sensing range [1]',
+                              low=0.0, high=1.0),
+        fov_rad=p.get('fov_rad', 2.0 * math.pi, 'field of view around the heading, (0, 2 pi] [rad]',
+                      low=0.0, high=2.0 * math.pi),
+        latency_s=p.get('latency_s', 0.0, 'the world is sensed as it was this long ago [s]', low=0.0),
+        seed=p.get('seed', 0, 'seed of the sensor noise and detection draws', low=0),
+        dimension=p.get('dimension', 3, 'n: the world is sensed in R^n (2 or 3; noise is drawn per axis)',
+                        low=2, high=3),
+        clock_mode=p.get('clock_mode', 'wall', "'wall' (timer, latest poses) or 'lockstep' (tick by tick)"),
+        step_timeout_s=p.get('step_timeout_s', 5.0,
+                             "lockstep: wall time to wait for a tick's poses before leaving robots out [s]", low=0.0),
+    )
 
 
 class RangeSensorSimNode(Node):
-    def __init__(self) -> None:
-        super().__init__('range_sensor_sim')
-        p = ParameterReader(self)
-        T = Parameter.Type
-        ids = p.get('robot_ids', T.INTEGER_ARRAY, 'ids of the robots to sense')
-        ranges = p.get('sensing_ranges_m', T.DOUBLE_ARRAY, 'delta_i per robot, in robot_ids order [m]')
-        rate = p.get('rate_hz', 20.0, 'sensing rate [Hz]')
-        self._stale = p.get('stale_timeout_s', 1.0, 'poses older than this are not sensed [s]')
-        model = dict(
-            noise_std=p.get('noise_std_m', 0.0, 'position noise std per axis at zero range [m]'),
-            noise_std_per_m=p.get('noise_std_per_m', 0.0, 'additional noise std per metre of range [m/m]'),
-            p_near=p.get('detection_p_near', 1.0, 'detection probability at zero range [1]'),
-            p_far=p.get('detection_p_far', 1.0, 'detection probability at the sensing range [1]'),
-            fov=p.get('fov_rad', 2.0 * math.pi, 'field of view around the heading [rad]'),
-            latency=p.get('latency_s', 0.0, 'the world is sensed as it was this long ago [s]'),
-        )
-        seed = p.get('seed', 0, 'seed of the sensor noise and detection draws')
-        self._dimension = p.get('dimension', 3, 'n: the world is sensed in R^n (2 or 3; noise is drawn per axis)')
-        self._clock_mode = p.get('clock_mode', 'wall', "'wall' (timer, latest poses) or 'lockstep' (tick by tick)")
-        self._step_timeout = p.get('step_timeout_s', 5.0,
-                                   'lockstep: wall time to wait for a tick\'s poses before leaving robots out [s]')
-        if self._clock_mode not in CLOCK_MODES:
-            raise ConfigError(f'clock_mode must be one of {CLOCK_MODES}, got {self._clock_mode!r}')
-        if self._dimension not in (2, 3):
-            raise ConfigError(f'dimension must be 2 or 3, got {self._dimension}')
-        if not (math.isfinite(self._step_timeout) and self._step_timeout > 0):
-            raise ConfigError(f'step_timeout_s must be a finite number > 0, got {self._step_timeout}')
-        try:
-            self._model = SensorModel(**model)
-        except ValueError as exc:
-            raise ConfigError(str(exc)) from exc
-        self._rng = np.random.default_rng(seed)
-        if not ids or len(set(ids)) != len(ids) or min(ids) < 0:
-            raise ConfigError(f'robot_ids must be distinct ids >= 0, at least one, got {ids}')
-        if len(ranges) != len(ids) or not all(math.isfinite(r) and r > 0 for r in ranges):
-            raise ConfigError(f'sensing_ranges_m must hold one finite range > 0 per robot id ({len(ids)}), got {ranges}')
-        if not (math.isfinite(rate) and rate > 0):
-            raise ConfigError(f'rate_hz must be a finite number > 0, got {rate}')
-        if not (math.isfinite(self._stale) and self._stale > 0):
-            raise ConfigError(f'stale_timeout_s must be a finite number > 0, got {self._stale}')
+    """The sensor simulator (see the module docstring); ``kwargs`` go to :class:`rclpy.node.Node`."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('range_sensor_sim', **kwargs)
+        self.config = cfg = read_config(ParameterReader(self))
+        self._model = cfg.model()
+        self._stale = cfg.stale_timeout_s
+        self._dimension = cfg.dimension
+        self._clock_mode = cfg.clock_mode
+        self._step_timeout = cfg.step_timeout_s
+        rate, seed = cfg.rate_hz, cfg.seed
         # Robots in the given order (the scenario's): the order of the seeded draws.
-        self._ids = np.asarray(ids, dtype=np.int64)
-        self._ranges = np.asarray(ranges, dtype=float)
+        self._ids = cfg.ids
+        self._ranges = cfg.ranges
         m = len(self._ids)
         self._positions = np.full((m, 3), np.nan)     # latest pose per robot [m; world]
         self._stamps = np.full(m, -np.inf)            # receive time [s]
@@ -209,25 +207,12 @@ class RangeSensorSimNode(Node):
         for k, pub in enumerate(self._pubs):
             cols = np.flatnonzero(adj[k])
             msg = NeighbourSet()
-            msg.header.stamp = stamp
-            msg.header.frame_id = names.WORLD_FRAME
-            msg.robot_id = int(self._ids[k])
-            msg.sensing_range = float(self._ranges[k])
-            msg.ids = self._ids[cols].astype(np.uint32).tolist()
-            msg.positions = sensed[k, cols].reshape(-1).tolist()
-            msg.distances = dist[k, cols].tolist()
-            msg.stamps = pose_stamps[cols].tolist()
+            conv.fill_neighbour_set(msg, stamp, self._ids[k], self._ranges[k], self._ids[cols], sensed[k, cols],
+                                    dist[k, cols], pose_stamps[cols])
             pub.publish(msg)
             msgs.append(msg)
-        src, dst = np.nonzero(adj)
         graph = SensingGraph()
-        graph.header.stamp = stamp
-        graph.header.frame_id = names.WORLD_FRAME
-        graph.robot_ids = self._ids.astype(np.uint32).tolist()
-        graph.sensing_ranges = self._ranges.tolist()
-        graph.positions = known.reshape(-1).tolist()
-        graph.edge_from = self._ids[src].astype(np.uint32).tolist()
-        graph.edge_to = self._ids[dst].astype(np.uint32).tolist()
+        conv.fill_sensing_graph(graph, stamp, self._ids, self._ranges, known, adj)
         self._graph_pub.publish(graph)
         msgs.append(graph)
         return msgs

@@ -10,22 +10,24 @@ simulated base, whose pose comes in on ``odom`` (nav_msgs/Odometry) or ``mocap_p
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from formation_core.plants import SingleIntegrator, Unicycle
-from formation_core.potentials import MIN_WIDTH_FRACTION, SocialPotential
+from formation_core.potentials import SocialPotential
 from formation_core.scenario import (DEFAULT_LOOK_AHEAD, DEFAULT_MAX_ACCEL, DEFAULT_MAX_TURN_RATE, LAW_TYPES,
-                                     MODEL_TYPES, RobotModel)
-from formation_ros.node_main import ConfigError
+                                     MODEL_TYPES, RobotModel, Scenario, load_scenario)
+from formation_ros.config import ConfigError, clock_mode, core_error
 
 EXTERNAL = 'external'
 PLANT_MODELS = MODEL_TYPES + (EXTERNAL,)
 COORDINATION_LAWS = LAW_TYPES
 POSE_SOURCES = ('odometry', 'pose_stamped')
 EXTERNAL_KINEMATICS = ('unicycle', 'holonomic')
-CLOCK_MODES = ('lockstep', 'wall')
+#: SocialPotential field -> the node's parameter.
+POTENTIAL_PARAMETERS = {'spacing': 'potential_spacing_m', 'repulsion_width': 'potential_repulsion_width_m',
+                        'gain': 'potential_gain', 'taper': 'potential_taper', 'leader_gain': 'potential_leader_gain'}
 
 
 def _positive(name: str, value: float) -> float:
@@ -97,8 +99,7 @@ class RobotAgentConfig:
             raise ConfigError(f'leader_distance_m must be finite and >= 0, got {self.leader_distance}')
         self._check_plant(pos.shape[0])
         self._check_law()
-        if self.clock_mode not in CLOCK_MODES:
-            raise ConfigError(f'clock_mode must be one of {CLOCK_MODES}, got {self.clock_mode!r}')
+        clock_mode(self.clock_mode)
         object.__setattr__(self, 'initial_position', pos)
         object.__setattr__(self, 'odom_origin', tuple(float(v) for v in self.odom_origin))
         object.__setattr__(self, 'partner_ids', np.asarray(self.partner_ids, dtype=np.int64))
@@ -162,22 +163,16 @@ class RobotAgentConfig:
         if not self.sensing_range > 0:
             raise ConfigError(f"sensing_range_m must be > 0 for coordination_law 'social_potential' (the "
                               f'potential is cut off there), got {self.sensing_range}')
-        _positive('potential_spacing_m', self.potential_spacing)
-        _positive('potential_repulsion_width_m', self.potential_repulsion_width)
-        if self.potential_repulsion_width < MIN_WIDTH_FRACTION * self.potential_spacing:
-            raise ConfigError(f'potential_repulsion_width_m must be >= potential_spacing_m / 4 = '
-                              f'{MIN_WIDTH_FRACTION * self.potential_spacing:g}, got {self.potential_repulsion_width}')
-        _positive('potential_gain', self.potential_gain)
-        if not (math.isfinite(self.potential_taper) and 0.0 < self.potential_taper < 1.0):
-            raise ConfigError(f'potential_taper must be in (0, 1), got {self.potential_taper}')
-        if not (math.isfinite(self.potential_leader_gain) and self.potential_leader_gain >= 0):
-            raise ConfigError(f'potential_leader_gain must be finite and >= 0, got {self.potential_leader_gain}')
+        self.potential()
 
     def potential(self) -> SocialPotential:
-        """The social potential of :mod:`formation_core.potentials` (``social_potential`` law)."""
-        return SocialPotential(spacing=self.potential_spacing, repulsion_width=self.potential_repulsion_width,
-                               gain=self.potential_gain, taper=self.potential_taper,
-                               leader_gain=self.potential_leader_gain)
+        """The social potential of :mod:`formation_core.potentials` (``social_potential`` law); its
+        rules are the core's, reported with the node's parameter names."""
+        values = {field: getattr(self, name.removesuffix('_m')) for field, name in POTENTIAL_PARAMETERS.items()}
+        try:
+            return SocialPotential(**values)
+        except ValueError as exc:
+            raise core_error(exc, POTENTIAL_PARAMETERS) from None
 
     def robot_model(self) -> RobotModel:
         """The simulated plant's :class:`formation_core.scenario.RobotModel` (not for ``external``)."""
@@ -248,3 +243,27 @@ def robot_parameters(scenario, robot_id: int, clock_mode: str = 'wall') -> dict:
             'potential_leader_gain': float(pot.leader_gain),
         })
     return params
+
+
+@dataclass(frozen=True)
+class HostConfig:
+    """The parameters of ``robot_host`` (many robot nodes in one process, :mod:`robot_agent.host`)."""
+
+    scenario_file: str
+    robot_ids: tuple[int, ...]
+    clock_mode: str = 'wall'
+    scenario: Scenario = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        clock_mode(self.clock_mode)
+        if not self.scenario_file:
+            raise ConfigError('scenario_file must be the path of a scenario YAML, got an empty string')
+        object.__setattr__(self, 'scenario', load_scenario(self.scenario_file))
+        ids = tuple(int(i) for i in self.robot_ids)
+        if not ids:
+            raise ConfigError('robot_ids must list at least one robot')
+        unknown = sorted(set(ids) - {int(i) for i in self.scenario.ids})
+        if unknown or len(set(ids)) != len(ids):
+            raise ConfigError(f'robot_ids must be distinct robots of the scenario {self.scenario.ids.tolist()}, '
+                              f'got {list(ids)}')
+        object.__setattr__(self, 'robot_ids', ids)

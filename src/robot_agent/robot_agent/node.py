@@ -62,7 +62,6 @@ import numpy as np
 from formation_msgs.msg import LeaderState, NeighbourSet, RobotStatus
 from geometry_msgs.msg import PoseStamped, Twist
 from nav_msgs.msg import Odometry
-from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.clock import Clock, ClockType
@@ -74,7 +73,9 @@ from formation_core.reference import path_rate
 from formation_ros import conversions as conv
 from formation_ros import names
 from formation_ros.lockstep import Ticks
-from formation_ros.node_main import ConfigError, ParameterReader, main_for
+from formation_ros.config import ConfigError
+from formation_ros.messages import point, pose_stamped, quaternion_from_yaw
+from formation_ros.node_main import ParameterReader, main_for
 from formation_ros.qos import stream_qos
 
 from .config import RobotAgentConfig
@@ -90,9 +91,8 @@ EXTERNAL_POSE_QOS = qos_profile_sensor_data
 class RobotAgentNode(Node):
     """One robot; many may share a process (see :mod:`robot_agent.host`)."""
 
-    def __init__(self, node_name: str = 'robot_agent', namespace: str | None = None,
-                 parameter_overrides: list[Parameter] | None = None, context: Context | None = None) -> None:
-        super().__init__(node_name, namespace=namespace, parameter_overrides=parameter_overrides, context=context)
+    def __init__(self, node_name: str = 'robot_agent', **kwargs) -> None:
+        super().__init__(node_name, **kwargs)
         p = ParameterReader(self)
         T = Parameter.Type
         self.config = self._read_config(p, T)
@@ -177,25 +177,25 @@ class RobotAgentNode(Node):
         return RobotAgentConfig(
             robot_id=p.get('robot_id', T.INTEGER, 'robot id i >= 0 (namespace /robot_<i>)'),
             initial_position=p.get('initial_position_m', T.DOUBLE_ARRAY, 'x_i(0), 2 or 3 numbers [m; world frame]'),
-            control_rate_hz=p.get('control_rate_hz', 20.0, 'control tick rate [Hz]'),
-            path_rate_c=p.get('path_rate_c_per_s', 0.5, 'c of eq. (7): ds_i/dt = c exp(-alpha_i rho_i) [1/s]'),
-            alpha=p.get('alpha_per_m', 1.0, 'alpha_i of eq. (7) [1/m]'),
+            control_rate_hz=p.get('control_rate_hz', 20.0, 'control tick rate [Hz]', low=0.0),
+            path_rate_c=p.get('path_rate_c_per_s', 0.5, 'c of eq. (7): ds_i/dt = c exp(-alpha_i rho_i) [1/s]', low=0.0),
+            alpha=p.get('alpha_per_m', 1.0, 'alpha_i of eq. (7) [1/m]', low=0.0),
             partner_ids=p.get('partner_ids', T.INTEGER_ARRAY, 'ids j of the formation pairs (i, j)'),
             partner_weights=p.get('partner_weights', T.DOUBLE_ARRAY, 'w_ij per partner (= 2 tau_ij of eq. 1) [1]'),
             partner_distances=p.get('partner_distances_m', T.DOUBLE_ARRAY, 'a_ij per partner [m]'),
-            leader_weight=p.get('leader_weight', 0.0, 'w_i0 of the robot-to-leader term [1]'),
-            leader_distance=p.get('leader_distance_m', 0.0, 'a_i0, desired distance to the leader [m]'),
+            leader_weight=p.get('leader_weight', 0.0, 'w_i0 of the robot-to-leader term [1]', low=0.0),
+            leader_distance=p.get('leader_distance_m', 0.0, 'a_i0, desired distance to the leader [m]', low=0.0),
             plant_model=p.get('plant_model', 'single_integrator',
                               "simulated robot 'single_integrator', 'double_integrator', 'unicycle' or 'perfect', "
                               "or 'external': drive a base over cmd_vel, its pose from odom or mocap_pose"),
             tracking_gain=p.get('tracking_gain_per_s', 2.0,
-                                'tracking gain k [1/s]; the double integrator\'s natural frequency (k_p = k^2)'),
-            max_speed=p.get('max_speed_mps', 1.0, 'speed limit of the plant [m/s]'),
-            damping=p.get('damping_per_s', 4.0, 'double integrator: velocity gain k_d (2 k: critical) [1/s]'),
+                                'tracking gain k [1/s]; the double integrator\'s natural frequency (k_p = k^2)', low=0.0),
+            max_speed=p.get('max_speed_mps', 1.0, 'speed limit of the plant [m/s]', low=0.0),
+            damping=p.get('damping_per_s', 4.0, 'double integrator: velocity gain k_d (2 k: critical) [1/s]', low=0.0),
             max_accel=p.get('max_accel_mps2', 2.0,
-                            'double integrator: acceleration limit; unicycle: forward speed rate limit [m/s^2]'),
-            look_ahead=p.get('look_ahead_m', 0.2, 'unicycle: look-ahead distance L of the tracked point [m]'),
-            max_turn_rate=p.get('max_turn_rate_radps', 3.0, 'unicycle: yaw rate limit [rad/s]'),
+                            'double integrator: acceleration limit; unicycle: forward speed rate limit [m/s^2]', low=0.0),
+            look_ahead=p.get('look_ahead_m', 0.2, 'unicycle: look-ahead distance L of the tracked point [m]', low=0.0),
+            max_turn_rate=p.get('max_turn_rate_radps', 3.0, 'unicycle: yaw rate limit [rad/s]', low=0.0),
             initial_heading=p.get('initial_heading_rad', 0.0,
                                   'heading at the start [rad; world frame, about z] (simulated plants)'),
             pose_source=p.get('pose_source', 'odometry',
@@ -208,21 +208,21 @@ class RobotAgentNode(Node):
             odom_origin=p.get('odom_origin_m', [0.0, 0.0],
                               "external: position of odom_frame's origin [m; world frame], 2 or 3 numbers"),
             odom_yaw=p.get('odom_yaw_rad', 0.0, "external: yaw of odom_frame in the world frame [rad]"),
-            stale_timeout=p.get('stale_timeout_s', 1.0, 'inputs older than this are stale: hold still [s]'),
+            stale_timeout=p.get('stale_timeout_s', 1.0, 'inputs older than this are stale: hold still [s]', low=0.0),
             coordination_law=p.get('coordination_law', 'gradient',
                                    "'gradient' (descend the sensed terms of F, Sec. 2) or 'social_potential' "
                                    '(cut-off social potential over every sensed neighbour, Sec. 3.3)'),
             sensing_range=p.get('sensing_range_m', 0.0,
                                 "delta_i, this robot's sensing range: the social potential's cut-off [m] "
-                                "(> 0 for 'social_potential'; unused by 'gradient')"),
-            potential_spacing=p.get('potential_spacing_m', 1.0, 'social potential: pair equilibrium distance d [m]'),
+                                "(> 0 for 'social_potential'; unused by 'gradient')", low=0.0),
+            potential_spacing=p.get('potential_spacing_m', 1.0, 'social potential: pair equilibrium distance d [m]', low=0.0),
             potential_repulsion_width=p.get('potential_repulsion_width_m', 0.5,
-                                            'social potential: width l of the Gaussian repulsion, >= d / 4 [m]'),
-            potential_gain=p.get('potential_gain', 1.0, 'social potential: energy gain k > 0 [1]'),
+                                            'social potential: width l of the Gaussian repulsion, >= d / 4 [m]', low=0.0),
+            potential_gain=p.get('potential_gain', 1.0, 'social potential: energy gain k > 0 [1]', low=0.0),
             potential_taper=p.get('potential_taper', 0.2,
-                                  'social potential: the cut-off tapers over [(1 - w) delta_i, delta_i], w in (0, 1) [1]'),
+                                  'social potential: the cut-off tapers over [(1 - w) delta_i, delta_i], w in (0, 1) [1]', low=0.0, high=1.0),
             potential_leader_gain=p.get('potential_leader_gain', 0.0,
-                                        'social potential: tether k0/2 |x~_id|^2 to the virtual leader, k0 >= 0 [1]'),
+                                        'social potential: tether k0/2 |x~_id|^2 to the virtual leader, k0 >= 0 [1]', low=0.0),
             clock_mode=p.get('clock_mode', 'wall',
                              "'wall': step on a wall-time timer with the latest inputs; 'lockstep': step tick k "
                              'once the neighbour set of t_k and the leader state of t_(k+1) are in (README)'),
@@ -491,13 +491,13 @@ class RobotAgentNode(Node):
         stamp = self._ticks.stamp(k)
         status.header.stamp = stamp
         status.header.frame_id = names.WORLD_FRAME
-        status.position = conv.point(position)
-        status.reference = conv.point(ref_world)
-        status.reference_relative = conv.point(ref_tilde)
-        pose = conv.pose_stamped(position, stamp)
-        pose.pose.orientation = conv.quaternion_from_yaw(self._heading)
+        status.position = point(position)
+        status.reference = point(ref_world)
+        status.reference_relative = point(ref_tilde)
+        pose = pose_stamped(position, stamp)
+        pose.pose.orientation = quaternion_from_yaw(self._heading)
         self._pose_pub.publish(pose)
-        self._ref_pub.publish(conv.pose_stamped(ref_world, stamp))
+        self._ref_pub.publish(pose_stamped(ref_world, stamp))
         self._status_pub.publish(status)
 
     # -- external base ----------------------------------------------------------------------
@@ -533,14 +533,14 @@ class RobotAgentNode(Node):
         stamp = now.to_msg()
         status.header.stamp = stamp
         status.header.frame_id = names.WORLD_FRAME
-        status.position = conv.point(position)
-        status.reference = conv.point(reference)
-        status.reference_relative = conv.point(reference_tilde)
+        status.position = point(position)
+        status.reference = point(reference)
+        status.reference_relative = point(reference_tilde)
         if publish_pose:
-            pose = conv.pose_stamped(position, stamp if pose_stamp is None else pose_stamp)
-            pose.pose.orientation = conv.quaternion_from_yaw(heading)
+            pose = pose_stamped(position, stamp if pose_stamp is None else pose_stamp)
+            pose.pose.orientation = quaternion_from_yaw(heading)
             self._pose_pub.publish(pose)
-        self._ref_pub.publish(conv.pose_stamped(reference, stamp))
+        self._ref_pub.publish(pose_stamped(reference, stamp))
         self._status_pub.publish(status)
 
 

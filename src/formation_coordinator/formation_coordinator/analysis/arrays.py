@@ -51,13 +51,10 @@ from formation_bag import (bag_complete, file_gaps, file_spans, is_whole_mcap, l
                            read_bag, read_metadata, storage_files, topic_counts)
 from formation_core.scenario import Scenario, load_scenario
 from formation_core.sensing import weak_components
+from formation_ros import conversions as conv
 from formation_ros import names
+from formation_ros.codes import STATE_HOLDING, STATE_READY, STATE_TRACKING, STATE_WAITING
 
-CLASS_UNKNOWN = 255          # formation_msgs/FormationStatus.CLASS_UNKNOWN
-STATE_TRACKING = 0           # formation_msgs/RobotStatus.STATE_TRACKING
-STATE_HOLDING = 1            # formation_msgs/RobotStatus.STATE_HOLDING
-STATE_WAITING = 2            # formation_msgs/RobotStatus.STATE_WAITING
-STATE_READY = 3              # formation_msgs/RobotStatus.STATE_READY
 STATE_NONE = 255             # on the grid: no status held (before the robot's first status)
 
 
@@ -331,45 +328,32 @@ def _run_duration(bag: pathlib.Path) -> float | None:
         return None
 
 
-def _stamp_ns(header) -> int:
-    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
-
-
-def _xyz(p) -> tuple[float, float, float]:
-    return (float(p.x), float(p.y), float(p.z))
-
-
 def _collect(bag: pathlib.Path, scenario: Scenario) -> tuple[dict[str, list], list[int]]:
     """Decode the topics the analysis uses."""
     ids = [int(i) for i in scenario.ids]
     status_topics = {names.robot_topic(i, names.STATUS): k for k, i in enumerate(ids)}
     rows: dict[str, list] = {'leader': [], 'graph': [], 'status': [], **{f'robot{k}': [] for k in range(len(ids))}}
     log_times: list[int] = []
-    index = {i: k for k, i in enumerate(ids)}
     wanted = [*status_topics, names.LEADER_STATE, names.SENSING_GRAPH, names.FORMATION_STATUS]
     for topic, _, log_ns, msg in read_bag(bag, topics=wanted):
         log_times.append(log_ns)
         if topic in status_topics:
-            if int(msg.state) == STATE_WAITING:
+            st = conv.status_arrays(msg, validate=False)
+            if st.state == STATE_WAITING:
                 continue
             rows[f'robot{status_topics[topic]}'].append(
-                (_stamp_ns(msg.header), int(msg.state), *_xyz(msg.position), *_xyz(msg.reference),
-                 *_xyz(msg.reference_relative), float(msg.tracking_error)))
+                (st.stamp_ns, st.state, *st.position, *st.reference, *st.reference_relative, st.tracking_error))
         elif topic == names.LEADER_STATE:
-            rows['leader'].append((_stamp_ns(msg.header), float(msg.s0), float(msg.rho_a),
-                                   *_xyz(msg.position), bool(msg.running)))
+            rows['leader'].append((conv.stamp_nanoseconds(msg.header.stamp), float(msg.s0), float(msg.rho_a),
+                                   *conv.from_point(msg.position), bool(msg.running)))
         elif topic == names.SENSING_GRAPH:
-            m = len(ids)
-            adj = np.zeros((m, m), dtype=bool)
-            for i, j in zip(msg.edge_from, msg.edge_to):
-                if int(i) in index and int(j) in index:
-                    adj[index[int(i)], index[int(j)]] = True
-            pos = np.asarray(msg.positions, dtype=float)
-            complete = {int(i) for i in msg.robot_ids} >= set(ids) and bool(np.all(np.isfinite(pos)))
-            rows['graph'].append((_stamp_ns(msg.header), adj, complete))
+            adj = conv.graph_adjacency(msg, ids, strict=False)
+            graph_ids, pos, _ = conv.graph_positions(msg)
+            complete = set(graph_ids.tolist()) >= set(ids) and bool(np.all(np.isfinite(pos)))
+            rows['graph'].append((conv.stamp_nanoseconds(msg.header.stamp), adj, complete))
         elif topic == names.FORMATION_STATUS:
-            rows['status'].append((_stamp_ns(msg.header), int(msg.graph_class), float(msg.formation_value_reference),
-                                   float(msg.formation_value_true), int(msg.weak_component_count)))
+            stamp, cls, f_ref, f_true, _, weak, _ = conv.formation_status_row(msg)
+            rows['status'].append((stamp, cls, f_ref, f_true, weak))
     return rows, log_times
 
 

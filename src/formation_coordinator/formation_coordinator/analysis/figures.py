@@ -25,13 +25,10 @@ from matplotlib.patches import FancyArrowPatch, Patch
 from formation_core.sensing import weak_components
 
 from .arrays import RunArrays, hold_indices
-from .metrics import RunMetrics, class_label, classes_from_adjacency
+from formation_core.simulate import classify_all
+from formation_ros.codes import CLASS_COLOURS, CLASS_TITLES, COMPONENT_COLOURS, class_label, component_colour
 
-CLASS_COLOURS = {'global': '#2ca02c', 'weakly_connected': '#ff7f0e', 'disconnected': '#d62728',
-                 'unknown': '#b0b0b0'}
-CLASS_NAMES = {'global': 'global (Sec. 3.1)', 'weakly_connected': 'weakly connected (Sec. 3.2)',
-               'disconnected': 'disconnected (Sec. 3.2)', 'unknown': 'unknown (start-up)'}
-COMPONENT_COLOURS = ('#1f77b4', '#d62728', '#2ca02c', '#9467bd', '#8c564b', '#e377c2', '#17becf', '#bcbd22')
+from .metrics import RunMetrics
 FIGURE_NAMES = ('trajectories', 'formation_value', 'leader', 'graph_class', 'pair_errors')
 
 
@@ -178,9 +175,9 @@ def trajectory_figure(arrays: RunArrays, metrics: RunMetrics | None = None,
                 if np.all(np.isfinite(x[[i, j]])):
                     sub.add_patch(FancyArrowPatch(
                         x[i], x[j], arrowstyle='-|>', mutation_scale=9, lw=0.9, shrinkA=6, shrinkB=6,
-                        connectionstyle='arc3,rad=0.12', color=COMPONENT_COLOURS[labels[i] % len(COMPONENT_COLOURS)],
+                        connectionstyle='arc3,rad=0.12', color=component_colour(labels[i]),
                         alpha=0.8, zorder=3))
-            label = class_label(classes_from_adjacency(adj[None], sc.formation)[0])
+            label = class_label(classify_all(adj[None], sc.formation)[0])
             sub.set_title(f't = {arrays.time[k]:.1f} s: {label.replace("_", " ")}, '
                           f'{count} component{"s" if count != 1 else ""}', fontsize=9)
         else:
@@ -291,7 +288,7 @@ def graph_class_figure(arrays: RunArrays, metrics: RunMetrics) -> Figure:
             seen.append(label)
     band.set_yticks([])
     band.set_ylim(0, 1)
-    band.legend(handles=[Patch(color=CLASS_COLOURS.get(s, 'k'), label=CLASS_NAMES.get(s, s)) for s in seen],
+    band.legend(handles=[Patch(color=CLASS_COLOURS.get(s, 'k'), label=CLASS_TITLES.get(s, s)) for s in seen],
                 loc='upper left', bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=8, title='class (monitor)',
                 title_fontsize=8)
     final = metrics.scalars.get('final_graph_class')

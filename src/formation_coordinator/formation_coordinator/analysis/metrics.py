@@ -16,21 +16,17 @@ import numpy as np
 
 from formation_core.certificate import Certificate, global_keeping_certificate
 from formation_core.formation import Formation, formation_value, pair_distances
-from formation_core.sensing import GraphClass, classify, distance_matrix, weak_components
+from formation_core.sensing import GraphClass, distance_matrix, weak_components
+from formation_core.simulate import classify_all, simulate
+from formation_core.sweep_maths import converge_time
 
-from .arrays import CLASS_UNKNOWN, STATE_HOLDING, RunArrays, hold_indices
+from formation_ros.codes import CLASS_UNKNOWN, STATE_HOLDING, class_label
+
+from .arrays import RunArrays, hold_indices
 
 # F below this counts as zero [m^4]: position rounding of ~1e-12 m on metre-scale distances
 # gives F ~ (2 a e)^2 ~ 1e-24; exact shapes evaluate to ~1e-31.
 F_ZERO = 1e-24
-
-CLASS_LABELS = {int(c): c.label for c in GraphClass} | {CLASS_UNKNOWN: 'unknown'}
-
-
-def class_label(value: int) -> str:
-    """``'global'``, ``'weakly_connected'``, ``'disconnected'`` or ``'unknown'`` (255)."""
-    return CLASS_LABELS.get(int(value), f'invalid({int(value)})')
-
 
 # --- F, pair errors ---------------------------------------------------------------------------
 
@@ -93,11 +89,11 @@ def time_to_threshold(time: np.ndarray, values: np.ndarray, threshold: float, fl
     t, f = t[ok], f[ok]
     if not len(f):
         return None
-    above = f > max(threshold * f[0], floor)
-    if above[-1]:
-        return None
-    last_above = np.flatnonzero(above)
-    return float(t[0] if not last_above.size else t[last_above[-1] + 1])
+    # The sweep's rule (converge_time) on F with every sample at or below the level set to 0: a
+    # sample is "above" exactly when F > max(threshold F(0), floor).
+    level = max(threshold * f[0], floor)
+    found = converge_time(t, np.where(f > level, f, 0.0), threshold)
+    return None if np.isnan(found) else found
 
 
 # --- sensing graph and classes ----------------------------------------------------------------
@@ -105,11 +101,6 @@ def time_to_threshold(time: np.ndarray, values: np.ndarray, threshold: float, fl
 def component_counts(adjacency: np.ndarray) -> np.ndarray:
     """``(G,)`` number of weakly connected components of each digraph ``(G, m, m)``."""
     return np.array([weak_components(a)[0] for a in np.asarray(adjacency, dtype=bool)], dtype=np.int64)
-
-
-def classes_from_adjacency(adjacency: np.ndarray, formation: Formation) -> np.ndarray:
-    """``(G,)`` :class:`GraphClass` of each digraph ``(G, m, m)``, recomputed with ``classify``."""
-    return np.array([int(classify(a, formation)) for a in np.asarray(adjacency, dtype=bool)], dtype=np.int64)
 
 
 def class_segments(time: np.ndarray, classes: np.ndarray, end: float | None = None) -> list[tuple[float, float, str]]:
@@ -298,7 +289,7 @@ def compute_metrics(arrays: RunArrays, threshold: float = 1e-3, tracking_bound: 
     t_end = float(t[-1]) if len(t) else 0.0
     use_graph = arrays.graph_complete & (arrays.graph_time >= 0) & (arrays.graph_time <= t_end)
     counts = component_counts(arrays.adjacency)
-    recomputed = classes_from_adjacency(arrays.adjacency, form)
+    recomputed = classify_all(arrays.adjacency, form)
     # Statuses from the one held at t = 0 (its time clipped to 0) to the end.
     first = max(int(hold_indices(arrays.status_time, [0.0])[0]), 0)
     last = int(hold_indices(arrays.status_time, [t_end])[0]) + 1
@@ -410,9 +401,6 @@ def ideal_sensor_comparison(arrays: RunArrays, metrics: RunMetrics) -> dict | No
     class, F_ref(end) / F_ref(0) of both, and the largest difference of final pair distances [m]
     (recorded run minus ideal-sensor run).
     """
-    from formation_core.formation import pair_distances
-    from formation_core.simulate import simulate
-
     scenario = arrays.scenario
     if scenario.sensing.model.ideal:
         return None

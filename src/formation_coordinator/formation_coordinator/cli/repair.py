@@ -25,6 +25,7 @@ def add_repair_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument('bag', help='rosbag2 directory or .mcap file')
     p.add_argument('--out', help='repaired bag directory to create (must not exist or be empty)')
     p.add_argument('--json', action='store_true', help='print the report as JSON instead of text')
+    p.set_defaults(handler=run_repair)
     return p
 
 

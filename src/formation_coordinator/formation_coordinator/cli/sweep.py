@@ -1,18 +1,17 @@
 """``formation sweep SPEC.yaml --out DIR [--scheduler tcp://HOST:PORT | --workers N]``.
 
-Runs (or resumes) a sweep on the ROS-free batch simulator (:func:`.run.run_sweep`), on Dask by
+Runs (or resumes) a sweep on the ROS-free batch simulator (:func:`formation_coordinator.sweep.run_sweep`), on Dask by
 default (a LocalCluster of N worker processes, or the cluster behind a running ``dask
 scheduler``; ``docs/sweeps.md``). The first line names the engine; progress (cases done, rate,
 ETA, failures) goes to stderr (:mod:`formation_coordinator.progress`); then a summary, and the
 phase diagram drawn from the table:
 
-    DIR/results.csv, DIR/results.parquet   one row per case (columns, types and units: .table)
+    DIR/results.csv, DIR/results.parquet   one row per case (columns, types and units: sweep/table.py)
     DIR/sweep_spec.json                    the resolved spec and its fingerprint (resuming checks it)
     DIR/errors.txt                         tracebacks of the cases that failed (if any)
     DIR/phase_diagram.png, .svg            final class over (delta / size, spread), a panel per law
 
 Exit code: 0, 1 if a case failed or the engine could not run, 2 for bad input, 130 on Ctrl-C.
-Wired into ``formation_coordinator.cli`` with :func:`add_sweep_parser` and :func:`run_sweep`.
 """
 
 from __future__ import annotations
@@ -22,13 +21,13 @@ import contextlib
 import pathlib
 import sys
 
-from ..cli import resolve_scenario
 from ..progress import progress
-from .engines import ENGINES, SweepEngineError, make_engine
-from .phase import class_counts, plot_phase_diagram
-from .run import run_sweep as execute_sweep
-from .spec import load_sweep_spec
-from .table import ERRORS_FILE, RESULTS_FILE
+from ..scenario_files import resolve_scenario
+from ..sweep.engines import ENGINES, SweepEngineError, make_engine
+from ..sweep.phase import class_counts, plot_phase_diagram
+from ..sweep.run import run_sweep as execute_sweep
+from ..sweep.spec import load_sweep_spec
+from ..sweep.table import ERRORS_FILE, RESULTS_FILE
 
 
 def add_sweep_parser(subparsers) -> argparse.ArgumentParser:

@@ -27,8 +27,6 @@ stops at the last tick.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from formation_msgs.msg import LeaderState, RobotStatus
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -39,35 +37,42 @@ from rclpy.parameter import Parameter
 
 from formation_core.agent import aggregate_error
 from formation_core.paths import advance_leader, leader_rate, leader_velocity
-from formation_core.scenario import load_scenario
 from formation_ros import conversions as conv
 from formation_ros import names
-from formation_ros.lockstep import CLOCK_MODES, TickInbox, Ticks
-from formation_ros.node_main import ConfigError, ParameterReader, main_for
+from formation_ros.lockstep import TickInbox, Ticks
+from formation_ros.node_main import ParameterReader, main_for
 from formation_ros.qos import LATCHED_QOS, stream_qos
+from formation_ros.subscriptions import status_subscriptions
 
-CLOCK_TOPIC = '/clock'
+from .config import LeaderConfig
+
+
+def read_config(p: ParameterReader) -> LeaderConfig:
+    """Declare the leader's parameters and build its config."""
+    return LeaderConfig(
+        scenario_file=p.get('scenario_file', Parameter.Type.STRING, 'scenario YAML: path, c0, alpha0, robots'),
+        start_on_command=p.get('start_on_command', False, 'wait for std_msgs/Empty on /formation/start before moving'),
+        clock_mode=p.get('clock_mode', 'wall', "'wall' (timer at leader_hz) or 'lockstep' (the run's clock)"),
+        step_timeout_s=p.get('step_timeout_s', 5.0, "lockstep: wall time to wait for a tick's statuses [s]",
+                             low=0.0),
+        real_time_factor=p.get('real_time_factor', 0.0,
+                               'lockstep: pace the clock to R x wall time; 0: as fast as possible [1]', low=0.0),
+        duration_s=p.get('duration_s', 0.0, "lockstep: stop the clock after this run time [s]; 0: the scenario's",
+                         low=0.0),
+    )
 
 
 class LeaderNode(Node):
-    def __init__(self) -> None:
-        super().__init__('leader')
-        p = ParameterReader(self)
-        scenario_file = p.get('scenario_file', Parameter.Type.STRING, 'scenario YAML: path, c0, alpha0, robots')
-        self._started = not p.get('start_on_command', False,
-                                   'wait for std_msgs/Empty on /formation/start before moving')
-        self._clock_mode = p.get('clock_mode', 'wall', "'wall' (timer at leader_hz) or 'lockstep' (the run's clock)")
-        self._step_timeout = p.get('step_timeout_s', 5.0, 'lockstep: wall time to wait for a tick\'s statuses [s]')
-        self._rtf = p.get('real_time_factor', 0.0, 'lockstep: pace the clock to R x wall time; 0: as fast as possible')
-        duration = p.get('duration_s', 0.0, 'lockstep: stop the clock after this run time [s]; 0: the scenario\'s')
-        if self._clock_mode not in CLOCK_MODES:
-            raise ConfigError(f'clock_mode must be one of {CLOCK_MODES}, got {self._clock_mode!r}')
-        for name, value in (('step_timeout_s', self._step_timeout), ('real_time_factor', self._rtf),
-                            ('duration_s', duration)):
-            if not (math.isfinite(value) and value >= 0) or (name == 'step_timeout_s' and value == 0):
-                raise ConfigError(f'{name} must be a finite number {">" if name == "step_timeout_s" else ">="} 0, '
-                                  f'got {value}')
-        self.scenario = sc = load_scenario(scenario_file)
+    """The virtual leader (see the module docstring); ``kwargs`` go to :class:`rclpy.node.Node`."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('leader', **kwargs)
+        self.config = cfg = read_config(ParameterReader(self))
+        self.scenario = sc = cfg.scenario
+        self._started = not cfg.start_on_command
+        self._clock_mode = cfg.clock_mode
+        self._step_timeout = cfg.step_timeout_s
+        self._rtf = cfg.real_time_factor
         self._lead = sc.leader
         self._ids = sc.ids
         self._rho = np.full(sc.size, np.nan)          # last rho_i per robot [m]
@@ -78,17 +83,16 @@ class LeaderNode(Node):
         self._period = 1.0 / sc.rates.leader_hz
         qos = stream_qos(self._clock_mode)
         self._pub = self.create_publisher(LeaderState, names.LEADER_STATE, qos)
-        for k, robot_id in enumerate(self._ids):
-            self.create_subscription(RobotStatus, names.robot_topic(robot_id, names.STATUS),
-                                     lambda msg, k=k: self._on_status(k, msg), qos)
+        status_subscriptions(self, self._ids, self._on_status, qos)
         self.create_subscription(Empty, names.START, self._on_start, LATCHED_QOS)
         if self._clock_mode == 'lockstep':
-            self._init_lockstep(duration or sc.duration)
+            self._init_lockstep(cfg.run_duration)
         else:
             self.create_timer(self._period, self._tick)
         self.get_logger().info(
             f'leader on {type(sc.leader.path).__name__} from s0={self._s0}, c0={sc.leader.c0} m/s, '
-            f'alpha0={sc.leader.alpha0}/m, {sc.size} robots, {sc.rates.leader_hz} Hz, stale after {sc.stale_timeout} s')
+            f'alpha0={sc.leader.alpha0}/m, {sc.size} robots, {sc.rates.leader_hz} Hz, stale after {sc.stale_timeout} s, '
+            + (f'lock-step ({cfg.run_duration:g} s)' if self._clock_mode == 'lockstep' else 'wall time'))
 
     def _on_start(self, _msg: Empty) -> None:
         if not self._started:
@@ -99,10 +103,7 @@ class LeaderNode(Node):
 
     def _on_status(self, k: int, msg: RobotStatus) -> None:
         try:
-            if msg.robot_id != self._ids[k]:
-                raise conv.BadMessage(f'robot_id {msg.robot_id} published on robot {self._ids[k]}\'s status topic')
-            conv.check_frame(msg.header)
-            conv.check_finite('tracking_error', np.array([msg.tracking_error]))
+            status = conv.status_arrays(msg, expected_id=self._ids[k])
         except conv.BadMessage as exc:
             self._dropped += 1
             self.get_logger().warn(f'dropped status ({self._dropped} so far): {exc}', throttle_duration_sec=5.0)
@@ -114,10 +115,10 @@ class LeaderNode(Node):
                 self.get_logger().warn(f'dropped status of robot {msg.robot_id}: its stamp is not a tick',
                                        throttle_duration_sec=5.0)
             elif tick >= self._k:
-                self._inbox.put(tick, k, float(msg.tracking_error))
+                self._inbox.put(tick, k, status.tracking_error)
                 self._advance_lockstep()
             return
-        self._rho[k] = msg.tracking_error
+        self._rho[k] = status.tracking_error
         self._seen[k] = self.get_clock().now().nanoseconds * 1e-9
 
     # -- lock-step: the run's clock -------------------------------------------------------------
@@ -132,7 +133,7 @@ class LeaderNode(Node):
         self._wall_start: float | None = None          # wall time [s] of t_0, for the pacing
         self._late_ticks = 0
         self._pace_timer = None
-        self._clock_pub = self.create_publisher(ClockMsg, CLOCK_TOPIC, 10)
+        self._clock_pub = self.create_publisher(ClockMsg, names.CLOCK, 10)
         self._publish_state(0, running=False)
         self._hello = self.create_timer(0.5, self._announce, clock=self._wall)
         self.create_timer(0.25, self._check_timeout, clock=self._wall)
@@ -147,16 +148,10 @@ class LeaderNode(Node):
         lead = self._lead
         rate = leader_rate(lead.path, self._s0, float(np.sum(self._rho)), lead.c0, lead.alpha0) if running else 0.0
         msg = LeaderState()
-        msg.header.stamp = self._ticks.stamp(tick)
-        msg.header.frame_id = names.WORLD_FRAME
-        msg.s0 = self._s0
-        msg.s0_rate = rate
-        msg.rho_a = float(np.sum(self._rho))
-        msg.running = running
-        msg.position = conv.point(lead.path.position(self._s0))
-        msg.velocity = conv.vector3(leader_velocity(lead.path, self._s0, rate))
-        msg.robots_reporting = int(self.scenario.size - len(stale))
-        msg.stale_robot_ids = [int(i) for i in stale]
+        rho_a = float(np.sum(self._rho))
+        conv.fill_leader_state(msg, self._ticks.stamp(tick), self._s0, rate, rho_a, running,
+                               lead.path.position(self._s0), leader_velocity(lead.path, self._s0, rate),
+                               self.scenario.size - len(stale), stale)
         self._pub.publish(msg)
 
     def _wall_now(self) -> float:
@@ -231,16 +226,8 @@ class LeaderNode(Node):
             self.get_logger().warn(f'stale robots {self._ids[stale].tolist()}: using their last rho_i',
                                    throttle_duration_sec=5.0)
         msg = LeaderState()
-        msg.header.stamp = now.to_msg()
-        msg.header.frame_id = names.WORLD_FRAME
-        msg.s0 = self._s0
-        msg.s0_rate = rate
-        msg.rho_a = rho_a
-        msg.running = all_reported
-        msg.position = conv.point(lead.path.position(self._s0))
-        msg.velocity = conv.vector3(leader_velocity(lead.path, self._s0, rate))
-        msg.robots_reporting = int(np.sum(~stale))
-        msg.stale_robot_ids = self._ids[stale].astype(np.uint32).tolist()
+        conv.fill_leader_state(msg, now.to_msg(), self._s0, rate, rho_a, all_reported, lead.path.position(self._s0),
+                               leader_velocity(lead.path, self._s0, rate), int(np.sum(~stale)), self._ids[stale])
         self._pub.publish(msg)
 
 

@@ -22,26 +22,35 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from formation_core.formation import formation_value
-from formation_core.scenario import load_scenario
 from formation_core.sensing import classify, mutually_sensed_pairs, strong_components, weak_components
+from formation_ros import codes
 from formation_ros import conversions as conv
 from formation_ros import names
-from formation_ros.lockstep import CLOCK_MODES, TickInbox, Ticks
-from formation_ros.node_main import ConfigError, ParameterReader, main_for
+from formation_ros.lockstep import TickInbox, Ticks
+from formation_ros.node_main import ParameterReader, main_for
 from formation_ros.qos import stream_qos
+from formation_ros.subscriptions import status_subscriptions
+
+from .config import MonitorConfig
+
+
+def read_config(p: ParameterReader) -> MonitorConfig:
+    """Declare the monitor's parameters and build its config."""
+    return MonitorConfig(
+        scenario_file=p.get('scenario_file', Parameter.Type.STRING, 'scenario YAML: robots and formation'),
+        clock_mode=p.get('clock_mode', 'wall', "'wall' (latest inputs) or 'lockstep' (one tick at a time)"),
+    )
 
 
 class MonitorNode(Node):
-    def __init__(self) -> None:
-        super().__init__('monitor')
-        p = ParameterReader(self)
-        scenario_file = p.get('scenario_file', Parameter.Type.STRING, 'scenario YAML: robots and formation')
-        self._clock_mode = p.get('clock_mode', 'wall', "'wall' (latest inputs) or 'lockstep' (one tick at a time)")
-        if self._clock_mode not in CLOCK_MODES:
-            raise ConfigError(f'clock_mode must be one of {CLOCK_MODES}, got {self._clock_mode!r}')
-        self.scenario = sc = load_scenario(scenario_file)
+    """The formation monitor (see the module docstring); ``kwargs`` go to :class:`rclpy.node.Node`."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('monitor', **kwargs)
+        self.config = cfg = read_config(ParameterReader(self))
+        self._clock_mode = cfg.clock_mode
+        self.scenario = sc = cfg.scenario
         self._ids = sc.ids
-        self._index = {int(i): k for k, i in enumerate(self._ids)}
         m = sc.size
         self._ref_tilde = np.full((m, 3), np.nan)
         self._position = np.full((m, 3), np.nan)     # x~_i, true positions in the leader frame [m]
@@ -61,14 +70,12 @@ class MonitorNode(Node):
             self._hello = self.create_timer(0.5, self._announce, clock=Clock(clock_type=ClockType.STEADY_TIME))
         qos = stream_qos(self._clock_mode)
         self._pub = self.create_publisher(FormationStatus, names.FORMATION_STATUS, qos)
-        for k, robot_id in enumerate(self._ids):
-            self.create_subscription(RobotStatus, names.robot_topic(robot_id, names.STATUS),
-                                     lambda msg, k=k: self._on_status(k, msg), qos)
+        status_subscriptions(self, self._ids, self._on_status, qos)
         self.create_subscription(SensingGraph, names.SENSING_GRAPH, self._on_graph, qos)
         self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader, qos)
         self.create_timer(1.0 / sc.rates.monitor_hz, self._tick)
         self.get_logger().info(f'monitoring {m} robots, {len(sc.formation.active_pairs())} formation pairs, '
-                               f'{sc.rates.monitor_hz} Hz')
+                               f'{sc.rates.monitor_hz} Hz, ' + ('lock-step ticks' if self._lockstep else 'wall time'))
 
     def _drop(self, exc: Exception) -> None:
         self._dropped += 1
@@ -76,17 +83,13 @@ class MonitorNode(Node):
 
     def _on_status(self, k: int, msg: RobotStatus) -> None:
         try:
-            if msg.robot_id != self._ids[k]:
-                raise conv.BadMessage(f'robot_id {msg.robot_id} published on robot {self._ids[k]}\'s status topic')
-            conv.check_frame(msg.header)
-            ref = conv.check_finite('reference_relative', conv.from_point(msg.reference_relative))
-            # The true position in the leader frame, with the robot's own x0 of that instant.
-            x0 = conv.check_finite('reference', conv.from_point(msg.reference)) - ref
-            pos = conv.check_finite('position', conv.from_point(msg.position)) - x0
+            status = conv.status_arrays(msg, expected_id=self._ids[k])
         except conv.BadMessage as exc:
             self._drop(exc)
             return
-        if msg.state == RobotStatus.STATE_WAITING:
+        # x~_id as reported, and the true position in the leader frame with the robot's own x0 of that instant.
+        ref, pos = status.reference_relative, status.position_relative
+        if status.state == codes.STATE_WAITING:
             return
         if self._lockstep:
             tick = self._ticks.index(msg.header.stamp)
@@ -100,14 +103,8 @@ class MonitorNode(Node):
     def _on_graph(self, msg: SensingGraph) -> None:
         try:
             conv.check_frame(msg.header)
-            unknown = sorted(set(int(i) for i in msg.robot_ids) - set(self._index))
-            if unknown or len(msg.edge_from) != len(msg.edge_to):
-                raise conv.BadMessage(f'sensing graph names unknown robots {unknown} or has unpaired edges')
-            adj = np.zeros((len(self._ids), len(self._ids)), dtype=bool)
-            for i, j in zip(msg.edge_from, msg.edge_to):
-                if int(i) not in self._index or int(j) not in self._index:
-                    raise conv.BadMessage(f'edge {i}->{j} names an unknown robot')
-                adj[self._index[int(i)], self._index[int(j)]] = True
+            adj = conv.graph_adjacency(msg, self._ids)
+            _, positions, _ = conv.graph_positions(msg)
         except conv.BadMessage as exc:
             self._drop(exc)
             return
@@ -118,7 +115,7 @@ class MonitorNode(Node):
                 self._publish_pending()
             return
         # Until the sensor has seen every robot once, missing robots are start-up, not isolation.
-        if self._adjacency is not None or np.all(np.isfinite(np.asarray(msg.positions, dtype=float))):
+        if self._adjacency is not None or np.all(np.isfinite(positions)):
             self._adjacency = adj
 
     def _on_leader(self, msg: LeaderState) -> None:
@@ -172,8 +169,7 @@ class MonitorNode(Node):
     def _evaluate(self, stamp, t: float) -> FormationStatus:
         form = self.scenario.formation
         msg = FormationStatus()
-        msg.header.stamp = stamp
-        msg.header.frame_id = names.WORLD_FRAME
+        conv.set_header(msg.header, stamp)
         msg.robot_ids = self._ids.astype(np.uint32).tolist()
         msg.formation_pairs = int(len(form.active_pairs()))
         msg.s0 = self._s0
@@ -181,7 +177,7 @@ class MonitorNode(Node):
         msg.stale_robot_ids = self._ids[stale].astype(np.uint32).tolist()
         ready = self._adjacency is not None and self._x0 is not None and bool(np.all(np.isfinite(self._ref_tilde)))
         if not ready:
-            msg.graph_class = FormationStatus.CLASS_UNKNOWN
+            msg.graph_class = codes.CLASS_UNKNOWN
             msg.formation_value_reference = float('nan')
             msg.formation_value_true = float('nan')
         else:

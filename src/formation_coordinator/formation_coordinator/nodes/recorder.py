@@ -28,58 +28,20 @@ between the files is what the recorder missed (:func:`formation_bag.file_gaps`).
 from __future__ import annotations
 
 import json
-import re
-from dataclasses import dataclass
 
 import rclpy.logging
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from formation_bag import (BagError, BagTopic, Rosbag2McapWriter, check_output, message_class, message_definition,
-                           write_atomically)
-from formation_ros.node_main import ConfigError, ParameterReader, main_for
+from formation_bag import BagError, BagTopic, Rosbag2McapWriter, message_class, message_definition, write_atomically
+from formation_ros.config import ConfigError
+from formation_ros.node_main import ParameterReader, main_for
 from formation_ros.qos import RECORDER_QOS
 
+from .config import RecorderConfig
+
 COUNTS_FILE = 'recorder_counts.json'
-# Recorded only if topic_regex names them (see RecorderConfig.wants).
-ROS_INTERNAL_TOPICS = ('/rosout', '/parameter_events')
-
-
-# --- configuration -------------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class RecorderConfig:
-    """Validated recorder parameters."""
-
-    output_dir: str              # the rosbag2 directory to create (absent or empty), or to continue (append)
-    topic_regex: str = '.*'      # topics recorded: re.fullmatch on the absolute name
-    discovery_period_s: float = 0.5
-    flush_period_s: float = 0.5  # data lost on SIGKILL is at most this much [s]
-    append: bool = False         # continue the bag already in output_dir in a new file
-
-    def __post_init__(self) -> None:
-        if not self.output_dir:
-            raise ConfigError('output_dir must be a directory path, got an empty string')
-        try:
-            check_output(self.output_dir, self.append)
-        except BagError as exc:
-            raise ConfigError(f'output_dir: {exc}') from None
-        try:
-            re.compile(self.topic_regex)
-        except re.error as exc:
-            raise ConfigError(f'topic_regex must be a Python regular expression, got {self.topic_regex!r}: {exc}')
-        if not self.discovery_period_s > 0.0:
-            raise ConfigError(f'discovery_period_s must be > 0, got {self.discovery_period_s}')
-        if not 0.0 < self.flush_period_s <= 1.0:
-            raise ConfigError(f'flush_period_s must be > 0 and <= 1.0, got {self.flush_period_s}')
-
-    def wants(self, topic: str) -> bool:
-        """Whether ``topic`` is recorded: it fully matches ``topic_regex``; /rosout and
-        /parameter_events only if the regex names them literally (so '.*' skips them)."""
-        if not re.fullmatch(self.topic_regex, topic):
-            return False
-        return topic not in ROS_INTERNAL_TOPICS or topic.lstrip('/') in self.topic_regex
 
 
 # --- QoS as rosbag2 stores it --------------------------------------------------------------------
@@ -134,9 +96,10 @@ class RecorderNode(Node):
             topic_regex=p.get('topic_regex', '.*',
                               'topics recorded (Python re.fullmatch on the absolute name); /rosout and '
                               '/parameter_events only if the regex names them'),
-            discovery_period_s=p.get('discovery_period_s', 0.5, 'period of topic discovery [s]'),
+            discovery_period_s=p.get('discovery_period_s', 0.5, 'period of topic discovery [s]', low=0.0),
             flush_period_s=p.get('flush_period_s', 0.5,
-                                 'period of flushing the bag to disk, (0, 1] [s]: a SIGKILL loses at most this'),
+                                 'period of flushing the bag to disk, (0, 1] [s]: a SIGKILL loses at most this',
+                                 low=0.0, high=1.0),
             append=p.get('append', False,
                          'continue the bag a previous (killed) recorder left in output_dir: a new MCAP file, '
                          'the earlier ones repaired and listed, counts cumulative'),

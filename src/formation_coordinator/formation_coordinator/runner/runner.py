@@ -23,14 +23,10 @@ Clocks (``RunOptions.clock``, README "Lock-step and wall time"):
 
 from __future__ import annotations
 
-import datetime
 import json
-import os
 import pathlib
-import re
 import shutil
 import time
-from dataclasses import dataclass
 
 import yaml
 
@@ -40,59 +36,11 @@ from formation_ros import names
 from range_sensor_sim.config import sensor_parameters
 from robot_agent.config import robot_parameters
 
-from .processes import ProcessGroup, dds_environment, find_executable, lease_domain
+from ..nodes.config import leader_parameters, markers_parameters, monitor_parameters
+from .options import RunFailed, RunOptions, check_options, not_lockstep_ticks
+from .processes import DomainLease, ProcessGroup, dds_environment, find_executable, lease_domain
+from .summary import summarize_run
 from .watcher import GraphWatcher
-
-CLOCKS = ('lockstep', 'wall')
-#: LOCALHOST discovery reaches the first 32 participants of a host (ENVIRONMENT.md): the runner's
-#: watcher and the shared nodes (recorder, leader, monitor, sensor, markers) take these.
-LOCALHOST_PARTICIPANTS = 32
-SHARED_PARTICIPANTS = 6
-
-
-@dataclass(frozen=True)
-class RunOptions:
-    """How to run a scenario.
-
-    Attributes:
-        out_dir: run folder (created; must not hold a previous run).
-        duration: run length override [s]; None: the scenario's.
-        domain_id: ROS_DOMAIN_ID to use; None: lease a free one.
-        hosting: ``'process'`` (one process per robot, the default) or ``'shared'`` (all robots in one).
-        startup_timeout: deadline for every robot to report tracking [s].
-        discovery_range: ROS_AUTOMATIC_DISCOVERY_RANGE of every process.
-        extra_robot_args: extra ``--ros-args`` items for every robot process (tests use it).
-        external_robots: ids of robots the runner does not start but waits for (started by hand,
-            e.g. with ``ros2 run robot_agent robot_agent``, or on another machine).
-        markers: also start the ``markers`` node (``/formation/markers`` for RViz/Foxglove).
-        clock: ``'lockstep'`` (default: equal to the batch simulator) or ``'wall'`` (free-running).
-        real_time_factor: lock-step pacing, sim time / wall time at most this; 0: as fast as possible.
-        step_timeout: lock-step: wall time [s] a node waits for a tick's input before it goes on
-            without the late robot (the tick is then listed as not lock-step).
-    """
-
-    out_dir: pathlib.Path
-    duration: float | None = None
-    domain_id: int | None = None
-    hosting: str = 'process'
-    startup_timeout: float = 60.0
-    discovery_range: str = 'LOCALHOST'
-    extra_robot_args: tuple[str, ...] = ()
-    external_robots: tuple[int, ...] = ()
-    markers: bool = False
-    quiet: bool = False
-    clock: str = 'lockstep'
-    real_time_factor: float = 0.0
-    step_timeout: float = 5.0
-
-
-class RunFailed(RuntimeError):
-    """The graph did not come up, or a node crashed; the message says which and shows its log."""
-
-
-def default_out_dir(scenario: Scenario, root: pathlib.Path) -> pathlib.Path:
-    stamp = datetime.datetime.now().strftime('%Y%m%d-%H%M%S')
-    return root / 'runs' / f'{scenario.name}-{stamp}'
 
 
 def write_params_file(path: pathlib.Path, node: str, params: dict) -> pathlib.Path:
@@ -108,47 +56,16 @@ def robot_params_file(scenario: Scenario, robot_id: int, path: pathlib.Path, clo
     return write_params_file(path, f'{names.robot_namespace(robot_id)}/robot_agent', params)
 
 
-def check_options(scenario: Scenario, options: RunOptions) -> float:
-    """Validate ``options`` against ``scenario`` (nothing started yet); return the duration [s]."""
-    if options.hosting not in ('process', 'shared'):
-        raise ValueError(f"hosting must be 'process' or 'shared', got {options.hosting!r}")
-    if options.clock not in CLOCKS:
-        raise ValueError(f"clock must be one of {CLOCKS}, got {options.clock!r}")
-    duration = scenario.duration if options.duration is None else float(options.duration)
-    if not duration > 0:
-        raise ValueError(f'duration must be > 0, got {duration}')
-    if not (options.real_time_factor >= 0 and options.real_time_factor < float('inf')):
-        raise ValueError(f'real_time_factor must be a finite number >= 0 (0: as fast as possible), '
-                         f'got {options.real_time_factor}')
-    if not options.step_timeout > 0:
-        raise ValueError(f'step_timeout must be > 0 [s], got {options.step_timeout}')
-    max_robots = LOCALHOST_PARTICIPANTS - SHARED_PARTICIPANTS
-    if options.hosting == 'process' and options.discovery_range == 'LOCALHOST' and scenario.size > max_robots:
-        raise ValueError(f'{scenario.size} robot processes exceed LOCALHOST discovery ({LOCALHOST_PARTICIPANTS} '
-                         f'participants per host, {max_robots} robots besides the runner and the shared nodes): '
-                         f'use --hosting shared')
-    unknown = sorted(set(options.external_robots) - set(int(i) for i in scenario.ids))
-    if unknown:
-        raise ValueError(f'external_robots {unknown} are not robots of the scenario {scenario.ids.tolist()}')
-    if options.clock == 'lockstep':
-        if options.external_robots:
-            raise ValueError('external robots run on wall time: use --clock wall')
-        rates = scenario.rates
-        for name in ('leader_hz', 'sensor_hz'):
-            if getattr(rates, name) != rates.control_hz:
-                raise ValueError(f'rates.{name} must equal rates.control_hz ({rates.control_hz:g} Hz) in a lock-step '
-                                 f'run (the sensor and the leader act once per control tick), got '
-                                 f'{getattr(rates, name):g}: change the scenario or use --clock wall')
-    return duration
-
-
 def _log(options: RunOptions, text: str) -> None:
     if not options.quiet:
         print(f'[formation run] {text}', flush=True)
 
 
-def run_scenario(scenario_path: pathlib.Path, options: RunOptions) -> dict:
+def run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: DomainLease | None = None) -> dict:
     """Run a scenario as a node graph; return the summary (also written to ``out_dir/summary.json``).
+
+    ``lease``: a domain the caller holds (and releases; e.g. a test that starts nodes of its own
+    on it); by default the run leases ``options.domain_id`` or a free one and releases it at the end.
 
     Raises:
         ScenarioError: the scenario is invalid (nothing was started).
@@ -166,7 +83,11 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions) -> dict:
     shutil.copyfile(scenario_path, scenario_copy)
     ticks = int(round(duration * scenario.rates.control_hz))
 
-    lease = lease_domain(options.domain_id)
+    if lease is not None and options.domain_id is not None and options.domain_id != lease.domain_id:
+        raise ValueError(f'domain_id {options.domain_id} is not the held lease\'s domain {lease.domain_id}')
+    own_lease = lease is None
+    if own_lease:
+        lease = lease_domain(options.domain_id)
     env = dds_environment(lease.domain_id, options.discovery_range)
     pace = ('as fast as possible' if options.real_time_factor == 0 else f'at {options.real_time_factor:g} x real time')
     _log(options, f'scenario {scenario.name}: {scenario.size} robots, {duration:g} s, domain {lease.domain_id}, '
@@ -189,14 +110,13 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions) -> dict:
         # The recorder logs receive times on wall time (its discovery and flush timers are wall timers).
         start_node('recorder', 'formation_coordinator', 'recorder', {'output_dir': str(out / 'bag'),
                                                                       'use_sim_time': False})
-        start_node('leader', 'formation_coordinator', 'leader', {
-            'scenario_file': sc, 'start_on_command': True, **clock, 'duration_s': float(duration),
-            'step_timeout_s': float(options.step_timeout), 'real_time_factor': float(options.real_time_factor)})
-        start_node('monitor', 'formation_coordinator', 'monitor', {'scenario_file': sc, **clock})
+        start_node('leader', 'formation_coordinator', 'leader', leader_parameters(
+            sc, options.clock, duration, options.step_timeout, options.real_time_factor, start_on_command=True))
+        start_node('monitor', 'formation_coordinator', 'monitor', monitor_parameters(sc, options.clock))
         start_node('range_sensor_sim', 'range_sensor_sim', 'range_sensor_sim',
                    sensor_parameters(scenario, options.clock, options.step_timeout))
         if options.markers:
-            start_node('markers', 'formation_coordinator', 'markers', {'scenario_file': sc})
+            start_node('markers', 'formation_coordinator', 'markers', markers_parameters(sc))
         local_ids = [i for i in ids if i not in options.external_robots]
         if options.external_robots:
             _log(options, f'waiting for robots {list(options.external_robots)} to be started outside the runner')
@@ -279,9 +199,9 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions) -> dict:
         codes = group.stop(stages=[[p for p in group.processes if p.name in ('monitor', 'leader', 'markers')],
                                    [p for p in group.processes if p.name == 'range_sensor_sim'],
                                    [p for p in group.processes if p.name.startswith('robot_')]])
-        lease.release()
+        if own_lease:
+            lease.release()
     bad = {name: code for name, code in codes.items() if code not in (0, -2, -15)}
-    from .summary import summarize_run
     summary = summarize_run(out / 'bag', scenario, duration)
     summary['domain_id'] = lease.domain_id
     summary['hosting'] = options.hosting
@@ -295,23 +215,6 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions) -> dict:
     if bad:
         _log(options, f'warning: processes ended abnormally at stop (killed after the grace period): {bad}')
     return summary
-
-
-_NOT_LOCKSTEP = re.compile(r'tick (\d+) \(t = ([0-9.]+) s\) not lock-step: no (pose|status) of robots \[([0-9, ]*)\]')
-
-
-def not_lockstep_ticks(log_dir: pathlib.Path) -> list[dict]:
-    """Every tick a node went on without a late robot (from the leader's and the sensor's logs)."""
-    found = []
-    for node in ('leader', 'range_sensor_sim'):
-        path = pathlib.Path(log_dir) / f'{node}.log'
-        if not path.is_file():
-            continue
-        for match in _NOT_LOCKSTEP.finditer(path.read_text(errors='replace')):
-            found.append({'node': node, 'tick': int(match.group(1)), 'time_s': float(match.group(2)),
-                          'missing': match.group(3),
-                          'robots': [int(v) for v in match.group(4).replace(',', ' ').split()]})
-    return sorted(found, key=lambda e: (e['tick'], e['node']))
 
 
 def _lockstep_progress(watcher: GraphWatcher, wall_start: float, duration: float, robots: int) -> str:
@@ -362,8 +265,3 @@ def _tails(group: ProcessGroup, wanted: list[str]) -> str:
         if proc.name in wanted:
             parts.append(f'\n--- {proc.name} ({proc.log_path}) ---\n{proc.log_tail()}')
     return ''.join(parts)
-
-
-def repo_root() -> pathlib.Path:
-    """The workspace root (``FORMATION_ROOT`` set by ./formation, else the current directory)."""
-    return pathlib.Path(os.environ.get('FORMATION_ROOT', os.getcwd()))

@@ -6,20 +6,16 @@ import numpy as np
 
 from formation_bag import file_gaps, file_spans, read_bag, topic_counts
 from formation_core.scenario import Scenario
-from formation_core.sensing import GraphClass
 from formation_ros import names
-
-CLASS_UNKNOWN = 255
+from formation_ros.codes import CLASS_UNKNOWN, class_label
+from formation_ros.conversions import FORMATION_STATUS_FIELDS, formation_status_row
 
 
 def formation_status_arrays(bag_dir) -> dict[str, np.ndarray]:
     """``/formation/status`` of a bag as arrays over its messages (receive time order)."""
-    rows = [(t, msg.graph_class, msg.formation_value_reference, msg.formation_value_true, msg.s0,
-             msg.weak_component_count, msg.formation_pairs_sensed)
-            for _, _, t, msg in read_bag(bag_dir, topics=[names.FORMATION_STATUS])]
-    arr = np.array(rows, dtype=float).reshape(-1, 7)
-    keys = ('time_ns', 'graph_class', 'formation_value_reference', 'formation_value_true', 's0',
-            'weak_component_count', 'formation_pairs_sensed')
+    rows = [(t, *formation_status_row(msg)[1:]) for _, _, t, msg in read_bag(bag_dir, topics=[names.FORMATION_STATUS])]
+    keys = ('time_ns', *FORMATION_STATUS_FIELDS)
+    arr = np.array(rows, dtype=float).reshape(-1, len(keys))
     return {k: arr[:, i] for i, k in enumerate(keys)}
 
 
@@ -27,7 +23,7 @@ def class_timeline(times: np.ndarray, classes: np.ndarray) -> list[tuple[float, 
     """``[(t [s from first], label), ...]`` at every change of class."""
     out: list[tuple[float, str]] = []
     for t, c in zip(times, classes):
-        label = 'unknown' if int(c) == CLASS_UNKNOWN else GraphClass(int(c)).label
+        label = class_label(c)
         if not out or out[-1][1] != label:
             out.append((round(float(t - times[0]), 3), label))
     return out
@@ -60,7 +56,7 @@ def summarize_run(bag_dir, scenario: Scenario, duration: float) -> dict:
         formation_value_start=float(st['formation_value_reference'][first]),
         formation_value_end=float(st['formation_value_reference'][last]),
         formation_value_true_end=float(st['formation_value_true'][last]),
-        final_graph_class=GraphClass(int(st['graph_class'][last])).label,
+        final_graph_class=class_label(st['graph_class'][last]),
         class_timeline=class_timeline(t[valid], st['graph_class'][valid]),
         s0_start=float(st['s0'][first]),
         s0_end=float(st['s0'][last]),

@@ -13,8 +13,7 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
-from formation_core.sensing import GraphClass
-from formation_ros import names
+from formation_ros import codes, names
 from formation_ros.qos import LATCHED_QOS, STREAM_QOS
 
 
@@ -37,7 +36,7 @@ class GraphWatcher:
                                        lambda msg: setattr(self, 'latest_status', msg), STREAM_QOS)
 
         self.clock_ns: int | None = None              # the lock-step run's last /clock [ns]
-        self._node.create_subscription(Clock, '/clock', self._on_clock,
+        self._node.create_subscription(Clock, names.CLOCK, self._on_clock,
                                        QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
         self._start_pub = self._node.create_publisher(Empty, names.START, LATCHED_QOS)
         self._robot_ids = list(robot_ids)
@@ -51,7 +50,7 @@ class GraphWatcher:
 
     def ready(self) -> list[int]:
         """Robots that report ``STATE_READY`` (lock-step: they hold their inputs of t_0)."""
-        return self.in_state(RobotStatus.STATE_READY)
+        return self.in_state(codes.STATE_READY)
 
     def unsubscribed_topics(self, node_name: str, topics: list[str]) -> list[str]:
         """Of ``topics``, those that node ``node_name`` has not subscribed to yet."""
@@ -64,7 +63,7 @@ class GraphWatcher:
 
     def monitor_ready(self) -> bool:
         """The monitor has published a formation status with a known class."""
-        return self.latest_status is not None and self.latest_status.graph_class != FormationStatus.CLASS_UNKNOWN
+        return self.latest_status is not None and self.latest_status.graph_class != codes.CLASS_UNKNOWN
 
     def reporting(self) -> list[int]:
         """Robots heard from (any state)."""
@@ -81,7 +80,7 @@ class GraphWatcher:
         self._executor.spin_once(timeout_sec=timeout)
 
     def not_tracking(self) -> list[int]:
-        return [i for i, s in self._state.items() if s != RobotStatus.STATE_TRACKING]
+        return [i for i, s in self._state.items() if s != codes.STATE_TRACKING]
 
     def all_tracking(self) -> bool:
         return not self.not_tracking()
@@ -90,7 +89,7 @@ class GraphWatcher:
         st = self.latest_status
         if st is None:
             return 'no formation status yet'
-        cls = 'unknown' if st.graph_class == FormationStatus.CLASS_UNKNOWN else GraphClass(st.graph_class).label
+        cls = codes.class_label(st.graph_class)
         return (f's0={st.s0:.2f}  F(ref)={st.formation_value_reference:.3g} m^4  F(true)={st.formation_value_true:.3g} m^4  '
                 f'class={cls}  pairs sensed {st.formation_pairs_sensed}/{st.formation_pairs}')
 

@@ -13,11 +13,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from formation_core.sensing import GraphClass
+from formation_ros import codes
 
 CLASS_LABELS = tuple(c.label for c in GraphClass)
-# Class colours, in GraphClass order (global, weakly_connected, disconnected).
-CLASS_COLOURS = ('#2e7d32', '#f9a825', '#c62828')
-CLASS_NAMES = ('global', 'weakly connected', 'disconnected')
+# Class colours and legend texts, in GraphClass order (global, weakly_connected, disconnected).
+CLASS_COLOURS = tuple(codes.CLASS_COLOURS[label] for label in CLASS_LABELS)
+CLASS_NAMES = tuple(codes.CLASS_TITLES[label] for label in CLASS_LABELS)
 
 
 def _ran(rows: Sequence[dict[str, str]]) -> list[dict[str, str]]:
@@ -94,7 +95,7 @@ def plot_phase_diagram(spec, rows, out_base: pathlib.Path) -> list[pathlib.Path]
     the start for every seed (the gradient law's guarantee; drawn on every panel as the same
     starts are used). Random sampling: one marker per case, circled where the condition held.
     """
-    import matplotlib
+    import matplotlib                          # lazy: the table needs no plotting library
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
     from matplotlib.colors import BoundaryNorm, ListedColormap

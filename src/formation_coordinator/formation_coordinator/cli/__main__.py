@@ -1,0 +1,5 @@
+"""``python -m formation_coordinator.cli`` (what ./formation runs)."""
+
+from . import main
+
+main()

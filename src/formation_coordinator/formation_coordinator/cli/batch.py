@@ -1,0 +1,43 @@
+"""``formation batch SCENARIO``: the ROS-free batch simulator on a scenario, the run summary as JSON."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from formation_core.scenario import load_scenario
+from formation_core.simulate import simulate
+from formation_ros.codes import class_label
+
+from ..scenario_files import resolve_scenario
+
+
+def add_batch_parser(subparsers) -> argparse.ArgumentParser:
+    """Add ``batch SCENARIO [--duration S] [--perfect-tracking]``."""
+    p = subparsers.add_parser('batch', help='run a scenario on the ROS-free batch simulator')
+    p.add_argument('scenario')
+    p.add_argument('--duration', type=float)
+    p.add_argument('--perfect-tracking', action='store_true', help='robots sit on their references')
+    p.set_defaults(handler=run_batch)
+    return p
+
+
+def run_batch(args: argparse.Namespace) -> int:
+    """``formation batch``: print F at start and end, the class timeline, s0 and the final positions."""
+    scenario = load_scenario(resolve_scenario(args.scenario))
+    result = simulate(scenario, duration=args.duration, perfect_tracking=args.perfect_tracking)
+    f = result.formation_value_reference
+    changes = [(0.0, result.graph_class[0])] + [
+        (float(result.time[k]), result.graph_class[k]) for k in range(1, len(f))
+        if result.graph_class[k] != result.graph_class[k - 1]]
+    out = {
+        'scenario': scenario.name, 'robots': scenario.size, 'duration_s': float(result.time[-1]),
+        'formation_value_start': float(f[0]), 'formation_value_end': float(f[-1]),
+        'final_graph_class': result.final_class.label,
+        'class_timeline': [(t, class_label(c)) for t, c in changes],
+        's0_start': float(result.s0[0]), 's0_end': float(result.s0[-1]),
+        'max_tracking_error_m': float(result.tracking_error.max()),
+        'final_positions_m': result.positions[-1].round(6).tolist(),
+    }
+    print(json.dumps(out, indent=2))
+    return 0

@@ -1,0 +1,76 @@
+"""``formation run SCENARIO`` and ``formation demo``: a scenario as a ROS 2 node graph, recorded to a bag."""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import sys
+
+from formation_core.scenario import load_scenario
+
+from .. import runner
+from ..runner import RunFailed, RunOptions, default_out_dir, repo_root
+from ..runner.summary import format_summary
+from ..scenario_files import DEFAULT_SCENARIO, resolve_scenario
+
+
+def _run_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument('--out', help='run folder (default: runs/<scenario>-<time>)')
+    p.add_argument('--duration', type=float, help='run length [s] (default: the scenario\'s)')
+    p.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID (default: a free one is leased)')
+    p.add_argument('--hosting', choices=('process', 'shared'), default='process',
+                   help='one process per robot (default) or all robots in one process')
+    p.add_argument('--startup-timeout', type=float, default=60.0, help='deadline for the graph to come up [s]')
+    p.add_argument('--markers', action='store_true',
+                   help='also publish /formation/markers (RViz/Foxglove; see config/foxglove_layout.json)')
+    p.add_argument('--clock', choices=('lockstep', 'wall'), default='lockstep',
+                   help='lockstep (default): tick by tick on sim time, equal to `batch`; wall: free-running '
+                        'nodes on wall time (external bases, robots started by hand)')
+    p.add_argument('--real-time-factor', type=float, default=None, metavar='R',
+                   help='lock-step pacing: sim time runs at most R x wall time; 0: as fast as possible '
+                        '(default: 0 for run, 1 for demo)')
+    p.add_argument('--step-timeout', type=float, default=5.0, metavar='S',
+                   help='lock-step: wall time a node waits for a tick\'s input before going on without the '
+                        'late robot (listed in summary.json under not_lockstep_ticks) [s]')
+
+
+def add_run_parser(subparsers) -> argparse.ArgumentParser:
+    """Add ``run SCENARIO [options]``."""
+    p = subparsers.add_parser('run', help='run a scenario as a ROS 2 node graph and record it')
+    p.add_argument('scenario')
+    _run_options(p)
+    p.set_defaults(handler=run_run)
+    return p
+
+
+def add_demo_parser(subparsers) -> argparse.ArgumentParser:
+    """Add ``demo [options]``: ``run`` on :data:`~formation_coordinator.scenario_files.DEFAULT_SCENARIO`."""
+    p = subparsers.add_parser('demo', help=f'run the default scenario ({DEFAULT_SCENARIO})')
+    _run_options(p)
+    p.set_defaults(handler=run_run, scenario=DEFAULT_SCENARIO)
+    return p
+
+
+def run_run(args: argparse.Namespace) -> int:
+    """``formation run`` and ``demo``: 0 done, 1 the graph failed, 130 interrupted."""
+    path = resolve_scenario(args.scenario)
+    scenario = load_scenario(path)
+    out = pathlib.Path(args.out) if args.out else default_out_dir(scenario, repo_root())
+    rtf = args.real_time_factor
+    if rtf is None:
+        rtf = 1.0 if args.command == 'demo' else 0.0
+    options = RunOptions(out_dir=out, duration=args.duration, domain_id=args.domain_id, hosting=args.hosting,
+                         startup_timeout=args.startup_timeout, markers=args.markers, clock=args.clock,
+                         real_time_factor=rtf, step_timeout=args.step_timeout)
+    try:
+        summary = runner.run_scenario(path, options)        # loads rclpy (see formation_coordinator.runner)
+    except RunFailed as exc:
+        print(f'[formation run] error: {exc}', file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print('[formation run] interrupted: every process was stopped', file=sys.stderr)
+        return 130
+    print(format_summary(summary))
+    print(f'run folder: {out}  (bag: {out / "bag"}, summary: {out / "summary.json"})')
+    return 0
+

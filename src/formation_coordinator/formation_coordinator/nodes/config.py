@@ -1,0 +1,132 @@
+"""The validated configuration of the leader, monitor, markers and recorder nodes (no rclpy).
+
+Each node declares its parameters (:class:`formation_ros.node_main.ParameterReader`) and builds
+one of these frozen dataclasses from them; a bad value raises
+:class:`~formation_ros.config.ConfigError` naming the parameter, the value and the rule (a bad
+scenario file: ``ScenarioError``). The runner and the tests build the same parameters with the
+``*_parameters`` functions below.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+
+from formation_bag import BagError, check_output
+from formation_core.scenario import Scenario, load_scenario
+from formation_ros.config import ConfigError, clock_mode, non_negative, positive
+
+
+@dataclass(frozen=True)
+class ScenarioNodeConfig:
+    """A node that reads the scenario file (``scenario_file``); ``scenario`` is the validated scenario."""
+
+    scenario_file: str
+    scenario: Scenario = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if not self.scenario_file:
+            raise ConfigError('scenario_file must be the path of a scenario YAML, got an empty string')
+        object.__setattr__(self, 'scenario', load_scenario(self.scenario_file))
+
+
+@dataclass(frozen=True)
+class LeaderConfig(ScenarioNodeConfig):
+    """The leader's parameters (see :mod:`.leader`)."""
+
+    start_on_command: bool = False    # wait for std_msgs/Empty on /formation/start before moving
+    clock_mode: str = 'wall'          # 'wall': a timer at leader_hz; 'lockstep': the run's clock
+    step_timeout_s: float = 5.0       # lockstep: wall time to wait for a tick's statuses [s]
+    real_time_factor: float = 0.0     # lockstep: sim time at most R x wall time; 0: as fast as possible
+    duration_s: float = 0.0           # lockstep: the clock stops after this [s]; 0: the scenario's duration
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        clock_mode(self.clock_mode)
+        positive('step_timeout_s', self.step_timeout_s)
+        non_negative('real_time_factor', self.real_time_factor)
+        non_negative('duration_s', self.duration_s)
+
+    @property
+    def run_duration(self) -> float:
+        """The lock-step run's length [s]: ``duration_s``, or the scenario's if 0."""
+        return self.duration_s or self.scenario.duration
+
+
+@dataclass(frozen=True)
+class MonitorConfig(ScenarioNodeConfig):
+    """The monitor's parameters (see :mod:`.monitor`)."""
+
+    clock_mode: str = 'wall'          # 'wall': latest inputs; 'lockstep': one whole tick at a time
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        clock_mode(self.clock_mode)
+
+
+@dataclass(frozen=True)
+class MarkersConfig(ScenarioNodeConfig):
+    """The markers node's parameters (see :mod:`.markers`)."""
+
+    rate_hz: float = 5.0              # marker publication rate [Hz]
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        positive('rate_hz', self.rate_hz)
+
+
+#: Recorded only if topic_regex names them (see RecorderConfig.wants).
+ROS_INTERNAL_TOPICS = ('/rosout', '/parameter_events')
+
+
+@dataclass(frozen=True)
+class RecorderConfig:
+    """The recorder's parameters (see :mod:`.recorder`)."""
+
+    output_dir: str              # the rosbag2 directory to create (absent or empty), or to continue (append)
+    topic_regex: str = '.*'      # topics recorded: re.fullmatch on the absolute name
+    discovery_period_s: float = 0.5
+    flush_period_s: float = 0.5  # data lost on SIGKILL is at most this much [s]
+    append: bool = False         # continue the bag already in output_dir in a new file
+
+    def __post_init__(self) -> None:
+        if not self.output_dir:
+            raise ConfigError('output_dir must be a directory path, got an empty string')
+        try:
+            check_output(self.output_dir, self.append)
+        except BagError as exc:
+            raise ConfigError(f'output_dir: {exc}') from None
+        try:
+            re.compile(self.topic_regex)
+        except re.error as exc:
+            raise ConfigError(f'topic_regex must be a Python regular expression, got {self.topic_regex!r}: {exc}')
+        positive('discovery_period_s', self.discovery_period_s)
+        if not 0.0 < positive('flush_period_s', self.flush_period_s) <= 1.0:
+            raise ConfigError(f'flush_period_s must be > 0 and <= 1.0, got {self.flush_period_s}')
+
+    def wants(self, topic: str) -> bool:
+        """Whether ``topic`` is recorded: it fully matches ``topic_regex``; /rosout and
+        /parameter_events only if the regex names them literally (so '.*' skips them)."""
+        if not re.fullmatch(self.topic_regex, topic):
+            return False
+        return topic not in ROS_INTERNAL_TOPICS or topic.lstrip('/') in self.topic_regex
+
+
+# --- the parameters the runner passes -----------------------------------------------------------
+
+def leader_parameters(scenario_file: str, clock: str = 'wall', duration: float = 0.0, step_timeout: float = 5.0,
+                      real_time_factor: float = 0.0, start_on_command: bool = False) -> dict:
+    """The leader's ROS parameters (the fields of :class:`LeaderConfig`)."""
+    return {'scenario_file': str(scenario_file), 'start_on_command': bool(start_on_command), 'clock_mode': clock,
+            'duration_s': float(duration), 'step_timeout_s': float(step_timeout),
+            'real_time_factor': float(real_time_factor)}
+
+
+def monitor_parameters(scenario_file: str, clock: str = 'wall') -> dict:
+    """The monitor's ROS parameters (the fields of :class:`MonitorConfig`)."""
+    return {'scenario_file': str(scenario_file), 'clock_mode': clock}
+
+
+def markers_parameters(scenario_file: str, rate_hz: float = 5.0) -> dict:
+    """The markers node's ROS parameters (the fields of :class:`MarkersConfig`)."""
+    return {'scenario_file': str(scenario_file), 'rate_hz': float(rate_hz)}

@@ -1,0 +1,67 @@
+"""What a node's validated configuration raises, and the checks every config dataclass makes.
+
+No rclpy here: the config dataclasses (``formation_coordinator.nodes.config``,
+``robot_agent.config``, ``range_sensor_sim.config``) are built and tested without ROS. A node
+builds its one config from its declared parameters; :func:`formation_ros.node_main.spin_nodes`
+reports a :class:`ConfigError` (or a ``ScenarioError`` of its scenario file) as one fatal line and
+exit code 2. Any other exception is a bug and surfaces as one.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+from .names import CLOCK_MODES
+
+
+class ConfigError(ValueError):
+    """A node parameter is invalid; the message names parameter, value and rule."""
+
+
+def finite(name: str, value: float, rule: str = '') -> float:
+    """``value`` as a float if it is finite (and ``rule`` is a comparison it must pass), else ConfigError."""
+    v = float(value)
+    if not math.isfinite(v):
+        raise ConfigError(f'{name} must be a finite number{rule and " " + rule}, got {value!r}')
+    return v
+
+
+def positive(name: str, value: float) -> float:
+    """A finite number > 0."""
+    v = finite(name, value, '> 0')
+    if not v > 0:
+        raise ConfigError(f'{name} must be a finite number > 0, got {value!r}')
+    return v
+
+
+def non_negative(name: str, value: float) -> float:
+    """A finite number >= 0."""
+    v = finite(name, value, '>= 0')
+    if not v >= 0:
+        raise ConfigError(f'{name} must be a finite number >= 0, got {value!r}')
+    return v
+
+
+def one_of(name: str, value, choices: Sequence) -> object:
+    """``value`` if it is one of ``choices``."""
+    if value not in choices:
+        raise ConfigError(f'{name} must be one of {tuple(choices)}, got {value!r}')
+    return value
+
+
+def clock_mode(value: str, name: str = 'clock_mode') -> str:
+    """``'lockstep'`` or ``'wall'`` (README, "Lock-step and wall time")."""
+    return one_of(name, value, CLOCK_MODES)
+
+
+def core_error(exc: ValueError, parameters: dict[str, str]) -> ConfigError:
+    """A core object's ValueError (``'<field> must ...'``) as a ConfigError naming the node's parameter.
+
+    ``parameters`` maps the core's field names to the node's parameter names; the rule is the core's.
+    """
+    text = str(exc)
+    for field in sorted(parameters, key=len, reverse=True):
+        if text.startswith(field):
+            return ConfigError(parameters[field] + text[len(field):])
+    return ConfigError(text)

@@ -1,0 +1,36 @@
+"""New geometry_msgs objects from numpy vectors (the ROS side of :mod:`formation_ros.conversions`)."""
+
+from __future__ import annotations
+
+import numpy as np
+from geometry_msgs.msg import Point, PoseStamped, Quaternion, Vector3
+
+from .conversions import set_header, set_xyz
+from .names import WORLD_FRAME
+
+
+def point(vector) -> Point:
+    """A Point at a 2- or 3-vector [m] (z = 0 for 2-D)."""
+    p = Point()
+    set_xyz(p, vector)
+    return p
+
+
+def vector3(vector) -> Vector3:
+    v = Vector3()
+    set_xyz(v, vector)
+    return v
+
+
+def quaternion_from_yaw(theta: float) -> Quaternion:
+    """The rotation by ``theta`` [rad] about z."""
+    return Quaternion(x=0.0, y=0.0, z=float(np.sin(0.5 * theta)), w=float(np.cos(0.5 * theta)))
+
+
+def pose_stamped(vector, stamp, frame_id: str = WORLD_FRAME) -> PoseStamped:
+    """A PoseStamped at ``vector`` [m] with identity orientation."""
+    msg = PoseStamped()
+    set_header(msg.header, stamp, frame_id)
+    set_xyz(msg.pose.position, vector)
+    msg.pose.orientation.w = 1.0
+    return msg

@@ -1,0 +1,121 @@
+"""Integration: a Foxglove WebSocket client watches a running graph through the live_view node.
+
+The client speaks the Foxglove WebSocket protocol (it offers ``foxglove.websocket.v1`` and
+``foxglove.sdk.v1``, the name foxglove-sdk 0.30 gives the same protocol), receives the
+advertisement of every graph topic, subscribes to ``/formation/status`` and ``/robot_1/pose``,
+decodes the CDR it receives with rosbags from the advertised ``ros2msg`` schema, and finds the
+values the bag recorded for the same stamps.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import socket
+import struct
+import threading
+
+import numpy as np
+import pytest
+import websockets
+from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+
+from formation_bag.reader import read_bag
+from formation_coordinator.runner import RunOptions, run_scenario
+from formation_ros import names
+
+from .graph_helpers import CONFIG, processes_mentioning
+
+pytestmark = pytest.mark.integration
+
+SUBPROTOCOLS = ['foxglove.websocket.v1', 'foxglove.sdk.v1']
+WATCHED = ['/formation/status', '/robot_1/pose']
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(('127.0.0.1', 0))
+        return s.getsockname()[1]
+
+
+async def watch(port: int, done: threading.Event, seen: dict) -> None:
+    """Connect (retrying until the server is up), record advertisements, subscribe, collect messages."""
+    while True:
+        try:
+            ws = await websockets.connect(f'ws://127.0.0.1:{port}', subprotocols=SUBPROTOCOLS, open_timeout=2)
+            break
+        except (OSError, websockets.exceptions.InvalidHandshake, asyncio.TimeoutError):
+            if done.is_set():
+                return
+            await asyncio.sleep(0.2)
+    seen['subprotocol'] = ws.subprotocol
+    channels, subscribed = {}, {}
+    async with ws:
+        while not done.is_set():
+            try:
+                frame = await asyncio.wait_for(ws.recv(), timeout=0.5)
+            except asyncio.TimeoutError:
+                continue
+            except websockets.exceptions.ConnectionClosed:
+                break
+            if isinstance(frame, str):
+                op = json.loads(frame)
+                if op['op'] == 'advertise':
+                    for ch in op['channels']:
+                        channels[ch['id']] = ch
+                        seen['advertised'][ch['topic']] = ch
+                want = [ch for ch in channels.values() if ch['topic'] in WATCHED and ch['id'] not in subscribed.values()]
+                if want:
+                    subs = [{'id': len(subscribed) + k + 1, 'channelId': ch['id']} for k, ch in enumerate(want)]
+                    for sub, ch in zip(subs, want):
+                        subscribed[sub['id']] = ch['id']
+                    await ws.send(json.dumps({'op': 'subscribe', 'subscriptions': subs}))
+            elif frame[0] == 0x01:                       # message data: op, subscription id, log time, payload
+                _, sub_id, _ = struct.unpack_from('<BIQ', frame)
+                ch = channels[subscribed[sub_id]]
+                seen['messages'].append((ch['topic'], ch['schemaName'], ch['schema'], bytes(frame[13:])))
+
+
+def test_live_view_serves_the_graph_to_a_foxglove_client(tmp_path):
+    port = free_port()
+    out = tmp_path / 'run'
+    seen = {'advertised': {}, 'messages': []}
+    done = threading.Event()
+    client = threading.Thread(target=lambda: asyncio.run(watch(port, done, seen)), daemon=True)
+    client.start()
+    try:
+        run_scenario(CONFIG / 'triangle.yaml', RunOptions(out_dir=out, duration=8.0, quiet=True, live_port=port,
+                                                          real_time_factor=2.0))
+    finally:
+        done.set()
+        client.join(timeout=10)
+    assert processes_mentioning(str(out)) == []
+    assert seen.get('subprotocol') in SUBPROTOCOLS
+    graph_topics = [names.LEADER_STATE, names.SENSING_GRAPH, names.FORMATION_STATUS, '/clock',
+                    *(t for i in (1, 2, 3) for t in names.robot_topics(i))]
+    missing = [t for t in graph_topics if t not in seen['advertised']]
+    assert missing == [], missing
+    for topic in graph_topics:
+        ch = seen['advertised'][topic]
+        assert ch['encoding'] == 'cdr' and ch['schemaEncoding'] == 'ros2msg', ch
+
+    store = get_typestore(Stores.EMPTY)
+    decoded = {topic: {} for topic in WATCHED}
+    for topic, schema_name, schema, data in seen['messages']:
+        if schema_name not in store.types:
+            store.register(get_types_from_msg(schema, schema_name))
+        msg = store.deserialize_cdr(data, schema_name)
+        decoded[topic][(msg.header.stamp.sec, msg.header.stamp.nanosec)] = msg
+    assert len(decoded['/robot_1/pose']) >= 20 and len(decoded['/formation/status']) >= 10, \
+        {t: len(v) for t, v in decoded.items()}
+
+    recorded = {topic: {} for topic in WATCHED}
+    for topic, _, _, msg in read_bag(out / 'bag', topics=WATCHED):
+        recorded[topic][(msg.header.stamp.sec, msg.header.stamp.nanosec)] = msg
+    for stamp, live in decoded['/robot_1/pose'].items():
+        bag = recorded['/robot_1/pose'][stamp]
+        assert (live.pose.position.x, live.pose.position.y) == (bag.pose.position.x, bag.pose.position.y)
+    for stamp, live in decoded['/formation/status'].items():
+        bag = recorded['/formation/status'][stamp]
+        np.testing.assert_equal((live.formation_value_reference, live.graph_class, live.s0),
+                                (bag.formation_value_reference, bag.graph_class, bag.s0))
