@@ -20,9 +20,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from formation_core.scenario import ScenarioError
-
 from . import analyze, batch, check, figures, repair, replay, run, sweep
+from .inputs import BAD_INPUT, OneLineParser, check_arguments, error_line
 
 #: Every subcommand's ``add_<name>_parser``, in the order of ``--help``; each sets ``handler``.
 SUBCOMMANDS = (run.add_run_parser, run.add_demo_parser, batch.add_batch_parser, check.add_check_parser,
@@ -31,8 +30,7 @@ SUBCOMMANDS = (run.add_run_parser, run.add_demo_parser, batch.add_batch_parser, 
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog='formation', description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = OneLineParser(prog='formation', description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest='command', required=True)
     for add in SUBCOMMANDS:
         add(sub)
@@ -40,10 +38,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> None:
+    """Parse, check (:func:`.inputs.check_arguments`) and run a subcommand; exit with its code.
+
+    Bad input (:data:`.inputs.BAD_INPUT`: an invalid scenario, option, path or bag) prints one
+    line ``formation <command>: error: ...`` and exits with status 2, never a traceback.
+    """
     args = build_parser().parse_args(argv)
     try:
+        check_arguments(args)
         code = args.handler(args)
-    except (ScenarioError, ValueError) as exc:
-        print(f'formation {args.command}: error: {exc}', file=sys.stderr)
+    except BAD_INPUT as exc:
+        print(f'formation {args.command}: error: {error_line(exc)}', file=sys.stderr)
         code = 2
     sys.exit(code)
