@@ -138,6 +138,10 @@ class Team:
         grad_slot_rows = index[self.slot_rows[grad_slots]]
         return grad_rows, social_rows, index, grad_slots, grad_slot_rows, _uniform(grad_slot_rows, grad_rows.size)
 
+    @functools.cached_property
+    def _any_perfect(self) -> bool:
+        return bool(np.any(self.perfect))
+
     @property
     def size(self) -> int:
         return int(self.ids.shape[0])
@@ -339,7 +343,7 @@ def agent_step_edges(team: Team, references: np.ndarray, positions: np.ndarray, 
     rate = path_rate(team.c, team.alpha, rho)
     advance = rate * dt
     own = pos - x0
-    if np.any(team.perfect):
+    if team._any_perfect:
         own = np.where(team.perfect[:, None], y, own)
     offset = y - own                                       # place_relative: sensed + (x~_id - x~_i)
     partner_sensed = np.asarray(partner_sensed, dtype=bool)

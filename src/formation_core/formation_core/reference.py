@@ -159,6 +159,7 @@ class _Geometry:
         self.d = np.take(y, self.rows, axis=0) - terms.others                 # (S, n) y_i - p_j
         self.d2 = _sq(self.d)
         self.a2 = terms.distances ** 2
+        self.four_a2 = 4.0 * self.a2
         self.w = terms.weights
         self.w0 = terms.leader_weights
         self.leader = bool(np.any(self.w0 != 0))                              # else the leader terms are exact 0
@@ -185,7 +186,7 @@ class _Geometry:
         if self.r is None:
             self.r = np.sqrt(self.d2)
         r = self.r if reach is None else self.r + np.take(reach, self.rows)
-        pair = self.w * np.maximum(12.0 * r ** 2 - 4.0 * self.a2, 4.0 * self.a2)
+        pair = self.w * np.maximum(12.0 * (r * r) - self.four_a2, self.four_a2)
         total = 2.0 * sum_rows(self.rows, pair, self.m, self.uniform)
         if self.leader:
             r0 = np.sqrt(self.y2) if reach is None else np.sqrt(self.y2) + reach
@@ -209,7 +210,9 @@ def pair_curvature_bound(y: np.ndarray, terms: PairTerms, reach: np.ndarray | fl
 def advance_pairs(references: np.ndarray, terms: PairTerms, path_advance: np.ndarray) -> ReferenceStep:
     """:func:`advance_references` with the terms as :class:`PairTerms` (the sparse form; the same step)."""
     y = np.asarray(references, dtype=float)
-    want = np.array(np.broadcast_to(path_advance, (y.shape[0],)), dtype=float)
+    want = path_advance if (isinstance(path_advance, np.ndarray) and path_advance.shape == (y.shape[0],)
+                            and path_advance.dtype == float) else \
+        np.array(np.broadcast_to(path_advance, (y.shape[0],)), dtype=float)
     geo = _Geometry(y, terms)
     value, grad = geo.value_and_gradient(y)
     gnorm = np.sqrt(_sq(grad))

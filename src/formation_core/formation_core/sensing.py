@@ -32,7 +32,7 @@ import numpy as np
 from .formation import Formation
 
 #: At most this many robots, :class:`NeighbourSearch` ('auto') lists all m (m - 1) ordered pairs.
-DENSE_MAX_ROBOTS = 96
+DENSE_MAX_ROBOTS = 64
 
 #: The spatial index queries ``max(delta) * (1 + SKIN_FRACTION)``; it is rebuilt once two robots
 #: may have closed the skin (the largest displacement since the build, common drift removed).

@@ -156,6 +156,11 @@ class EdgeSensing:
     noisy: np.ndarray | None
 
     @functools.cached_property
+    def keys(self) -> np.ndarray:
+        """``(E,)`` int64 ``src * m + dst`` of the edges, sorted."""
+        return self.candidates.key[self.detected]
+
+    @functools.cached_property
     def src(self) -> np.ndarray:
         """``(E,)`` the observing robot of each edge (sorted with ``dst`` by ``(src, dst)``)."""
         return self.candidates.src[self.detected]

@@ -101,9 +101,9 @@ class SimulationResult:
         size: m. final_positions, final_references: ``(m, n)`` at the last tick [m; world frame]
             (always kept, whatever was recorded).
         graph_index: ``(T,)`` int: record k's sensing digraph is stored graph ``graph_index[k]``
-            (one stored graph per change); graph_offsets: ``(G + 1,)``; edge_from, edge_to:
-            ``(sum E,)`` int32 robot indices, graph g's edges are ``graph_offsets[g]:graph_offsets[g + 1]``,
-            sorted by (from, to). :meth:`edges` reads them; :attr:`adjacency` makes them dense.
+            (one stored graph per change); graph_offsets: ``(G + 1,)``; edge_keys: ``(sum E,)`` int64
+            ``from * m + to``, graph g's edges are ``edge_keys[graph_offsets[g]:graph_offsets[g + 1]]``,
+            sorted. :meth:`edges` reads them; :attr:`adjacency` makes them dense.
         The sensing digraph is what the sensor detected (with an imperfect sensor: after dropout,
         field of view and latency), the digraph the robots acted on. An array that was not recorded
         (``simulate(record=...)``) is None.
@@ -127,8 +127,7 @@ class SimulationResult:
     final_references: np.ndarray
     graph_index: np.ndarray | None
     graph_offsets: np.ndarray | None
-    edge_from: np.ndarray | None
-    edge_to: np.ndarray | None
+    edge_keys: np.ndarray | None
 
     @property
     def tracking_error_bound(self) -> np.ndarray:
@@ -155,8 +154,8 @@ class SimulationResult:
         """``(src (E,), dst (E,))`` int64: the sensing digraph of record ``k``, sorted by (src, dst)."""
         index = self._recorded('graph_index')
         g = int(index[k])
-        lo, hi = int(self.graph_offsets[g]), int(self.graph_offsets[g + 1])
-        return self.edge_from[lo:hi].astype(np.int64), self.edge_to[lo:hi].astype(np.int64)
+        keys = self.edge_keys[int(self.graph_offsets[g]):int(self.graph_offsets[g + 1])]
+        return keys // self.size, keys % self.size
 
     @property
     def edge_counts(self) -> np.ndarray:
@@ -176,10 +175,10 @@ class SimulationResult:
         if t_len * m * m > ADJACENCY_MAX_CELLS:
             raise ValueError(f'adjacency of {t_len} records x {m} x {m} robots exceeds {ADJACENCY_MAX_CELLS} '
                              'booleans: read the edge lists with SimulationResult.edges(k)')
-        graphs = np.zeros((len(self.graph_offsets) - 1, m, m), dtype=bool)
+        graphs = np.zeros((len(self.graph_offsets) - 1, m * m), dtype=bool)
         g = np.repeat(np.arange(len(self.graph_offsets) - 1), np.diff(self.graph_offsets))
-        graphs[g, self.edge_from, self.edge_to] = True
-        return graphs[index]
+        graphs[g, self.edge_keys] = True
+        return graphs.reshape(-1, m, m)[index]
 
 
 def _check_record(record) -> frozenset:
@@ -192,18 +191,6 @@ def _check_record(record) -> frozenset:
     if unknown:
         raise ValueError(f'record must name arrays among {", ".join(RECORDABLE)}, got {unknown}')
     return chosen
-
-
-def _formation_values(world: np.ndarray, leader: np.ndarray, form) -> np.ndarray:
-    """``(T,)`` F of ``world - leader`` ``(T, m, n)``, in chunks of ticks (bounded temporaries)."""
-    t_len = world.shape[0]
-    per_tick = max(1, (len(form.pairs) + world.shape[1]) * world.shape[2])
-    chunk = max(1, (1 << 22) // per_tick)
-    out = np.empty(t_len)
-    for lo in range(0, t_len, chunk):
-        hi = min(t_len, lo + chunk)
-        out[lo:hi] = formation_value(world[lo:hi] - leader[lo:hi, None, :], form)
-    return out
 
 
 def simulate(
@@ -341,20 +328,18 @@ def simulate(
     for name, shape in shapes.items():
         if name in keep:
             rec[name] = np.empty(shape, dtype=bool if name == 'limited' else float)
-    bulk_values = 'positions' in keep and 'references' in keep
-    if not bulk_values:
-        rec['formation_value_reference'], rec['formation_value_true'] = np.empty(t_len), np.empty(t_len)
-    graphs = {'index': np.empty(t_len, dtype=np.int64), 'from': [], 'to': [], 'last': None}
+    rec['formation_value_reference'], rec['formation_value_true'] = np.empty(t_len), np.empty(t_len)
+    graphs = {'index': np.empty(t_len, dtype=np.int64), 'keys': [], 'last': None}
     classified = {'key': None, 'class': None}
     edges_kept = 'edges' in keep
 
     def same_graph(last, es):
         if last is None:
             return False
-        version, detected, src, dst = last
+        version, detected, keys = last
         if version == es.candidates.version:
             return np.array_equal(detected, es.detected)
-        return np.array_equal(src, es.src) and np.array_equal(dst, es.dst)
+        return np.array_equal(keys, es.keys)
 
     def record_tick(slot, k, pos_, ref_world, x0_, s0_, rho_, limited_, heading_, sensed_):
         t0 = clock()
@@ -364,7 +349,7 @@ def simulate(
         else:
             label = int(classifier.classify_sensed(sensed_slots[pair_forward], sensed_slots[pair_backward],
                                                    lambda: (es.src, es.dst)))
-            classified.update({'key': (es.candidates.version, es.detected, es.src, es.dst), 'class': label})
+            classified.update({'key': (es.candidates.version, es.detected, es.keys), 'class': label})
         t1 = clock()
         rec['time'][slot], rec['leader'][slot], rec['s0'][slot], rec['graph_class'][slot] = k * dt, x0_, s0_, label
         if model.latency == 0:                        # the sensed world is this tick's: reuse its distances
@@ -375,17 +360,14 @@ def simulate(
                             ('limited', limited_), ('headings', heading_)):
             if name in rec:
                 rec[name][slot] = value
-        if not bulk_values:
-            rec['formation_value_reference'][slot] = formation_value(ref_world - x0_, form)
-            rec['formation_value_true'][slot] = formation_value(pos_ - x0_, form)
+        # F of eq. (1) now, while this tick's arrays are in cache (cheaper than over (T, m, n) at the end).
+        rec['formation_value_reference'][slot] = formation_value(ref_world - x0_, form)
+        rec['formation_value_true'][slot] = formation_value(pos_ - x0_, form)
         if edges_kept:
-            if same_graph(graphs['last'], es):
-                graphs['index'][slot] = len(graphs['from']) - 1
-            else:
-                graphs['from'].append(es.src.astype(np.int32))
-                graphs['to'].append(es.dst.astype(np.int32))
-                graphs['last'] = (es.candidates.version, es.detected, es.src, es.dst)
-                graphs['index'][slot] = len(graphs['from']) - 1
+            if not same_graph(graphs['last'], es):
+                graphs['keys'].append(es.keys)
+                graphs['last'] = (es.candidates.version, es.detected, es.keys)
+            graphs['index'][slot] = len(graphs['keys']) - 1
         spent['classification'] += t1 - t0
         spent['recording'] += clock() - t1
 
@@ -422,14 +404,11 @@ def simulate(
             slot += 1
 
     t0 = clock()
-    if bulk_values:
-        rec['formation_value_reference'] = _formation_values(rec['references'], rec['leader'], form)
-        rec['formation_value_true'] = _formation_values(rec['positions'], rec['leader'], form)
-    graph_fields = dict(graph_index=None, graph_offsets=None, edge_from=None, edge_to=None)
+    graph_fields = dict(graph_index=None, graph_offsets=None, edge_keys=None)
     if edges_kept:
-        sizes = np.array([a.size for a in graphs['from']], dtype=np.int64)
+        sizes = np.array([a.size for a in graphs['keys']], dtype=np.int64)
         graph_fields = dict(graph_index=graphs['index'], graph_offsets=np.concatenate([[0], np.cumsum(sizes)]),
-                            edge_from=np.concatenate(graphs['from']), edge_to=np.concatenate(graphs['to']))
+                            edge_keys=np.concatenate(graphs['keys']))
     result = SimulationResult(
         time=rec['time'], ticks=record_ticks, positions=rec.get('positions'), references=rec.get('references'),
         leader=rec['leader'], s0=rec['s0'], tracking_error=rec.get('tracking_error'),
