@@ -28,7 +28,6 @@ import os
 import pathlib
 import platform
 import sys
-import time
 
 import numpy as np
 import yaml

@@ -13,7 +13,7 @@ import yaml
 
 from formation_core.formation import formation_value, regular_polygon
 from formation_core.paths import Circle, Polyline, Sinusoid, StraightLine
-from formation_core.scenario import Scenario, ScenarioError, load_scenario, scenario_from_dict
+from formation_core.scenario import MAX_ROBOTS, Scenario, ScenarioError, load_scenario, scenario_from_dict
 from formation_core.sensor_models import SensorModel
 from formation_core.sensing import GraphClass
 from formation_core.simulate import simulate
@@ -637,7 +637,7 @@ BOUNDS = [
     ('latency', _set(('sensing', {'latency': 10.0})), _set(('sensing', {'latency': 10.5})), 'sensing.latency'),
     ('seed', _set(('sensing', {'seed': 2**63 - 1})), _set(('sensing', {'seed': 2**63})), 'sensing.seed'),
     ('robot_id', _set(('robots[1].id', 2**32 - 1)), _set(('robots[1].id', 2**32)), 'robots[1].id'),
-    ('robot_count', _n_robots(1000), _n_robots(1001), 'robots'),
+    ('robot_count', _n_robots(MAX_ROBOTS), _n_robots(MAX_ROBOTS + 1), 'robots'),
     ('name_length', _set(('name', 'n' * 100)), _set(('name', 'n' * 101)), 'name'),
 ]
 
