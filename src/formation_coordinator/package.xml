@@ -8,6 +8,8 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>formation_core</exec_depend>
   <exec_depend>formation_bag</exec_depend>
   <exec_depend>formation_ros</exec_depend>
@@ -17,6 +19,14 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-pyarrow</exec_depend>
+  <exec_depend>python3-distributed</exec_depend>
+  <exec_depend>python3-foxglove-sdk</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

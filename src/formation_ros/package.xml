@@ -3,15 +3,17 @@
 <package format="3">
   <name>formation_ros</name>
   <version>0.1.0</version>
-  <description>ROS glue shared by every node of the graph: QoS profiles, topic names, message <-> numpy conversion, parameter helpers.</description>
+  <description>ROS glue shared by every node of the graph: QoS profiles, topic names, message to numpy conversion, parameter helpers.</description>
   <maintainer email="maintainers@formation-control.org">Formation control maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>formation_core</exec_depend>
   <exec_depend>formation_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

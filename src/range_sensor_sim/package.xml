@@ -12,7 +12,7 @@
   <exec_depend>formation_ros</exec_depend>
   <exec_depend>formation_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -9,11 +9,10 @@ import numpy as np
 import pytest
 import yaml
 
-from formation_core.formation import pair_distances
 from formation_core.scenario import load_scenario
 from formation_core.simulate import simulate
 from formation_bag import read_bag, topic_counts
-from formation_coordinator.runner.processes import ProcessGroup, dds_environment, find_executable, lease_domain
+from formation_coordinator.runner.processes import ProcessGroup, dds_environment, find_executable
 from formation_coordinator.runner import RunFailed, RunOptions, run_scenario
 from robot_agent.config import robot_parameters
 
@@ -21,9 +20,8 @@ from .graph_helpers import CONFIG, final_positions, processes_mentioning
 
 pytestmark = pytest.mark.integration
 
-# The graph runs on wall time with asynchronous nodes, the batch simulator in lock-step: the final
-# shapes agree to within this (pair distances) [m].
-SHAPE_TOLERANCE_M = 0.02
+# A lock-step run (the default) computes what the batch simulator computes: final positions [m].
+LOCKSTEP_TOLERANCE_M = 1e-9
 
 
 TRIANGLE_DURATION_S = 20.0
@@ -47,14 +45,15 @@ def test_triangle_converges_and_matches_batch(triangle_run):
     assert [label for _, label in summary['class_timeline']] == ['global'], summary
     assert summary['final_graph_class'] == 'global'
     on_disk = json.loads((out / 'summary.json').read_text())
-    for key in ('robots', 'duration_s', 'formation_value_start', 'formation_value_end', 'final_graph_class',
-                's0_end', 'message_counts'):
-        assert key in on_disk
+    assert on_disk == json.loads(json.dumps(summary))
+    assert (on_disk['robots'], on_disk['duration_s'], on_disk['clock']) == (3, duration, 'lockstep')
+    assert on_disk['ticks'] == round(duration * scenario.rates.control_hz) and on_disk['not_lockstep_ticks'] == []
 
-    graph_final = final_positions(out / 'bag', scenario.ids)
     batch = simulate(scenario, duration=duration)
-    np.testing.assert_allclose(pair_distances(graph_final, scenario.formation),
-                               pair_distances(batch.positions[-1], scenario.formation), atol=SHAPE_TOLERANCE_M)
+    graph_final = final_positions(out / 'bag', scenario.ids)[:, :2]
+    np.testing.assert_allclose(graph_final, batch.positions[-1], rtol=0, atol=LOCKSTEP_TOLERANCE_M)
+    assert summary['formation_value_start'] == pytest.approx(batch.formation_value_reference[0], rel=1e-9)
+    assert summary['s0_start'] == batch.s0[0] == scenario.leader.s0_initial
 
 
 def test_recorded_bag_reads_back_completely(triangle_run):
@@ -70,7 +69,7 @@ def test_recorded_bag_reads_back_completely(triangle_run):
     decoded: dict[str, int] = {}
     for topic, msgtype, _, msg in read_bag(bag):
         decoded[topic] = decoded.get(topic, 0) + 1
-        assert msg is not None, (topic, msgtype)
+        assert type(msg).__name__ == msgtype.replace('/', '__'), (topic, msgtype, type(msg))
     assert decoded == expected == topic_counts(bag)
     assert summary['message_counts'] == expected
     with Reader(bag) as reader:
@@ -83,23 +82,22 @@ def test_recorded_bag_reads_back_completely(triangle_run):
 # test_analysis_roundtrip.py, which runs each of the four paper scenarios once.
 
 
-def test_robot_started_by_hand_joins_a_running_graph(tmp_path):
-    # The triangle, with robot 3 renamed 7 and left for us to start as `ros2 run` would.
+def test_robot_started_by_hand_joins_a_running_graph(tmp_path, domain_lease):
+    # The triangle, with robot 3 renamed 7 and left for us to start as `ros2 run` would (wall time).
     data = yaml.safe_load((CONFIG / 'triangle.yaml').read_text())
     data['robots'][2]['id'] = 7
     scenario_path = tmp_path / 'triangle7.yaml'
     scenario_path.write_text(yaml.safe_dump(data))
     scenario = load_scenario(scenario_path)
-    lease = lease_domain()
-    domain = lease.domain_id
-    lease.release()
+    domain = domain_lease.domain_id          # held for the whole test: the runner and robot 7 share it
     out = tmp_path / 'run'
     result: dict = {}
 
     def run():
         try:
             result['summary'] = run_scenario(scenario_path, RunOptions(
-                out_dir=out, duration=12.0, domain_id=domain, external_robots=(7,), startup_timeout=60.0, quiet=True))
+                out_dir=out, duration=12.0, external_robots=(7,), clock='wall', startup_timeout=60.0, quiet=True),
+                lease=domain_lease)
         except Exception as exc:  # reported by the main thread
             result['error'] = exc
 

@@ -15,7 +15,6 @@ import numpy as np
 import pytest
 import yaml
 
-from formation_core.formation import pair_distances
 from formation_core.scenario import load_scenario
 from formation_core.simulate import simulate
 from formation_bag import read_bag
@@ -23,6 +22,9 @@ from formation_coordinator.runner.processes import ProcessGroup, dds_environment
 from formation_coordinator.runner import RunOptions, run_scenario
 from formation_ros import conversions as conv
 from formation_ros import names
+from formation_ros.codes import CLASS_UNKNOWN, class_label
+from formation_ros.lockstep import Ticks
+from formation_ros.messages import pose_stamped, quaternion_from_yaw
 from robot_agent.config import robot_parameters
 
 from .graph_helpers import CONFIG, final_positions, processes_mentioning
@@ -36,13 +38,8 @@ DURATION_S = 20.0
 # leader frame meanwhile; observed F(end) / F(0) = 1.7e-4 to 4.5e-4 (pair distances within 0.7 %).
 # 2e-3 (about 1.5 %) leaves a factor 4 for a loaded machine and is still 500 times below F(0).
 F_RATIO = 2e-3
-# Both have settled (bodies 0.2 m behind their references, all facing along the path): the final
-# body pair distances agree to within this [m] (observed: 0.007 m, external base 0.002 m).
-SHAPE_TOLERANCE_M = 0.03
-
-
-def _label(value: int) -> str:
-    return {0: 'global', 1: 'weakly_connected', 2: 'disconnected'}.get(value, 'unknown')
+# A lock-step run (the default) computes what the batch simulator computes: final positions [m].
+LOCKSTEP_TOLERANCE_M = 1e-9
 
 
 def _ros_args(params: dict) -> list[str]:
@@ -68,8 +65,7 @@ def test_double_integrator_triangle_graph_converges_and_matches_batch(tmp_path):
     batch = simulate(scenario, duration=DURATION_S)
     assert batch.tracking_error.max() < 0.5                       # bounded (Corollary 2.1)
     graph_final = final_positions(out / 'bag', scenario.ids)[:, :2]
-    np.testing.assert_allclose(pair_distances(graph_final, scenario.formation),
-                               pair_distances(batch.positions[-1], scenario.formation), atol=SHAPE_TOLERANCE_M)
+    np.testing.assert_allclose(graph_final, batch.positions[-1], rtol=0, atol=LOCKSTEP_TOLERANCE_M)
 
 
 def test_unicycle_triangle_graph_converges_and_matches_batch(tmp_path):
@@ -89,8 +85,7 @@ def test_unicycle_triangle_graph_converges_and_matches_batch(tmp_path):
 
     batch = simulate(scenario, duration=DURATION_S)
     graph_final = final_positions(out / 'bag', scenario.ids)[:, :2]
-    np.testing.assert_allclose(pair_distances(graph_final, scenario.formation),
-                               pair_distances(batch.positions[-1], scenario.formation), atol=SHAPE_TOLERANCE_M)
+    np.testing.assert_allclose(graph_final, batch.positions[-1], rtol=0, atol=LOCKSTEP_TOLERANCE_M)
 
     # Tracking error: the look-ahead, as in the batch simulator (0.2 m); the pose's orientation is
     # the unicycle's heading (it turns along the sinusoid, so it is not the identity throughout).
@@ -107,23 +102,21 @@ def test_unicycle_triangle_graph_converges_and_matches_batch(tmp_path):
     assert np.ptp(yaws) > 0.5 and yaws[0] == pytest.approx(scenario.initial_headings[0], abs=1e-6)
 
 
-def test_external_base_driven_over_cmd_vel_joins_the_graph(tmp_path):
-    """Robot 3 is an external unicycle base: robot_agent (plant_model external) + standin_plant."""
+def test_external_base_driven_over_cmd_vel_joins_the_graph(tmp_path, domain_lease):
+    """Robot 3 is an external unicycle base: robot_agent (plant_model external) + standin_plant, on wall time."""
     path = CONFIG / 'triangle_unicycle.yaml'
     scenario = load_scenario(path)
     robot_id = 3
     k = scenario.index_of(robot_id)
-    lease = lease_domain()
-    domain = lease.domain_id
-    lease.release()
+    domain = domain_lease.domain_id          # held for the whole test: the runner and the base share it
     out = tmp_path / 'run'
     result: dict = {}
 
     def run():
         try:
             result['summary'] = run_scenario(path, RunOptions(
-                out_dir=out, duration=DURATION_S, domain_id=domain, external_robots=(robot_id,),
-                startup_timeout=60.0, quiet=True))
+                out_dir=out, duration=DURATION_S, external_robots=(robot_id,), clock='wall',
+                startup_timeout=60.0, quiet=True), lease=domain_lease)
         except Exception as exc:  # reported by the main thread
             result['error'] = exc
 
@@ -188,10 +181,20 @@ def test_noisy_sensor_graph_runs_with_finite_metrics(tmp_path):
     out = tmp_path / 'run'
     summary = run_scenario(path, RunOptions(out_dir=out, duration=15.0, quiet=True))
     assert processes_mentioning(str(out)) == []
-    for key in ('formation_value_start', 'formation_value_end', 'formation_value_true_end', 's0_travelled'):
-        assert summary[key] is not None and math.isfinite(summary[key]), (key, summary)
-    # The batch simulator's noise floor on this file is 3e-3 to 1.1e-2 m^4 (0.5-1.6 % of F(0));
-    # a tenth of F(0) leaves room for the graph's different draws and timing.
+    # Lock-step: the sensor draws the batch simulator's numbers, so the summary's F, s0 and class are
+    # the batch run's at the ticks of the first and last recorded formation status.
+    batch = simulate(scenario, duration=15.0)
+    ticks = Ticks(scenario.rates.control_hz)
+    known = [msg for _, _, _, msg in read_bag(out / 'bag', topics=[names.FORMATION_STATUS])
+             if msg.graph_class != CLASS_UNKNOWN]
+    first, last = ticks.index(known[0].header.stamp), ticks.index(known[-1].header.stamp)
+    assert first == 0 and last > 0.9 * 15.0 * ticks.hz, (first, last)
+    np.testing.assert_allclose([summary['formation_value_start'], summary['formation_value_end'],
+                                summary['formation_value_true_end'], summary['s0_travelled']],
+                               [batch.formation_value_reference[first], batch.formation_value_reference[last],
+                                batch.formation_value_true[last], batch.s0[last] - batch.s0[first]], rtol=1e-9)
+    assert summary['final_graph_class'] == class_label(batch.graph_class[last])
+    # The batch simulator's noise floor on this file is 3e-3 to 1.1e-2 m^4 (0.5-1.6 % of F(0)).
     assert summary['formation_value_end'] < 0.1 * summary['formation_value_start'], summary
     assert summary['s0_travelled'] > 0.5
     log = (out / 'logs' / 'range_sensor_sim.log').read_text()
@@ -210,8 +213,9 @@ def test_noisy_sensor_graph_runs_with_finite_metrics(tmp_path):
     edges = np.array(edges)
     assert edges.size > 100 and edges.max() == 6 and edges.mean() < 5.9, (edges.size, edges.mean())
     assert np.all(np.isfinite(distances)) and len(distances) > 100
-    labels = {_label(int(msg.graph_class)) for _, _, _, msg in read_bag(out / 'bag', topics=[names.FORMATION_STATUS])}
-    assert 'global' in labels
+    # Every recorded class is the batch run's at its tick.
+    assert [msg.graph_class for msg in known] == [batch.graph_class[ticks.index(msg.header.stamp)] for msg in known]
+    assert 'global' in {class_label(msg.graph_class) for msg in known}
 
     # The analysis says how far the outcome moved from the ideal sensor on the same scenario.
     from formation_coordinator.analysis.pipeline import analyze_run
@@ -284,8 +288,8 @@ def test_external_holonomic_base_from_mocap_commands_body_frame_and_stops_when_s
             neigh = NeighbourSet()
             neigh.header.stamp, neigh.header.frame_id, neigh.robot_id = now.to_msg(), 'world', 1
             neigh_pub.publish(neigh)
-            pose = conv.pose_stamped([1.0, 2.0], now.to_msg(), frame_id=pose_frame)
-            pose.pose.orientation = conv.quaternion_from_yaw(math.pi / 2)
+            pose = pose_stamped([1.0, 2.0], now.to_msg(), frame_id=pose_frame)
+            pose.pose.orientation = quaternion_from_yaw(math.pi / 2)
             mocap_pub.publish(pose)
 
         deadline = time.monotonic() + 20.0

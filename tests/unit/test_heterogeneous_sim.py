@@ -137,10 +137,32 @@ def test_noise_and_dropout_keep_the_metrics_finite_and_the_formation_close():
     # 0.02-0.03 m measurements, not zero.
     assert f[-len(f) // 4:].max() < 0.03 * f[0]
     assert result.min_distance > 0.8
-    ideal = sensing_adjacency(result.positions, sc.sensing_ranges)
+    ideal = sensed_world_adjacency(sc, result)
     assert np.any(result.adjacency != ideal)                  # detections were dropped ...
-    assert not np.any(result.adjacency & ~ideal[0])          # ... and none beyond the range (5 m here)
+    assert not np.any(result.adjacency & ~ideal)             # ... and none beyond the range
     assert 0.8 < result.adjacency.sum() / ideal.sum() < 0.95    # p(1 m) = 0.88
+
+
+def sensed_world_adjacency(sc, result) -> np.ndarray:
+    """``(T, m, m)`` the ideal digraph of the world each tick senses: ``latency`` old (the first tick before that)."""
+    lag = round(sc.sensing.model.latency * sc.rates.control_hz)
+    world = result.positions[np.maximum(np.arange(len(result.time)) - lag, 0)]
+    return sensing_adjacency(world, sc.sensing_ranges)
+
+
+def test_no_detection_beyond_the_range_of_the_sensed_world():
+    """With ranges that cut the triangle's sides (about 1 m), pairs leave and enter the range during
+    the run; a robot detects only robots within its range in the world it senses (latency old)."""
+    data = yaml.safe_load(NOISY.read_text())
+    for robot, delta in zip(data['robots'], (1.0, 1.15, 0.95)):
+        robot['sensing_range'] = delta
+    sc = scenario_from_dict(data)
+    result = simulate(sc, duration=20.0)
+    ideal = sensed_world_adjacency(sc, result)
+    off_diagonal = ~np.eye(sc.size, dtype=bool)
+    assert np.any(~ideal & off_diagonal) and np.any(ideal), 'the ranges must cut some pairs and keep others'
+    assert not np.any(result.adjacency & ~ideal)
+    assert np.any(result.adjacency != ideal)                  # and some in range were dropped
 
 
 def test_same_seed_same_sensing_events_and_another_seed_others():

@@ -267,3 +267,27 @@ class HostConfig:
             raise ConfigError(f'robot_ids must be distinct robots of the scenario {self.scenario.ids.tolist()}, '
                               f'got {list(ids)}')
         object.__setattr__(self, 'robot_ids', ids)
+
+
+@dataclass(frozen=True)
+class StandinConfig:
+    """The parameters of ``standin_plant`` (:mod:`robot_agent.standin_plant`)."""
+
+    initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)   # x [m], y [m], yaw [rad] in the odom frame
+    kinematics: str = 'unicycle'                                 # 'unicycle' or 'holonomic'
+    rate_hz: float = 50.0                                        # integration and odometry rate [Hz]
+    max_speed_mps: float = 1.0
+    max_turn_rate_radps: float = 3.0
+    command_timeout_s: float = 0.5                               # stop when the last cmd_vel is older [s]
+    odom_frame: str = 'odom'
+    base_frame: str = 'base_link'
+
+    def __post_init__(self) -> None:
+        start = tuple(float(v) for v in self.initial_pose)
+        if len(start) != 3 or not all(math.isfinite(v) for v in start):
+            raise ConfigError(f'initial_pose must be 3 finite numbers [x, y, yaw], got {list(self.initial_pose)}')
+        object.__setattr__(self, 'initial_pose', start)
+        if self.kinematics not in EXTERNAL_KINEMATICS:
+            raise ConfigError(f'kinematics must be one of {EXTERNAL_KINEMATICS}, got {self.kinematics!r}')
+        for name in ('rate_hz', 'max_speed_mps', 'max_turn_rate_radps', 'command_timeout_s'):
+            _positive(name, getattr(self, name))

@@ -1,57 +1,14 @@
-"""The robot agent: one robot's coordination (eqs. 4-7) and its plant, simulated or external.
+"""The robot agent: one robot's coordination (eqs. 4-7, :func:`formation_core.agent.agent_step`) and its plant.
 
-Inputs (cached by the callbacks, used by the control timer):
-  ``neighbours`` (formation_msgs/NeighbourSet) what this robot senses, from range_sensor_sim;
-  ``/formation/leader`` (formation_msgs/LeaderState) x0, its velocity, s0;
-  ``odom`` (nav_msgs/Odometry) or ``mocap_pose`` (geometry_msgs/PoseStamped): the pose of an
-  external base (``plant_model: external`` only, see below).
-Outputs, every control tick:
-  ``pose`` (geometry_msgs/PoseStamped) the true pose [m; world], its orientation the heading (a
-  unicycle's own; other simulated plants face their direction of motion, from
-  ``initial_heading_rad``; an external base its odometry's yaw) so the sensor's field of view
-  works; ``reference`` (PoseStamped) the reference x_id [m; world]; ``status``
-  (formation_msgs/RobotStatus); ``cmd_vel`` (geometry_msgs/Twist, ``external`` only).
-
-Plants (``plant_model``): ``single_integrator``, ``double_integrator``, ``unicycle``, ``perfect``
-are the batch simulator's (:meth:`formation_core.scenario.RobotModel.plant`), with the limits
-``tracking_gain_per_s``, ``max_speed_mps``, ``damping_per_s``, ``max_accel_mps2``,
-``look_ahead_m``, ``max_turn_rate_radps``.
-
-``external``: the node drives a mobile base with the conventions of ROS mobile robots (a
-TurtleBot, a Gazebo model, ``robot_agent.standin_plant``). Its pose comes from ``odom``
-(``pose_source: odometry``) or ``mocap_pose`` (``pose_source: pose_stamped``, e.g. motion
-capture); it commands ``cmd_vel`` in the body frame (REP-103: ``linear.x`` forward, ``linear.y``
-left, ``angular.z`` yaw rate counter-clockwise). ``external_kinematics: unicycle`` (differential
-drive): the look-ahead feedback linearisation of :class:`formation_core.plants.Unicycle` with its
-limits gives ``(linear.x, angular.z)``; ``holonomic``: the saturated world velocity
-``v_ref + k (x_ref - x)`` (:class:`formation_core.plants.SingleIntegrator`) rotated into the body
-frame. All three topic names are relative and remappable (``-r cmd_vel:=/base/cmd_vel``).
-Frames (REP-105): the incoming pose must be in ``odom_frame`` (default ``odom``), and odom is
-related to the world by the static offset ``odom_origin_m`` [m] and ``odom_yaw_rad`` [rad] (the
-world pose of odom's origin): ``x_world = odom_origin + R(odom_yaw) x_odom``. On a real robot a
-localisation system normally supplies world (map) -> odom; a motion-capture pose already in the
-world frame is ``odom_frame:=world`` with a zero offset. If no pose has arrived for
-``stale_timeout_s`` the node publishes zero ``cmd_vel`` and holds (no ``pose`` until a fresh one).
-``pose``, ``reference`` and ``status`` are published as for a simulated plant, so the rest of the
-graph is unchanged.
-
-Each tick: rho_i = |x_i - x_id|; the reference advances by the robot's coordination law
-(parameter ``coordination_law``), with the path advance of eq. (7), in the leader frame
-(x~ = x - x0):
-
-* ``gradient`` (default, the paper's Sec. 2): :func:`formation_core.reference.advance_references`
-  against the sensed positions of the formation partners;
-* ``social_potential`` (Sec. 3.3): :func:`formation_core.potentials.advance_social` against
-  **every** sensed neighbour, the potential cut off at ``sensing_range_m`` (parameters
-  ``potential_*``). The status then reports the local potential energy f_i [m^2] in
-  ``local_formation_value`` and |grad f_i| [m] in ``gradient_norm``.
-
-The topics are the same for both laws, so the rest of the graph does not change. Sensed
-neighbours are placed around the robot's own reference (:func:`formation_core.simulate.place_relative`,
-z dropped for a planar robot). The plant tracks the reference with its velocity over the tick as
-feed-forward (the batch simulator's scheme). If the leader state or
-the neighbour set is older than ``stale_timeout_s``, the robot holds still (reference and plant)
-and says so in its status and, throttled, in its log. Invalid messages are dropped and counted.
+Subscribes ``neighbours`` (formation_msgs/NeighbourSet) and ``/formation/leader``
+(formation_msgs/LeaderState), for an external base also ``odom`` (nav_msgs/Odometry) or
+``mocap_pose`` (geometry_msgs/PoseStamped); publishes every control tick ``pose`` and
+``reference`` (geometry_msgs/PoseStamped [m; world]), ``status`` (formation_msgs/RobotStatus) and,
+for an external base, ``cmd_vel`` (geometry_msgs/Twist, body frame). Plants: the batch simulator's
+(``plant_model``) or ``external``. Laws: ``gradient`` (Sec. 2) or ``social_potential`` (Sec. 3.3).
+Clocks: ``wall`` (a timer, latest inputs; stale inputs: hold) or ``lockstep`` (tick k once the
+neighbour set of t_k and the leader state of t_(k+1) are in). The design, the external-base
+conventions (REP-103, REP-105) and the stale policy are in docs/design.md, "The robot agent node".
 """
 
 from __future__ import annotations

@@ -16,31 +16,36 @@ from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 
-from formation_ros import conversions as conv
-from formation_ros.node_main import ConfigError, ParameterReader, main_for
+from formation_ros.messages import quaternion_from_yaw
+from formation_ros.node_main import ParameterReader, main_for
 from formation_ros.qos import STREAM_QOS
+
+from .config import StandinConfig
+
+
+def read_config(p: ParameterReader) -> StandinConfig:
+    """Declare the stand-in's parameters and build its config."""
+    return StandinConfig(
+        initial_pose=p.get('initial_pose', [0.0, 0.0, 0.0], 'x [m], y [m], yaw [rad] in the odom frame'),
+        kinematics=p.get('kinematics', 'unicycle', "'unicycle' or 'holonomic'"),
+        rate_hz=p.get('rate_hz', 50.0, 'integration and odometry rate [Hz]', low=0.0),
+        max_speed_mps=p.get('max_speed_mps', 1.0, 'speed limit [m/s]', low=0.0),
+        max_turn_rate_radps=p.get('max_turn_rate_radps', 3.0, 'yaw rate limit [rad/s]', low=0.0),
+        command_timeout_s=p.get('command_timeout_s', 0.5, 'stop when the last cmd_vel is older [s]', low=0.0),
+        odom_frame=p.get('odom_frame', 'odom', 'frame of the odometry (REP-105)'),
+        base_frame=p.get('base_frame', 'base_link', 'child frame of the odometry (REP-105)'),
+    )
 
 
 class StandinPlantNode(Node):
-    def __init__(self) -> None:
-        super().__init__('standin_plant')
-        p = ParameterReader(self)
-        start = p.get('initial_pose', [0.0, 0.0, 0.0], 'x [m], y [m], yaw [rad] in the odom frame')
-        self._kinematics = p.get('kinematics', 'unicycle', "'unicycle' or 'holonomic'")
-        rate = p.get('rate_hz', 50.0, 'integration and odometry rate [Hz]')
-        self._vmax = p.get('max_speed_mps', 1.0, 'speed limit [m/s]')
-        self._wmax = p.get('max_turn_rate_radps', 3.0, 'yaw rate limit [rad/s]')
-        self._timeout = p.get('command_timeout_s', 0.5, 'stop when the last cmd_vel is older [s]')
-        self._odom_frame = p.get('odom_frame', 'odom', 'frame of the odometry (REP-105)')
-        self._base_frame = p.get('base_frame', 'base_link', 'child frame of the odometry (REP-105)')
-        if len(start) != 3 or not all(math.isfinite(v) for v in start):
-            raise ConfigError(f'initial_pose must be 3 finite numbers [x, y, yaw], got {start}')
-        if self._kinematics not in ('unicycle', 'holonomic'):
-            raise ConfigError(f"kinematics must be 'unicycle' or 'holonomic', got {self._kinematics!r}")
-        for name, v in (('rate_hz', rate), ('max_speed_mps', self._vmax), ('max_turn_rate_radps', self._wmax),
-                        ('command_timeout_s', self._timeout)):
-            if not (math.isfinite(v) and v > 0):
-                raise ConfigError(f'{name} must be a finite number > 0, got {v}')
+    """A simulated base (see the module docstring); ``kwargs`` go to :class:`rclpy.node.Node`."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('standin_plant', **kwargs)
+        self.config = cfg = read_config(ParameterReader(self))
+        start, rate = cfg.initial_pose, cfg.rate_hz
+        self._kinematics, self._vmax, self._wmax = cfg.kinematics, cfg.max_speed_mps, cfg.max_turn_rate_radps
+        self._timeout, self._odom_frame, self._base_frame = cfg.command_timeout_s, cfg.odom_frame, cfg.base_frame
         self._x, self._y, self._yaw = (float(v) for v in start)
         self._cmd = Twist()
         self._cmd_time = None
@@ -48,7 +53,7 @@ class StandinPlantNode(Node):
         self._pub = self.create_publisher(Odometry, 'odom', STREAM_QOS)
         self.create_subscription(Twist, 'cmd_vel', self._on_cmd, STREAM_QOS)
         self.create_timer(1.0 / rate, self._tick)
-        self.get_logger().info(f'{self._kinematics} stand-in at {start} in {self._odom_frame}, {rate} Hz')
+        self.get_logger().info(f'{self._kinematics} stand-in at {list(start)} in {self._odom_frame}, {rate} Hz')
 
     def _on_cmd(self, msg: Twist) -> None:
         values = (msg.linear.x, msg.linear.y, msg.angular.z)
@@ -76,7 +81,7 @@ class StandinPlantNode(Node):
         odom.header.frame_id = self._odom_frame
         odom.child_frame_id = self._base_frame
         odom.pose.pose.position.x, odom.pose.pose.position.y = self._x, self._y
-        odom.pose.pose.orientation = conv.quaternion_from_yaw(self._yaw)
+        odom.pose.pose.orientation = quaternion_from_yaw(self._yaw)
         odom.twist.twist.linear.x, odom.twist.twist.linear.y, odom.twist.twist.angular.z = vx, vy, w
         self._pub.publish(odom)
 

@@ -1,24 +1,11 @@
 """The scenario runner: a scenario as a real ROS 2 graph of separate processes on one DDS domain.
 
-``run_scenario`` loads and validates the scenario, leases a free domain id, starts the recorder,
-leader, monitor and sensor simulator (first, so that they hold low DDS participant ids and hear
-every robot: LOCALHOST discovery reaches only the first 32 participants of a host), then one
-robot_agent process per robot (or one ``robot_host`` process for all), with the executables and
-``--ros-args`` that ``ros2 run`` would use. It waits, with a deadline, until every robot reports
-and the recorder has subscribed to every topic, then tells the leader to start
-(``/formation/start``) and waits until every robot reports ``STATE_TRACKING``; runs for the duration, stops everything
-(monitor and leader, then the sensor, then the robots, the recorder last; SIGINT, then escalation) also on failure or
-Ctrl-C, and summarises the recorded bag.
-
-Clocks (``RunOptions.clock``, README "Lock-step and wall time"):
-
-* ``lockstep`` (the default): the graph is a synchronous dataflow over ticks t_k = k / control_hz
-  and computes exactly what the batch simulator computes, at any load. Every node runs on
-  ``use_sim_time``; the leader publishes ``/clock`` = t_k once every robot's status of t_k is in
-  (``real_time_factor`` paces it; 0: as fast as the machine allows). The run ends at the last
-  tick; the runner then waits until the recorder has written every tick.
-* ``wall``: every node runs free on its own wall-clock timer with the latest inputs (external
-  bases, robots started by hand or on other machines).
+:func:`run_scenario` validates the scenario and the options, leases a domain (or uses the one the
+caller holds), starts the recorder, leader, monitor and sensor simulator first, then the robots
+(one process each, or one ``robot_host``), waits with deadlines until the graph is up, starts the
+leader, runs for the duration on the ``lockstep`` or ``wall`` clock, stops every process in stages
+(also on failure or Ctrl-C) and writes ``summary.json``. The sequence, the clocks and the reasons
+are in docs/design.md, "The scenario runner", and docs/architecture.md.
 """
 
 from __future__ import annotations

@@ -1,0 +1,102 @@
+"""Shared fixtures of the integration tests: a held DDS domain, in-process nodes, graph runs on it.
+
+``domain_lease``: an exclusive ROS_DOMAIN_ID held for the whole test (never released and
+re-leased, so no other test's graph can take it in between). ``in_process``: nodes built in this
+process with parameter overrides, in their own rclpy Context on that domain, spun with a
+deadline. ``run_graph``: :func:`formation_coordinator.runner.run_scenario` on that domain.
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import time
+from collections.abc import Callable
+
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
+
+from formation_coordinator.runner import RunOptions, run_scenario
+from formation_coordinator.runner.processes import lease_domain
+
+
+@pytest.fixture
+def domain_lease():
+    """A domain id leased for this test and released after it."""
+    lease = lease_domain()
+    try:
+        yield lease
+    finally:
+        lease.release()
+
+
+class InProcessGraph:
+    """Nodes of one test in one rclpy Context on a leased domain, one executor, a deadline on every wait."""
+
+    def __init__(self, domain_id: int) -> None:
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'       # as every process of a run
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.nodes: list[Node] = []
+
+    def add(self, node_class: Callable[..., Node], **parameters) -> Node:
+        """``node_class(parameter_overrides=..., context=...)``, spun by this graph's executor."""
+        node = node_class(context=self.context,
+                          parameter_overrides=[Parameter(k, value=v) for k, v in parameters.items()])
+        self.nodes.append(node)
+        self.executor.add_node(node)
+        return node
+
+    def probe(self, name: str = 'probe') -> Node:
+        """A plain node for the test's own publishers and subscriptions."""
+        node = Node(name, context=self.context)
+        self.nodes.append(node)
+        self.executor.add_node(node)
+        return node
+
+    def spin_until(self, condition: Callable[[], bool], timeout: float, what: str) -> None:
+        """Spin until ``condition()``; fail naming ``what`` after ``timeout`` seconds (steady clock)."""
+        deadline = time.monotonic() + timeout
+        while not condition():
+            if time.monotonic() > deadline:
+                raise AssertionError(f'not within {timeout:g} s: {what}')
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def spin_for(self, seconds: float) -> None:
+        """Spin for ``seconds`` (to show that something does not happen)."""
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=1.0)
+        for node in self.nodes:
+            node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+@pytest.fixture
+def in_process(domain_lease):
+    """An :class:`InProcessGraph` on the test's leased domain; every node destroyed after the test."""
+    graph = InProcessGraph(domain_lease.domain_id)
+    try:
+        yield graph
+    finally:
+        graph.close()
+
+
+@pytest.fixture
+def run_graph(domain_lease, tmp_path) -> Callable[..., tuple[pathlib.Path, dict]]:
+    """``run_graph(scenario_path, name='run', **options) -> (run folder, summary)`` on the test's held domain."""
+    def run(scenario_path, name: str = 'run', **options) -> tuple[pathlib.Path, dict]:
+        out = tmp_path / name
+        options.setdefault('quiet', True)
+        return out, run_scenario(scenario_path, RunOptions(out_dir=out, **options), lease=domain_lease)
+    return run
+
