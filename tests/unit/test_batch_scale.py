@@ -132,7 +132,7 @@ def test_spatial_and_dense_search_give_the_same_run(law, model, m, seed):
     assert_same_run(dense, spatial)
     # The scenario is not trivial: robots move, the digraph changes, both kinds of class occur.
     assert np.ptp(dense.formation_value_reference) > 0
-    assert len(dense.graph_offsets) > 2
+    assert len(dense.graphs) > 1
 
 
 @pytest.mark.parametrize('law, model', [('gradient', 'mixed'), ('social', 'single_integrator'),
@@ -391,6 +391,6 @@ def test_adjacency_property_is_the_dense_form_of_the_edge_lists():
         np.testing.assert_array_equal(edges_from_adjacency(adj[k]), (src, dst))
         assert int(result.graph_class[k]) == int(classify(adj[k], sc.formation))
     np.testing.assert_array_equal(result.edge_counts, adj.sum(axis=(1, 2)))
-    assert len(result.graph_offsets) - 1 <= 41           # one stored graph per change
+    assert len(result.graphs) <= 41                      # one stored graph per change
     # no detection beyond the range
     assert not np.any(adj & ~sensing_adjacency(result.positions, sc.sensing_ranges))

@@ -262,7 +262,7 @@ def tracking_error(positions: np.ndarray, x0: np.ndarray, references_tilde: np.n
 
 def aggregate_error(rho: np.ndarray) -> float:
     """rho_a = sum_i rho_i of eq. (8) [m] (the leader's, the simulator's and the analysis' sum)."""
-    return float(np.sum(np.asarray(rho, dtype=float)))
+    return float(np.asarray(rho, dtype=float).sum())
 
 
 def agent_step(team: Team, references: np.ndarray, positions: np.ndarray, neighbour_ids: np.ndarray,
@@ -365,7 +365,7 @@ def agent_step_edges(team: Team, references: np.ndarray, positions: np.ndarray, 
         gnorm[g] = _row_norm(step.gradient)
     q = social_rows
     rows = np.asarray(neighbour_rows, dtype=np.intp)
-    placed = np.asarray(neighbour_tilde, dtype=float).reshape(rows.size, n) + np.take(offset, rows, axis=0)
+    placed = np.asarray(neighbour_tilde, dtype=float).reshape(rows.size, n) + offset.take(rows, axis=0)
     st = team.social_terms
     terms = EdgeNeighbourTerms(rows=index[rows], others=placed, ranges=st.ranges, spacing=st.spacing,
                                width=st.width, gain=st.gain, taper=st.taper, leader_gain=st.leader_gain)
@@ -382,7 +382,7 @@ def agent_step_edges(team: Team, references: np.ndarray, positions: np.ndarray, 
 def _partner_terms(team: Team, offset, team_rows, rows, sensed, tilde, robots, slots, uniform) -> PairTerms:
     """The gradient law's :class:`PairTerms`: sensed partners placed around the own reference."""
     sl = slice(None) if slots is None else slots
-    placed = np.asarray(tilde, dtype=float) + np.take(offset, team_rows, axis=0)
+    placed = np.asarray(tilde, dtype=float) + offset.take(team_rows, axis=0)
     return PairTerms(rows=rows, others=placed, weights=np.where(sensed, team.slot_weights[sl], 0.0),
                      distances=team.slot_distances[sl], leader_weights=team.leader_weights[robots],
                      leader_distances=team.leader_distances[robots], uniform=uniform)

@@ -119,12 +119,13 @@ def formation_value(x_tilde: np.ndarray, formation: Formation) -> np.ndarray:
     ``F = sum_pairs w_ij (|x~_i - x~_j|^2 - a_ij^2)^2 + sum_i w_i0 (|x~_i|^2 - a_i0^2)^2``.
     """
     x = np.asarray(x_tilde, dtype=float)
-    d = np.take(x, formation.pairs[:, 0], axis=-2) - np.take(x, formation.pairs[:, 1], axis=-2)
+    pairs = formation.pairs
+    d = x.take(pairs[:, 0], axis=-2) - x.take(pairs[:, 1], axis=-2)
     e = _square_norm(d) - formation.distances**2
-    value = np.sum(formation.weights * e**2, axis=-1)
-    if np.any(formation.leader_weights != 0):
+    value = (formation.weights * e**2).sum(axis=-1)
+    if (formation.leader_weights != 0).any():
         e0 = _square_norm(x) - formation.leader_distances**2
-        value = value + np.sum(formation.leader_weights * e0**2, axis=-1)
+        value = value + (formation.leader_weights * e0**2).sum(axis=-1)
     return value
 
 

@@ -361,12 +361,12 @@ class _SocialGeometry:
         self.m, self.n = y.shape
         self.terms = terms
         self.rows = rows = np.asarray(terms.rows, dtype=np.intp)
-        self.d = np.take(y, rows, axis=0) - terms.others
+        self.d = y.take(rows, axis=0) - terms.others
         s = self.d[:, 0] * self.d[:, 0]
         for k in range(1, self.n):
             s = s + self.d[:, k] * self.d[:, k]
         self.r = np.sqrt(s)
-        self.params = tuple(np.take(np.asarray(v, dtype=float), rows) for v in
+        self.params = tuple(np.asarray(v, dtype=float).take(rows) for v in
                             (terms.ranges, terms.spacing, terms.width, terms.gain, terms.taper))
 
     def value_and_gradient(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -383,7 +383,7 @@ class _SocialGeometry:
 
     def curvature(self, reach: np.ndarray | None) -> np.ndarray:
         delta, spacing, width, gain, taper = self.params
-        reach_e = 0.0 if reach is None else np.take(reach, self.rows)
+        reach_e = 0.0 if reach is None else reach.take(self.rows)
         b = pair_hessian_bound(self.r - reach_e, self.r + reach_e, delta, spacing, width, gain, taper)
         return 2.0 * _sum_rows(self.rows, b, self.m) + self.terms.leader_gain
 
@@ -397,7 +397,9 @@ def social_value_and_gradient_edges(y: np.ndarray, terms: EdgeNeighbourTerms) ->
 def advance_social_edges(references: np.ndarray, terms: EdgeNeighbourTerms, path_advance: np.ndarray) -> ReferenceStep:
     """:func:`advance_social` with the sensed neighbours as an edge list (the same step)."""
     y = np.asarray(references, dtype=float)
-    want = np.array(np.broadcast_to(path_advance, (y.shape[0],)), dtype=float)
+    want = path_advance if (isinstance(path_advance, np.ndarray) and path_advance.shape == (y.shape[0],)
+                            and path_advance.dtype == float) else \
+        np.array(np.broadcast_to(path_advance, (y.shape[0],)), dtype=float)
     geo = _SocialGeometry(y, terms)
     value, grad = geo.value_and_gradient(y)
     g2 = grad[:, 0] * grad[:, 0]

@@ -156,13 +156,13 @@ class _Geometry:
         self.m, self.n = y.shape
         self.rows = np.asarray(terms.rows, dtype=np.intp)
         self.uniform = terms.uniform
-        self.d = np.take(y, self.rows, axis=0) - terms.others                 # (S, n) y_i - p_j
+        self.d = y.take(self.rows, axis=0) - terms.others                 # (S, n) y_i - p_j
         self.d2 = _sq(self.d)
         self.a2 = terms.distances ** 2
         self.four_a2 = 4.0 * self.a2
         self.w = terms.weights
         self.w0 = terms.leader_weights
-        self.leader = bool(np.any(self.w0 != 0))                              # else the leader terms are exact 0
+        self.leader = bool((self.w0 != 0).any())                              # else the leader terms are exact 0
         self.r = None
         if self.leader:
             self.y2 = _sq(y)
@@ -185,7 +185,7 @@ class _Geometry:
         """R_i of :func:`curvature_bound` with ``reach`` ``(m,)`` [m] (None: 0)."""
         if self.r is None:
             self.r = np.sqrt(self.d2)
-        r = self.r if reach is None else self.r + np.take(reach, self.rows)
+        r = self.r if reach is None else self.r + reach.take(self.rows)
         pair = self.w * np.maximum(12.0 * (r * r) - self.four_a2, self.four_a2)
         total = 2.0 * sum_rows(self.rows, pair, self.m, self.uniform)
         if self.leader:

@@ -194,8 +194,8 @@ class EdgeClassifier:
         ``src`` and ``dst`` (the whole edge list, or a callable returning it) are read only when
         the shortcut does not decide.
         """
-        mutual = bool(np.all(forward & backward))
-        if not (self.pairs_span and np.all(forward | backward)):
+        mutual = bool((forward & backward).all())
+        if not (self.pairs_span and (forward | backward).all()):
             if callable(src):
                 src, dst = src()
             if weak_components_edges(src, dst, self.size)[0] > 1:
@@ -401,7 +401,7 @@ def union_components(a: np.ndarray, b: np.ndarray, m: int) -> int:
 def candidate_distances(x: np.ndarray, candidates: Candidates) -> np.ndarray:
     """``(C,)`` ``|x_src - x_dst|`` of the candidate pairs [m] (the same rounding as :func:`distance_matrix`)."""
     x = np.asarray(x, dtype=float)
-    return _norm(np.take(x, candidates.src, axis=0) - np.take(x, candidates.dst, axis=0))
+    return _norm(x.take(candidates.src, axis=0) - x.take(candidates.dst, axis=0))
 
 
 def min_pair_distance(x: np.ndarray, candidates: Candidates | None = None,

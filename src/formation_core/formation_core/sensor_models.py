@@ -114,7 +114,7 @@ class SensorModel:
         if self.noise_std > 0 or self.noise_std_per_m > 0:
             edge = np.flatnonzero(ok)
             std = self.noise_std + self.noise_std_per_m * dist[edge]
-            measured = np.take(x, candidates.dst[edge], axis=0)
+            measured = x.take(candidates.dst[edge], axis=0)
             measured += rng.standard_normal(measured.shape) * std[:, None]
         return EdgeSensing(candidates=candidates, detected=ok, distance=dist, positions=x, noisy=measured)
 
@@ -175,7 +175,7 @@ class EdgeSensing:
         """``(E, n)`` robot src[e]'s measurement of robot dst[e] [m; world frame]."""
         if self.noisy is not None:
             return self.noisy
-        return np.take(self.positions, self.dst, axis=0)
+        return self.positions.take(self.dst, axis=0)
 
     def dense(self) -> tuple[np.ndarray, np.ndarray]:
         """``(adjacency (m, m) bool, sensed (m, m, n))`` as :meth:`SensorModel.sense` returns them."""

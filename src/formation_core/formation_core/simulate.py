@@ -100,10 +100,9 @@ class SimulationResult:
         headings: ``(T, m)`` theta_i [rad; world frame]: a unicycle's heading, else the direction of motion.
         size: m. final_positions, final_references: ``(m, n)`` at the last tick [m; world frame]
             (always kept, whatever was recorded).
-        graph_index: ``(T,)`` int: record k's sensing digraph is stored graph ``graph_index[k]``
-            (one stored graph per change); graph_offsets: ``(G + 1,)``; edge_keys: ``(sum E,)`` int64
-            ``from * m + to``, graph g's edges are ``edge_keys[graph_offsets[g]:graph_offsets[g + 1]]``,
-            sorted. :meth:`edges` reads them; :attr:`adjacency` makes them dense.
+        graph_index: ``(T,)`` int: record k's sensing digraph is ``graphs[graph_index[k]]``.
+        graphs: the distinct consecutive digraphs (one stored per change), each ``(E,)`` int64
+            sorted keys ``from * m + to``. :meth:`edges` reads them; :attr:`adjacency` makes them dense.
         The sensing digraph is what the sensor detected (with an imperfect sensor: after dropout,
         field of view and latency), the digraph the robots acted on. An array that was not recorded
         (``simulate(record=...)``) is None.
@@ -126,8 +125,7 @@ class SimulationResult:
     final_positions: np.ndarray
     final_references: np.ndarray
     graph_index: np.ndarray | None
-    graph_offsets: np.ndarray | None
-    edge_keys: np.ndarray | None
+    graphs: tuple[np.ndarray, ...] | None
 
     @property
     def tracking_error_bound(self) -> np.ndarray:
@@ -152,16 +150,14 @@ class SimulationResult:
 
     def edges(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         """``(src (E,), dst (E,))`` int64: the sensing digraph of record ``k``, sorted by (src, dst)."""
-        index = self._recorded('graph_index')
-        g = int(index[k])
-        keys = self.edge_keys[int(self.graph_offsets[g]):int(self.graph_offsets[g + 1])]
+        keys = self.graphs[int(self._recorded('graph_index')[k])]
         return keys // self.size, keys % self.size
 
     @property
     def edge_counts(self) -> np.ndarray:
         """``(T,)`` number of sensed edges at each record."""
         index = self._recorded('graph_index')
-        return np.diff(self.graph_offsets)[index]
+        return np.array([g.size for g in self.graphs], dtype=np.int64)[index]
 
     @functools.cached_property
     def adjacency(self) -> np.ndarray:
@@ -175,10 +171,10 @@ class SimulationResult:
         if t_len * m * m > ADJACENCY_MAX_CELLS:
             raise ValueError(f'adjacency of {t_len} records x {m} x {m} robots exceeds {ADJACENCY_MAX_CELLS} '
                              'booleans: read the edge lists with SimulationResult.edges(k)')
-        graphs = np.zeros((len(self.graph_offsets) - 1, m * m), dtype=bool)
-        g = np.repeat(np.arange(len(self.graph_offsets) - 1), np.diff(self.graph_offsets))
-        graphs[g, self.edge_keys] = True
-        return graphs.reshape(-1, m, m)[index]
+        dense = np.zeros((len(self.graphs), m * m), dtype=bool)
+        for g, keys in enumerate(self.graphs):
+            dense[g, keys] = True
+        return dense.reshape(-1, m, m)[index]
 
 
 def _check_record(record) -> frozenset:
@@ -191,6 +187,17 @@ def _check_record(record) -> frozenset:
     if unknown:
         raise ValueError(f'record must name arrays among {", ".join(RECORDABLE)}, got {unknown}')
     return chosen
+
+
+def _formation_values(world: np.ndarray, leader: np.ndarray, form) -> np.ndarray:
+    """``(T,)`` F of ``world - leader`` ``(T, m, n)``, a cache-sized block of ticks at a time."""
+    t_len = world.shape[0]
+    chunk = max(1, (1 << 15) // max(1, (len(form.pairs) + world.shape[1]) * world.shape[2]))
+    out = np.empty(t_len)
+    for lo in range(0, t_len, chunk):
+        hi = min(t_len, lo + chunk)
+        out[lo:hi] = formation_value(world[lo:hi] - leader[lo:hi, None, :], form)
+    return out
 
 
 def simulate(
@@ -300,10 +307,10 @@ def simulate(
         where, listed = slot_lookup['where'], slot_lookup['listed']
         sensed_ = es.detected[where] & listed if es.detected.size else np.zeros(slot_key.size, dtype=bool)
         if es.noisy is None:
-            partner_tilde = np.take(es.positions, slot_partner, axis=0) - x0_d
+            partner_tilde = es.positions.take(slot_partner, axis=0) - x0_d
         elif es.noisy.shape[0]:
             edge_of = np.cumsum(es.detected) - 1
-            partner_tilde = np.take(es.noisy, np.maximum(edge_of[where], 0), axis=0) - x0_d
+            partner_tilde = es.noisy.take(np.maximum(edge_of[where], 0), axis=0) - x0_d
         else:
             partner_tilde = np.zeros((slot_key.size, n))
         rows_q, tilde_q = np.zeros(0, dtype=np.intp), np.zeros((0, n))
@@ -329,8 +336,9 @@ def simulate(
         if name in keep:
             rec[name] = np.empty(shape, dtype=bool if name == 'limited' else float)
     rec['formation_value_reference'], rec['formation_value_true'] = np.empty(t_len), np.empty(t_len)
-    graphs = {'index': np.empty(t_len, dtype=np.int64), 'keys': [], 'last': None}
-    classified = {'key': None, 'class': None}
+    bulk_values = 'positions' in keep and 'references' in keep    # F from the records at the end, else per tick
+    graphs = {'index': np.empty(t_len, dtype=np.int64), 'keys': []}
+    last = {'graph': None, 'class': None}                           # the previous record's digraph and class
     edges_kept = 'edges' in keep
 
     def same_graph(last, es):
@@ -344,14 +352,14 @@ def simulate(
     def record_tick(slot, k, pos_, ref_world, x0_, s0_, rho_, limited_, heading_, sensed_):
         t0 = clock()
         es, sensed_slots = sensed_[0], sensed_[1]
-        if classified['key'] is not None and same_graph(classified['key'], es):
-            label = classified['class']
-        else:
-            label = int(classifier.classify_sensed(sensed_slots[pair_forward], sensed_slots[pair_backward],
-                                                   lambda: (es.src, es.dst)))
-            classified.update({'key': (es.candidates.version, es.detected, es.keys), 'class': label})
+        changed = not same_graph(last['graph'], es)
+        if changed:                                   # classify (and store) a digraph only when it changed
+            last['class'] = int(classifier.classify_sensed(sensed_slots[pair_forward], sensed_slots[pair_backward],
+                                                           lambda: (es.src, es.dst)))
+            last['graph'] = (es.candidates.version, es.detected, es.keys)
         t1 = clock()
-        rec['time'][slot], rec['leader'][slot], rec['s0'][slot], rec['graph_class'][slot] = k * dt, x0_, s0_, label
+        rec['time'][slot], rec['leader'][slot], rec['s0'][slot], rec['graph_class'][slot] = \
+            k * dt, x0_, s0_, last['class']
         if model.latency == 0:                        # the sensed world is this tick's: reuse its distances
             rec['pair_distance_min'][slot] = min_pair_distance(pos_, es.candidates, es.distance)
         else:
@@ -360,13 +368,12 @@ def simulate(
                             ('limited', limited_), ('headings', heading_)):
             if name in rec:
                 rec[name][slot] = value
-        # F of eq. (1) now, while this tick's arrays are in cache (cheaper than over (T, m, n) at the end).
-        rec['formation_value_reference'][slot] = formation_value(ref_world - x0_, form)
-        rec['formation_value_true'][slot] = formation_value(pos_ - x0_, form)
+        if not bulk_values:
+            rec['formation_value_reference'][slot] = formation_value(ref_world - x0_, form)
+            rec['formation_value_true'][slot] = formation_value(pos_ - x0_, form)
         if edges_kept:
-            if not same_graph(graphs['last'], es):
+            if changed:
                 graphs['keys'].append(es.keys)
-                graphs['last'] = (es.candidates.version, es.detected, es.keys)
             graphs['index'][slot] = len(graphs['keys']) - 1
         spent['classification'] += t1 - t0
         spent['recording'] += clock() - t1
@@ -404,11 +411,12 @@ def simulate(
             slot += 1
 
     t0 = clock()
-    graph_fields = dict(graph_index=None, graph_offsets=None, edge_keys=None)
+    if bulk_values:
+        for name, world in (('formation_value_reference', rec['references']), ('formation_value_true', rec['positions'])):
+            rec[name] = _formation_values(world, rec['leader'], form)
+    graph_fields = dict(graph_index=None, graphs=None)
     if edges_kept:
-        sizes = np.array([a.size for a in graphs['keys']], dtype=np.int64)
-        graph_fields = dict(graph_index=graphs['index'], graph_offsets=np.concatenate([[0], np.cumsum(sizes)]),
-                            edge_keys=np.concatenate(graphs['keys']))
+        graph_fields = dict(graph_index=graphs['index'], graphs=tuple(graphs['keys']))
     result = SimulationResult(
         time=rec['time'], ticks=record_ticks, positions=rec.get('positions'), references=rec.get('references'),
         leader=rec['leader'], s0=rec['s0'], tracking_error=rec.get('tracking_error'),
