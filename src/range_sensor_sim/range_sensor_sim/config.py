@@ -16,6 +16,15 @@ MODEL_PARAMETERS = {'noise_std': 'noise_std_m', 'noise_std_per_m': 'noise_std_pe
                     'p_far': 'detection_p_far', 'fov': 'fov_rad', 'latency': 'latency_s'}
 
 
+def sensor_model(**parameters: float) -> SensorModel:
+    """The :class:`~formation_core.sensor_models.SensorModel` of the node's parameters (``noise_std_m``,
+    ...: :data:`MODEL_PARAMETERS`); its rules are the core's, reported with the parameter names."""
+    try:
+        return SensorModel(**{field: parameters[name] for field, name in MODEL_PARAMETERS.items() if name in parameters})
+    except ValueError as exc:
+        raise core_error(exc, MODEL_PARAMETERS) from None
+
+
 @dataclass(frozen=True)
 class SensorConfig:
     """The sensor simulator's parameters (see :mod:`range_sensor_sim.node`)."""
@@ -25,13 +34,8 @@ class SensorConfig:
     rate_hz: float = 20.0                # wall: sensing rate; lockstep: the tick rate (control_hz) [Hz]
     stale_timeout_s: float = 1.0         # wall: poses older than this are not sensed [s]
     dimension: int = 3                   # the world is sensed in R^n (2 or 3)
-    noise_std_m: float = 0.0
-    noise_std_per_m: float = 0.0
-    detection_p_near: float = 1.0
-    detection_p_far: float = 1.0
-    fov_rad: float = 2.0 * math.pi
-    latency_s: float = 0.0
-    seed: int = 0
+    model: SensorModel = SensorModel()   # noise, detection, field of view, latency (:func:`sensor_model`)
+    seed: int = 0                        # of the noise and detection draws
     clock_mode: str = 'wall'
     step_timeout_s: float = 5.0          # lockstep: wall time to wait for a tick's poses [s]
 
@@ -50,15 +54,6 @@ class SensorConfig:
         clock_mode(self.clock_mode)
         if self.dimension not in (2, 3):
             raise ConfigError(f'dimension must be 2 or 3, got {self.dimension}')
-        self.model()
-
-    def model(self) -> SensorModel:
-        """The :class:`~formation_core.sensor_models.SensorModel` of these parameters (its rules, named by parameter)."""
-        values = {field: getattr(self, name) for field, name in MODEL_PARAMETERS.items()}
-        try:
-            return SensorModel(**values)
-        except ValueError as exc:
-            raise core_error(exc, MODEL_PARAMETERS) from None
 
     @property
     def ids(self) -> np.ndarray:

@@ -43,7 +43,7 @@ from formation_ros.lockstep import TickInbox, Ticks
 from formation_ros.node_main import ParameterReader, main_for
 from formation_ros.qos import stream_qos
 
-from .config import SensorConfig
+from .config import SensorConfig, sensor_model
 
 
 def read_config(p: ParameterReader) -> SensorConfig:
@@ -54,14 +54,16 @@ def read_config(p: ParameterReader) -> SensorConfig:
         sensing_ranges=p.get('sensing_ranges_m', T.DOUBLE_ARRAY, 'delta_i per robot, in robot_ids order [m]'),
         rate_hz=p.get('rate_hz', 20.0, 'sensing rate (lockstep: the tick rate, control_hz) [Hz]', low=0.0),
         stale_timeout_s=p.get('stale_timeout_s', 1.0, 'poses older than this are not sensed [s]', low=0.0),
-        noise_std_m=p.get('noise_std_m', 0.0, 'position noise std per axis at zero range [m]', low=0.0),
-        noise_std_per_m=p.get('noise_std_per_m', 0.0, 'additional noise std per metre of range [m/m]', low=0.0),
-        detection_p_near=p.get('detection_p_near', 1.0, 'detection probability at zero range [1]', low=0.0, high=1.0),
-        detection_p_far=p.get('detection_p_far', 1.0, 'detection probability at the sensing range [1]',
-                              low=0.0, high=1.0),
-        fov_rad=p.get('fov_rad', 2.0 * math.pi, 'field of view around the heading, (0, 2 pi] [rad]',
-                      low=0.0, high=2.0 * math.pi),
-        latency_s=p.get('latency_s', 0.0, 'the world is sensed as it was this long ago [s]', low=0.0),
+        model=sensor_model(
+            noise_std_m=p.get('noise_std_m', 0.0, 'position noise std per axis at zero range [m]', low=0.0),
+            noise_std_per_m=p.get('noise_std_per_m', 0.0, 'additional noise std per metre of range [m/m]', low=0.0),
+            detection_p_near=p.get('detection_p_near', 1.0, 'detection probability at zero range [1]',
+                                   low=0.0, high=1.0),
+            detection_p_far=p.get('detection_p_far', 1.0, 'detection probability at the sensing range [1]',
+                                  low=0.0, high=1.0),
+            fov_rad=p.get('fov_rad', 2.0 * math.pi, 'field of view around the heading, (0, 2 pi] [rad]',
+                          low=0.0, high=2.0 * math.pi),
+            latency_s=p.get('latency_s', 0.0, 'the world is sensed as it was this long ago [s]', low=0.0)),
         seed=p.get('seed', 0, 'seed of the sensor noise and detection draws', low=0),
         dimension=p.get('dimension', 3, 'n: the world is sensed in R^n (2 or 3; noise is drawn per axis)',
                         low=2, high=3),
@@ -77,7 +79,7 @@ class RangeSensorSimNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__('range_sensor_sim', **kwargs)
         self.config = cfg = read_config(ParameterReader(self))
-        self._model = cfg.model()
+        self._model = cfg.model
         self._stale = cfg.stale_timeout_s
         self._dimension = cfg.dimension
         self._clock_mode = cfg.clock_mode

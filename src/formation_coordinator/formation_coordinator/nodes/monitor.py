@@ -92,10 +92,7 @@ class MonitorNode(Node):
         if status.state == codes.STATE_WAITING:
             return
         if self._lockstep:
-            tick = self._ticks.index(msg.header.stamp)
-            if tick is not None:
-                self._inbox.put(tick, k, (ref, pos))
-                self._publish_pending()
+            self._by_tick(msg.header.stamp, lambda tick: self._inbox.put(tick, k, (ref, pos)))
             return
         self._ref_tilde[k], self._position[k] = ref, pos
         self._seen[k] = self.get_clock().now().nanoseconds * 1e-9
@@ -109,10 +106,7 @@ class MonitorNode(Node):
             self._drop(exc)
             return
         if self._lockstep:
-            tick = self._ticks.index(msg.header.stamp)
-            if tick is not None:
-                self._graphs[tick] = adj
-                self._publish_pending()
+            self._by_tick(msg.header.stamp, lambda tick: self._graphs.__setitem__(tick, adj))
             return
         # Until the sensor has seen every robot once, missing robots are start-up, not isolation.
         if self._adjacency is not None or np.all(np.isfinite(positions)):
@@ -125,12 +119,17 @@ class MonitorNode(Node):
             self._drop(exc)
             return
         if self._lockstep:
-            tick = self._ticks.index(msg.header.stamp)
-            if tick is not None:
-                self._leaders[tick] = (s0, x0)
-                self._publish_pending()
+            self._by_tick(msg.header.stamp, lambda tick: self._leaders.__setitem__(tick, (s0, x0)))
             return
         self._s0, self._x0 = s0, x0
+
+    def _by_tick(self, stamp, put) -> None:
+        """Lock-step: ``put(tick)`` an input whose stamp is a tick (others are not of this run), then
+        publish the awaited tick if it is complete."""
+        tick = self._ticks.index(stamp)
+        if tick is not None:
+            put(tick)
+            self._publish_pending()
 
     def _announce(self) -> None:
         if self.get_clock().now().nanoseconds > 0:

@@ -132,6 +132,12 @@ class _Spec:
         got = f', got {value!r}' if show_value else ''
         return SweepSpecError(f'{self.source}: {path}: {rule}{got}')
 
+    def sections(self, value: Any, path: str, what: str) -> dict:
+        """``value`` if it is a non-empty mapping ``{name: what}``, else a SweepSpecError naming ``path``."""
+        if not isinstance(value, dict) or not value:
+            raise self.fail(path, f'must be a non-empty mapping {{name: {what}}}', value)
+        return value
+
     def number(self, value: Any, path: str, *, low: float | None = None, strict: bool = False) -> float:
         ok = not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
         if ok and low is not None:
@@ -189,12 +195,8 @@ def sweep_spec_from_dict(data: Any, source: str = '<dict>', base_dir: str | os.P
         raise ck.fail('name', 'must be a non-empty string', name)
 
     base = pathlib.Path(base_dir) if base_dir is not None else pathlib.Path.cwd()
-    raw_scenarios = data['scenarios']
-    if not isinstance(raw_scenarios, dict) or not raw_scenarios:
-        raise ck.fail('scenarios', 'must be a non-empty mapping {name: scenario file or scenario mapping}',
-                      raw_scenarios)
     scenarios = []
-    for key, value in raw_scenarios.items():
+    for key, value in ck.sections(data['scenarios'], 'scenarios', 'scenario file or scenario mapping').items():
         path = f'scenarios.{key}'
         if isinstance(value, str):
             file = base / value
@@ -216,11 +218,8 @@ def sweep_spec_from_dict(data: Any, source: str = '<dict>', base_dir: str | os.P
             raise ck.fail(path, str(exc), show_value=False) from exc
         scenarios.append((str(key), value))
 
-    raw_laws = data['laws']
-    if not isinstance(raw_laws, dict) or not raw_laws:
-        raise ck.fail('laws', 'must be a non-empty mapping {name: law section}', raw_laws)
     laws = []
-    for key, value in raw_laws.items():
+    for key, value in ck.sections(data['laws'], 'laws', 'law section').items():
         try:
             parse_law(value, f'laws.{key}', source)
         except ScenarioError as exc:
@@ -228,12 +227,9 @@ def sweep_spec_from_dict(data: Any, source: str = '<dict>', base_dir: str | os.P
         laws.append((str(key), value))
 
     robots = {name_: len(value.get('robots', [])) for name_, value in scenarios}
-    raw_profiles = data.get('profiles', {'uniform': 1.0})
-    if not isinstance(raw_profiles, dict) or not raw_profiles:
-        raise ck.fail('profiles', 'must be a non-empty mapping {name: 1.0 or a list of per-robot factors}',
-                      raw_profiles)
     profiles = []
-    for key, value in raw_profiles.items():
+    raw_profiles = data.get('profiles', {'uniform': 1.0})
+    for key, value in ck.sections(raw_profiles, 'profiles', '1.0 or a list of per-robot factors').items():
         path = f'profiles.{key}'
         if isinstance(value, list):
             counts = set(robots.values())
