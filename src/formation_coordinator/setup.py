@@ -26,6 +26,7 @@ setup(
             'monitor = formation_coordinator.nodes.monitor:main',
             'recorder = formation_coordinator.nodes.recorder:main',
             'markers = formation_coordinator.nodes.markers:main',
+            'live_view = formation_coordinator.nodes.live_view:main',
             'formation = formation_coordinator.cli:main',
         ],
     },

@@ -23,6 +23,9 @@ def _run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument('--startup-timeout', type=float, default=60.0, help='deadline for the graph to come up [s]')
     p.add_argument('--markers', action='store_true',
                    help='also publish /formation/markers (RViz/Foxglove; see config/foxglove_layout.json)')
+    p.add_argument('--live', nargs='?', type=int, const=8765, default=None, metavar='PORT',
+                   help='serve the run live to Foxglove (WebSocket, default port 8765): "Open connection", '
+                        'ws://HOST:PORT; layout config/foxglove_layout.json')
     p.add_argument('--clock', choices=('lockstep', 'wall'), default='lockstep',
                    help='lockstep (default): tick by tick on sim time, equal to `batch`; wall: free-running '
                         'nodes on wall time (external bases, robots started by hand)')
@@ -61,7 +64,7 @@ def run_run(args: argparse.Namespace) -> int:
         rtf = 1.0 if args.command == 'demo' else 0.0
     options = RunOptions(out_dir=out, duration=args.duration, domain_id=args.domain_id, hosting=args.hosting,
                          startup_timeout=args.startup_timeout, markers=args.markers, clock=args.clock,
-                         real_time_factor=rtf, step_timeout=args.step_timeout)
+                         real_time_factor=rtf, step_timeout=args.step_timeout, live_port=args.live)
     try:
         summary = runner.run_scenario(path, options)        # loads rclpy (see formation_coordinator.runner)
     except RunFailed as exc:

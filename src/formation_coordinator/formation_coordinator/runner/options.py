@@ -33,6 +33,7 @@ class RunOptions:
         external_robots: ids of robots the runner does not start but waits for (started by hand,
             e.g. with ``ros2 run robot_agent robot_agent``, or on another machine).
         markers: also start the ``markers`` node (``/formation/markers`` for RViz/Foxglove).
+        live_port: also start the ``live_view`` node: a Foxglove WebSocket server on this TCP port.
         clock: ``'lockstep'`` (default: equal to the batch simulator) or ``'wall'`` (free-running).
         real_time_factor: lock-step pacing, sim time / wall time at most this; 0: as fast as possible.
         step_timeout: lock-step: wall time [s] a node waits for a tick's input before it goes on
@@ -48,6 +49,7 @@ class RunOptions:
     extra_robot_args: tuple[str, ...] = ()
     external_robots: tuple[int, ...] = ()
     markers: bool = False
+    live_port: int | None = None
     quiet: bool = False
     clock: str = 'lockstep'
     real_time_factor: float = 0.0
@@ -75,6 +77,8 @@ def check_options(scenario: Scenario, options: RunOptions) -> float:
     if not (options.real_time_factor >= 0 and options.real_time_factor < float('inf')):
         raise ValueError(f'real_time_factor must be a finite number >= 0 (0: as fast as possible), '
                          f'got {options.real_time_factor}')
+    if options.live_port is not None and not 0 < options.live_port <= 65535:
+        raise ValueError(f'live_port must be a TCP port in 1..65535, got {options.live_port}')
     if not options.step_timeout > 0:
         raise ValueError(f'step_timeout must be > 0 [s], got {options.step_timeout}')
     max_robots = LOCALHOST_PARTICIPANTS - SHARED_PARTICIPANTS

@@ -104,6 +104,9 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domain
                    sensor_parameters(scenario, options.clock, options.step_timeout))
         if options.markers:
             start_node('markers', 'formation_coordinator', 'markers', markers_parameters(sc))
+        if options.live_port is not None:
+            start_node('live_view', 'formation_coordinator', 'live_view', {'port': int(options.live_port)})
+            _log(options, f'live view: open ws://<this host>:{options.live_port} in Foxglove ("Open connection")')
         local_ids = [i for i in ids if i not in options.external_robots]
         if options.external_robots:
             _log(options, f'waiting for robots {list(options.external_robots)} to be started outside the runner')
@@ -183,7 +186,7 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domain
             watcher.close()
         # Monitor and leader first, so that the bag's last formation status is the run's state (not
         # robots going stale while they exit); then the sensor and robots; the recorder last.
-        codes = group.stop(stages=[[p for p in group.processes if p.name in ('monitor', 'leader', 'markers')],
+        codes = group.stop(stages=[[p for p in group.processes if p.name in ('monitor', 'leader', 'markers', 'live_view')],
                                    [p for p in group.processes if p.name == 'range_sensor_sim'],
                                    [p for p in group.processes if p.name.startswith('robot_')]])
         if own_lease:
