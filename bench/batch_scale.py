@@ -15,7 +15,9 @@ What it runs, each measurement in a fresh child process (one core: OpenBLAS/OMP 
    ``--sweep-every``-th case, one process, through ``run_case`` of the a646e1c sweep module (the
    same case code for both trees; only the simulator differs): cases per second.
 3. **CLI**: the 1,000-robot ring for 50 s written as YAML and run through ``formation_coordinator.cli
-   batch`` with the working tree's core (the command ``./formation batch`` executes), whole process.
+   batch`` with the working tree's core (the command ``./formation batch`` executes), whole process;
+   and the same work with the CLI edits proposed in issue 13's report (no analysis/bag imports for
+   ``batch``, the loader on libyaml, only ``tracking_error`` recorded): :func:`child_lean_cli`.
 
 Trees: **before** = ``git archive a646e1c src/formation_core`` (the simulator of issue 13's
 measurements, dense m x m per tick); **after** = a snapshot of the working tree's
@@ -186,12 +188,54 @@ def child_sweep(job: dict) -> dict:
             'final_classes': sorted({r['final_class'] for r in rows})}
 
 
+def child_lean_cli(job: dict) -> dict:
+    """What ``formation batch`` costs with the edits of the report: no analysis/bag imports, libyaml, tracking_error only.
+
+    The same work as ``cli/batch.py``: read the YAML (the scenario loader's duplicate-key check on
+    ``yaml.CSafeLoader``), ``scenario_from_dict``, ``simulate``, the summary JSON.
+    """
+    import yaml
+    from formation_core.scenario import scenario_from_dict
+    from formation_core.sensing import GraphClass
+    from formation_core.simulate import simulate
+
+    class Loader(getattr(yaml, 'CSafeLoader', yaml.SafeLoader)):
+        def construct_mapping(self, node, deep=False):
+            seen = set()
+            for key_node, _ in node.value:
+                key = self.construct_object(key_node, deep=True)
+                if key in seen:
+                    raise yaml.constructor.ConstructorError('while constructing a mapping', node.start_mark,
+                                                            f'found duplicate key {key!r}', key_node.start_mark)
+                seen.add(key)
+            return super().construct_mapping(node, deep=deep)
+
+    with open(job['yaml'], encoding='utf-8') as stream:
+        scenario = scenario_from_dict(yaml.load(stream, Loader=Loader), job['yaml'])  # noqa: S506 (SafeLoader)
+    result = simulate(scenario, record=('tracking_error',))
+    f = result.formation_value_reference
+    changes = [(0.0, result.graph_class[0])] + [(float(result.time[k]), result.graph_class[k])
+                                                 for k in range(1, len(f)) if result.graph_class[k] != result.graph_class[k - 1]]
+    summary = {'scenario': scenario.name, 'robots': scenario.size, 'duration_s': float(result.time[-1]),
+               'formation_value_start': float(f[0]), 'formation_value_end': float(f[-1]),
+               'final_graph_class': result.final_class.label,
+               'class_timeline': [(t, GraphClass(int(c)).label) for t, c in changes],
+               's0_start': float(result.s0[0]), 's0_end': float(result.s0[-1]),
+               'max_tracking_error_m': float(result.tracking_error.max()),
+               'final_positions_m': result.final_positions.round(6).tolist()}
+    text = json.dumps(summary, indent=2)
+    return {'summary_chars': len(text), 'final_graph_class': summary['final_graph_class'],
+            'formation_value_end': summary['formation_value_end'],
+            'maxrss_kb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}
+
+
 def child_main(job: dict) -> None:
     sys.path.insert(0, job['tree'])
     if job.get('memory_cap_bytes'):
         resource.setrlimit(resource.RLIMIT_AS, (job['memory_cap_bytes'], job['memory_cap_bytes']))
     try:
-        out = {'ring': child_ring, 'import': child_import, 'sweep': child_sweep}[job['mode']](job)
+        out = {'ring': child_ring, 'import': child_import, 'sweep': child_sweep,
+               'lean_cli': child_lean_cli}[job['mode']](job)
         out['ok'] = True
     except MemoryError as exc:
         out = {'ok': False, 'error': f'MemoryError {exc}', 'maxrss_kb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}
@@ -286,36 +330,45 @@ def plot(results: dict, path: pathlib.Path) -> None:
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(1, 3, figsize=(16, 4.8))
+    fig, axes = plt.subplots(1, 3, figsize=(17, 5.0))
     colours = {'before': 'tab:red', 'after': 'tab:blue'}
     for label in ('before', 'after'):
         rows = [r for r in results['ring'] if r['label'] == label and r.get('ok')]
         m = [r['m'] for r in rows]
         axes[0].plot(m, [_rate(r, 'sim') for r in rows], 'o-', color=colours[label], label=f'{label}: simulate()')
         axes[0].plot(m, [_rate(r, 'total') for r in rows], 's--', color=colours[label], alpha=0.6,
-                     label=f'{label}: whole process')
-        axes[1].plot(m, [r['maxrss_kb'] / 1024 for r in rows], 'o-', color=colours[label], label=label)
-        failed = [r for r in results['ring'] if r['label'] == label and not r.get('ok')]
-        for r in failed:
-            axes[0].annotate('x', (r['m'], axes[0].get_ylim()[0] if axes[0].lines else 1), color=colours[label])
+                     label=f'{label}: whole process (start-up included)')
+        axes[1].plot(m, [r['maxrss_kb'] / 1024 for r in rows], 'o-', color=colours[label],
+                     label=f'{label} (' + ', '.join(f"{r['m']}: {r['duration']:g} s" for r in rows
+                                                     if r['duration'] != rows[0]['duration'] or r is rows[0]) + ')')
+        for r in results['ring']:
+            if r['label'] == label and not r.get('ok'):
+                axes[1].annotate(f"{label} m = {r['m']}: failed\n({r.get('error', '')[:40]})", (r['m'], 2048),
+                                 xytext=(-150, 15), textcoords='offset points', fontsize=7, color=colours[label],
+                                 arrowprops={'arrowstyle': '->', 'color': colours[label]})
     axes[0].axhline(1e6, color='grey', lw=0.8, ls=':')
     axes[0].set(xscale='log', yscale='log', xlabel='robots m', ylabel='robot-steps / s',
-                title='Ring, 20 Hz, single integrators (one core)')
-    axes[0].legend(fontsize=8)
+                title='Ring (side 1 m, ranges 3 m), 20 Hz, single integrators, one core')
+    axes[0].legend(fontsize=7)
     axes[1].axhline(2048, color='grey', lw=0.8, ls=':')
-    axes[1].set(xscale='log', yscale='log', xlabel='robots m', ylabel='peak RSS [MiB]', title='Peak memory (ru_maxrss)')
-    axes[1].legend(fontsize=8)
-    # cost per robot-step, split by stage
+    axes[1].set(xscale='log', yscale='log', xlabel='robots m', ylabel='peak RSS [MiB]',
+                title='Peak memory (ru_maxrss; simulated seconds in the legend)')
+    axes[1].legend(fontsize=7)
     rows = [r for r in results['ring'] if r.get('ok')]
-    labels = [f"{r['label'][0].upper()} {r['m']}" for r in rows]
+    rows.sort(key=lambda r: (r['m'], r['label'] != 'before'))
+    labels = [f"{'B' if r['label'] == 'before' else 'A'} {r['m']}" for r in rows]
+    totals = [sum(r['stages_s'].get(s, 0.0) for s in STAGES) for r in rows]
     bottom = [0.0] * len(rows)
     for stage, colour in zip(STAGES, ('tab:green', 'tab:orange', 'tab:purple', 'tab:grey')):
-        values = [r['stages_s'].get(stage, 0.0) / (r['m'] * r['steps']) * 1e6 for r in rows]
-        axes[2].bar(range(len(rows)), values, bottom=bottom, color=colour, label=stage)
-        bottom = [b + v for b, v in zip(bottom, values)]
+        share = [100.0 * r['stages_s'].get(stage, 0.0) / t if t else 0.0 for r, t in zip(rows, totals)]
+        axes[2].bar(range(len(rows)), share, bottom=bottom, color=colour, label=stage)
+        bottom = [b + v for b, v in zip(bottom, share)]
+    for k, (r, t) in enumerate(zip(rows, totals)):
+        axes[2].text(k, 101, f"{t / (r['m'] * r['steps']) * 1e6:.2g}", ha='center', va='bottom', fontsize=6.5)
     axes[2].set_xticks(range(len(rows)), labels, rotation=60, fontsize=7)
-    axes[2].set(yscale='log', ylabel='us per robot-step', title='Cost per robot-step by stage (B = before, A = after)')
-    axes[2].legend(fontsize=8)
+    axes[2].set(ylim=(0, 112), ylabel='share of simulate() [%]',
+                title='Split by stage (B before, A after; on top: us per robot-step)')
+    axes[2].legend(fontsize=7, loc='lower left')
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -338,9 +391,14 @@ def main() -> int:
     parser.add_argument('--repeats', type=int, default=1, help='runs per configuration (the table shows the best)')
     parser.add_argument('--timeout', type=float, default=900.0, help='per child [s]')
     parser.add_argument('--output', help='JSON path (default bench/results/batch-<date>.json)')
+    parser.add_argument('--replot', help='only redraw the PNG of this JSON')
     args = parser.parse_args()
     if args.child:
         child_main(json.loads(args.child))
+        return 0
+    if args.replot:
+        path = pathlib.Path(args.replot)
+        plot(json.loads(path.read_text()), path.with_suffix('.png'))
         return 0
 
     date = datetime.date.today().isoformat()
@@ -408,6 +466,14 @@ def main() -> int:
             print(f'cli batch ring_1000 50 s (after): {cli["process_s"]:.2f} s whole process, '
                   f'{cli.get("robot_steps_per_s") or 0:.0f} robot-steps/s, RSS {(cli["maxrss_kb"] or 0) / 1024:.0f} MiB, '
                   f'load {cli["load_avg"][0]:.2f}', flush=True)
+            lean = run_child({'mode': 'lean_cli', 'tree': str(trees['after']), 'label': 'after',
+                              'yaml': str(work / 'ring_1000.yaml')}, args.timeout)
+            lean.update(m=1000, steps=1000, load_avg=list(os.getloadavg()))
+            lean['robot_steps_per_s'] = 1000 * 1000 / lean['process_s'] if lean.get('ok') else None
+            results['cli_lean'] = lean
+            print(f'batch with the report\'s CLI edits (lean imports, libyaml, record tracking_error): '
+                  f'{lean["process_s"]:.2f} s whole process, {lean.get("robot_steps_per_s") or 0:.0f} robot-steps/s, '
+                  f'load {lean["load_avg"][0]:.2f}', flush=True)
     results['machine']['load_avg_at_end'] = list(os.getloadavg())
     output.write_text(json.dumps(results, indent=2))
     plot(results, output.with_suffix('.png'))

@@ -381,6 +381,29 @@ def test_record_every_and_record_keep_what_is_asked():
     assert set(RECORDABLE) >= {'positions', 'edges'}
 
 
+def test_edge_history_rebuilds_every_digraph_from_snapshots_and_changes():
+    from formation_core.simulate import EdgeHistory
+    rng = np.random.default_rng(80)
+    truth, history = [], EdgeHistory(50)
+    keys = np.sort(rng.choice(2500, 300, replace=False))
+    for g in range(200):
+        if g % 37 == 0 or history.snapshot_due:
+            history.append_full(keys)
+        else:
+            removed = rng.choice(keys, 5, replace=False)
+            pool = np.setdiff1d(np.arange(2500), keys)
+            added = rng.choice(pool, 7, replace=False)
+            history.append_change(added, removed)
+            keys = np.union1d(np.setdiff1d(keys, removed), added)
+        truth.append(keys)
+    assert len(history) == 200
+    for g in rng.permutation(200)[:40]:
+        np.testing.assert_array_equal(history[g], truth[g])
+    for a, b in zip(history, truth):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(history.counts, [t.size for t in truth])
+
+
 def test_adjacency_property_is_the_dense_form_of_the_edge_lists():
     sc = random_scenario(30, 12, sensing=dataclasses.replace(NOISY, latency=0.0), duration=2.0)
     result = simulate(sc)
@@ -392,5 +415,6 @@ def test_adjacency_property_is_the_dense_form_of_the_edge_lists():
         assert int(result.graph_class[k]) == int(classify(adj[k], sc.formation))
     np.testing.assert_array_equal(result.edge_counts, adj.sum(axis=(1, 2)))
     assert len(result.graphs) <= 41                      # one stored graph per change
+    np.testing.assert_array_equal(result.graphs.counts[result.graph_index], result.edge_counts)
     # no detection beyond the range
     assert not np.any(adj & ~sensing_adjacency(result.positions, sc.sensing_ranges))

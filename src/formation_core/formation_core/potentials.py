@@ -87,6 +87,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .reference import ReferenceStep
+from .sensing import DENSE_MAX_ROBOTS, min_pair_distance
 
 # max over t in [0, 1] of |d/dt smootherstep| = 30 t^2 (1 - t)^2 (at t = 1/2) and of
 # |d^2/dt^2 smootherstep| = 60 |t (1 - t) (1 - 2 t)| (at t = 1/2 -+ 1/sqrt(12)).
@@ -439,5 +440,8 @@ def min_pairwise_distance(positions: np.ndarray) -> np.ndarray:
     m = x.shape[-2]
     if m < 2:
         return np.full(x.shape[:-2], np.inf)
+    if m > DENSE_MAX_ROBOTS:                   # a grid search per time: no m^2 pairs
+        flat = x.reshape((-1,) + x.shape[-2:])
+        return np.array([min_pair_distance(frame) for frame in flat]).reshape(x.shape[:-2])
     i, j = np.triu_indices(m, k=1)
     return np.linalg.norm(x[..., i, :] - x[..., j, :], axis=-1).min(axis=-1)

@@ -101,8 +101,9 @@ class SimulationResult:
         size: m. final_positions, final_references: ``(m, n)`` at the last tick [m; world frame]
             (always kept, whatever was recorded).
         graph_index: ``(T,)`` int: record k's sensing digraph is ``graphs[graph_index[k]]``.
-        graphs: the distinct consecutive digraphs (one stored per change), each ``(E,)`` int64
-            sorted keys ``from * m + to``. :meth:`edges` reads them; :attr:`adjacency` makes them dense.
+        graphs: the distinct consecutive digraphs (:class:`EdgeHistory`: one per change, each
+            ``(E,)`` int64 sorted keys ``from * m + to``). :meth:`edges` reads them;
+            :attr:`adjacency` makes them dense.
         The sensing digraph is what the sensor detected (with an imperfect sensor: after dropout,
         field of view and latency), the digraph the robots acted on. An array that was not recorded
         (``simulate(record=...)``) is None.
@@ -125,7 +126,7 @@ class SimulationResult:
     final_positions: np.ndarray
     final_references: np.ndarray
     graph_index: np.ndarray | None
-    graphs: tuple[np.ndarray, ...] | None
+    graphs: EdgeHistory | None
 
     @property
     def tracking_error_bound(self) -> np.ndarray:
@@ -157,7 +158,7 @@ class SimulationResult:
     def edge_counts(self) -> np.ndarray:
         """``(T,)`` number of sensed edges at each record."""
         index = self._recorded('graph_index')
-        return np.array([g.size for g in self.graphs], dtype=np.int64)[index]
+        return self.graphs.counts[index]
 
     @functools.cached_property
     def adjacency(self) -> np.ndarray:
@@ -175,6 +176,74 @@ class SimulationResult:
         for g, keys in enumerate(self.graphs):
             dense[g, keys] = True
         return dense.reshape(-1, m, m)[index]
+
+
+class EdgeHistory:
+    """The distinct consecutive sensing digraphs of a run, compactly: a full edge list now and then
+    (every :attr:`SNAPSHOT_EVERY` changes, and whenever the candidate pairs were rebuilt) and the
+    edges gained and lost in between, so memory grows with the changes, not with edges x ticks.
+
+    ``history[g]`` is digraph g as ``(E,)`` int64 sorted keys ``from * m + to``; ``counts[g]`` its
+    number of edges; ``len(history)`` the number of digraphs.
+    """
+
+    SNAPSHOT_EVERY = 64
+
+    def __init__(self, m: int) -> None:
+        self.size = m
+        self._full: dict[int, np.ndarray] = {}
+        self._added: list = []
+        self._removed: list = []
+        self._counts: list[int] = []
+        self._since_full = 0
+        self._last: tuple[int, np.ndarray] | None = None
+
+    def __len__(self) -> int:
+        return len(self._counts)
+
+    @property
+    def snapshot_due(self) -> bool:
+        return self._since_full + 1 >= self.SNAPSHOT_EVERY
+
+    @property
+    def counts(self) -> np.ndarray:
+        return np.array(self._counts, dtype=np.int64)
+
+    def append_full(self, keys: np.ndarray) -> None:
+        self._full[len(self._counts)] = np.asarray(keys, dtype=np.int64)
+        self._added.append(None)
+        self._removed.append(None)
+        self._counts.append(int(keys.size))
+        self._since_full = 0
+
+    def append_change(self, added: np.ndarray, removed: np.ndarray) -> None:
+        """The next digraph: the previous one plus ``added`` minus ``removed`` keys (disjoint from it / in it)."""
+        self._added.append(np.asarray(added, dtype=np.int64))
+        self._removed.append(np.asarray(removed, dtype=np.int64))
+        self._counts.append(self._counts[-1] + int(added.size) - int(removed.size))
+        self._since_full += 1
+
+    def __getitem__(self, g: int) -> np.ndarray:
+        g = int(g)
+        if not 0 <= g < len(self._counts):
+            raise IndexError(f'digraph {g} of {len(self._counts)}')
+        base = max(k for k in self._full if k <= g)
+        keys = self._full[base]
+        if self._last is not None and base <= self._last[0] <= g:     # go on from the last one read
+            base, keys = self._last
+        for h in range(base + 1, g + 1):
+            keys = np.union1d(np.setdiff1d(keys, self._removed[h], assume_unique=True), self._added[h])
+        self._last = (g, keys)
+        return keys
+
+    def __iter__(self):
+        keys = None
+        for g in range(len(self._counts)):
+            if g in self._full:
+                keys = self._full[g]
+            else:
+                keys = np.union1d(np.setdiff1d(keys, self._removed[g], assume_unique=True), self._added[g])
+            yield keys
 
 
 def _check_record(record) -> frozenset:
@@ -337,26 +406,31 @@ def simulate(
             rec[name] = np.empty(shape, dtype=bool if name == 'limited' else float)
     rec['formation_value_reference'], rec['formation_value_true'] = np.empty(t_len), np.empty(t_len)
     bulk_values = 'positions' in keep and 'references' in keep    # F from the records at the end, else per tick
-    graphs = {'index': np.empty(t_len, dtype=np.int64), 'keys': []}
+    graphs = {'index': np.empty(t_len, dtype=np.int64), 'history': EdgeHistory(m)}
     last = {'graph': None, 'class': None}                           # the previous record's digraph and class
     edges_kept = 'edges' in keep
 
     def same_graph(last, es):
         if last is None:
             return False
-        version, detected, keys = last
+        version, detected, _ = last
         if version == es.candidates.version:
             return np.array_equal(detected, es.detected)
-        return np.array_equal(keys, es.keys)
+        return np.array_equal(last_keys(last), es.keys)
+
+    def last_keys(last):
+        _, detected, candidate_keys = last
+        return candidate_keys[detected]
 
     def record_tick(slot, k, pos_, ref_world, x0_, s0_, rho_, limited_, heading_, sensed_):
         t0 = clock()
         es, sensed_slots = sensed_[0], sensed_[1]
-        changed = not same_graph(last['graph'], es)
+        previous = last['graph']
+        changed = not same_graph(previous, es)
         if changed:                                   # classify (and store) a digraph only when it changed
             last['class'] = int(classifier.classify_sensed(sensed_slots[pair_forward], sensed_slots[pair_backward],
                                                            lambda: (es.src, es.dst)))
-            last['graph'] = (es.candidates.version, es.detected, es.keys)
+            last['graph'] = (es.candidates.version, es.detected, es.candidates.key)
         t1 = clock()
         rec['time'][slot], rec['leader'][slot], rec['s0'][slot], rec['graph_class'][slot] = \
             k * dt, x0_, s0_, last['class']
@@ -372,9 +446,15 @@ def simulate(
             rec['formation_value_reference'][slot] = formation_value(ref_world - x0_, form)
             rec['formation_value_true'][slot] = formation_value(pos_ - x0_, form)
         if edges_kept:
+            history = graphs['history']
             if changed:
-                graphs['keys'].append(es.keys)
-            graphs['index'][slot] = len(graphs['keys']) - 1
+                if previous is not None and previous[0] == es.candidates.version and not history.snapshot_due:
+                    flipped = np.flatnonzero(previous[1] ^ es.detected)
+                    now = es.detected[flipped]
+                    history.append_change(es.candidates.key[flipped[now]], es.candidates.key[flipped[~now]])
+                else:
+                    history.append_full(es.keys)
+            graphs['index'][slot] = len(history) - 1
         spent['classification'] += t1 - t0
         spent['recording'] += clock() - t1
 
@@ -416,7 +496,7 @@ def simulate(
             rec[name] = _formation_values(world, rec['leader'], form)
     graph_fields = dict(graph_index=None, graphs=None)
     if edges_kept:
-        graph_fields = dict(graph_index=graphs['index'], graphs=tuple(graphs['keys']))
+        graph_fields = dict(graph_index=graphs['index'], graphs=graphs['history'])
     result = SimulationResult(
         time=rec['time'], ticks=record_ticks, positions=rec.get('positions'), references=rec.get('references'),
         leader=rec['leader'], s0=rec['s0'], tracking_error=rec.get('tracking_error'),
