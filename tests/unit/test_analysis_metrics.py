@@ -241,11 +241,13 @@ START_NS = 1_000_000_000_000          # the leader starts at 1000 s on the graph
 STEP_NS = 100_000_000                 # 0.1 s
 
 
-def _messages(ts):
+def _messages(ts, lockstep_leader: bool = False):
     """``[(topic, msgtype, stamp_ns, msg)]`` of a 3-s triangle run moving along x at 0.1 m/s.
 
     Robots report READY 20 ms after the leader's start (held backwards), then TRACKING every
-    0.1 s at +20 ms; the sensing graph loses robot 3 from t = 2.0 s.
+    0.1 s at +20 ms; the sensing graph loses robot 3 from t = 2.0 s. ``lockstep_leader``: the
+    leader's first running state is the one after the first step (k = 1, s0 already moved), as in
+    a lock-step run; the state of k = 0 (s0 at the start) says not running.
     """
     T = ts.types
     Time, Header, Point = T['builtin_interfaces/msg/Time'], T['std_msgs/msg/Header'], T['geometry_msgs/msg/Point']
@@ -263,7 +265,8 @@ def _messages(ts):
         s0 = max(k, 0) * 0.01
         out.append(('/formation/leader', 'formation_msgs/msg/LeaderState', ns, T['formation_msgs/msg/LeaderState'](
             header=header(ns), s0=s0, s0_rate=0.1, rho_a=0.06, position=point([s0, 0.0]),
-            velocity=T['geometry_msgs/msg/Vector3'](x=0.1, y=0.0, z=0.0), running=k >= 0, robots_reporting=3,
+            velocity=T['geometry_msgs/msg/Vector3'](x=0.1, y=0.0, z=0.0),
+            running=k >= 1 if lockstep_leader else k >= 0, robots_reporting=3,
             stale_robot_ids=np.zeros(0, dtype=np.uint32))))
     for r in range(3):
         for k in range(0, 31):
@@ -302,13 +305,13 @@ def _messages(ts):
     return out
 
 
-def write_bag(path: pathlib.Path) -> dict[str, int]:
+def write_bag(path: pathlib.Path, lockstep_leader: bool = False) -> dict[str, int]:
     """A cleanly closed rosbag2 (MCAP) bag; returns messages per topic."""
     ts = _typestore()
     counts: dict[str, int] = {}
     with BagWriter(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
         conns = {}
-        for topic, msgtype, ns, msg in _messages(ts):
+        for topic, msgtype, ns, msg in _messages(ts, lockstep_leader):
             if topic not in conns:
                 conns[topic] = writer.add_connection(topic, msgtype, typestore=ts)
             writer.write(conns[topic], ns + 1_000_000, ts.serialize_cdr(msg, msgtype))   # received 1 ms later
@@ -338,8 +341,10 @@ def write_killed_bag(path: pathlib.Path, metadata_from: pathlib.Path, keep_fract
     (path / name).write_bytes(data[:int(len(data) * keep_fraction)])
 
 
-def test_load_run_reads_a_bag_onto_the_grid(tmp_path):
-    counts = write_bag(tmp_path / 'bag')
+@pytest.mark.parametrize('lockstep_leader', [False, True], ids=['wall', 'lockstep'])
+def test_load_run_reads_a_bag_onto_the_grid(tmp_path, lockstep_leader):
+    """Both ways a leader starts give t = 0 at the start state (s0 not yet moved, robots READY)."""
+    counts = write_bag(tmp_path / 'bag', lockstep_leader)
     sc = scenario_from_dict(triangle_dict())
     arrays = load_run(tmp_path / 'bag', scenario=sc)
     comp = arrays.completeness
@@ -357,7 +362,7 @@ def test_load_run_reads_a_bag_onto_the_grid(tmp_path):
     np.testing.assert_allclose(arrays.tracking_error[5], [0.01, 0.02, 0.03])
     np.testing.assert_allclose(arrays.s0[10], 0.10)
     np.testing.assert_allclose(arrays.leader_position[10], [0.1, 0.0])
-    assert arrays.leader_running.all()
+    assert arrays.leader_running[1:].all() and arrays.leader_running[0] == (not lockstep_leader)
     # Event series start at their last message before t = 0.
     assert arrays.graph_time[0] == pytest.approx(-0.09) and arrays.status_time[0] == pytest.approx(-0.05)
     assert arrays.graph_complete.all()                  # the pre-start graph without poses is before that

@@ -21,10 +21,9 @@ class ConfigError(ValueError):
 
 def finite(name: str, value: float, rule: str = '') -> float:
     """``value`` as a float if it is finite (and ``rule`` is a comparison it must pass), else ConfigError."""
-    v = float(value)
-    if not math.isfinite(v):
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
         raise ConfigError(f'{name} must be a finite number{rule and " " + rule}, got {value!r}')
-    return v
+    return float(value)
 
 
 def positive(name: str, value: float) -> float:

@@ -18,7 +18,7 @@ from formation_core.plants import SingleIntegrator, Unicycle
 from formation_core.potentials import SocialPotential
 from formation_core.scenario import (DEFAULT_LOOK_AHEAD, DEFAULT_MAX_ACCEL, DEFAULT_MAX_TURN_RATE, LAW_TYPES,
                                      MODEL_TYPES, RobotModel, Scenario, load_scenario)
-from formation_ros.config import ConfigError, clock_mode, core_error
+from formation_ros.config import ConfigError, clock_mode, core_error, positive
 
 EXTERNAL = 'external'
 PLANT_MODELS = MODEL_TYPES + (EXTERNAL,)
@@ -28,12 +28,6 @@ EXTERNAL_KINEMATICS = ('unicycle', 'holonomic')
 #: SocialPotential field -> the node's parameter.
 POTENTIAL_PARAMETERS = {'spacing': 'potential_spacing_m', 'repulsion_width': 'potential_repulsion_width_m',
                         'gain': 'potential_gain', 'taper': 'potential_taper', 'leader_gain': 'potential_leader_gain'}
-
-
-def _positive(name: str, value: float) -> float:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-        raise ConfigError(f'{name} must be a finite number > 0, got {value!r}')
-    return float(value)
 
 
 @dataclass(frozen=True)
@@ -79,10 +73,10 @@ class RobotAgentConfig:
         pos = np.asarray(self.initial_position, dtype=float)
         if pos.shape not in ((2,), (3,)) or not np.all(np.isfinite(pos)):
             raise ConfigError(f'initial_position_m must be 2 or 3 finite numbers, got {pos.tolist()}')
-        _positive('control_rate_hz', self.control_rate_hz)
-        _positive('path_rate_c_per_s', self.path_rate_c)
-        _positive('alpha_per_m', self.alpha)
-        _positive('stale_timeout_s', self.stale_timeout)
+        positive('control_rate_hz', self.control_rate_hz)
+        positive('path_rate_c_per_s', self.path_rate_c)
+        positive('alpha_per_m', self.alpha)
+        positive('stale_timeout_s', self.stale_timeout)
         n = len(self.partner_ids)
         for name, arr in (('partner_weights', self.partner_weights), ('partner_distances_m', self.partner_distances)):
             if len(arr) != n:
@@ -109,12 +103,12 @@ class RobotAgentConfig:
     def _check_plant(self, dimension: int) -> None:
         if self.plant_model not in PLANT_MODELS:
             raise ConfigError(f'plant_model must be one of {PLANT_MODELS}, got {self.plant_model!r}')
-        _positive('tracking_gain_per_s', self.tracking_gain)
-        _positive('max_speed_mps', self.max_speed)
-        _positive('damping_per_s', self.damping)
-        _positive('max_accel_mps2', self.max_accel)
-        _positive('look_ahead_m', self.look_ahead)
-        _positive('max_turn_rate_radps', self.max_turn_rate)
+        positive('tracking_gain_per_s', self.tracking_gain)
+        positive('max_speed_mps', self.max_speed)
+        positive('damping_per_s', self.damping)
+        positive('max_accel_mps2', self.max_accel)
+        positive('look_ahead_m', self.look_ahead)
+        positive('max_turn_rate_radps', self.max_turn_rate)
         if not math.isfinite(self.initial_heading):
             raise ConfigError(f'initial_heading_rad must be finite, got {self.initial_heading}')
         dt = 1.0 / self.control_rate_hz
@@ -290,4 +284,4 @@ class StandinConfig:
         if self.kinematics not in EXTERNAL_KINEMATICS:
             raise ConfigError(f'kinematics must be one of {EXTERNAL_KINEMATICS}, got {self.kinematics!r}')
         for name in ('rate_hz', 'max_speed_mps', 'max_turn_rate_radps', 'command_timeout_s'):
-            _positive(name, getattr(self, name))
+            positive(name, getattr(self, name))

@@ -6,7 +6,9 @@ restarted recorder has several; :attr:`Completeness.file_gaps_s` says how long e
 rearranging and resampling; the maths is in :mod:`.metrics`.
 
 Time. ``t = 0`` is the leader's start: the header stamp of the first ``/formation/leader``
-message with ``running = true`` (before it the robots wait on their initial positions), or the
+message with ``running = true`` (before it the robots wait on their initial positions) or, if
+that one has already moved s0 (a lock-step run: it is the leader's state of tick 1, after the
+robots' first step), of the last message before it (tick 0); or the
 first robot status that is tracking if that comes earlier (the leader's first running states
 were lost from the recording: a robot only moves once it has one). Every
 message is placed at its **header stamp** (the instant it describes: a robot's control tick,
@@ -401,6 +403,11 @@ def load_run(path: str | pathlib.Path, scenario: str | pathlib.Path | Scenario |
     moving = [t for t in moving if t is not None]
     if running and (not moving or running[0][0] <= min(moving)):
         start_ns = running[0][0]
+        waiting = [r for r in leader if not r[6] and r[0] < start_ns]
+        if waiting and running[0][1] != waiting[-1][1]:
+            # The first running state has already moved s0 (lock-step: it is the state of tick 1,
+            # from the robots' first step): the run starts at the last state before it.
+            start_ns = waiting[-1][0]
     elif moving:
         # A robot tracks only once it has a running leader state, so the leader's start was lost
         # from the recording (a recorder falling behind): start at the first robot that moved.
