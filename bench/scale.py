@@ -49,10 +49,12 @@ from dataclasses import dataclass, field
 import numpy as np
 import yaml
 
+from formation_coordinator.runner.options import LOCALHOST_PARTICIPANTS, SHARED_PARTICIPANTS
+
 BENCH_DIR = pathlib.Path(__file__).resolve().parent
 PROCESS_SIZES = (5, 10, 15, 20, 25)
 SHARED_SIZES = (5, 10, 20, 40, 60)
-MAX_PROCESS_ROBOTS = 32 - 5            # LOCALHOST discovery: 32 participants, runner + 4 shared nodes
+MAX_PROCESS_ROBOTS = LOCALHOST_PARTICIPANTS - SHARED_PARTICIPANTS    # what the runner allows (runner/options.py)
 SHARED_NODES = ('recorder', 'leader', 'monitor', 'range_sensor_sim')
 ROBOT_EXECUTABLES = ('robot_agent', 'robot_host')
 RATE_FRACTION = 0.95                   # keeps the rate: median achieved >= this x requested
@@ -259,7 +261,7 @@ def status_arrays(bag_dir: pathlib.Path, n: int) -> dict[int, dict[str, np.ndarr
     more than the QoS depth, 10 ticks, behind), and ``dt`` [s]: the robot's own interval since its
     previous tick, ``path_advance / s_rate`` (eq. 7: h_i = s_rate dt unless the curvature bound
     cut it; NaN then, and for statuses other than TRACKING). The node caps dt at 2 periods."""
-    from formation_coordinator.bagio import read_bag
+    from formation_bag import read_bag
     from formation_ros import names
     topics = {names.robot_topic(i, names.STATUS): i for i in range(n)}
     rows: dict[int, list[tuple[float, int, float, float, float]]] = {i: [] for i in range(n)}
@@ -544,7 +546,7 @@ def plan(args: argparse.Namespace) -> list[tuple[str, list[int]]]:
         too_many = [n for n in sizes if n > MAX_PROCESS_ROBOTS]
         if too_many:
             sys.exit(f'scale.py: one process per robot allows at most {MAX_PROCESS_ROBOTS} robots '
-                     f'(32-participant LOCALHOST discovery), got {too_many}')
+                     f'({LOCALHOST_PARTICIPANTS}-participant LOCALHOST discovery), got {too_many}')
         out.append(('process', sizes))
     if args.hosting in ('shared', 'both'):
         out.append(('shared', args.shared_sizes or (args.sizes if args.hosting == 'shared' else None)
