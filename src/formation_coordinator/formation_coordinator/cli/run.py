@@ -9,7 +9,7 @@ import sys
 from formation_core.scenario import load_scenario
 
 from .. import runner
-from ..runner import RunFailed, RunOptions, default_out_dir, repo_root
+from ..runner import RunFailed, RunOptions, check_options, default_out_dir, repo_root
 from ..runner.summary import format_summary
 from ..scenario_files import DEFAULT_SCENARIO, resolve_scenario
 
@@ -35,6 +35,14 @@ def _run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument('--step-timeout', type=float, default=5.0, metavar='S',
                    help='lock-step: wall time a node waits for a tick\'s input before going on without the '
                         'late robot (listed in summary.json under not_lockstep_ticks) [s]')
+    p.add_argument('--respawn', action='store_true',
+                   help='wall time: restart any node that exits before the end, where it was (robots from their '
+                        'last state, the leader from its s0, the recorder into the same bag); summary.json lists '
+                        'every outage (docs/faults.md)')
+    p.add_argument('--respawn-backoff', type=float, default=0.5, metavar='S',
+                   help='wait before restarting a node [s], doubled per further restart of it (default 0.5)')
+    p.add_argument('--max-restarts', type=int, default=5, metavar='N',
+                   help='restarts allowed per node; one more exit ends the run (default 5)')
 
 
 def add_run_parser(subparsers) -> argparse.ArgumentParser:
@@ -64,7 +72,9 @@ def run_run(args: argparse.Namespace) -> int:
         rtf = 1.0 if args.command == 'demo' else 0.0
     options = RunOptions(out_dir=out, duration=args.duration, domain_id=args.domain_id, hosting=args.hosting,
                          startup_timeout=args.startup_timeout, markers=args.markers, clock=args.clock,
-                         real_time_factor=rtf, step_timeout=args.step_timeout, live_port=args.live)
+                         real_time_factor=rtf, step_timeout=args.step_timeout, live_port=args.live,
+                         respawn=args.respawn, respawn_backoff=args.respawn_backoff, max_restarts=args.max_restarts)
+    check_options(scenario, options)                         # bad options: one line, status 2, before rclpy loads
     try:
         summary = runner.run_scenario(path, options)        # loads rclpy (see formation_coordinator.runner)
     except RunFailed as exc:

@@ -9,12 +9,13 @@ scenario file: ``ScenarioError``). The runner and the tests build the same param
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass, field
 
 from formation_bag import BagError, check_output
 from formation_core.scenario import Scenario, load_scenario
-from formation_ros.config import ConfigError, clock_mode, non_negative, positive
+from formation_ros.config import ConfigError, clock_mode, finite, non_negative, positive
 
 
 @dataclass(frozen=True)
@@ -39,6 +40,7 @@ class LeaderConfig(ScenarioNodeConfig):
     step_timeout_s: float = 5.0       # lockstep: wall time to wait for a tick's statuses [s]
     real_time_factor: float = 0.0     # lockstep: sim time at most R x wall time; 0: as fast as possible
     duration_s: float = 0.0           # lockstep: the clock stops after this [s]; 0: the scenario's duration
+    resume_s0: float = math.nan       # a restarted leader: start from this s0 (NaN: the scenario's s0_initial)
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -46,6 +48,15 @@ class LeaderConfig(ScenarioNodeConfig):
         positive('step_timeout_s', self.step_timeout_s)
         non_negative('real_time_factor', self.real_time_factor)
         non_negative('duration_s', self.duration_s)
+        if not math.isnan(self.resume_s0):
+            finite('resume_s0', self.resume_s0)
+            if self.clock_mode == 'lockstep':
+                raise ConfigError("resume_s0 needs clock_mode 'wall': a lock-step leader is the run's clock from t_0")
+
+    @property
+    def start_s0(self) -> float:
+        """s0 at the start: ``resume_s0`` if set (a restarted leader), else the scenario's ``s0_initial``."""
+        return self.scenario.leader.s0_initial if math.isnan(self.resume_s0) else float(self.resume_s0)
 
     @property
     def run_duration(self) -> float:

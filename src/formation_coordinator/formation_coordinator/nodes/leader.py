@@ -14,6 +14,10 @@ the leader neither runs away from a lost robot nor stops dead, and is listed in
 ``stale_robot_ids`` (and warned about, throttled). Statuses from an unknown robot id, for
 another robot's namespace, or with non-finite values are dropped and counted.
 
+Restart (wall time): ``resume_s0`` starts a restarted leader at the s0 it had reached (the runner
+passes its last published state's, docs/faults.md); it runs again once every robot has reported
+(and the latched start command, which it receives again, has come).
+
 Lock-step (``clock_mode:=lockstep``): the leader is the run's clock. Until the start it announces
 its state of t_0 (``running = false``) every 0.5 s of wall time. Once started and holding every
 robot's status stamped t_k, it publishes ``/clock`` = t_k and then its state of t_(k+1):
@@ -26,6 +30,8 @@ stops at the last tick.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from formation_msgs.msg import LeaderState, RobotStatus
@@ -59,6 +65,9 @@ def read_config(p: ParameterReader) -> LeaderConfig:
                                'lockstep: pace the clock to R x wall time; 0: as fast as possible [1]', low=0.0),
         duration_s=p.get('duration_s', 0.0, "lockstep: stop the clock after this run time [s]; 0: the scenario's",
                          low=0.0),
+        resume_s0=p.get('resume_s0', math.nan,
+                        "wall: a restarted leader starts from this s0 (its last state's; the runner's respawn "
+                        "sets it, docs/faults.md); NaN: the scenario's s0_initial"),
     )
 
 
@@ -78,7 +87,7 @@ class LeaderNode(Node):
         self._rho = np.full(sc.size, np.nan)          # last rho_i per robot [m]
         self._seen = np.full(sc.size, -np.inf)        # receive time [s]
         self._dropped = 0
-        self._s0 = float(sc.leader.s0_initial)
+        self._s0 = cfg.start_s0                        # s0_initial, or where a restarted leader was
         self._last_ns: int | None = None
         self._period = 1.0 / sc.rates.leader_hz
         qos = stream_qos(self._clock_mode)
@@ -90,7 +99,8 @@ class LeaderNode(Node):
         else:
             self.create_timer(self._period, self._tick)
         self.get_logger().info(
-            f'leader on {type(sc.leader.path).__name__} from s0={self._s0}, c0={sc.leader.c0} m/s, '
+            f'leader on {type(sc.leader.path).__name__} from s0={self._s0}'
+            + (' (resumed)' if not math.isnan(cfg.resume_s0) else '') + f', c0={sc.leader.c0} m/s, '
             f'alpha0={sc.leader.alpha0}/m, {sc.size} robots, {sc.rates.leader_hz} Hz, stale after {sc.stale_timeout} s, '
             + (f'lock-step ({cfg.run_duration:g} s)' if self._clock_mode == 'lockstep' else 'wall time'))
 

@@ -38,6 +38,12 @@ class RunOptions:
         real_time_factor: lock-step pacing, sim time / wall time at most this; 0: as fast as possible.
         step_timeout: lock-step: wall time [s] a node waits for a tick's input before it goes on
             without the late robot (the tick is then listed as not lock-step).
+        respawn: restart every node the runner started that exits before the end (wall time only;
+            docs/faults.md): a robot resumes from its last reported state, the leader from its last
+            s0, the recorder continues the bag; every outage is listed in summary.json.
+        respawn_backoff: wait before the first restart of a node [s]; doubled for each further
+            restart of the same node, at most :data:`MAX_BACKOFF`.
+        max_restarts: restarts allowed per node; one more exit ends the run with its log.
     """
 
     out_dir: pathlib.Path
@@ -54,6 +60,13 @@ class RunOptions:
     clock: str = 'lockstep'
     real_time_factor: float = 0.0
     step_timeout: float = 5.0
+    respawn: bool = False
+    respawn_backoff: float = 0.5
+    max_restarts: int = 5
+
+
+#: The longest wait before a restart [s] (the back-off doubles per restart of the same node).
+MAX_BACKOFF = 8.0
 
 
 class RunFailed(RuntimeError):
@@ -81,6 +94,10 @@ def check_options(scenario: Scenario, options: RunOptions) -> float:
         raise ValueError(f'live_port must be a TCP port in 1..65535, got {options.live_port}')
     if not options.step_timeout > 0:
         raise ValueError(f'step_timeout must be > 0 [s], got {options.step_timeout}')
+    if not (0.0 <= options.respawn_backoff <= MAX_BACKOFF):
+        raise ValueError(f'respawn_backoff must be in [0, {MAX_BACKOFF:g}] [s], got {options.respawn_backoff}')
+    if isinstance(options.max_restarts, bool) or not isinstance(options.max_restarts, int) or options.max_restarts < 1:
+        raise ValueError(f'max_restarts must be an integer >= 1, got {options.max_restarts!r}')
     max_robots = LOCALHOST_PARTICIPANTS - SHARED_PARTICIPANTS
     if options.hosting == 'process' and options.discovery_range == 'LOCALHOST' and scenario.size > max_robots:
         raise ValueError(f'{scenario.size} robot processes exceed LOCALHOST discovery ({LOCALHOST_PARTICIPANTS} '
@@ -92,6 +109,10 @@ def check_options(scenario: Scenario, options: RunOptions) -> float:
     if options.clock == 'lockstep':
         if options.external_robots:
             raise ValueError('external robots run on wall time: use --clock wall')
+        if options.respawn:
+            raise ValueError('respawn needs --clock wall: a lock-step run is a synchronous dataflow that equals the '
+                             'batch simulator tick by tick, and a restarted node cannot rejoin it exactly (its '
+                             'inbox of pending ticks is lost); see docs/faults.md')
         rates = scenario.rates
         for name in ('leader_hz', 'sensor_hz'):
             if getattr(rates, name) != rates.control_hz:

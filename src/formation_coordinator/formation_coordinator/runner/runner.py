@@ -5,7 +5,9 @@ caller holds), starts the recorder, leader, monitor and sensor simulator first, 
 (one process each, or one ``robot_host``), waits with deadlines until the graph is up, starts the
 leader, runs for the duration on the ``lockstep`` or ``wall`` clock, stops every process in stages
 (also on failure or Ctrl-C) and writes ``summary.json``. The sequence, the clocks and the reasons
-are in docs/design.md, "The scenario runner", and docs/architecture.md.
+are in docs/design.md, "The scenario runner", and docs/architecture.md. With ``respawn`` (wall
+time) a node that exits is restarted where it was instead of ending the run (:class:`Supervisor`;
+docs/faults.md).
 """
 
 from __future__ import annotations
@@ -13,7 +15,10 @@ from __future__ import annotations
 import json
 import pathlib
 import shutil
+import signal
+import socket
 import time
+from collections.abc import Callable
 
 import yaml
 
@@ -24,8 +29,8 @@ from range_sensor_sim.config import sensor_parameters
 from robot_agent.config import robot_parameters
 
 from ..nodes.config import leader_parameters, markers_parameters, monitor_parameters
-from .options import RunFailed, RunOptions, check_options, not_lockstep_ticks
-from .processes import DomainLease, ProcessGroup, dds_environment, find_executable, lease_domain
+from .options import MAX_BACKOFF, RunFailed, RunOptions, check_options, not_lockstep_ticks
+from .processes import DomainLease, ManagedProcess, ProcessGroup, dds_environment, find_executable, lease_domain
 from .summary import summarize_run
 from .watcher import GraphWatcher
 
@@ -46,6 +51,125 @@ def robot_params_file(scenario: Scenario, robot_id: int, path: pathlib.Path, clo
 def _log(options: RunOptions, text: str) -> None:
     if not options.quiet:
         print(f'[formation run] {text}', flush=True)
+
+
+#: What a restarted process is called in the group (and its log ``<name>.restart<n>.log``).
+RESTART_SUFFIX = '.restart'
+
+
+def node_name(process_name: str) -> str:
+    """The node a process of the group runs (``robot_3.restart2`` -> ``robot_3``)."""
+    return process_name.split(RESTART_SUFFIX)[0]
+
+
+class Supervisor:
+    """Watches the run's processes: without ``respawn`` the first exit ends the run (RunFailed, with
+    the log); with it, each exited node is restarted after a back-off (``respawn_backoff``, doubled
+    per restart of the same node, at most MAX_BACKOFF), at most ``max_restarts`` times, and each
+    outage is recorded: node, exit code or signal, down from (exit seen), restarted, down to (its
+    output heard again). Times are time.monotonic() until :meth:`outage_report` converts them to run
+    time (seconds since the start command).
+
+    ``launches[name](n)`` is the argv of the n-th start of node ``name`` (0: the first; n > 0 adds
+    the resume parameters); ``back[name](since)`` tells whether the restarted node is up again.
+    """
+
+    def __init__(self, group: ProcessGroup, options: RunOptions, launches: dict[str, Callable[[int], list[str]]],
+                 back: dict[str, Callable[[float], bool]], log_path: pathlib.Path, log: Callable[[str], None]) -> None:
+        self._group = group
+        self._options = options
+        self._launches = launches
+        self._back = back
+        self._log_path = log_path
+        self._log = log
+        self.restarts: dict[str, int] = {}
+        self.outages: list[dict] = []
+        self._pending: dict[str, tuple[float, dict]] = {}   # node -> (restart at [s; monotonic], outage)
+        self._awaiting: list[dict] = []                     # restarted, not yet heard again
+        self.clock: Callable[[], float | None] = lambda: None  # the lock-step run's time, for messages
+
+    def _note(self, text: str) -> None:
+        self._log(text)
+        with open(self._log_path, 'a') as f:
+            f.write(f'{time.strftime("%H:%M:%S")} {text}\n')
+
+    def poll(self) -> None:
+        """Handle exits, due restarts and nodes that are back; raise RunFailed when the run must end."""
+        now = time.monotonic()
+        for proc in self._group.failed():
+            self._exited(proc, now)
+        for name, (due, outage) in list(self._pending.items()):
+            if now >= due:
+                del self._pending[name]
+                n = self.restarts.get(name, 0) + 1
+                self.restarts[name] = n
+                self._group.start(f'{name}{RESTART_SUFFIX}{n}', self._launches[name](n))
+                outage['restarted'] = time.monotonic()
+                self._awaiting.append(outage)
+                self._note(f'{name} restarted (restart {n} of at most {self._options.max_restarts}; log '
+                           f'{name}{RESTART_SUFFIX}{n}.log)')
+        for outage in list(self._awaiting):
+            if self._back[outage['node']](outage['restarted']):
+                outage['back'] = time.monotonic()
+                self._awaiting.remove(outage)
+                self._note(f"{outage['node']} is back: down {outage['back'] - outage['down']:.2f} s")
+
+    def _exited(self, proc: ManagedProcess, now: float) -> None:
+        name, code = node_name(proc.name), proc.popen.returncode
+        if not self._options.respawn or name not in self._launches:
+            when = ''
+            t = self.clock()
+            if t is not None:
+                when = f' (last lock-step tick t = {t:.3f} s)'
+            raise RunFailed(f'{proc.name} exited with code {code} before the run ended{when}'
+                            + _tails(self._group, [proc.name]))
+        done = self.restarts.get(name, 0)
+        if done >= self._options.max_restarts:
+            raise RunFailed(f'{name} exited with code {code} after {done} restarts (max_restarts '
+                            f'{self._options.max_restarts})' + _tails(self._group, [proc.name]))
+        self._group.processes.remove(proc)               # its exit is this outage's, not the stop's
+        self._group.cleanup_shared_memory()              # a killed participant's files would disturb its successor
+        outage = {'node': name, 'exit_code': code, 'signal': _signal_name(code), 'down': now,
+                  'restarted': None, 'back': None, 'log': proc.log_path.name}
+        self.outages.append(outage)
+        delay = min(self._options.respawn_backoff * 2.0 ** done, MAX_BACKOFF)
+        self._pending[name] = (now + delay, outage)
+        how = f'signal {outage["signal"]}' if outage['signal'] else f'code {code}'
+        self._note(f'{name} exited ({how}); restarting it in {delay:g} s')
+
+    def outage_report(self, origin: float | None) -> list[dict]:
+        """Every outage with times in run time [s since the start command] (None: not restarted or not
+        back before the end)."""
+        def run_time(t):
+            return None if t is None or origin is None else round(t - origin, 3)
+        return [{'node': o['node'], 'exit_code': o['exit_code'], 'signal': o['signal'],
+                 'down_from_s': run_time(o['down']), 'restarted_s': run_time(o['restarted']),
+                 'down_to_s': run_time(o['back']), 'log': o['log']} for o in self.outages]
+
+
+def _signal_name(code: int | None) -> str | None:
+    if code is None or code >= 0:
+        return None
+    try:
+        return signal.Signals(-code).name
+    except ValueError:
+        return str(-code)
+
+
+def _bag_files(bag: pathlib.Path) -> int:
+    try:
+        meta = yaml.safe_load((bag / 'metadata.yaml').read_text())
+        return len(meta['rosbag2_bagfile_information']['relative_file_paths'])
+    except (OSError, KeyError, TypeError, yaml.YAMLError):
+        return 0
+
+
+def _port_open(port: int) -> bool:
+    try:
+        with socket.create_connection(('127.0.0.1', port), timeout=0.2):
+            return True
+    except OSError:
+        return False
 
 
 def run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: DomainLease | None = None) -> dict:
@@ -83,52 +207,111 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domain
     group = ProcessGroup(out / 'logs', env)
     watcher = None
     timing = {}
+    launches: dict[str, Callable[[int], list[str]]] = {}      # node -> argv of its n-th start
+    back: dict[str, Callable[[float], bool]] = {}              # node -> "up again since t"
+    supervisor = Supervisor(group, options, launches, back, out / 'logs' / 'respawn.log', lambda t: _log(options, t))
+    start_mono = None
     try:
         sc = str(scenario_copy)
         ids = [int(i) for i in scenario.ids]
         common = {'use_sim_time': lockstep}
         clock = {'clock_mode': options.clock}
 
-        def start_node(name, package, executable, params):
-            path = write_params_file(params_dir / f'{name}.yaml', '/**', {**common, **params})
-            group.start(name, [str(find_executable(package, executable)), '--ros-args', '--params-file', str(path)])
+        def launch(name: str, argv: Callable[[int], list[str]]) -> None:
+            launches[name] = argv
+            group.start(name, argv(0))
+
+        def restart_file(name: str, n: int) -> pathlib.Path:
+            return params_dir / f'{name}{RESTART_SUFFIX}{n}.yaml'
+
+        def start_node(name, package, executable, params, resume: Callable[[], dict | None] = lambda: None):
+            exe = str(find_executable(package, executable))
+
+            def argv(n: int) -> list[str]:
+                values = {**common, **params, **((resume() or {}) if n else {})}
+                path = write_params_file(restart_file(name, n) if n else params_dir / f'{name}.yaml', '/**', values)
+                return [exe, '--ros-args', '--params-file', str(path)]
+            launch(name, argv)
+
+        def heard(topic: str) -> Callable[[float], bool]:
+            return lambda since: watcher.heard_since(topic, since)
 
         # Shared nodes first: they hold low DDS participant ids and so hear every robot.
-        # The recorder logs receive times on wall time (its discovery and flush timers are wall timers).
+        # The recorder logs receive times on wall time (its discovery and flush timers are wall timers);
+        # restarted, it continues the same bag in a new file (append), and is back once metadata.yaml lists it.
+        bag_files_before: list[int] = [0]
+
+        def recorder_resume() -> dict:
+            bag_files_before[0] = _bag_files(out / 'bag')
+            return {'append': True}
         start_node('recorder', 'formation_coordinator', 'recorder', {'output_dir': str(out / 'bag'),
-                                                                      'use_sim_time': False})
+                                                                      'use_sim_time': False}, recorder_resume)
+        back['recorder'] = lambda since: _bag_files(out / 'bag') > bag_files_before[0]
         start_node('leader', 'formation_coordinator', 'leader', leader_parameters(
-            sc, options.clock, duration, options.step_timeout, options.real_time_factor, start_on_command=True))
+            sc, options.clock, duration, options.step_timeout, options.real_time_factor, start_on_command=True),
+            lambda: watcher.leader_resume())
+        back['leader'] = heard(names.LEADER_STATE)
         start_node('monitor', 'formation_coordinator', 'monitor', monitor_parameters(sc, options.clock))
+        back['monitor'] = heard(names.FORMATION_STATUS)
         start_node('range_sensor_sim', 'range_sensor_sim', 'range_sensor_sim',
                    sensor_parameters(scenario, options.clock, options.step_timeout))
+        back['range_sensor_sim'] = heard(names.SENSING_GRAPH)
         if options.markers:
             start_node('markers', 'formation_coordinator', 'markers', markers_parameters(sc))
+            back['markers'] = heard(names.MARKERS)
         if options.live_port is not None:
             start_node('live_view', 'formation_coordinator', 'live_view', {'port': int(options.live_port)})
+            back['live_view'] = lambda since: _port_open(int(options.live_port))
             _log(options, f'live view: open ws://<this host>:{options.live_port} in Foxglove ("Open connection")')
         local_ids = [i for i in ids if i not in options.external_robots]
         if options.external_robots:
             _log(options, f'waiting for robots {list(options.external_robots)} to be started outside the runner')
+
+        def robot_resume_file(name: str, n: int, robot_ids: list[int]) -> list[str]:
+            """``--params-file`` of the resume parameters of ``robot_ids`` (restart ``n`` of ``name``)."""
+            if not n:
+                return []
+            entries = {}
+            for robot_id in robot_ids:
+                values = watcher.robot_resume(robot_id, scenario.dimension)
+                if values is not None:
+                    entries[f'{names.robot_namespace(robot_id)}/robot_agent'] = {'ros__parameters': values}
+            if not entries:
+                return []
+            path = restart_file(name, n)
+            path.write_text(yaml.safe_dump(entries, sort_keys=False))
+            return ['--params-file', str(path)]
+
+        def robots_heard(robot_ids: list[int]) -> Callable[[float], bool]:
+            return lambda since: all(watcher.heard_since(names.robot_topic(i, names.STATUS), since) for i in robot_ids)
+
         if options.hosting == 'process':
             exe = str(find_executable('robot_agent', 'robot_agent'))
             for robot_id in local_ids:
                 params = robot_params_file(scenario, robot_id, params_dir / f'robot_{robot_id}.yaml', options.clock)
-                group.start(f'robot_{robot_id}', [
-                    exe, '--ros-args', '-r', f'__ns:={names.robot_namespace(robot_id)}',
-                    '--params-file', str(params), *options.extra_robot_args])
+                name = f'robot_{robot_id}'
+                launch(name, lambda n, robot_id=robot_id, name=name, params=params: [
+                    exe, '--ros-args', '-r', f'__ns:={names.robot_namespace(robot_id)}', '--params-file', str(params),
+                    *robot_resume_file(name, n, [robot_id]), *options.extra_robot_args])
+                back[name] = robots_heard([robot_id])
         elif local_ids:
             path = write_params_file(params_dir / 'robot_host.yaml', '/**', {
                 **common, **clock, 'scenario_file': sc, 'robot_ids': local_ids})
-            group.start('robot_host', [str(find_executable('robot_agent', 'robot_host')), '--ros-args',
-                                       '--params-file', str(path), *options.extra_robot_args])
+            exe = str(find_executable('robot_agent', 'robot_host'))
+            # A host's robots are nodes /robot_<id>/robot_agent of one process: a params file naming each
+            # of them gives it its resume parameters (the host's own overrides do not name them).
+            launch('robot_host', lambda n: [exe, '--ros-args', '--params-file', str(path),
+                                            *robot_resume_file('robot_host', n, local_ids), *options.extra_robot_args])
+            back['robot_host'] = robots_heard(local_ids)
 
-        watcher = GraphWatcher(lease.domain_id, options.discovery_range, ids)
+        watcher = GraphWatcher(lease.domain_id, options.discovery_range, ids, keep_state=options.respawn,
+                               markers=options.markers)
+        supervisor.clock = lambda: None if watcher.clock_ns is None else watcher.clock_ns * 1e-9
         deadline = time.monotonic() + options.startup_timeout
 
         def wait_for(condition, what):
             while not condition():
-                _raise_if_failed(group, watcher)
+                supervisor.poll()
                 if time.monotonic() > deadline:
                     missing = watcher.not_tracking()
                     raise RunFailed(f'graph did not come up within {options.startup_timeout:g} s: {what()}'
@@ -153,13 +336,14 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domain
                          f'topics without a message in the bag {not_in_bag()}')
         watcher.send_start()
         wall_start, epoch_start = time.monotonic(), time.time()
+        start_mono = wall_start
         wait_for(watcher.all_tracking, lambda: f'robots {watcher.not_tracking()} never reported tracking')
         _log(options, f'graph up: all {len(ids)} robots tracking; running for {duration:g} s')
         next_report = time.monotonic() + 5.0
         if lockstep:
             final_ns = round(ticks * 1e9 / scenario.rates.control_hz)
             while (watcher.clock_ns or 0) < final_ns:
-                _raise_if_failed(group, watcher)
+                supervisor.poll()
                 watcher.spin(0.1)
                 if time.monotonic() >= next_report:
                     next_report += 5.0
@@ -176,7 +360,7 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domain
         else:
             end = time.monotonic() + duration
             while time.monotonic() < end:
-                _raise_if_failed(group, watcher)
+                supervisor.poll()
                 watcher.spin(0.1)
                 if time.monotonic() >= next_report:
                     next_report += 5.0
@@ -186,8 +370,9 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domain
             watcher.close()
         # Monitor and leader first, so that the bag's last formation status is the run's state (not
         # robots going stale while they exit); then the sensor and robots; the recorder last.
-        codes = group.stop(stages=[[p for p in group.processes if p.name in ('monitor', 'leader', 'markers', 'live_view')],
-                                   [p for p in group.processes if p.name == 'range_sensor_sim'],
+        codes = group.stop(stages=[[p for p in group.processes
+                                    if node_name(p.name) in ('monitor', 'leader', 'markers', 'live_view')],
+                                   [p for p in group.processes if node_name(p.name) == 'range_sensor_sim'],
                                    [p for p in group.processes if p.name.startswith('robot_')]])
         if own_lease:
             lease.release()
@@ -197,6 +382,9 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domain
     summary['hosting'] = options.hosting
     summary['clock'] = options.clock
     summary['exit_codes'] = codes
+    if options.respawn:
+        summary['outages'] = supervisor.outage_report(start_mono)
+        summary['restarts'] = dict(sorted(supervisor.restarts.items()))
     if lockstep:
         summary.update(timing)
         summary['ticks'] = ticks
@@ -236,17 +424,6 @@ def _recorded_counts(bag: pathlib.Path) -> dict[str, int]:
         return {t['topic_metadata']['name']: int(t['message_count']) for t in topics}
     except (OSError, KeyError, TypeError, yaml.YAMLError):
         return {}
-
-
-def _raise_if_failed(group: ProcessGroup, watcher: GraphWatcher | None = None) -> None:
-    dead = group.failed()
-    if dead:
-        proc = dead[0]
-        when = ''
-        if watcher is not None and watcher.clock_ns is not None:
-            when = f' (last lock-step tick t = {watcher.clock_ns * 1e-9:.3f} s)'
-        raise RunFailed(f'{proc.name} exited with code {proc.popen.returncode} before the run ended{when}'
-                        + _tails(group, [p.name for p in dead]))
 
 
 def _tails(group: ProcessGroup, wanted: list[str]) -> str:

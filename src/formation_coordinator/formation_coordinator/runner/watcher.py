@@ -1,11 +1,15 @@
-"""The runner's own view of the graph: which robots track, and the latest formation status."""
+"""The runner's own view of the graph: which robots track, the latest formation status, when each
+node was last heard, and (for restarts) each robot's last state and the leader's last s0."""
 
 from __future__ import annotations
 
+import math
 import os
+import time
 
 import rclpy
-from formation_msgs.msg import FormationStatus, RobotStatus
+from formation_msgs.msg import FormationStatus, LeaderState, RobotStatus, SensingGraph
+from geometry_msgs.msg import PoseStamped
 from rosgraph_msgs.msg import Clock
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Empty
@@ -14,13 +18,22 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
 from formation_ros import codes, names
+from formation_ros import conversions as conv
 from formation_ros.qos import LATCHED_QOS, STREAM_QOS
 
 
 class GraphWatcher:
-    """A small rclpy node in the runner process, on the run's domain."""
+    """A small rclpy node in the runner process, on the run's domain.
 
-    def __init__(self, domain_id: int, discovery_range: str, robot_ids: list[int]) -> None:
+    ``keep_state`` (a run with respawn): also keep each robot's last valid status and the heading
+    of its last pose (:meth:`robot_resume`), and the leader's last s0 (:meth:`leader_resume`), so
+    that a restarted node resumes where it was. Statuses that fail validation (another robot's id,
+    not finite, wrong frame) are ignored. :meth:`heard_since` tells when a node's output was last
+    received (a restarted node is back once its output is heard again).
+    """
+
+    def __init__(self, domain_id: int, discovery_range: str, robot_ids: list[int], keep_state: bool = False,
+                 markers: bool = False) -> None:
         os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = discovery_range
         self._context = Context()
         rclpy.init(context=self._context, domain_id=domain_id, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
@@ -29,17 +42,84 @@ class GraphWatcher:
         self._executor.add_node(self._node)
         self._state: dict[int, int] = {i: -1 for i in robot_ids}
         self.latest_status: FormationStatus | None = None
+        self._heard: dict[str, float] = {}             # topic -> last receive time [s; time.monotonic]
+        self._last_status: dict[int, conv.StatusArrays] = {}
+        self._heading: dict[int, float] = {}           # robot -> yaw of its last pose [rad; world]
+        self._s0: float | None = None
         for robot_id in robot_ids:
             self._node.create_subscription(RobotStatus, names.robot_topic(robot_id, names.STATUS),
-                                           lambda msg, i=robot_id: self._state.__setitem__(i, msg.state), STREAM_QOS)
-        self._node.create_subscription(FormationStatus, names.FORMATION_STATUS,
-                                       lambda msg: setattr(self, 'latest_status', msg), STREAM_QOS)
+                                           lambda msg, i=robot_id: self._on_status(i, msg), STREAM_QOS)
+            if keep_state:
+                self._node.create_subscription(PoseStamped, names.robot_topic(robot_id, names.POSE),
+                                               lambda msg, i=robot_id: self._on_pose(i, msg), STREAM_QOS)
+        self._node.create_subscription(FormationStatus, names.FORMATION_STATUS, self._on_formation_status, STREAM_QOS)
+        if keep_state:
+            self._node.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader, STREAM_QOS)
+            self._node.create_subscription(SensingGraph, names.SENSING_GRAPH,
+                                           lambda _msg: self._hear(names.SENSING_GRAPH), STREAM_QOS)
+        if keep_state and markers:
+            from visualization_msgs.msg import MarkerArray
+            self._node.create_subscription(MarkerArray, names.MARKERS, lambda _msg: self._hear(names.MARKERS),
+                                           STREAM_QOS)
 
         self.clock_ns: int | None = None              # the lock-step run's last /clock [ns]
         self._node.create_subscription(Clock, names.CLOCK, self._on_clock,
                                        QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
         self._start_pub = self._node.create_publisher(Empty, names.START, LATCHED_QOS)
         self._robot_ids = list(robot_ids)
+
+    def _hear(self, topic: str) -> None:
+        self._heard[topic] = time.monotonic()
+
+    def _on_status(self, robot_id: int, msg: RobotStatus) -> None:
+        try:
+            status = conv.status_arrays(msg, expected_id=robot_id)
+        except conv.BadMessage:
+            return                                     # not this robot's (a fuzzer, a stray publisher)
+        self._state[robot_id] = status.state
+        self._hear(names.robot_topic(robot_id, names.STATUS))
+        if status.state in (codes.STATE_TRACKING, codes.STATE_HOLDING):
+            self._last_status[robot_id] = status
+
+    def _on_pose(self, robot_id: int, msg: PoseStamped) -> None:
+        q = msg.pose.orientation
+        heading = conv.yaw(q)
+        if msg.header.frame_id == names.WORLD_FRAME and math.isfinite(heading):
+            self._heading[robot_id] = heading
+
+    def _on_leader(self, msg: LeaderState) -> None:
+        try:
+            s0, _, _, _ = conv.leader_arrays(msg)
+        except conv.BadMessage:
+            return
+        self._hear(names.LEADER_STATE)
+        if msg.running:
+            self._s0 = s0
+
+    def _on_formation_status(self, msg: FormationStatus) -> None:
+        if msg.header.frame_id != names.WORLD_FRAME:
+            return
+        self.latest_status = msg
+        self._hear(names.FORMATION_STATUS)
+
+    def heard_since(self, topic: str, since: float) -> bool:
+        """A message on ``topic`` (one the watcher subscribes to) came after ``since`` [s; time.monotonic]."""
+        return self._heard.get(topic, -math.inf) > since
+
+    def robot_resume(self, robot_id: int, dimension: int) -> dict | None:
+        """The resume parameters of robot ``robot_id`` (``dimension`` coordinates) from its last tracking
+        or holding status and the heading of its last pose, or None before it ever tracked (a restart
+        then starts it afresh)."""
+        status = self._last_status.get(robot_id)
+        if status is None:
+            return None
+        return {'resume_position_m': [float(v) for v in status.position[:dimension]],
+                'resume_reference_m': [float(v) for v in status.reference_relative[:dimension]],
+                'resume_heading_rad': float(self._heading.get(robot_id, 0.0))}
+
+    def leader_resume(self) -> dict | None:
+        """The leader's resume parameters (its last running state's s0), or None before it ran."""
+        return None if self._s0 is None else {'resume_s0': float(self._s0)}
 
     def _on_clock(self, msg: Clock) -> None:
         self.clock_ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
