@@ -86,6 +86,22 @@ class MarkersConfig(ScenarioNodeConfig):
         positive('rate_hz', self.rate_hz)
 
 
+@dataclass(frozen=True)
+class LiveViewConfig:
+    """The live_view node's parameters (see :mod:`.live_view`)."""
+
+    address: str = '0.0.0.0'          # interface of the Foxglove WebSocket server (0.0.0.0: every interface)
+    port: int = 8765                  # its TCP port (0: any free port)
+    discovery_period_s: float = 0.5   # topic discovery and subscription updates [s]
+
+    def __post_init__(self) -> None:
+        if not self.address:
+            raise ConfigError('address must be an interface address or host name, got an empty string')
+        if not 0 <= self.port <= 65535:
+            raise ConfigError(f'port must be in 0..65535, got {self.port}')
+        positive('discovery_period_s', self.discovery_period_s)
+
+
 #: Recorded only if topic_regex names them (see RecorderConfig.wants).
 ROS_INTERNAL_TOPICS = ('/rosout', '/parameter_events')
 

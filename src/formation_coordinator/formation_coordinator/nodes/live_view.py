@@ -23,9 +23,10 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
 from formation_bag.msgtypes import message_class, message_definition
-from formation_ros.node_main import ConfigError, ParameterReader, main_for
+from formation_ros.node_main import ParameterReader, main_for
 from formation_ros.qos import RECORDER_QOS
 
+from .config import LiveViewConfig
 from .recorder import subscription_qos
 
 #: ROS-internal topics that are not part of the graph's data.
@@ -52,21 +53,24 @@ class _Listener(foxglove.websocket.ServerListener):
             return {cid for cid, clients in self.subscribers.items() if clients}
 
 
+def read_config(p: ParameterReader) -> LiveViewConfig:
+    """Declare the live_view node's parameters and build its config."""
+    return LiveViewConfig(
+        address=p.get('address', '0.0.0.0', 'interface to serve the Foxglove WebSocket on (0.0.0.0: every one)'),
+        port=p.get('port', 8765, 'TCP port of the Foxglove WebSocket server (0: any free port)', low=0, high=65535),
+        discovery_period_s=p.get('discovery_period_s', 0.5, 'period of topic discovery and subscription updates [s]',
+                                 low=0.0),
+    )
+
+
 class LiveViewNode(Node):
-    """Serves the graph's topics to Foxglove clients (see the module docstring)."""
+    """Serves the graph's topics to Foxglove clients (see the module docstring); ``kwargs`` go to :class:`Node`."""
 
     def __init__(self, **kwargs) -> None:
         super().__init__('live_view', **kwargs)
-        p = ParameterReader(self)
-        address = p.get('address', '0.0.0.0', 'interface to serve the Foxglove WebSocket on')
-        port = p.get('port', 8765, 'TCP port of the Foxglove WebSocket server (0: any free port)')
-        period = p.get('discovery_period_s', 0.5, 'period of topic discovery and subscription updates [s]')
-        if not 0 <= port <= 65535:
-            raise ConfigError(f'port must be in 0..65535, got {port}')
-        if not period > 0:
-            raise ConfigError(f'discovery_period_s must be > 0, got {period}')
+        self.config = cfg = read_config(ParameterReader(self))
         self._listener = _Listener()
-        self.server = foxglove.start_server(name='formation live view', host=address, port=port,
+        self.server = foxglove.start_server(name='formation live view', host=cfg.address, port=cfg.port,
                                             server_listener=self._listener)
         self._channels: dict[str, foxglove.Channel | None] = {}
         self._types: dict[str, str] = {}
@@ -74,8 +78,9 @@ class LiveViewNode(Node):
         self._forwarding = {}
         self.forwarded = 0
         self._update()
-        self.create_timer(period, self._update)
-        self.get_logger().info(f'Foxglove WebSocket on ws://{address}:{self.server.port} (discovery every {period} s)')
+        self.create_timer(cfg.discovery_period_s, self._update)
+        self.get_logger().info(f'Foxglove WebSocket on ws://{cfg.address}:{self.server.port} '
+                               f'(discovery every {cfg.discovery_period_s} s)')
 
     def _update(self) -> None:
         """Advertise new topics; subscribe to what clients want, unsubscribe from what they left."""
