@@ -338,6 +338,8 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domain
         wall_start, epoch_start = time.monotonic(), time.time()
         start_mono = wall_start
         wait_for(watcher.all_tracking, lambda: f'robots {watcher.not_tracking()} never reported tracking')
+        if lockstep:
+            watcher.stop_robot_subscriptions()
         _log(options, f'graph up: all {len(ids)} robots tracking; running for {duration:g} s')
         next_report = time.monotonic() + 5.0
         if lockstep:

@@ -46,9 +46,11 @@ class GraphWatcher:
         self._last_status: dict[int, conv.StatusArrays] = {}
         self._heading: dict[int, float] = {}           # robot -> yaw of its last pose [rad; world]
         self._s0: float | None = None
+        self._status_subscriptions = []
         for robot_id in robot_ids:
-            self._node.create_subscription(RobotStatus, names.robot_topic(robot_id, names.STATUS),
-                                           lambda msg, i=robot_id: self._on_status(i, msg), STREAM_QOS)
+            self._status_subscriptions.append(self._node.create_subscription(
+                RobotStatus, names.robot_topic(robot_id, names.STATUS), lambda msg, i=robot_id: self._on_status(i, msg),
+                STREAM_QOS))
             if keep_state:
                 self._node.create_subscription(PoseStamped, names.robot_topic(robot_id, names.POSE),
                                                lambda msg, i=robot_id: self._on_pose(i, msg), STREAM_QOS)
@@ -67,6 +69,13 @@ class GraphWatcher:
                                        QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
         self._start_pub = self._node.create_publisher(Empty, names.START, LATCHED_QOS)
         self._robot_ids = list(robot_ids)
+
+    def stop_robot_subscriptions(self) -> None:
+        """Stop hearing every robot's status (once the graph is up, /clock and /formation/status say
+        enough in a lock-step run: N status callbacks per tick in the runner are N fewer for the graph)."""
+        for sub in self._status_subscriptions:
+            self._node.destroy_subscription(sub)
+        self._status_subscriptions = []
 
     def _hear(self, topic: str) -> None:
         self._heard[topic] = time.monotonic()
