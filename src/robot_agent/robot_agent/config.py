@@ -66,6 +66,9 @@ class RobotAgentConfig:
     odom_origin: tuple[float, ...] = (0.0, 0.0)
     odom_yaw: float = 0.0
     clock_mode: str = 'wall'
+    resume_position: tuple[float, ...] = ()    # a restarted robot: where it was [m; world] (empty: initial_position)
+    resume_reference: tuple[float, ...] = ()   # a restarted robot: its reference x~_id [m; leader frame] (empty: none)
+    resume_heading: float = 0.0                # a restarted robot (simulated plant): its heading [rad; world]
 
     def __post_init__(self) -> None:
         if self.robot_id < 0:
@@ -94,6 +97,7 @@ class RobotAgentConfig:
         self._check_plant(pos.shape[0])
         self._check_law()
         clock_mode(self.clock_mode)
+        self._check_resume(pos.shape[0])
         object.__setattr__(self, 'initial_position', pos)
         object.__setattr__(self, 'odom_origin', tuple(float(v) for v in self.odom_origin))
         object.__setattr__(self, 'partner_ids', np.asarray(self.partner_ids, dtype=np.int64))
@@ -141,6 +145,40 @@ class RobotAgentConfig:
             raise ConfigError(f'odom_origin_m must be 2 or 3 finite numbers [m; world frame], got {list(self.odom_origin)}')
         if not math.isfinite(self.odom_yaw):
             raise ConfigError(f'odom_yaw_rad must be finite, got {self.odom_yaw}')
+
+    def _check_resume(self, dimension: int) -> None:
+        """The resume state of a restarted robot (docs/faults.md): as many finite numbers as
+        initial_position_m, a position only with its reference, wall time only. An external base
+        uses only the reference (its pose comes from its odometry)."""
+        for name, value in (('resume_position_m', self.resume_position), ('resume_reference_m', self.resume_reference)):
+            arr = np.asarray(value, dtype=float)
+            if arr.size and (arr.shape != (dimension,) or not np.all(np.isfinite(arr))):
+                raise ConfigError(f'{name} must be empty or {dimension} finite numbers (as initial_position_m), '
+                                  f'got {list(value)}')
+            object.__setattr__(self, name.removesuffix('_m'), tuple(float(v) for v in arr))
+        if self.resume_position and not self.resume_reference:
+            raise ConfigError('resume_position_m needs resume_reference_m (a restarted robot resumes both), '
+                              f'got a position {list(self.resume_position)} and no reference')
+        if not math.isfinite(self.resume_heading):
+            raise ConfigError(f'resume_heading_rad must be finite, got {self.resume_heading}')
+        if self.resuming and self.clock_mode == 'lockstep':
+            raise ConfigError("resume_position_m and resume_reference_m need clock_mode 'wall' (a lock-step run "
+                              'starts every robot at t_0)')
+
+    @property
+    def resuming(self) -> bool:
+        """The robot was restarted: it starts from its resume state, not from the scenario's."""
+        return bool(self.resume_reference)
+
+    @property
+    def start_position(self) -> np.ndarray:
+        """Where the simulated plant starts: ``resume_position_m`` if given, else ``initial_position_m`` [m; world]."""
+        return np.array(self.resume_position) if self.resume_position else self.initial_position
+
+    @property
+    def start_heading(self) -> float:
+        """The heading the simulated plant starts with [rad; world]."""
+        return float(self.resume_heading) if self.resume_position else float(self.initial_heading)
 
     @property
     def external(self) -> bool:

@@ -55,7 +55,7 @@ class RobotAgentNode(Node):
         self.config = self._read_config(p, T)
         cfg = self.config
         self._planar = cfg.initial_position.shape[0] == 2
-        self._heading = float(cfg.initial_heading)    # [rad; world]
+        self._heading = cfg.start_heading              # [rad; world] (a restarted robot: where it was)
         if cfg.external:
             self._plant = None
             self._controller = cfg.external_controller()
@@ -66,10 +66,11 @@ class RobotAgentNode(Node):
         else:
             self._plant = cfg.plant()
             if isinstance(self._plant, Unicycle):
-                self._state = self._plant.initial_state(cfg.initial_position, cfg.initial_heading)
+                self._state = self._plant.initial_state(cfg.start_position, cfg.start_heading)
             else:
-                self._state = self._plant.initial_state(conv.to3(cfg.initial_position))
-        self._ref_tilde: np.ndarray | None = None     # x~_id (3,) [m; leader frame], set on first leader state
+                self._state = self._plant.initial_state(conv.to3(cfg.start_position))
+        # x~_id (3,) [m; leader frame]: a restarted robot's own (docs/faults.md), else set on the first leader state.
+        self._ref_tilde: np.ndarray | None = conv.to3(cfg.resume_reference) if cfg.resuming else None
         self._leader = None                            # (receive_ns, stamp_s, x0, v0, running)
         self._neighbours = None                        # (receive_ns, ids, positions, stamps_s)
         self._last_tick_ns: int | None = None
@@ -109,7 +110,9 @@ class RobotAgentNode(Node):
             law += (f' (spacing {pot.spacing} m, repulsion width {pot.repulsion_width} m, gain {pot.gain}, '
                     f'cut off at {cfg.sensing_range} m with taper {pot.taper}, leader gain {pot.leader_gain})')
         self.get_logger().info(
-            f'robot {cfg.robot_id}: start {cfg.initial_position.tolist()} m, {len(cfg.partner_ids)} partners '
+            f'robot {cfg.robot_id}: start {cfg.start_position.tolist()} m'
+            + (f' (resumed: reference {list(cfg.resume_reference)} m in the leader frame)' if cfg.resuming else '')
+            + f', {len(cfg.partner_ids)} partners '
             f'{cfg.partner_ids.tolist()}, law {law}, c={cfg.path_rate_c}/s alpha={cfg.alpha}/m, '
             f'plant {self._plant_summary()}, {cfg.control_rate_hz} Hz, '
             + ('lock-step ticks' if self._lockstep else f'wall time, stale after {cfg.stale_timeout} s'))
@@ -129,8 +132,16 @@ class RobotAgentNode(Node):
                 f'{cfg.odom_frame!r} at {list(cfg.odom_origin)} m, {cfg.odom_yaw} rad in the world, commands on '
                 f'{self._cmd_pub.topic_name}')
 
-    @staticmethod
-    def _read_config(p: ParameterReader, T) -> RobotAgentConfig:
+    def _resume_array(self, p: ParameterReader, name: str, description: str) -> list[float]:
+        """An optional resume parameter (a double array): empty when not given; a bad one raises."""
+        try:
+            return p.get(name, Parameter.Type.DOUBLE_ARRAY, description)
+        except ConfigError:
+            if not self.has_parameter(name):
+                raise                                     # not declared: a value of the wrong type
+            return []                                     # declared, not given: not a restart
+
+    def _read_config(self, p: ParameterReader, T) -> RobotAgentConfig:
         return RobotAgentConfig(
             robot_id=p.get('robot_id', T.INTEGER, 'robot id i >= 0 (namespace /robot_<i>)'),
             initial_position=p.get('initial_position_m', T.DOUBLE_ARRAY, 'x_i(0), 2 or 3 numbers [m; world frame]'),
@@ -183,6 +194,14 @@ class RobotAgentNode(Node):
             clock_mode=p.get('clock_mode', 'wall',
                              "'wall': step on a wall-time timer with the latest inputs; 'lockstep': step tick k "
                              'once the neighbour set of t_k and the leader state of t_(k+1) are in (README)'),
+            resume_position=self._resume_array(
+                p, 'resume_position_m', 'a restarted robot (wall time, simulated plant): its position, 2 or 3 numbers '
+                'as initial_position_m [m; world frame]; unset: initial_position_m (docs/faults.md)'),
+            resume_reference=self._resume_array(
+                p, 'resume_reference_m', "a restarted robot (wall time): its reference x~_id in the leader's frame "
+                '[m; world axes, origin x0]; unset: the reference starts on the robot'),
+            resume_heading=p.get('resume_heading_rad', 0.0,
+                                 'a restarted robot with resume_position_m: its heading [rad; world frame, about z]'),
         )
 
     # -- inputs: validate, cache ------------------------------------------------------------
