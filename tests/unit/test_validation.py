@@ -61,3 +61,18 @@ def test_not_numeric_raises_naming_the_quantity(value):
     with pytest.raises(NonFiniteState, match=r'^leader position must be numeric, got ') as info:
         require_finite('leader position', value)
     assert info.value.name == 'leader position' and info.value.index is None
+
+
+def test_simulate_refuses_a_non_finite_state_with_its_name():
+    """A state that goes non-finite (here a NaN start, which no scenario file can give) is named, not propagated."""
+    import pathlib
+
+    from formation_core.scenario import load_scenario
+    from formation_core.simulate import simulate
+
+    config = pathlib.Path(__file__).resolve().parents[2] / 'config'
+    scenario = load_scenario(config / 'triangle.yaml')
+    start = scenario.initial_positions.copy()
+    start[1, 0] = np.nan
+    with pytest.raises(NonFiniteState, match=r'robot positions at t = 0\.000 s'):
+        simulate(scenario, duration=1.0, initial_positions=start)

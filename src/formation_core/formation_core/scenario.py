@@ -313,7 +313,7 @@ _PATH_TYPES = ('straight_line', 'circle', 'sinusoid', 'polyline')
 _SHAPES = ('regular_polygon', 'positions', 'pairs')
 
 
-class _UniqueKeyLoader(yaml.SafeLoader):
+class _UniqueKeyLoader(getattr(yaml, 'CSafeLoader', yaml.SafeLoader)):   # libyaml when present: 8x faster
     """``yaml.SafeLoader`` that rejects a mapping key given twice (plain YAML keeps the last one)."""
 
     def construct_mapping(self, node, deep=False):

@@ -51,6 +51,7 @@ from .plants import Unicycle
 from .scenario import PERFECT_MODEL, RobotModel, Scenario
 from .sensing import EdgeClassifier, GraphClass, classify, min_pair_distance
 from .sensor_models import SensingStage, SensorModel
+from .validation import require_finite
 
 __all__ = ['MIN_HEADING_SPEED', 'RECORDABLE', 'SimulationResult', 'classify_all', 'motion_heading', 'place_relative',
            'simulate']
@@ -269,6 +270,16 @@ def _formation_values(world: np.ndarray, leader: np.ndarray, form) -> np.ndarray
     return out
 
 
+def _refuse_non_finite(t: float, positions: np.ndarray, references: np.ndarray, s0: float) -> None:
+    """Raise :class:`~formation_core.validation.NonFiniteState` naming what went non-finite at ``t``."""
+    require_finite(f'robot positions at t = {t:.3f} s [m; world]', positions)
+    require_finite(f'references at t = {t:.3f} s [m; world]', references)
+    require_finite(f'leader path parameter s0 at t = {t:.3f} s', s0)
+    rho = np.linalg.norm(positions - references, axis=1)
+    require_finite(f'tracking errors at t = {t:.3f} s [m]', rho)
+    require_finite(f'rho_a (eq. 8) at t = {t:.3f} s [m]', float(np.sum(rho)) + s0 - s0)
+
+
 def simulate(
     scenario: Scenario,
     *,
@@ -466,6 +477,8 @@ def simulate(
     record_tick(0, 0, pos, x0 + ref_tilde, x0, s0, np.zeros(m), np.zeros(m, dtype=bool), heading, sensed)
     slot = 1
     rho = tracking_error(pos, x0, ref_tilde)
+    if not np.isfinite(s0 + rho.sum()):
+        _refuse_non_finite(0.0, pos, x0 + ref_tilde, s0)
     for k in range(1, steps + 1):
         t0 = clock()
         # The graph's order: statuses of t_{k-1} -> the leader's s0(t_k) -> every robot's step.
@@ -481,6 +494,8 @@ def simulate(
         ref_tilde, s0, x0 = step.references, s0_new, x0_new
         pos, heading = positions_and_headings(pos, heading)
         rho = tracking_error(pos, x0, ref_tilde)
+        if not np.isfinite(s0 + rho.sum()):       # a NaN or inf anywhere in the state: refuse it, named
+            _refuse_non_finite(k * dt, pos, x0 + ref_tilde, s0)
         t1 = clock()
         sensed = sense(k * dt, pos, heading, x0)
         t2 = clock()

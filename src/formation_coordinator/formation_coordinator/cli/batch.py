@@ -18,6 +18,8 @@ def add_batch_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument('scenario')
     p.add_argument('--duration', type=float)
     p.add_argument('--perfect-tracking', action='store_true', help='robots sit on their references')
+    p.add_argument('--record-every', type=int, default=1, metavar='K',
+                   help='keep every K-th tick (and the last) of the recorded arrays (default 1: every tick)')
     p.set_defaults(handler=run_batch)
     return p
 
@@ -25,7 +27,10 @@ def add_batch_parser(subparsers) -> argparse.ArgumentParser:
 def run_batch(args: argparse.Namespace) -> int:
     """``formation batch``: print F at start and end, the class timeline, s0 and the final positions."""
     scenario = load_scenario(resolve_scenario(args.scenario))
-    result = simulate(scenario, duration=args.duration, perfect_tracking=args.perfect_tracking)
+    # Record only what the summary prints: of the per-robot arrays the tracking error (F, the
+    # classes, s0 and the final state are always kept).
+    result = simulate(scenario, duration=args.duration, perfect_tracking=args.perfect_tracking,
+                      record_every=args.record_every, record=('tracking_error',))
     f = result.formation_value_reference
     changes = [(0.0, result.graph_class[0])] + [
         (float(result.time[k]), result.graph_class[k]) for k in range(1, len(f))
@@ -37,7 +42,7 @@ def run_batch(args: argparse.Namespace) -> int:
         'class_timeline': [(t, class_label(c)) for t, c in changes],
         's0_start': float(result.s0[0]), 's0_end': float(result.s0[-1]),
         'max_tracking_error_m': float(result.tracking_error.max()),
-        'final_positions_m': result.positions[-1].round(6).tolist(),
+        'final_positions_m': result.final_positions.round(6).tolist(),
     }
     print(json.dumps(out, indent=2))
     return 0
