@@ -15,7 +15,6 @@ from formation_core.scenario import Scenario
 
 from ..progress import Progress
 from .arrays import RunArrays, load_run
-from .figures import write_figures
 from .metrics import RunMetrics, compute_metrics, ideal_sensor_comparison
 from .report import write_report
 
@@ -69,6 +68,9 @@ def analyze_run(path: str | pathlib.Path, out_dir: str | pathlib.Path | None = N
         metrics.scalars['ideal_sensor_comparison'] = comparison
     stage(3)
     out = default_analysis_dir(path) if out_dir is None else pathlib.Path(out_dir)
+    # Deliberately lazy: matplotlib takes 0.4 s to import, and every `formation` command (batch,
+    # check, sweep...) imports this module to build its argument parser.
+    from .figures import write_figures
     figures = write_figures(arrays, metrics, out, snapshot_times)
     stage(4)
     json_path, md_path = write_report(arrays, metrics, out, figures)
