@@ -148,7 +148,8 @@ def valid_timeline(bag: pathlib.Path) -> tuple[list[tuple[float, str]], float, f
 @pytest.fixture(scope='module')
 def triangle_bag(tmp_path_factory) -> pathlib.Path:
     out = tmp_path_factory.mktemp('triangle') / 'run'
-    run_scenario(CONFIG / 'triangle.yaml', RunOptions(out_dir=out, duration=6.0, quiet=True))
+    # A wall-time recording: its receive times are the graph's own pace, which the replay reproduces.
+    run_scenario(CONFIG / 'triangle.yaml', RunOptions(out_dir=out, duration=6.0, quiet=True, clock='wall'))
     assert processes_mentioning(str(out)) == []
     return out / 'bag'
 
@@ -159,7 +160,9 @@ def converging_run(tmp_path_factory) -> pathlib.Path:
     scenario = root / 'converge_into_range.yaml'
     scenario.write_text(yaml.safe_dump(CONVERGING, sort_keys=False))
     out = root / 'run'
-    summary = run_scenario(scenario, RunOptions(out_dir=out, quiet=True))
+    # Wall time: the replayed poses drive a fresh wall-time sensor and monitor, whose class timeline
+    # (stamped on the replay's pace) is compared with the recorded one.
+    summary = run_scenario(scenario, RunOptions(out_dir=out, quiet=True, clock='wall'))
     # The robots come into range during the run: the timeline changes class at least once (on a
     # quiet machine: disconnected, weakly connected, global; a loaded one may not reach global).
     labels = [label for _, label in summary['class_timeline']]
