@@ -1,8 +1,9 @@
-"""Scale benchmark: how many robots keep the control rate, one process per robot or all in one.
+"""Scale benchmark: how many robots keep the control rate on wall time, one process per robot or all in one.
 
-For each hosting mode and robot count N, runs a regular N-gon formation (ring pairs, side 1 m,
-sensing range 3 m, straight-line leader, every rate equal to ``--rate``) as a real node graph with
-:func:`formation_coordinator.runner.run_scenario`, and reports, per configuration:
+For each hosting mode, lever configuration (``--levers``: which optimisations of the wall-time data
+path are on, formation_ros.levers) and robot count N, runs a regular N-gon formation (ring pairs,
+side 1 m, sensing range 3 m, straight-line leader, every rate equal to ``--rate``) as a real node
+graph with :func:`formation_coordinator.runner.run_scenario` on wall time, and reports:
 
 - achieved control rate per robot [Hz]: ``STATE_TRACKING`` statuses per second per robot over the
   steady window (header stamps from the bag), median and minimum over the robots; and, as a
@@ -10,13 +11,22 @@ sensing range 3 m, straight-line leader, every rate equal to ``--rate``) as a re
   ``path_advance / s_rate`` (= dt of the tick, eq. 7) in those statuses;
 - latency pose -> neighbours -> reference [ms]: p50 and p99 of ``RobotStatus.sensed_pose_age`` over
   every ``STATE_TRACKING`` status in the steady window;
+- transport [ms]: one DDS hop of a pose or a neighbour set, the recorder's receive time minus the
+  message's header stamp (an upper bound of what the sensor and the robots see: it includes the
+  recorder's own queueing), p50 and p99;
+- recorded / published: from the recorder's own loss count (``recorder_counts.json``: the
+  publishers' sequence numbers against what it wrote), summed over the topics, and the messages lost;
 - CPU [% of one core]: utime + stime of the robot processes over the steady window, divided by N,
   and of each shared node (recorder, leader, monitor, range_sensor_sim); the box's total busy %
   as well (this machine is shared: the rest is other people's load);
 - memory [MB]: PSS (``/proc/<pid>/smaps_rollup``) of the robot processes divided by N, and of the
   shared nodes;
-- whether the size keeps the rate: median achieved rate >= 0.95 x requested and p99 latency below
-  three control periods.
+- the targets (issue 10): median and minimum rate >= 0.95 x requested, recorded / published = 1,
+  and, one process per robot, transport p99 < 20 ms and latency p99 < one control period.
+
+Writes the JSON and a PNG (rate, latency p50/p99, CPU per robot-tick and recorded fraction
+against N, one line per hosting and configuration) to ``bench/results/``; ``--compare`` adds the
+CPU per robot-tick of an earlier JSON at the same N.
 
 The steady window starts ``--warmup`` seconds after the last robot's first tracking status and
 ends 0.5 s before ``--duration`` from it (the runner runs that long once every robot tracks). The
@@ -26,7 +36,7 @@ runs. Medians over ``--repeats``. Prints figures, asserts nothing about timing.
 
 Run (see bench/README.md)::
 
-    eval "$(./formation shell-env)" && python bench/scale.py --hosting both
+    eval "$(./formation shell-env)" && flock /tmp/formation-graph.lock python bench/scale.py --hosting both
 """
 
 from __future__ import annotations
@@ -53,12 +63,14 @@ from formation_coordinator.runner.options import LOCALHOST_PARTICIPANTS, SHARED_
 
 BENCH_DIR = pathlib.Path(__file__).resolve().parent
 PROCESS_SIZES = (5, 10, 15, 20, 25)
-SHARED_SIZES = (5, 10, 20, 40, 60)
+SHARED_SIZES = (5, 10, 20, 40, 60, 100)
 MAX_PROCESS_ROBOTS = LOCALHOST_PARTICIPANTS - SHARED_PARTICIPANTS    # what the runner allows (runner/options.py)
 SHARED_NODES = ('recorder', 'leader', 'monitor', 'range_sensor_sim')
 ROBOT_EXECUTABLES = ('robot_agent', 'robot_host')
-RATE_FRACTION = 0.95                   # keeps the rate: median achieved >= this x requested
-LATENCY_PERIODS = 3.0                  # ... and p99 latency < this many control periods
+RATE_FRACTION = 0.95                   # keeps the rate: median and minimum achieved >= this x requested
+LATENCY_PERIODS = 1.0                  # target (process hosting): p99 pose -> reference < this many control periods
+TRANSPORT_TARGET_MS = 20.0             # target (process hosting): p99 transport of poses and neighbour sets [ms]
+LEVERS_VARIABLE = 'FORMATION_WALL_LEVERS'   # formation_ros.levers: inherited by every node the runner starts
 CLOCK_TICK_S = 1.0 / os.sysconf('SC_CLK_TCK')
 STATE_TRACKING = 0                     # formation_msgs/RobotStatus.STATE_TRACKING (bags are read without rclpy)
 
@@ -222,10 +234,12 @@ def startup_timeout_s(n: int) -> float:
 
 
 def run_once(hosting: str, n: int, rate_hz: float, duration_s: float, work_dir: pathlib.Path,
-             warmup_s: float) -> dict:
-    """Run one configuration; return its metrics (stage 3 and 4) or ``{'error': ...}``."""
+             warmup_s: float, levers: str = 'all') -> dict:
+    """Run one configuration (``levers``: a FORMATION_WALL_LEVERS value); return its metrics
+    (stage 3 and 4) or ``{'error': ...}``."""
     from formation_coordinator.runner import RunFailed, RunOptions, run_scenario
-    run_dir = work_dir / f'{hosting}-{n}-{datetime.datetime.now().strftime("%H%M%S")}'
+    os.environ[LEVERS_VARIABLE] = levers                   # the runner's processes inherit it
+    run_dir = work_dir / f'{hosting}-{n}-{_slug(levers)}-{datetime.datetime.now().strftime("%H%M%S")}'
     run_dir.mkdir(parents=True)
     scenario_path = run_dir.parent / f'{run_dir.name}.yaml'
     scenario_path.write_text(yaml.safe_dump(ring_scenario(n, rate_hz, duration_s), sort_keys=False))
@@ -234,6 +248,7 @@ def run_once(hosting: str, n: int, rate_hz: float, duration_s: float, work_dir: 
     sampler = ProcSampler()
     sampler.start()
     started = time.monotonic()
+    load_before = os.getloadavg()[0]
     try:
         summary = run_scenario(scenario_path, options)
     except (RunFailed, ValueError) as exc:
@@ -242,8 +257,11 @@ def run_once(hosting: str, n: int, rate_hz: float, duration_s: float, work_dir: 
     sampler.stop()
     wall_s = time.monotonic() - started
     try:
-        ticks = status_arrays(options.out_dir / 'bag', n)
+        ticks, hops = bag_arrays(options.out_dir / 'bag', n)
         metrics = run_metrics(ticks, sampler, duration_s, warmup_s)
+        metrics.update(transport_metrics(hops, ticks, duration_s, warmup_s))
+        metrics.update(loss_metrics(options.out_dir / 'bag' / 'recorder_counts.json'))
+        metrics['load_avg_1min'] = [round(load_before, 2), round(os.getloadavg()[0], 2)]
         metrics['messages_recorded'] = summary.get('messages_recorded')
         metrics['exit_codes_abnormal'] = {k: v for k, v in summary.get('exit_codes', {}).items()
                                           if v not in (0, -2, -15)}
@@ -255,18 +273,27 @@ def run_once(hosting: str, n: int, rate_hz: float, duration_s: float, work_dir: 
 
 # --- stage 3: bag -> arrays --------------------------------------------------------------------
 
-def status_arrays(bag_dir: pathlib.Path, n: int) -> dict[int, dict[str, np.ndarray]]:
-    """Per robot id: ``stamp`` [s], ``state``, ``age`` (sensed_pose_age) [s] of its statuses, and
-    ``lag`` [s]: recorder receive time minus stamp (the recorder loses messages only when it falls
-    more than the QoS depth, 10 ticks, behind), and ``dt`` [s]: the robot's own interval since its
-    previous tick, ``path_advance / s_rate`` (eq. 7: h_i = s_rate dt unless the curvature bound
-    cut it; NaN then, and for statuses other than TRACKING). The node caps dt at 2 periods."""
+def bag_arrays(bag_dir: pathlib.Path, n: int) -> tuple[dict[int, dict[str, np.ndarray]], dict[str, np.ndarray]]:
+    """Statuses per robot id and the transport hops of poses and neighbour sets.
+
+    Statuses: ``stamp`` [s], ``state``, ``age`` (sensed_pose_age) [s], ``lag`` [s] (recorder
+    receive time minus stamp) and ``dt`` [s]: the robot's own interval since its previous tick,
+    ``path_advance / s_rate`` (eq. 7: h_i = s_rate dt unless the curvature bound cut it; NaN
+    then, and for statuses other than TRACKING; the node caps dt at 2 periods).
+    Hops: ``{'pose': (stamp [s], hop [s]) (K, 2), 'neighbours': ...}``: receive time minus stamp.
+    """
     from formation_bag import read_bag
     from formation_ros import names
     topics = {names.robot_topic(i, names.STATUS): i for i in range(n)}
+    kinds = {**{names.robot_topic(i, names.POSE): 'pose' for i in range(n)},
+             **{names.robot_topic(i, names.NEIGHBOURS): 'neighbours' for i in range(n)}}
     rows: dict[int, list[tuple[float, int, float, float, float]]] = {i: [] for i in range(n)}
-    for topic, _, received_ns, msg in read_bag(bag_dir, topics=list(topics)):
+    hops: dict[str, list[tuple[float, float]]] = {'pose': [], 'neighbours': []}
+    for topic, _, received_ns, msg in read_bag(bag_dir, topics=[*topics, *kinds]):
         stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        if topic in kinds:
+            hops[kinds[topic]].append((stamp, received_ns * 1e-9 - stamp))
+            continue
         usable = msg.state == STATE_TRACKING and not msg.step_limited and msg.s_rate > 0.0
         dt = msg.path_advance / msg.s_rate if usable else math.nan
         rows[topics[topic]].append((stamp, msg.state, msg.sensed_pose_age, received_ns * 1e-9 - stamp, dt))
@@ -275,7 +302,35 @@ def status_arrays(bag_dir: pathlib.Path, n: int) -> dict[int, dict[str, np.ndarr
         arr = np.array(sorted(r), dtype=float).reshape(-1, 5)
         out[i] = {'stamp': arr[:, 0], 'state': arr[:, 1].astype(int), 'age': arr[:, 2], 'lag': arr[:, 3],
                   'dt': arr[:, 4]}
+    return out, {k: np.array(v, dtype=float).reshape(-1, 2) for k, v in hops.items()}
+
+
+def transport_metrics(hops: dict[str, np.ndarray], ticks: dict[int, dict[str, np.ndarray]], duration_s: float,
+                      warmup_s: float) -> dict:
+    """p50/p99 [ms] of the pose and neighbour-set hops in the steady window, each and together."""
+    t0, t1 = steady_window(ticks, duration_s, warmup_s)
+    out = {}
+    inside = {k: v[(v[:, 0] >= t0) & (v[:, 0] <= t1), 1] for k, v in hops.items()}
+    inside['all'] = np.concatenate(list(inside.values()))
+    for kind, values in inside.items():
+        for q in (50, 99):
+            out[f'transport_{kind}_p{q}_ms'] = 1e3 * float(np.percentile(values, q)) if values.size else None
     return out
+
+
+def loss_metrics(counts_file: pathlib.Path) -> dict:
+    """The recorder's loss count (recorder_counts.json): published, recorded and lost over every
+    topic, recorded / published, and the topics that lost messages."""
+    try:
+        counts = json.loads(counts_file.read_text())
+    except (OSError, ValueError):
+        return {'recorded_over_published': None}
+    known = {t: c for t, c in counts.items() if isinstance(c, dict) and c.get('published') is not None}
+    published = sum(c['published'] for c in known.values())
+    recorded = sum(c['recorded'] for c in known.values())
+    return {'published': published, 'recorded': recorded, 'lost': sum(c['lost'] for c in counts.values()),
+            'recorded_over_published': recorded / published if published else None,
+            'topics_counted': len(known), 'topics_with_loss': sorted(t for t, c in counts.items() if c['lost'])}
 
 
 # --- stage 4: arrays -> metrics ----------------------------------------------------------------
@@ -394,12 +449,24 @@ def _per_tick_ms(cpu_s: float, wall_s: float, self_rates: list[float], recorded_
     return 1e3 * (cpu_s / wall_s) * window_s / recorded_ticks if recorded_ticks else None
 
 
-def keeps_rate(metrics: dict, rate_hz: float) -> bool:
-    """Median achieved rate >= 95 % of the requested one and p99 latency < 3 control periods."""
-    if 'error' in metrics or metrics.get('latency_p99_ms') is None:
-        return False
-    return (metrics['rate_median_hz'] >= RATE_FRACTION * rate_hz
-            and metrics['latency_p99_ms'] < LATENCY_PERIODS * 1e3 / rate_hz)
+def targets(metrics: dict, rate_hz: float, hosting: str) -> dict[str, bool]:
+    """Issue 10's targets, each: the rate (median and minimum >= 95 % of the requested one), nothing
+    lost (recorded / published = 1), and one process per robot also transport p99 < 20 ms and
+    pose -> reference p99 < one control period."""
+    if 'error' in metrics:
+        return {'rate': False, 'recorded': False}
+    out = {'rate': (metrics.get('rate_median_hz') or 0) >= RATE_FRACTION * rate_hz
+           and (metrics.get('rate_min_hz') or 0) >= RATE_FRACTION * rate_hz,
+           'recorded': metrics.get('recorded_over_published') == 1.0 and metrics.get('lost') == 0}
+    if hosting == 'process':
+        out['transport'] = (metrics.get('transport_all_p99_ms') or math.inf) < TRANSPORT_TARGET_MS
+        out['latency'] = (metrics.get('latency_p99_ms') or math.inf) < LATENCY_PERIODS * 1e3 / rate_hz
+    return out
+
+
+def keeps_rate(metrics: dict, rate_hz: float, hosting: str = 'shared') -> bool:
+    """Every target of :func:`targets` holds."""
+    return all(targets(metrics, rate_hz, hosting).values())
 
 
 def median_metrics(repeats: list[dict]) -> dict:
@@ -412,6 +479,10 @@ def median_metrics(repeats: list[dict]) -> dict:
     for key, value in good[0].items():
         if key == 'exit_codes_abnormal':
             out[key] = {k: v for r in good for k, v in r[key].items()}
+        elif key == 'topics_with_loss':
+            out[key] = sorted({t for r in good for t in r.get(key, [])})
+        elif key == 'load_avg_1min':
+            out[key] = [v for r in good for v in r.get(key, [])]
         elif isinstance(value, dict):
             out[key] = {k: _median([r[key].get(k) for r in good]) for k in value}
         elif isinstance(value, (int, float)) and not isinstance(value, bool):
@@ -428,21 +499,26 @@ def _median(values: list) -> float | None:
 
 COLUMNS = (
     # header, key, format
-    ('hosting', 'hosting', '{}'), ('N', 'n', '{}'),
+    ('hosting', 'hosting', '{}'), ('levers', 'levers', '{}'), ('N', 'n', '{}'),
     ('rate med Hz', 'rate_median_hz', '{:.2f}'), ('rate min Hz', 'rate_min_hz', '{:.2f}'),
     ('lat p50 ms', 'latency_p50_ms', '{:.1f}'), ('lat p99 ms', 'latency_p99_ms', '{:.1f}'),
-    ('own Hz', 'rate_self_median_hz', '{:.1f}'), ('recorded', 'recorded_fraction', '{:.2f}'),
+    ('trans p99 ms', 'transport_all_p99_ms', '{:.1f}'),
+    ('own Hz', 'rate_self_median_hz', '{:.1f}'), ('rec/pub', 'recorded_over_published', '{:.4f}'),
+    ('lost', 'lost', '{:.0f}'),
     ('CPU/robot %', 'cpu_per_robot_pct', '{:.2f}'), ('CPU ms/tick', 'cpu_ms_per_robot_tick', '{:.2f}'),
     ('shared CPU %', 'cpu_shared_total_pct', '{:.0f}'),
-    ('PSS/robot MB', 'pss_per_robot_mb', '{:.1f}'), ('shared PSS MB', 'pss_shared_total_mb', '{:.0f}'),
-    ('other load %', 'cpu_other_load_pct', '{:.0f}'), ('keeps', 'keeps', '{}'),
+    ('PSS/robot MB', 'pss_per_robot_mb', '{:.1f}'),
+    ('other load %', 'cpu_other_load_pct', '{:.0f}'), ('load', 'load', '{}'), ('keeps', 'keeps', '{}'),
 )
 
 
 def table_rows(results: list[dict]) -> list[list[str]]:
     rows = []
     for res in results:
-        m = dict(res['median'], hosting=res['hosting'], n=res['n'], keeps='yes' if res['keeps_rate'] else 'NO')
+        loads = res['median'].get('load_avg_1min') or []
+        m = dict(res['median'], hosting=res['hosting'], levers=res['levers'], n=res['n'],
+                 keeps='yes' if res['keeps_rate'] else 'NO',
+                 load=f'{min(loads):.1f}-{max(loads):.1f}' if loads else None)
         row = []
         for _, key, fmt in COLUMNS:
             value = m.get(key)
@@ -462,33 +538,98 @@ def print_table(results: list[dict], rate_hz: float) -> None:
         print('  '.join(v.rjust(w) for v, w in zip(row, widths)))
     for res in results:
         if 'error' in res['median']:
-            print(f"{res['hosting']} N={res['n']}: {res['median']['error']}")
-    print(f'keeps = median rate >= {RATE_FRACTION:.2f} x {rate_hz:g} Hz and p99 latency < '
-          f'{LATENCY_PERIODS * 1e3 / rate_hz:.0f} ms (3 periods). CPU in % of one core (the box has '
-          f'{os.cpu_count() * 100} %); own Hz = the robots\' own tick rate (path_advance / s_rate, floored at '
-          f'{rate_hz / 2:g} Hz), recorded = bag rate / own rate (< 1: the recorder lost statuses); CPU ms/tick = '
-          'robot-process CPU per own tick; shared = recorder, leader, monitor, range_sensor_sim; other load = '
-          'box busy minus this run\'s processes and the runner (the machine is shared).')
-    for hosting in sorted({r['hosting'] for r in results}):
-        held = [r['n'] for r in results if r['hosting'] == hosting and r['keeps_rate']]
-        print(f'largest N that keeps {rate_hz:g} Hz, {hosting}: {max(held) if held else "none"}')
+            print(f"{res['hosting']} {res['levers']} N={res['n']}: {res['median']['error']}")
+    print(f'keeps = median and min rate >= {RATE_FRACTION:.2f} x {rate_hz:g} Hz, rec/pub = 1 and nothing lost; per '
+          f'process also transport p99 < {TRANSPORT_TARGET_MS:g} ms and latency p99 < '
+          f'{LATENCY_PERIODS * 1e3 / rate_hz:.0f} ms. CPU in % of one core (the box has {os.cpu_count() * 100} %); '
+          "own Hz = the robots' own tick rate (path_advance / s_rate); rec/pub = recorded / published from the "
+          'recorder\'s count (publisher sequence numbers); trans = recorder receive - stamp of poses and neighbour '
+          'sets; CPU ms/tick = robot-process CPU per own tick; shared = recorder, leader, monitor, range_sensor_sim; '
+          "other load = box busy minus this run's processes and the runner; load = 1-min load average at start and "
+          'end of each run (the machine is shared).')
+    for hosting, levers in sorted({(r['hosting'], r['levers']) for r in results}):
+        held = [r['n'] for r in results if (r['hosting'], r['levers']) == (hosting, levers) and r['keeps_rate']]
+        print(f'largest N that meets the targets, {hosting}, levers {levers}: {max(held) if held else "none"}')
 
 
-def write_json(results: list[dict], args: argparse.Namespace, path: pathlib.Path) -> None:
+def compare_rows(results: list[dict], before: dict) -> list[dict]:
+    """CPU per robot-tick [ms] against an earlier scale JSON at the same hosting and N."""
+    old = {(r['hosting'], r['n']): r['median'].get('cpu_ms_per_robot_tick') for r in before.get('results', [])}
+    out = []
+    for res in results:
+        was = old.get((res['hosting'], res['n']))
+        now = res['median'].get('cpu_ms_per_robot_tick')
+        if was and now:
+            out.append({'hosting': res['hosting'], 'levers': res['levers'], 'n': res['n'], 'before_ms': was,
+                        'after_ms': now, 'ratio': now / was})
+    return out
+
+
+def write_json(results: list[dict], args: argparse.Namespace, path: pathlib.Path,
+               comparison: list[dict] | None = None) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     doc = {
         'benchmark': 'bench/scale.py',
         'date': datetime.datetime.now().isoformat(timespec='seconds'),
         'machine': {'cpus': os.cpu_count(), 'python': platform.python_version(), 'kernel': platform.release(),
                     'load_avg_at_end': list(os.getloadavg())},
-        'options': {k: v for k, v in vars(args).items() if k != 'output'},
-        'criterion': f'median rate >= {RATE_FRACTION} x requested and p99 latency < {LATENCY_PERIODS} periods',
+        'options': {k: (str(v) if isinstance(v, pathlib.Path) else v) for k, v in vars(args).items() if k != 'output'},
+        'criterion': (f'median and min rate >= {RATE_FRACTION} x requested, recorded / published = 1 and nothing '
+                      f'lost; process hosting also transport p99 < {TRANSPORT_TARGET_MS} ms and latency p99 < '
+                      f'{LATENCY_PERIODS} period'),
         'largest_n_keeping_rate': {
-            h: max([r['n'] for r in results if r['hosting'] == h and r['keeps_rate']], default=None)
-            for h in sorted({r['hosting'] for r in results})},
+            f'{h} {lv}': max([r['n'] for r in results if (r['hosting'], r['levers']) == (h, lv) and r['keeps_rate']],
+                             default=None)
+            for h, lv in sorted({(r['hosting'], r['levers']) for r in results})},
+        'cpu_per_tick_vs_before': comparison,
         'results': results,
     }
     path.write_text(json.dumps(doc, indent=2, default=_json_default) + '\n')
+
+
+PLOTS = (
+    # (title, [(key, line style)], y label, log scale)
+    ('achieved rate (median; dotted: min)', [('rate_median_hz', '-'), ('rate_min_hz', ':')], 'Hz', False),
+    ('pose -> reference latency (p50; dashed: p99)', [('latency_p50_ms', '-'), ('latency_p99_ms', '--')], 'ms', True),
+    ('CPU per robot tick (robot processes)', [('cpu_ms_per_robot_tick', '-')], 'ms', True),
+    ('recorded / published', [('recorded_over_published', '-')], '1', False),
+)
+
+
+def write_plots(results: list[dict], path: pathlib.Path, rate_hz: float) -> pathlib.Path:
+    """One PNG next to the JSON: rate, latency p50/p99, CPU per robot-tick and recorded fraction against N,
+    one line per hosting and lever configuration."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(2, 2, figsize=(12, 8.5), constrained_layout=True)
+    lines = sorted({(r['hosting'], r['levers']) for r in results})
+    colours = plt.rcParams['axes.prop_cycle'].by_key()['color']
+    for ax, (title, series, unit, log) in zip(axes.flat, PLOTS):
+        for c, (hosting, levers) in enumerate(lines):
+            rows = sorted((r for r in results if (r['hosting'], r['levers']) == (hosting, levers)
+                           and 'error' not in r['median']), key=lambda r: r['n'])
+            for k, (key, style) in enumerate(series):
+                pts = [(r['n'], r['median'].get(key)) for r in rows if r['median'].get(key) is not None]
+                if pts:
+                    ax.plot(*zip(*pts), style, marker='o' if hosting == 'process' else 's', ms=4,
+                            color=colours[c % len(colours)], label=f'{hosting}, {levers}' if k == 0 else None)
+        if 'rate' in title:
+            ax.axhline(RATE_FRACTION * rate_hz, color='grey', lw=0.8, ls='--')
+        if 'latency' in title:
+            ax.axhline(LATENCY_PERIODS * 1e3 / rate_hz, color='grey', lw=0.8, ls='--')
+        ax.set_title(title)
+        ax.set_xlabel('robots N')
+        ax.set_ylabel(unit)
+        if log:
+            ax.set_yscale('log')
+        ax.grid(alpha=0.3)
+    axes.flat[0].legend(fontsize=7)
+    png = path.with_suffix('.png')
+    fig.suptitle(f'bench/scale.py, wall time, {rate_hz:g} Hz ({path.stem})')
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+    return png
 
 
 def _json_default(value):
@@ -509,10 +650,30 @@ def _sizes(text: str) -> list[int]:
     return sizes
 
 
+def _levers(text: str) -> str:
+    from formation_ros.levers import parse
+    try:
+        parse(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+def _slug(levers: str) -> str:
+    return ''.join(ch if ch.isalnum() else '_' for ch in levers)[:40]
+
+
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument('--hosting', choices=('process', 'shared', 'both'), default='both')
+    p.add_argument('--clock', choices=('wall',), default='wall',
+                   help='the run clock; lock-step scaling is bench/lockstep_scale.py')
+    p.add_argument('--levers', nargs='+', type=_levers, default=['all'],
+                   help='lever configurations, each a FORMATION_WALL_LEVERS value (formation_ros.levers): all, '
+                        'none, names, or no-name (all but those); one line each (default: all)')
+    p.add_argument('--compare', type=pathlib.Path, default=None,
+                   help='an earlier scale JSON: CPU per robot-tick before/after at the same hosting and N')
     p.add_argument('--sizes', type=_sizes, default=None,
                    help=f'robot counts, e.g. 5,10,20 (default: {",".join(map(str, PROCESS_SIZES))} per process, '
                         f'{",".join(map(str, SHARED_SIZES))} shared)')
@@ -560,35 +721,39 @@ class Sweep:
     def __init__(self, args: argparse.Namespace, work_dir: pathlib.Path) -> None:
         self.args = args
         self.work_dir = work_dir
-        self.runs: dict[tuple[str, int], list[dict]] = {}
+        self.runs: dict[tuple[str, str, int], list[dict]] = {}
         self.t_start = time.monotonic()
 
-    def run(self, hosting: str, n: int) -> None:
+    def run(self, hosting: str, levers: str, n: int) -> None:
         a = self.args
-        m = run_once(hosting, n, a.rate, a.duration, self.work_dir, a.warmup)
+        m = run_once(hosting, n, a.rate, a.duration, self.work_dir, a.warmup, levers)
         if 'exited with code' in m.get('error', ''):
             # A node crashed (e.g. install/ rebuilt under it by a concurrent colcon build): once more.
-            print(f'{hosting} N={n}: {m["error"]}; retrying once', flush=True)
+            print(f'{hosting} {levers} N={n}: {m["error"]}; retrying once', flush=True)
             self._clear()
-            m = dict(run_once(hosting, n, a.rate, a.duration, self.work_dir, a.warmup), retried_after=m['error'])
+            m = dict(run_once(hosting, n, a.rate, a.duration, self.work_dir, a.warmup, levers),
+                     retried_after=m['error'])
         self._clear()
-        runs = self.runs.setdefault((hosting, n), [])
+        runs = self.runs.setdefault((hosting, levers, n), [])
         runs.append(m)
         line = ('error: ' + m['error']) if 'error' in m else (
-            f"rate {m['rate_median_hz']:.2f} Hz (min {m['rate_min_hz']:.2f}, own {_fmt(m['rate_self_median_hz'])}, "
-            f"recorded {_fmt(m['recorded_fraction'], '{:.2f}')}), latency p50/p99 {_fmt(m['latency_p50_ms'])}/"
-            f"{_fmt(m['latency_p99_ms'])} ms, other load {_fmt(m['cpu_other_load_pct'], '{:.0f}')} %")
-        print(f'[{time.monotonic() - self.t_start:6.0f} s] {hosting} N={n} run {len(runs)}: {line} '
+            f"rate {m['rate_median_hz']:.2f} Hz (min {m['rate_min_hz']:.2f}, own {_fmt(m['rate_self_median_hz'])}), "
+            f"rec/pub {_fmt(m.get('recorded_over_published'), '{:.4f}')} (lost {m.get('lost')}), latency p50/p99 "
+            f"{_fmt(m['latency_p50_ms'])}/{_fmt(m['latency_p99_ms'])} ms, transport p99 "
+            f"{_fmt(m.get('transport_all_p99_ms'))} ms, CPU {_fmt(m.get('cpu_ms_per_robot_tick'), '{:.2f}')} ms/tick, "
+            f"other load {_fmt(m['cpu_other_load_pct'], '{:.0f}')} %, load {m.get('load_avg_1min')}")
+        print(f'[{time.monotonic() - self.t_start:6.0f} s] {hosting} {levers} N={n} run {len(runs)}: {line} '
               f'({m["wall_s"]} s)', flush=True)
 
-    def result(self, hosting: str, n: int) -> dict:
-        runs = self.runs[(hosting, n)]
+    def result(self, hosting: str, levers: str, n: int) -> dict:
+        runs = self.runs[(hosting, levers, n)]
         med = median_metrics(runs)
-        return {'hosting': hosting, 'n': n, 'rate_hz': self.args.rate, 'median': med,
-                'keeps_rate': keeps_rate(med, self.args.rate), 'runs': runs}
+        return {'hosting': hosting, 'levers': levers, 'n': n, 'rate_hz': self.args.rate, 'median': med,
+                'targets': targets(med, self.args.rate, hosting),
+                'keeps_rate': keeps_rate(med, self.args.rate, hosting), 'runs': runs}
 
     def results(self) -> list[dict]:
-        return [self.result(h, n) for h, n in self.runs]
+        return [self.result(h, lv, n) for h, lv, n in self.runs]
 
     def _clear(self) -> None:
         if not self.args.keep_runs:
@@ -616,15 +781,17 @@ def main(argv: list[str] | None = None) -> int:
         for _ in range(args.repeats):
             for hosting, sizes in configs:
                 for n in sizes:
-                    sweep.run(hosting, n)
+                    for levers in args.levers:
+                        sweep.run(hosting, levers, n)
         # Shared hosting: go on while the largest size still keeps the rate.
         shared = dict(configs).get('shared')
         if shared and args.extend:
-            n = max(shared)
-            while sweep.result('shared', n)['keeps_rate'] and n < args.max_shared:
-                n = min(args.max_shared, int(math.ceil(n * 1.5 / 10.0)) * 10)
-                for _ in range(args.repeats):
-                    sweep.run('shared', n)
+            for levers in args.levers:
+                n = max(shared)
+                while sweep.result('shared', levers, n)['keeps_rate'] and n < args.max_shared:
+                    n = min(args.max_shared, int(math.ceil(n * 1.5 / 10.0)) * 10)
+                    for _ in range(args.repeats):
+                        sweep.run('shared', levers, n)
     except KeyboardInterrupt:
         print('interrupted: writing what was measured', file=sys.stderr)
     finally:
@@ -635,8 +802,13 @@ def main(argv: list[str] | None = None) -> int:
     results = sweep.results()
     print()
     print_table(results, args.rate)
-    write_json(results, args, output)
-    print(f'wrote {output} ({time.monotonic() - sweep.t_start:.0f} s in all)')
+    comparison = compare_rows(results, json.loads(args.compare.read_text())) if args.compare else None
+    for row in comparison or []:
+        print(f"CPU per robot-tick {row['hosting']} {row['levers']} N={row['n']}: {row['before_ms']:.2f} -> "
+              f"{row['after_ms']:.2f} ms ({row['ratio']:.2f} x, {args.compare.name})")
+    write_json(results, args, output, comparison)
+    png = write_plots(results, output, args.rate) if results else None
+    print(f'wrote {output} and {png} ({time.monotonic() - sweep.t_start:.0f} s in all)')
     return 0
 
 

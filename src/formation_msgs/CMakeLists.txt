@@ -10,6 +10,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/LeaderState.msg"
   "msg/RobotStatus.msg"
   "msg/NeighbourSet.msg"
+  "msg/NeighbourSets.msg"
   "msg/SensingGraph.msg"
   "msg/FormationStatus.msg"
   DEPENDENCIES std_msgs geometry_msgs

@@ -42,13 +42,16 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from formation_msgs.msg import LeaderState
 from geometry_msgs.msg import PoseStamped
-from formation_ros.qos import STREAM_QOS
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 
+# Reliable, keep last 10 (not the graph's STREAM_QOS, which keeps 1000): the restart test bounds the
+# burst a restarted recorder receives from the writer's history by this depth.
+QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 duration_s, rate_hz, ack_timeout_s = (float(a) for a in sys.argv[1:4])
 rclpy.init()
 node = Node('recorder_test_publisher')
-leader = node.create_publisher(LeaderState, '/formation/leader', STREAM_QOS)
-pose = node.create_publisher(PoseStamped, '/robot_1/pose', STREAM_QOS)
+leader = node.create_publisher(LeaderState, '/formation/leader', QOS)
+pose = node.create_publisher(PoseStamped, '/robot_1/pose', QOS)
 deadline = time.monotonic() + 30.0
 while min(leader.get_subscription_count(), pose.get_subscription_count()) == 0:
     if time.monotonic() > deadline:
@@ -152,8 +155,12 @@ def test_clean_stop_gives_a_complete_bag(graph):
     codes = group.stop(stages=[[recorder]], sigint_grace=10.0)
     assert codes['recorder'] == 0, recorder.log_tail(30)
 
-    recorded = json.loads((bag / 'recorder_counts.json').read_text())
+    loss = json.loads((bag / 'recorder_counts.json').read_text())
+    recorded = {t: c['in_bag'] for t, c in loss.items()}
     assert recorded == sent
+    # The recorder's own count: every sequence number of the publisher, nothing lost.
+    assert {t: (c['published'], c['recorded'], c['gaps'], c['lost']) for t, c in loss.items()} == {
+        t: (n, n, 0, 0) for t, n in sent.items()}
     assert formation_bag.bag_complete(bag)
     assert formation_bag.topic_counts(bag) == sent
     messages = list(formation_bag.read_bag(bag))
@@ -201,7 +208,6 @@ def test_sigkill_loses_at_most_about_one_flush_period(graph):
     report = publisher_report(publisher)
     sent_before_kill = {t: sum(1 for s in stamps if s < kill_ns) for t, stamps in report['stamps_ns'].items()}
 
-    assert not (bag / 'recorder_counts.json').exists()
     assert not formation_bag.bag_complete(bag)
     meta = read_metadata(bag)
     assert meta is not None and meta['version'] == 9 and meta['storage_identifier'] == 'mcap'
@@ -224,6 +230,11 @@ def test_sigkill_loses_at_most_about_one_flush_period(graph):
         assert recovered[topic] <= sent_before_kill[topic]
     leader_s0 = [m.msg.s0 for m in messages if m.topic == LEADER_TOPIC]
     assert leader_s0 == [float(k) for k in range(recovered[LEADER_TOPIC])]
+    # The loss count of the last flush (rewritten with it): what the bag held then, none lost.
+    loss = json.loads((bag / 'recorder_counts.json').read_text())
+    for topic in (LEADER_TOPIC, POSE_TOPIC):
+        c = loss[topic]
+        assert 0 < c['recorded'] == c['published'] <= recovered[topic] and c['lost'] == 0, c
     lost_s = (kill_ns - max(m.timestamp_ns for m in messages)) * 1e-9
     assert lost_s < FLUSH_PERIOD_S + 0.5, f'last recovered message {lost_s:.3f} s before the kill'
     with pytest.raises(Exception):                    # rosbags needs the footer: why formation_bag walks the file
@@ -259,7 +270,8 @@ def test_restarted_with_append_the_recorder_continues_the_bag(graph):
     assert meta['relative_file_paths'] == ['bag_0.mcap', 'bag_1.mcap']
     assert formation_bag.bag_complete(bag)                     # bag_0 rewritten whole, bag_1 closed
     counts = formation_bag.topic_counts(bag)
-    assert json.loads((bag / 'recorder_counts.json').read_text()) == counts
+    loss = json.loads((bag / 'recorder_counts.json').read_text())
+    assert {t: c['in_bag'] for t, c in loss.items()} == counts
     assert {t['topic_metadata']['name']: t['message_count'] for t in meta['topics_with_message_count']} == counts
     assert [f['message_count'] for f in meta['files']] == [
         sum(formation_bag.topic_counts(bag / f['path']).values()) for f in meta['files']]
@@ -278,6 +290,9 @@ def test_restarted_with_append_the_recorder_continues_the_bag(graph):
         assert runs[0][0] == 0 and runs[1][-1] == sent[topic] - 1, topic
         missed[topic] = runs[1][0] - runs[0][-1] - 1
         assert sent[topic] - counts[topic] == missed[topic] > 0, topic
+        # The second recorder continued the first's count: the outage is lost, by sequence number.
+        assert (loss[topic]['published'], loss[topic]['recorded'], loss[topic]['lost']) == (
+            sent[topic], counts[topic], missed[topic]), (topic, loss[topic])
     # The gap is in receive time: the last message before the kill to the first after the restart.
     # The first messages after it are published since the new subscription matched and can arrive
     # in one burst up to the publisher's KEEP_LAST depth (10) late; before the kill they were on time.

@@ -111,6 +111,48 @@ def fill_neighbour_set(msg, stamp, robot_id: int, sensing_range: float, ids: np.
     msg.stamps = np.asarray(stamps, dtype=float).tolist()
 
 
+# --- formation_msgs/NeighbourSets (every robot's set in one message) ----------------------------
+
+def fill_neighbour_sets(msg, stamp, observer_ids: np.ndarray, ranges: np.ndarray, adjacency: np.ndarray,
+                        measured: np.ndarray, distances: np.ndarray, stamps: np.ndarray) -> None:
+    """Fill a NeighbourSets from one sensing round: ``observer_ids (m,)``, ``ranges (m,)`` [m],
+    ``adjacency (m, m)`` bool (row i: what robot i senses), ``measured (m, m, 3)`` [m; world],
+    ``distances (m, m)`` [m] and ``stamps (m,)`` [s] (each sensed robot's pose stamp): the same
+    sets as :func:`fill_neighbour_set` per observer, in one message."""
+    ids = np.asarray(observer_ids)
+    src, dst = np.nonzero(adjacency)                  # row-major: by observer, then ascending id
+    set_header(msg.header, stamp)
+    msg.observer_ids = ids.astype(np.uint32).tolist()
+    msg.sensing_ranges = np.asarray(ranges, dtype=float).tolist()
+    msg.counts = np.count_nonzero(adjacency, axis=1).astype(np.uint32).tolist()
+    msg.ids = ids[dst].astype(np.uint32).tolist()
+    msg.positions = np.asarray(measured, dtype=float)[src, dst].reshape(-1).tolist()
+    msg.distances = np.asarray(distances, dtype=float)[src, dst].tolist()
+    msg.stamps = np.asarray(stamps, dtype=float)[dst].tolist()
+
+
+def neighbour_sets_arrays(msg) -> dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Validated ``{observer id: (ids (K,), positions (K, 3) [m; world], stamps (K,) [s])}`` of a
+    formation_msgs/NeighbourSets: what :func:`neighbour_arrays` gives for each observer's own set."""
+    check_frame(msg.header)
+    observers = np.asarray(msg.observer_ids, dtype=np.int64)
+    counts = np.asarray(msg.counts, dtype=np.int64)
+    if counts.shape[0] != observers.shape[0]:
+        raise BadMessage(f'counts must hold one number per observer ({observers.shape[0]}), got {counts.shape[0]}')
+    ids = np.asarray(msg.ids, dtype=np.int64)
+    total = int(counts.sum())
+    positions = np.asarray(msg.positions, dtype=float)
+    stamps = np.asarray(msg.stamps, dtype=float)
+    if ids.shape[0] != total or positions.shape[0] != 3 * total or stamps.shape[0] != total:
+        raise BadMessage(f'ids, positions and stamps must hold 1, 3 and 1 numbers per entry (sum(counts) = {total}), '
+                         f'got {ids.shape[0]}, {positions.shape[0]} and {stamps.shape[0]}')
+    positions = check_finite('positions', positions).reshape(-1, 3)
+    check_finite('stamps', stamps)
+    ends = np.cumsum(counts)
+    return {int(i): (ids[e - c:e], positions[e - c:e], stamps[e - c:e])
+            for i, c, e in zip(observers.tolist(), counts.tolist(), ends.tolist())}
+
+
 # --- formation_msgs/SensingGraph ----------------------------------------------------------------
 
 def graph_adjacency(msg, ids: Sequence[int], strict: bool = True) -> np.ndarray:

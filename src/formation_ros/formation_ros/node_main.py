@@ -20,16 +20,53 @@ from collections.abc import Callable
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from formation_core.scenario import ScenarioError
 
+from . import levers
 from .config import ConfigError
 
 
+def make_executor(context=None) -> Executor:
+    """The executor every node process spins in: ``rclpy.experimental.EventsExecutor`` (callbacks
+    dispatched from middleware events, no wait set rebuilt per wake: about a quarter of the
+    SingleThreadedExecutor's CPU per message, ENVIRONMENT.md), or the SingleThreadedExecutor when
+    the ``events_executor`` lever is off (formation_ros.levers). Both run sim-time timers (on
+    ``/clock`` jumps) and steady-clock timers, which lock-step uses; spin them with
+    :func:`spin_until_shutdown`."""
+    if levers.enabled('events_executor'):
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
+
+
+#: Longest wait of one spin_once [s]: only how soon a shutdown is noticed if nothing else happens.
+SPIN_ONCE_TIMEOUT_S = 0.5
+
+
+def spin_until_shutdown(executor: Executor, context=None) -> None:
+    """Spin ``executor`` until its context shuts down (SIGINT, SIGTERM, ``rclpy.shutdown``).
+
+    One ``spin_once`` at a time: the pinned rclpy 7.1.6 EventsExecutor's ``spin()`` neither runs
+    timers nor returns on SIGINT (measured here), its ``spin_once(timeout_sec)`` does both. An
+    exception from a callback that ran while the context was shutting down ends the spin as a
+    shutdown; one while it is up propagates (a bug).
+    """
+    while rclpy.ok(context=context):
+        try:
+            executor.spin_once(timeout_sec=SPIN_ONCE_TIMEOUT_S)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            return
+        except Exception:
+            if rclpy.ok(context=context):
+                raise
+            return
+
+
 def spin_nodes(build: Callable[[], list[Node]], name: str, args=None) -> int:
-    """Build nodes with ``build()`` and spin them in one single-threaded executor until shutdown."""
+    """Build nodes with ``build()`` and spin them in one executor (:func:`make_executor`) until shutdown."""
     rclpy.init(args=args)
     nodes: list[Node] = []
     try:
@@ -38,13 +75,10 @@ def spin_nodes(build: Callable[[], list[Node]], name: str, args=None) -> int:
         except (ConfigError, ScenarioError) as exc:
             rclpy.logging.get_logger(name).fatal(f'invalid configuration: {exc}')
             return 2
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         for node in nodes:
             executor.add_node(node)
-        try:
-            executor.spin()
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
+        spin_until_shutdown(executor)
         return 0
     finally:
         for node in nodes:

@@ -1,24 +1,47 @@
 """QoS profiles, defined once and used by publishers, subscribers and the recorder.
 
-Which stream uses which (README, "QoS"):
+Which stream uses which, and why (docs/qos.md has the table):
 
-* ``STREAM_QOS`` (reliable, keep last 10): wall-time streams between live nodes: pose,
-  reference, status, neighbours, leader state, sensing graph, formation status.
-* ``LOCKSTEP_QOS`` (reliable, keep last 1000): the same streams in a lock-step run, where every
-  tick's message matters: a node acts on the message with the stamp it expects, never "the
-  latest", so nothing may be overwritten before it is taken, by the next node or by the
-  recorder (1000 ticks is 50 s at 20 Hz of slack for a slow reader).
-* ``RECORDER_QOS`` (reliable, keep last 1000): the recorder's subscriptions, deep enough that a
-  burst is written, not overwritten, while the recorder is busy.
+* ``STREAM_QOS`` (reliable, keep last 1000): every wall-time **publisher** of the graph's
+  streams (pose, reference, status, neighbours, neighbour sets, leader state, sensing graph,
+  formation status). Reliable so that a reliable reader (the recorder) gets every sample: the
+  writer keeps what that reader has not acknowledged, up to 1000 samples (50 s at 20 Hz), and
+  re-sends it. A best-effort reader of the same writer takes only what arrives, and the writer
+  keeps nothing for it.
+* ``LATEST_QOS`` (best effort, keep last 1): the wall-time **control inputs**, where a node
+  only wants the newest value (a robot's neighbours and leader state, the sensor's poses, the
+  leader's and monitor's statuses). A lost or late sample is superseded by the next one within
+  a period, instead of being repaired after a heartbeat (Fast DDS: 3 s) and delivered in order
+  behind it, which stalls a reliable reader for seconds under load. Matches a reliable writer.
+* ``LOCKSTEP_QOS`` (reliable, keep last 1000): every stream of a lock-step run, publishers and
+  subscribers, where a node acts on the message with the stamp it expects, never "the
+  latest", so nothing may be overwritten before it is taken (1000 ticks of slack).
+* ``RECORDER_QOS`` (reliable, keep last 1000): the recorder's subscriptions, so that a burst is
+  written, not overwritten, while the recorder is busy; with a reliable writer nothing is lost.
 * ``LATCHED_QOS``: one-shot commands (the start signal), kept for late joiners.
+
+:func:`stream_qos` and :func:`input_qos` pick the publisher and the control-input profile of a
+clock mode, so a node never spells a profile out.
 """
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from . import levers
+
+#: Publisher depth of the reliable streams: samples a slow reliable reader may be behind [samples].
+STREAM_DEPTH = 1000
+
 STREAM_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
-    depth=10,
+    depth=STREAM_DEPTH,
     reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+LATEST_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
     durability=DurabilityPolicy.VOLATILE,
 )
 
@@ -31,6 +54,15 @@ LOCKSTEP_QOS = QoSProfile(
 
 RECORDER_QOS = LOCKSTEP_QOS
 
+#: The wall-time profile of both sides before issue 10 (reliable, keep last 10), used only when the
+#: ``latest_qos`` lever is off (formation_ros.levers), so that a benchmark can measure the change.
+UNTUNED_STREAM_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
 LATCHED_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=1,
@@ -40,5 +72,15 @@ LATCHED_QOS = QoSProfile(
 
 
 def stream_qos(clock_mode: str) -> QoSProfile:
-    """The profile of the graph's streams in ``clock_mode`` (``'lockstep'`` or ``'wall'``)."""
-    return LOCKSTEP_QOS if clock_mode == 'lockstep' else STREAM_QOS
+    """The profile of the graph's stream publishers in ``clock_mode`` (``'lockstep'`` or ``'wall'``)."""
+    if clock_mode == 'lockstep':
+        return LOCKSTEP_QOS
+    return STREAM_QOS if levers.enabled('latest_qos') else UNTUNED_STREAM_QOS
+
+
+def input_qos(clock_mode: str) -> QoSProfile:
+    """The profile of a control input's subscription in ``clock_mode``: every tick's message in
+    lock-step, the latest one on wall time."""
+    if clock_mode == 'lockstep':
+        return LOCKSTEP_QOS
+    return LATEST_QOS if levers.enabled('latest_qos') else UNTUNED_STREAM_QOS

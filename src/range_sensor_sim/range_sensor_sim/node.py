@@ -16,7 +16,11 @@ falling linearly from ``detection_p_near`` to ``detection_p_far`` at delta_i, a 
 world is sensed as it was that long ago). The published sensing graph is what was detected. The world is sensed in the scenario's
 ``dimension`` (2 or 3), so a seeded sensor draws the batch simulator's numbers.
 
-Clocks (``clock_mode``): ``wall`` senses the latest poses on a timer at ``rate_hz``;
+Clocks (``clock_mode``): ``wall`` senses the latest poses on a timer at ``rate_hz`` (its tick drives
+the robots, which step when their set arrives; a tick waits up to a quarter period for the poses of
+robots that have not sent one since the last sensing) and publishes every set once more in one
+``/formation/neighbour_sets`` (formation_msgs/NeighbourSets) for ``robot_host``; poses are taken
+best effort, the latest only (formation_ros.qos, ``LATEST_QOS``);
 ``lockstep`` senses tick k once it holds every robot's pose stamped t_k (robots in
 ``robot_ids`` order, the scenario's), and publishes every neighbour set and the graph stamped
 t_k. A robot whose pose of t_k has not come within ``step_timeout_s`` of wall time is left out of
@@ -30,7 +34,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from formation_msgs.msg import NeighbourSet, SensingGraph
+from formation_msgs.msg import NeighbourSet, NeighbourSets, SensingGraph
 from geometry_msgs.msg import PoseStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -38,12 +42,15 @@ from rclpy.parameter import Parameter
 
 from formation_core.sensor_models import SensingStage
 from formation_ros import conversions as conv
-from formation_ros import names
+from formation_ros import levers, names
 from formation_ros.lockstep import TickInbox, Ticks
 from formation_ros.node_main import ParameterReader, main_for
-from formation_ros.qos import stream_qos
+from formation_ros.qos import input_qos, stream_qos
 
 from .config import SensorConfig, sensor_model
+
+#: Wall time: how long a tick waits for the rest of a round of poses [control periods] (at most).
+ROUND_WAIT_PERIODS = 0.25
 
 
 def read_config(p: ParameterReader) -> SensorConfig:
@@ -96,12 +103,15 @@ class RangeSensorSimNode(Node):
         self._pose_stamps = np.zeros(m)               # each pose's own header stamp [s]
         self._dropped = 0
         self._pubs = []
-        qos = stream_qos(self._clock_mode)
+        qos, pose_qos = stream_qos(self._clock_mode), input_qos(self._clock_mode)
         for k, robot_id in enumerate(self._ids):
             self.create_subscription(PoseStamped, names.robot_topic(robot_id, names.POSE),
-                                     lambda msg, k=k: self._on_pose(k, msg), qos)
+                                     lambda msg, k=k: self._on_pose(k, msg), pose_qos)
             self._pubs.append(self.create_publisher(NeighbourSet, names.robot_topic(robot_id, names.NEIGHBOURS), qos))
         self._graph_pub = self.create_publisher(SensingGraph, names.SENSING_GRAPH, qos)
+        # Wall time: every set once more in one message, for robot_host (one subscription per process).
+        self._sets_pub = (self.create_publisher(NeighbourSets, names.NEIGHBOUR_SETS, qos)
+                          if self._clock_mode == 'wall' else None)
         if self._clock_mode == 'lockstep':
             self._ticks = Ticks(rate)
             self._k = 0                                # the next tick to sense
@@ -113,7 +123,14 @@ class RangeSensorSimNode(Node):
             self._wall = Clock(clock_type=ClockType.STEADY_TIME)
             self.create_timer(0.25, self._check_timeout, clock=self._wall)
         else:
+            # Event-triggered robots (formation_ros.levers) publish their pose half a period after
+            # their step: a tick whose round of poses is not complete waits for it, at most this long.
+            self._round_wait = ROUND_WAIT_PERIODS / rate if levers.enabled('event_triggered') else 0.0
+            self._sensed_at = -math.inf               # receive-clock time [s] of the last sensing
+            self._waiting = False
             self.create_timer(1.0 / rate, self._tick)
+            if self._round_wait > 0:
+                self._wait_timer = self.create_timer(self._round_wait, self._sense_latest, autostart=False)
         self.get_logger().info(f'sensing {m} robots {self._ids.tolist()} with ranges {self._ranges.tolist()} m '
                                f'at {rate} Hz ({self._clock_mode}); ' + ('ideal threshold' if self._model.ideal else f'{self._model}'))
 
@@ -136,6 +153,8 @@ class RangeSensorSimNode(Node):
         self._pose_stamps[k] = conv.stamp_seconds(msg.header.stamp)
         self._headings[k] = heading
         self._stamps[k] = self.get_clock().now().nanoseconds * 1e-9
+        if self._waiting and self._round_complete(self._stamps[k]):
+            self._sense_latest()
 
     # -- lock-step ------------------------------------------------------------------------------
     def _on_pose_lockstep(self, k: int, stamp, position: np.ndarray, heading: float) -> None:
@@ -188,9 +207,27 @@ class RangeSensorSimNode(Node):
         self._k = tick + 1
         self._waiting_since = self._wall.now().nanoseconds * 1e-9 if self._inbox.get(self._k) else None
 
+    def _round_complete(self, t: float) -> bool:
+        """Wall time: every robot with a fresh pose has sent one since the last sensing."""
+        fresh = (t - self._stamps) <= self._stale
+        return bool(np.all(self._stamps[fresh] > self._sensed_at))
+
     def _tick(self) -> None:
+        """Wall time: sense now, or once the round of poses is complete (at most ``_round_wait`` later)."""
+        if self._round_wait > 0 and not self._round_complete(self.get_clock().now().nanoseconds * 1e-9):
+            self._waiting = True
+            self._wait_timer.reset()
+            return
+        self._sense_latest()
+
+    def _sense_latest(self) -> None:
+        """Wall time: sense the latest fresh poses and publish."""
+        if self._round_wait > 0:
+            self._waiting = False
+            self._wait_timer.cancel()
         now = self.get_clock().now()
         t = now.nanoseconds * 1e-9
+        self._sensed_at = t
         fresh = (t - self._stamps) <= self._stale
         self._publish(now.to_msg(), t, np.where(fresh[:, None], self._positions, np.nan), self._headings,
                       self._pose_stamps, fresh)
@@ -213,6 +250,10 @@ class RangeSensorSimNode(Node):
                                     dist[k, cols], pose_stamps[cols])
             pub.publish(msg)
             msgs.append(msg)
+        if self._sets_pub is not None:
+            sets = NeighbourSets()
+            conv.fill_neighbour_sets(sets, stamp, self._ids, self._ranges, adj, sensed, dist, pose_stamps)
+            self._sets_pub.publish(sets)
         graph = SensingGraph()
         conv.fill_sensing_graph(graph, stamp, self._ids, self._ranges, known, adj)
         self._graph_pub.publish(graph)

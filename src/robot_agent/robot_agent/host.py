@@ -4,20 +4,45 @@ For swarms larger than one process per robot allows on a machine (see bench/). P
 (of the host node ``robot_host``): ``scenario_file`` (the scenario YAML), ``robot_ids`` (the
 robots to host) and ``clock_mode``. Each robot node gets the parameters the runner would pass to
 its own process (:func:`robot_agent.config.robot_parameters`) and its namespace ``/robot_<id>``.
+
+The hosted robot nodes have no parameter services, no ``/rosout`` publisher and no type
+description service (each would add DDS endpoints per robot: 100 robots, 1,400 of them); their
+parameters are the host's ``scenario_file`` and ``robot_ids`` (``ros2 param get /robot_host
+robot_ids``), and their log lines go to the host's log. The ``lean_nodes`` lever
+(formation_ros.levers) turns this off for a benchmark.
+
+Wall time (``batched_host`` lever, on by default): the host subscribes once to
+``/formation/neighbour_sets`` (every robot's set in one message) and once to the leader state,
+hands each robot its inputs, and steps every robot that a set triggers in one
+:func:`formation_core.agent.agent_step` (a batch row computes what the robot computes alone;
+rows that do not share the tick's dt and leader state step alone). One timer does the robots'
+deferred poses and the watchdog (robot_agent.node, "wall time"). The robots still publish their
+own ``pose``, ``reference`` and ``status``. Lock-step: every robot node subscribes to its own
+topics, as a robot process does.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 
+import numpy as np
+from formation_msgs.msg import LeaderState, NeighbourSets
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from formation_ros import names
+from formation_core.agent import AgentStep, agent_step
+from formation_ros import conversions as conv
+from formation_ros import levers, names
 from formation_ros.node_main import ParameterReader, spin_nodes
+from formation_ros.qos import input_qos
 
 from .config import HostConfig, robot_parameters
-from .node import RobotAgentNode
+from .node import RobotAgentNode, WallTick, team_of
+
+#: Node options of a hosted robot with the ``lean_nodes`` lever: what a robot in a host does not need.
+LEAN_NODE_OPTIONS = {'start_parameter_services': False, 'enable_rosout': False}
+LEAN_NODE_PARAMETERS = {'start_type_description_service': False}
 
 
 def read_config(p: ParameterReader) -> HostConfig:
@@ -29,6 +54,75 @@ def read_config(p: ParameterReader) -> HostConfig:
     )
 
 
+class BatchStep:
+    """One :func:`formation_core.agent.agent_step` for many hosted robots' ticks.
+
+    Rows are the robots' own (:meth:`RobotAgentNode.step_rows`), padded to the widest neighbour
+    set with id -1 (padding contributes exact zeros). Robots whose tick has another dt or leader
+    state than the others' step alone.
+    """
+
+    def __init__(self, robots: list[RobotAgentNode]) -> None:
+        self._robots = list(robots)
+        self._shared_c = len({r.config.path_rate_c for r in robots}) == 1
+        self._teams: dict[tuple[int, ...], object] = {}
+
+    def _team(self, robots: list[RobotAgentNode]):
+        key = tuple(r.config.robot_id for r in robots)
+        team = self._teams.get(key)
+        if team is None:
+            if len(self._teams) >= 16:
+                self._teams.clear()
+            team = self._teams[key] = team_of([r.config for r in robots], [r.potential for r in robots])
+        return team
+
+    def run(self, ticks: list[tuple[RobotAgentNode, WallTick]]) -> None:
+        """Step every ``(robot, tick)`` and finish its tick (:meth:`RobotAgentNode.wall_end`)."""
+        groups: dict[tuple, list[tuple[RobotAgentNode, WallTick]]] = {}
+        for robot, tick in ticks:
+            _, x0, x0_next, _, _, _, dt = tick.step_inputs
+            groups.setdefault((dt, x0.tobytes(), x0_next.tobytes()), []).append((robot, tick))
+        for group in groups.values():
+            if len(group) == 1 or not self._shared_c:
+                for robot, tick in group:
+                    robot.wall_end(tick, robot._step(*tick.step_inputs))
+                continue
+            self._run_group(group)
+
+    def _run_group(self, group: list[tuple[RobotAgentNode, WallTick]]) -> None:
+        rows = []
+        for robot, tick in group:
+            position, _, _, ids, sensed, x0_sensed, _ = tick.step_inputs
+            rows.append(robot.step_rows(position, ids, sensed, x0_sensed))
+        r = len(rows)
+        width = max(row[2].shape[1] for row in rows)
+        refs = np.concatenate([row[0] for row in rows])
+        positions = np.concatenate([row[1] for row in rows])
+        ids = np.full((r, width), -1, dtype=np.int64)
+        tilde = np.zeros((r, width, 3))
+        for k, row in enumerate(rows):
+            j = row[2].shape[1]
+            ids[k, :j] = row[2][0]
+            tilde[k, :j] = row[3][0]
+        _, x0, x0_next, _, _, _, dt = group[0][1].step_inputs
+        step = agent_step(self._team([robot for robot, _ in group]), refs, positions, ids, tilde, x0, x0_next, dt)
+        for k, (robot, tick) in enumerate(group):
+            robot.wall_end(tick, step_row(step, k, rows[k][2].shape[1]))
+
+
+def step_row(step: AgentStep, k: int, width: int) -> AgentStep:
+    """Row ``k`` of a batch's :class:`AgentStep` as a one-robot step (``neighbours_used`` cut to its ``width``)."""
+    fields = {}
+    for f in dataclasses.fields(step):
+        value = getattr(step, f.name)
+        if f.name == 'neighbours_used':
+            value = None if value is None else value[k:k + 1, :width]
+        else:
+            value = value[k:k + 1]
+        fields[f.name] = value
+    return AgentStep(**fields)
+
+
 class RobotHostNode(Node):
     """The host of several robots; ``kwargs`` go to :class:`rclpy.node.Node`, and its context to the robots."""
 
@@ -36,13 +130,82 @@ class RobotHostNode(Node):
         super().__init__('robot_host', **kwargs)
         self.config = cfg = read_config(ParameterReader(self))
         use_sim_time = bool(self.get_parameter('use_sim_time').value)
-        self.robots = []
+        lean = levers.enabled('lean_nodes')
+        self._batched = cfg.clock_mode == 'wall' and levers.enabled('batched_host')
+        self.robots: list[RobotAgentNode] = []
         for robot_id in cfg.robot_ids:
             values = robot_parameters(cfg.scenario, robot_id, cfg.clock_mode)
             values['use_sim_time'] = use_sim_time
-            self.robots.append(RobotAgentNode(namespace=names.robot_namespace(robot_id), context=self.context,
-                                              parameter_overrides=[Parameter(k, value=v) for k, v in values.items()]))
-        self.get_logger().info(f'hosting {len(cfg.robot_ids)} robots {list(cfg.robot_ids)} from {cfg.scenario_file}')
+            if lean:
+                values.update(LEAN_NODE_PARAMETERS)
+            self.robots.append(RobotAgentNode(
+                namespace=names.robot_namespace(robot_id), context=self.context, shared_inputs=self._batched,
+                parameter_overrides=[Parameter(k, value=v) for k, v in values.items()],
+                **(LEAN_NODE_OPTIONS if lean else {})))
+        self._dropped = 0
+        if self._batched:
+            self._by_id = {robot.config.robot_id: robot for robot in self.robots}
+            self._batch = BatchStep(self.robots)
+            self._event_triggered = levers.enabled('event_triggered')
+            period = min(1.0 / robot.config.control_rate_hz for robot in self.robots) if self.robots else 1.0
+            qos = input_qos(cfg.clock_mode)
+            self.create_subscription(NeighbourSets, names.NEIGHBOUR_SETS, self._on_sets, qos)
+            self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader, qos)
+            self._timer = self.create_timer(period / 2 if self._event_triggered else period, self._on_timer)
+        self.get_logger().info(
+            f'hosting {len(cfg.robot_ids)} robots {list(cfg.robot_ids)} from {cfg.scenario_file}'
+            + (', inputs from /formation/neighbour_sets and one leader subscription, stepped in one batch'
+               if self._batched else '') + (', robot nodes without parameter services and /rosout' if lean else ''))
+
+    def _drop(self, what: str, exc: Exception) -> None:
+        self._dropped += 1
+        self.get_logger().warn(f'dropped {what} ({self._dropped} dropped so far): {exc}', throttle_duration_sec=5.0)
+
+    def _on_sets(self, msg: NeighbourSets) -> None:
+        now = self.get_clock().now()
+        try:
+            sets = conv.neighbour_sets_arrays(msg)
+        except conv.BadMessage as exc:
+            self._drop('neighbour sets', exc)
+            return
+        due = []
+        for robot_id, (ids, positions, stamps) in sets.items():
+            robot = self._by_id.get(robot_id)
+            if robot is not None and robot.take_neighbours(now.nanoseconds, ids, positions, stamps):
+                due.append(robot)
+        if due:
+            self._step(due, now)
+            self._timer.reset()                    # the deferred poses half a period from now
+
+    def _on_leader(self, msg: LeaderState) -> None:
+        try:
+            _, _, x0, v0 = conv.leader_arrays(msg)
+        except conv.BadMessage as exc:
+            self._drop('leader state', exc)
+            return
+        now_ns = self.get_clock().now().nanoseconds
+        stamp = conv.stamp_seconds(msg.header.stamp)
+        for robot in self.robots:
+            robot.take_leader(now_ns, stamp, x0, v0, msg.running)
+
+    def _on_timer(self) -> None:
+        now = self.get_clock().now()
+        if not self._event_triggered:
+            self._step(self.robots, now)
+            return
+        watchdog = []
+        for robot in self.robots:
+            if robot.pose_due:
+                robot.publish_due_pose(now)
+            elif robot.watchdog_due(now.nanoseconds):
+                watchdog.append(robot)
+        if watchdog:
+            self._step(watchdog, now)
+
+    def _step(self, robots: list[RobotAgentNode], now) -> None:
+        ticks = [(robot, tick) for robot in robots if (tick := robot.wall_begin(now)) is not None]
+        if ticks:
+            self._batch.run(ticks)
 
 
 def build_robot_nodes() -> list[Node]:

@@ -6,14 +6,17 @@ Subscribes ``neighbours`` (formation_msgs/NeighbourSet) and ``/formation/leader`
 ``reference`` (geometry_msgs/PoseStamped [m; world]), ``status`` (formation_msgs/RobotStatus) and,
 for an external base, ``cmd_vel`` (geometry_msgs/Twist, body frame). Plants: the batch simulator's
 (``plant_model``) or ``external``. Laws: ``gradient`` (Sec. 2) or ``social_potential`` (Sec. 3.3).
-Clocks: ``wall`` (a timer, latest inputs; stale inputs: hold) or ``lockstep`` (tick k once the
-neighbour set of t_k and the leader state of t_(k+1) are in). The design, the external-base
-conventions (REP-103, REP-105) and the stale policy are in docs/design.md, "The robot agent node".
+Clocks: ``wall`` (latest inputs, stale inputs: hold; the robot steps when its neighbour set
+arrives, its timer a watchdog, and publishes its pose half a period later, just before the
+sensor's next tick) or ``lockstep`` (tick k once the neighbour set of t_k and the leader state of
+t_(k+1) are in). The design, the external-base conventions (REP-103, REP-105) and the stale policy
+are in docs/design.md, "The robot agent node"; the wall-time data path in docs/qos.md.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from formation_msgs.msg import LeaderState, NeighbourSet, RobotStatus
@@ -24,16 +27,16 @@ from rclpy.parameter import Parameter
 from rclpy.clock import Clock, ClockType
 from rclpy.qos import qos_profile_sensor_data
 
-from formation_core.agent import AgentStep, agent_step, make_team, motion_heading, tracking_error
+from formation_core.agent import AgentStep, Team, agent_step, make_team, motion_heading, tracking_error
 from formation_core.plants import Unicycle
 from formation_core.reference import path_rate
 from formation_ros import conversions as conv
-from formation_ros import names
+from formation_ros import levers, names
 from formation_ros.lockstep import Ticks
 from formation_ros.config import ConfigError
 from formation_ros.messages import point, pose_stamped, quaternion_from_yaw
 from formation_ros.node_main import ParameterReader, main_for
-from formation_ros.qos import stream_qos
+from formation_ros.qos import input_qos, stream_qos
 
 from .config import RobotAgentConfig
 
@@ -43,12 +46,49 @@ ODOM = 'odom'              # nav_msgs/Odometry, header.frame_id = odom_frame (RE
 MOCAP_POSE = 'mocap_pose'  # geometry_msgs/PoseStamped, header.frame_id = odom_frame
 # A base's odometry may be published best effort or reliable: a best-effort subscription hears both.
 EXTERNAL_POSE_QOS = qos_profile_sensor_data
+#: Wall time, event-triggered: a neighbour set steps the robot if its last step is this many control
+#: periods old (an earlier one is kept for the next step); the watchdog steps it when no set came for
+#: WATCHDOG_INTERVALS sensor intervals, then every period until a set comes.
+MIN_STEP_PERIODS = 0.5
+WATCHDOG_INTERVALS = 1.5
+
+
+def team_of(configs: list[RobotAgentConfig], potentials: list) -> Team:
+    """The coordination parameters of robots with these configs (and social potentials, None for
+    the gradient law), one row each, for :func:`formation_core.agent.agent_step`; one robot's node
+    and a host stepping many (:mod:`robot_agent.host`) build it alike. The robots share c."""
+    return make_team([c.robot_id for c in configs], configs[0].path_rate_c, [c.alpha for c in configs],
+                     [(c.partner_ids, c.partner_weights, c.partner_distances) for c in configs],
+                     [c.leader_weight for c in configs], [c.leader_distance for c in configs],
+                     [c.coordination_law for c in configs], list(potentials),
+                     [max(c.sensing_range, 1e-9) for c in configs], [c.plant_model == 'perfect' for c in configs])
+
+
+@dataclass
+class WallTick:
+    """A wall-time tick that steps: what :meth:`RobotAgentNode.wall_begin` found, for :meth:`~RobotAgentNode.wall_end`."""
+
+    now: object                    # rclpy Time of the tick
+    t: float                       # the tick's time [s]
+    status: RobotStatus            # filled up to the step fields
+    position: np.ndarray           # (3,) x_i(t) [m; world]
+    heading: float                 # [rad; world]
+    pose_stamp: object             # the external pose's stamp, or None
+    ref_world: np.ndarray          # (3,) x_id(t) [m; world]
+    stamps: np.ndarray             # (J,) stamps of the sensed poses [s]
+    defer_pose: bool               # the pose goes out later (event-triggered), not with the status
+    step_inputs: tuple             # the arguments of RobotAgentNode._step
 
 
 class RobotAgentNode(Node):
-    """One robot; many may share a process (see :mod:`robot_agent.host`)."""
+    """One robot; many may share a process (see :mod:`robot_agent.host`).
 
-    def __init__(self, node_name: str = 'robot_agent', **kwargs) -> None:
+    ``shared_inputs`` (wall time): the node makes no neighbour or leader subscription and no timer
+    of its own; its host feeds it (:meth:`take_neighbours`, :meth:`take_leader`) and steps it
+    (:meth:`wall_begin`, :meth:`wall_end`, :meth:`publish_due_pose`).
+    """
+
+    def __init__(self, node_name: str = 'robot_agent', *, shared_inputs: bool = False, **kwargs) -> None:
         super().__init__(node_name, **kwargs)
         p = ParameterReader(self)
         T = Parameter.Type
@@ -77,21 +117,20 @@ class RobotAgentNode(Node):
         self._dropped = 0
         self._period = 1.0 / cfg.control_rate_hz
         self._potential = cfg.potential() if cfg.coordination_law == 'social_potential' else None
-        self._team = make_team([cfg.robot_id], cfg.path_rate_c, [cfg.alpha],
-                               [(cfg.partner_ids, cfg.partner_weights, cfg.partner_distances)], [cfg.leader_weight],
-                               [cfg.leader_distance], [cfg.coordination_law], [self._potential],
-                               [max(cfg.sensing_range, 1e-9)], [cfg.plant_model == 'perfect'])
+        self._team = team_of([cfg], [self._potential])
         self._lockstep = cfg.clock_mode == 'lockstep'
         if self._lockstep and cfg.external:
             raise ConfigError("clock_mode 'lockstep' needs a simulated plant: an external base runs on wall time "
                               "(clock_mode:=wall)")
-        qos = stream_qos(cfg.clock_mode)
+        qos, inputs = stream_qos(cfg.clock_mode), input_qos(cfg.clock_mode)
+        shared_inputs = shared_inputs and not self._lockstep
 
         self._pose_pub = self.create_publisher(PoseStamped, names.POSE, qos)
         self._ref_pub = self.create_publisher(PoseStamped, names.REFERENCE, qos)
         self._status_pub = self.create_publisher(RobotStatus, names.STATUS, qos)
-        self.create_subscription(NeighbourSet, names.NEIGHBOURS, self._on_neighbours, qos)
-        self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader, qos)
+        if not shared_inputs:
+            self.create_subscription(NeighbourSet, names.NEIGHBOURS, self._on_neighbours, inputs)
+            self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader, inputs)
         if cfg.external:
             self._cmd_pub = self.create_publisher(Twist, CMD_VEL, qos)
             if cfg.pose_source == 'odometry':
@@ -103,7 +142,7 @@ class RobotAgentNode(Node):
         if self._lockstep:
             self._init_lockstep()
         else:
-            self.create_timer(self._period, self._tick)
+            self._init_wall(own_timer=not shared_inputs)
         law = cfg.coordination_law
         if self._potential is not None:
             pot = self._potential
@@ -219,7 +258,8 @@ class RobotAgentNode(Node):
         if self._lockstep:
             self._lockstep_input(self._inbox_neighbours, msg.header.stamp, (ids, pos, stamps), 'neighbour set')
             return
-        self._neighbours = (self.get_clock().now().nanoseconds, ids, pos, stamps)
+        if self.take_neighbours(self.get_clock().now().nanoseconds, ids, pos, stamps):
+            self._tick()
 
     def _on_leader(self, msg: LeaderState) -> None:
         try:
@@ -230,7 +270,7 @@ class RobotAgentNode(Node):
         if self._lockstep:
             self._lockstep_input(self._inbox_leader, msg.header.stamp, (x0, msg.running), 'leader state')
             return
-        self._leader = (self.get_clock().now().nanoseconds, conv.stamp_seconds(msg.header.stamp), x0, v0, msg.running)
+        self.take_leader(self.get_clock().now().nanoseconds, conv.stamp_seconds(msg.header.stamp), x0, v0, msg.running)
 
     def _odom_to_world(self, position: np.ndarray, yaw: float) -> tuple[np.ndarray, float]:
         """A pose in ``odom_frame`` ``((3,) [m], yaw [rad])`` in the world frame (the static offset)."""
@@ -283,10 +323,23 @@ class RobotAgentNode(Node):
         return position, heading, stamp
 
     def _tick(self) -> None:
-        now = self.get_clock().now()
+        """One wall-time tick on the latest inputs: a step, or hold when they are stale."""
+        tick = self.wall_begin(self.get_clock().now())
+        if tick is not None:
+            self.wall_end(tick, self._step(*tick.step_inputs))
+
+    def wall_begin(self, now) -> WallTick | None:
+        """The wall-time tick at ``now`` up to the step: the plant moved to ``now``, the state decided.
+
+        A robot that does not step this tick (waiting for the leader, ready, holding on stale
+        inputs, an external base without a fresh pose) publishes its status here and gets None;
+        otherwise the tick is returned for :meth:`wall_end` with the step's inputs.
+        """
         now_ns = now.nanoseconds
         dt = self._period if self._last_tick_ns is None else min(2.0 * self._period, (now_ns - self._last_tick_ns) * 1e-9)
         self._last_tick_ns = now_ns
+        self._move_plant_to(now_ns)
+        defer_pose = self._event_triggered and not self._watchdog
         cfg = self.config
         status = RobotStatus()
         status.robot_id = cfg.robot_id
@@ -301,14 +354,15 @@ class RobotAgentNode(Node):
                 ref_world = self._leader_at(now_ns * 1e-9) + self._ref_tilde
                 status.tracking_error = float(np.linalg.norm(position - ref_world))
                 self._publish(now, position, ref_world, self._ref_tilde, status, publish_pose=False)
-            return
+            return None
         position, heading, pose_stamp = pose
 
         if self._leader is None:
             status.state = RobotStatus.STATE_WAITING
             self._hold_base()
-            self._publish(now, position, position, np.zeros(3), status, heading, pose_stamp)
-            return
+            self._publish(now, position, position, np.zeros(3), status, heading, pose_stamp, not defer_pose)
+            self._pose_after(defer_pose)
+            return None
         t = now_ns * 1e-9
         leader_age = (now_ns - self._leader[0]) * 1e-9
         neigh_age = np.inf if self._neighbours is None else (now_ns - self._neighbours[0]) * 1e-9
@@ -321,30 +375,159 @@ class RobotAgentNode(Node):
         if not self._leader[4]:
             status.state = RobotStatus.STATE_READY        # the leader waits for every robot
             self._hold_base()
-            self._publish(now, position, ref_world, self._ref_tilde, status, heading, pose_stamp)
-            return
+            self._publish(now, position, ref_world, self._ref_tilde, status, heading, pose_stamp, not defer_pose)
+            self._pose_after(defer_pose)
+            return None
         if leader_age > cfg.stale_timeout or neigh_age > cfg.stale_timeout or dt <= 0.0:
             status.state = RobotStatus.STATE_HOLDING
             self.get_logger().warn(
                 f'holding still: leader data {leader_age:.2f} s old, neighbour data {neigh_age:.2f} s old '
                 f'(stale after {cfg.stale_timeout} s)', throttle_duration_sec=5.0)
             self._hold_base()
-            self._publish(now, position, ref_world, self._ref_tilde, status, heading, pose_stamp)
-            return
+            self._publish(now, position, ref_world, self._ref_tilde, status, heading, pose_stamp, not defer_pose)
+            self._pose_after(defer_pose)
+            return None
 
         # Neighbours in the leader frame, each with x0 at the time its pose was taken.
         _, ids, sensed, stamps = self._neighbours
-        step = self._step(position, x0, self._leader_at(t + dt), ids, sensed, self._leader_at(stamps), dt)
+        return WallTick(now, t, status, position, heading, pose_stamp, ref_world, stamps, defer_pose,
+                        (position, x0, self._leader_at(t + dt), ids, sensed, self._leader_at(stamps), dt))
+
+    def wall_end(self, tick: WallTick, step: AgentStep) -> None:
+        """Publish the tick's status and reference (everything describes the tick's instant), then
+        command the base or let the plant track the new reference."""
+        status = tick.status
         self._fill_step_status(status, step)
-        status.sensed_pose_age = float(t - stamps[step.neighbours_used[0]].min()) if step.neighbours_used.any() else 0.0
-        # Everything published describes the instant `now` (the tick's start), then the state advances.
-        self._publish(now, position, ref_world, self._ref_tilde, status, heading, pose_stamp)
-        if cfg.external:
-            self._cmd_pub.publish(self._command(position, heading, step.reference_world[0],
+        used = step.neighbours_used[0]
+        status.sensed_pose_age = float(tick.t - tick.stamps[used].min()) if used.any() else 0.0
+        self._publish(tick.now, tick.position, tick.ref_world, self._ref_tilde, status, tick.heading, tick.pose_stamp,
+                      not tick.defer_pose)
+        if self.config.external:
+            dt = tick.step_inputs[-1]
+            self._cmd_pub.publish(self._command(tick.position, tick.heading, step.reference_world[0],
                                                 step.reference_velocity[0], dt))
         else:
-            self._advance_plant(position, step, dt)
+            self._plant_input = (step.reference_world[0], step.reference_velocity[0])
         self._ref_tilde = step.references[0]
+        self._pose_after(tick.defer_pose)
+
+    # -- wall time: event-triggered steps, the watchdog, the pose ------------------------------
+    def _init_wall(self, own_timer: bool) -> None:
+        """Wall time. With the ``event_triggered`` lever (formation_ros.levers, on by default) the
+        sensor's tick drives the loop, as a real sensor driver would: the robot steps when its
+        neighbour set arrives (:meth:`take_neighbours`), so the pose -> reference latency is
+        transport plus compute, not up to two unsynchronised periods; it publishes its pose half a
+        period after the step (:meth:`publish_due_pose`), just before the sensor's next tick, so the
+        sensor senses a pose at most about half a period old. Its timer is a watchdog: when no set
+        came for ``WATCHDOG_INTERVALS`` sensor intervals it steps the robot every period on the
+        latest inputs, which holds it once they are stale. Without the lever the timer steps it
+        every period and the pose goes out with the status.
+
+        A simulated plant moves along the input of its last step until the instant it is read
+        (:meth:`_move_plant_to`: a tick, or the pose), with the time that really passed (at most
+        two periods), so the pose and the status describe the instant of their stamp.
+        """
+        self._event_triggered = levers.enabled('event_triggered')
+        self._plant_ns: int | None = None             # the instant self._state describes [ns]
+        self._plant_input = None                       # (reference (3,), velocity (3,)) [m, m/s; world] tracked since
+        self._set_interval = self._period              # interval between neighbour sets [s], smoothed
+        self._last_set_ns: int | None = None
+        self._pose_due = False                         # event-triggered: the pose of the last step is still to go out
+        self._watchdog = True                          # no neighbour set lately: the timer steps the robot
+        self._timer = None
+        if own_timer:
+            self._timer = self.create_timer(self._period / 2 if self._event_triggered else self._period,
+                                            self._on_timer)
+
+    def take_neighbours(self, now_ns: int, ids: np.ndarray, positions: np.ndarray, stamps: np.ndarray) -> bool:
+        """Wall time: cache a validated neighbour set received at ``now_ns``; True if it should step
+        the robot now (event-triggered, and the last step is at least ``MIN_STEP_PERIODS`` old)."""
+        self._neighbours = (now_ns, ids, positions, stamps)
+        if not self._event_triggered:
+            return False
+        if self._last_set_ns is not None:
+            gap = min((now_ns - self._last_set_ns) * 1e-9, 10.0 * self._period)
+            self._set_interval += 0.1 * (gap - self._set_interval)
+        self._last_set_ns = now_ns
+        self._watchdog = False
+        return self._last_tick_ns is None or (now_ns - self._last_tick_ns) * 1e-9 >= MIN_STEP_PERIODS * self._period
+
+    @property
+    def potential(self):
+        """The social potential of the ``social_potential`` law, None for the gradient law."""
+        return self._potential
+
+    @property
+    def pose_due(self) -> bool:
+        """Event-triggered: the pose of the last tick is still to go out (:meth:`publish_due_pose`)."""
+        return self._pose_due
+
+    def take_leader(self, now_ns: int, stamp_s: float, x0: np.ndarray, v0: np.ndarray, running: bool) -> None:
+        """Wall time: cache a validated leader state received at ``now_ns``."""
+        self._leader = (now_ns, stamp_s, x0, v0, running)
+
+    def watchdog_due(self, now_ns: int) -> bool:
+        """Event-triggered: whether the timer should step the robot (no neighbour set has for a while)."""
+        if self._last_tick_ns is None:
+            return True
+        elapsed = (now_ns - self._last_tick_ns) * 1e-9
+        if self._watchdog:
+            return elapsed >= 0.75 * self._period
+        if elapsed >= WATCHDOG_INTERVALS * max(self._period, self._set_interval):
+            self._watchdog = True
+            return True
+        return False
+
+    def _on_timer(self) -> None:
+        if not self._event_triggered:
+            self._tick()
+        elif self._pose_due:
+            self.publish_due_pose(self.get_clock().now())
+        elif self.watchdog_due(self.get_clock().now().nanoseconds):
+            self._tick()
+
+    def _pose_after(self, deferred: bool) -> None:
+        """After a tick: an event-triggered tick's pose goes out half a period later (the timer, reset)."""
+        self._pose_due = deferred
+        if deferred and self._timer is not None:
+            self._timer.reset()
+
+    def publish_due_pose(self, now) -> None:
+        """The pose at ``now`` (the simulated plant moved along its input; an external base's latest
+        fresh pose with its own stamp), if a tick left one due."""
+        if not self._pose_due:
+            return
+        self._pose_due = False
+        if self.config.external:
+            if self._external_pose is None or (now.nanoseconds - self._external_pose[0]) * 1e-9 > self.config.stale_timeout:
+                return
+            _, stamp, position, heading = self._external_pose
+            stamp = now.to_msg() if stamp is None else stamp
+        else:
+            state, heading = self._plant_at(now.nanoseconds)
+            position, stamp = conv.to3(self._plant.position(state)), now.to_msg()
+        pose = pose_stamped(position, stamp)
+        pose.pose.orientation = quaternion_from_yaw(heading)
+        self._pose_pub.publish(pose)
+
+    def _plant_at(self, now_ns: int) -> tuple[object, float]:
+        """(state, heading [rad]) of the simulated plant at ``now_ns``: moved from the instant it
+        describes along the input it tracks, over the time passed (at most two periods)."""
+        if self._plant_ns is None or self._plant_input is None or now_ns <= self._plant_ns:
+            return self._state, self._heading
+        elapsed = min((now_ns - self._plant_ns) * 1e-9, 2.0 * self._period)
+        reference, velocity = self._plant_input
+        state = self._plant.step(self._state, reference, velocity, elapsed)
+        if isinstance(self._plant, Unicycle):
+            return state, float(self._plant.heading(state))
+        before, after = conv.to3(self._plant.position(self._state)), conv.to3(self._plant.position(state))
+        return state, float(motion_heading(before, after, np.array(self._heading), elapsed))
+
+    def _move_plant_to(self, now_ns: int) -> None:
+        """Wall time, simulated plant: its state becomes the one at ``now_ns`` (:meth:`_plant_at`)."""
+        if self._plant is not None:
+            self._state, self._heading = self._plant_at(now_ns)
+            self._plant_ns = now_ns
 
     # -- the step both clocks share -----------------------------------------------------------
     def _step(self, position: np.ndarray, x0: np.ndarray, x0_next: np.ndarray, ids: np.ndarray,
@@ -354,12 +537,17 @@ class RobotAgentNode(Node):
         ``sensed`` ``(J, 3)`` [m; world] are the neighbours' measured positions and ``x0_sensed``
         ``(J, 3)`` the leader's position at the instant each was measured.
         """
+        return agent_step(self._team, *self.step_rows(position, ids, sensed, x0_sensed), x0, x0_next, dt)
+
+    def step_rows(self, position: np.ndarray, ids: np.ndarray, sensed: np.ndarray,
+                  x0_sensed: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """This robot's row of :func:`formation_core.agent.agent_step`: ``(x~_id (1, 3), x_i (1, 3),
+        ids (1, J), sensed x~_j (1, J, 3))`` [m; leader frame, world for x_i]; a host stacks them."""
         sensed = np.array(sensed, dtype=float).reshape(-1, 3)
         if self._planar:
             sensed[:, 2] = 0.0                            # a planar robot: sensor noise off the plane is dropped
         sensed_tilde = sensed - np.asarray(x0_sensed, dtype=float).reshape(-1, 3)
-        return agent_step(self._team, self._ref_tilde[None, :], position[None, :], np.asarray(ids)[None, :],
-                          sensed_tilde[None], x0, x0_next, dt)
+        return self._ref_tilde[None, :], position[None, :], np.asarray(ids)[None, :], sensed_tilde[None]
 
     def _fill_step_status(self, status: RobotStatus, step: AgentStep) -> None:
         status.state = RobotStatus.STATE_TRACKING
@@ -499,10 +687,12 @@ class RobotAgentNode(Node):
         return cmd
 
     def _hold_base(self) -> None:
-        """External base: stand still (zero cmd_vel)."""
+        """Stand still: an external base gets a zero cmd_vel, a simulated plant stays where it is."""
         if self.config.external:
             self._speed = 0.0
             self._cmd_pub.publish(Twist())
+        else:
+            self._plant_input = None
 
     def _publish(self, now, position, reference, reference_tilde, status: RobotStatus, heading: float = 0.0,
                  pose_stamp=None, publish_pose: bool = True) -> None:

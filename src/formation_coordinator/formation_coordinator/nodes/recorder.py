@@ -14,13 +14,26 @@ Crash safety: every ``flush_period_s`` the MCAP writer flushes its open chunk to
 ``metadata.yaml`` is rewritten atomically, so a SIGKILL loses at most one flush period (the file
 then lacks its summary and footer; :mod:`formation_bag` still reads it). On SIGINT/SIGTERM the
 node's ``destroy_node`` closes the MCAP file (summary, footer), writes the final
-``metadata.yaml`` and ``recorder_counts.json`` ({topic: messages in the whole bag}) and logs one
-line per topic.
+``metadata.yaml`` and ``recorder_counts.json`` and logs one line per topic.
+
+Loss, counted (``recorder_counts.json``, also rewritten every flush; the runner copies it into
+``summary.json``): per topic ``published``, the messages its publisher wrote while the recorder
+was subscribed, from the writers' own sequence numbers (the DDS publication sequence number of
+every sample, 1, 2, 3, ... per publisher; a publisher that restarts begins a new run of them);
+``recorded``, the messages this recorder wrote to the bag; ``gaps``, sequence numbers missing
+between the first and the last one received; ``message_lost``, the samples the middleware
+reported lost (``message_lost`` events); ``lost`` = the larger of the two; and ``in_bag``, the
+messages of the topic in the whole bag (several files after a restart). A recorder restarted with
+``append`` continues the counts of the last flush of the one before, so what was published while
+none ran counts as lost. A sample published after
+the last one the recorder received is not seen by either count; the runner stops every publisher
+before the recorder. A topic with several publishers at once (their sequence numbers interleave)
+has ``published`` and ``gaps`` null.
 
 Restart: with ``append:=true`` a recorder started on the ``output_dir`` of a previous recorder
 that was killed continues the same bag: the earlier file is rewritten with its readable part if
 it was cut off, the new messages go to a new MCAP file (``<bag>_<n>.mcap``), metadata.yaml lists
-every file, and the counts (metadata.yaml, recorder_counts.json) are the whole bag's. The time
+every file, and the counts (metadata.yaml, ``in_bag`` of recorder_counts.json) are the whole bag's. The time
 between the files is what the recorder missed (:func:`formation_bag.file_gaps`). Without
 ``append`` a non-empty ``output_dir`` is refused (exit code 2).
 """
@@ -28,11 +41,14 @@ between the files is what the recorder missed (:func:`formation_bag.file_gaps`).
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 
 import rclpy.logging
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.subscription import Subscription
 
 from formation_bag import BagError, BagTopic, Rosbag2McapWriter, message_class, message_definition, write_atomically
 from formation_ros.config import ConfigError
@@ -79,6 +95,69 @@ def subscription_qos(offered: list[QoSProfile]) -> QoSProfile:
                       reliability=reliability, durability=durability)
 
 
+# --- loss accounting ------------------------------------------------------------------------------
+
+@dataclass
+class TopicCounts:
+    """What one topic's publishers wrote and this recorder received (see the module docstring)."""
+
+    several_publishers: bool = False
+    recorded: int = 0               # samples received and written by this recorder
+    published_before: int = 0       # samples of the earlier runs of sequence numbers (restarted publishers)
+    first: int | None = None        # first and last sequence number of the current run
+    last: int | None = None
+    message_lost: int = 0           # total_count_change of the message_lost events
+    no_sequence: int = 0            # samples without a publication sequence number (an RMW without them)
+
+    def received(self, seq: int | None) -> None:
+        self.recorded += 1
+        if seq is None or seq <= 0:
+            self.no_sequence += 1
+        elif self.last is None or seq <= self.last:       # the first sample, or a new publisher
+            if self.last is not None:
+                self.published_before += self.last - self.first + 1
+            self.first = self.last = seq
+        else:
+            self.last = seq
+
+    @property
+    def published(self) -> int | None:
+        if self.several_publishers or self.no_sequence:
+            return None
+        return self.published_before + (0 if self.last is None else self.last - self.first + 1)
+
+    def as_dict(self, in_bag: int) -> dict:
+        published = self.published
+        gaps = None if published is None else published - self.recorded
+        return {'published': published, 'recorded': self.recorded, 'gaps': gaps, 'message_lost': self.message_lost,
+                'lost': max(gaps or 0, self.message_lost), 'in_bag': in_bag,
+                'sequence': {'first': self.first, 'last': self.last, 'published_before': self.published_before,
+                             'without': self.no_sequence, 'several_publishers': self.several_publishers}}
+
+    @classmethod
+    def continued(cls, previous: dict | None, several_publishers: bool, in_bag: int | None = None) -> TopicCounts:
+        """The counts of a topic that an earlier recorder of the same bag counted (``append``; its
+        last flushed :meth:`as_dict`): a publisher that kept running continues its sequence, so
+        what it published while no recorder ran shows as a gap, i.e. lost. ``in_bag``: the topic's
+        messages in the bag as continued; the ones it holds beyond the last flushed count (a chunk
+        the killed writer wrote after it) are taken as the next sequence numbers."""
+        counts = cls(several_publishers=several_publishers)
+        seq = (previous or {}).get('sequence')
+        if seq is None:
+            return counts
+        counts.recorded = int(previous.get('recorded', 0))
+        counts.message_lost = int(previous.get('message_lost', 0))
+        counts.first, counts.last = seq.get('first'), seq.get('last')
+        extra = max(0, int(in_bag or 0) - counts.recorded)
+        if counts.last is not None and extra:
+            counts.recorded += extra
+            counts.last += extra
+        counts.published_before = int(seq.get('published_before', 0))
+        counts.no_sequence = int(seq.get('without', 0))
+        counts.several_publishers = several_publishers or bool(seq.get('several_publishers'))
+        return counts
+
+
 # --- the node ------------------------------------------------------------------------------------
 
 class RecorderNode(Node):
@@ -109,6 +188,8 @@ class RecorderNode(Node):
         except BagError as exc:
             raise ConfigError(f'output_dir: {exc}') from None
         self._subscribed: set[str] = set()       # topics this process subscribes to (the bag may hold more)
+        self.counts: dict[str, TopicCounts] = {}  # per subscribed topic
+        self._previous_counts = self._read_previous_counts() if cfg.append else {}
         self._ignored: set[str] = set()          # topics warned about once and skipped
         self._destroyed = False
         for report in self.bag.continued:
@@ -117,7 +198,7 @@ class RecorderNode(Node):
                 + ('' if report.whole else f' (damaged: {report.stop_reason}; rewritten with its readable part)'))
         self._discover()
         self.create_timer(cfg.discovery_period_s, self._discover)
-        self.create_timer(cfg.flush_period_s, self.bag.flush)
+        self.create_timer(cfg.flush_period_s, self._flush)
         self.get_logger().info(
             f'recording topics matching {cfg.topic_regex!r} into {self.bag.path / self.bag.files[-1].path} '
             f'(mcap, discovery every {cfg.discovery_period_s} s, flush every {cfg.flush_period_s} s'
@@ -145,12 +226,45 @@ class RecorderNode(Node):
                 self.get_logger().warn(f'not recording {topic}: {exc}')
                 continue
             self._subscribed.add(topic)
-            self.create_subscription(msg_class, topic, lambda data, entry=entry: self._on_message(entry, data),
-                                     subscription_qos(offered), raw=True)
+            counts = self.counts[topic] = TopicCounts.continued(self._previous_counts.get(topic), len(offered) > 1,
+                                                                entry.count)
+
+            def on_lost(event, counts=counts) -> None:
+                counts.message_lost += event.total_count_change
+
+            def on_message(*args, entry=entry, counts=counts) -> None:
+                # (data, info) from the SingleThreadedExecutor, one (data, info) tuple from the
+                # EventsExecutor of rclpy 7.1.6 (it passes the taken tuple as one argument).
+                data, info = args[0] if len(args) == 1 else args
+                self._on_message(entry, counts, data, info)
+            sub = self.create_subscription(msg_class, topic, on_message, subscription_qos(offered), raw=True,
+                                           event_callbacks=SubscriptionEventCallbacks(message_lost=on_lost))
+            # rclpy picks "with message info" from the callback's signature; *args reads as message only.
+            sub._callback_type = Subscription.CallbackType.WithMessageInfo
             self.get_logger().info(f'recording {topic} ({msgtype}, {len(offered)} publisher(s))')
 
-    def _on_message(self, topic: BagTopic, data: bytes) -> None:
+    def _on_message(self, topic: BagTopic, counts: TopicCounts, data: bytes, info: dict) -> None:
         self.bag.write(topic, self.get_clock().now().nanoseconds, data)
+        counts.received(info.get('publication_sequence_number'))
+
+    def loss_counts(self) -> dict[str, dict]:
+        """``{topic: {published, recorded, gaps, message_lost, lost, in_bag}}`` of every subscribed topic."""
+        topics = self.bag.topics
+        return {name: c.as_dict(topics[name].count if name in topics else 0) for name, c in sorted(self.counts.items())}
+
+    def _read_previous_counts(self) -> dict:
+        try:
+            previous = json.loads((self.bag.path / COUNTS_FILE).read_text())
+        except (OSError, ValueError):
+            return {}
+        return previous if isinstance(previous, dict) else {}
+
+    def _write_counts(self) -> None:
+        write_atomically(self.bag.path / COUNTS_FILE, json.dumps(self.loss_counts(), indent=2) + '\n')
+
+    def _flush(self) -> None:
+        self.bag.flush()
+        self._write_counts()
 
     def destroy_node(self) -> None:
         """Close the bag (MCAP footer, final metadata.yaml, counts file) once, then destroy the node."""
@@ -162,12 +276,12 @@ class RecorderNode(Node):
                    else rclpy.logging.get_logger(f'{self.get_logger().name}.bag'))
             try:
                 self.bag.close()
-                counts = {t.name: t.count for t in self.bag.topics.values()}      # the whole bag's
-                write_atomically(self.bag.path / COUNTS_FILE, json.dumps(counts, indent=2) + '\n')
-                for topic, count in counts.items():
-                    log.info(f'recorded {count} messages on {topic}')
+                self._write_counts()
+                for topic, c in self.loss_counts().items():
+                    log.info(f'recorded {c["recorded"]} messages on {topic} (published {c["published"]}, '
+                             f'lost {c["lost"]}, {c["in_bag"]} in the bag)')
                 log.info(f'bag {self.bag.path} closed: {self.bag.message_count} messages, '
-                         f'{len(counts)} topics, {len(self.bag.files)} file(s)')
+                         f'{len(self.bag.topics)} topics, {len(self.bag.files)} file(s)')
             except Exception as exc:  # noqa: BLE001 - report, and still destroy the node
                 log.error(f'closing the bag {self.bag.path} failed: {exc}')
         super().destroy_node()

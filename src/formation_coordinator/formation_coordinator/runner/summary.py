@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+import pathlib
+
 import numpy as np
 
 from formation_bag import file_gaps, file_spans, read_bag, topic_counts
@@ -9,6 +12,9 @@ from formation_core.scenario import Scenario
 from formation_ros import names
 from formation_ros.codes import CLASS_UNKNOWN, class_label
 from formation_ros.conversions import FORMATION_STATUS_FIELDS, formation_status_row
+
+#: Written by the recorder next to metadata.yaml (nodes/recorder.py), read here without rclpy.
+COUNTS_FILE = 'recorder_counts.json'
 
 
 def formation_status_arrays(bag_dir) -> dict[str, np.ndarray]:
@@ -29,6 +35,20 @@ def class_timeline(times: np.ndarray, classes: np.ndarray) -> list[tuple[float, 
     return out
 
 
+def recorder_loss(bag_dir) -> dict:
+    """The recorder's own loss count (``recorder_counts.json``, nodes/recorder.py): per topic
+    ``published`` (the publishers' sequence numbers), ``recorded`` and ``lost``, and the totals;
+    ``{'recorder_counts': None}`` without the file (a recorder that never flushed)."""
+    try:
+        counts = json.loads((pathlib.Path(bag_dir) / COUNTS_FILE).read_text())
+    except (OSError, ValueError):
+        return {'recorder_counts': None}
+    per_topic = {t: {k: c.get(k) for k in ('published', 'recorded', 'lost')} for t, c in sorted(counts.items())}
+    return {'messages_published': sum(c['published'] or 0 for c in per_topic.values()),
+            'messages_lost': sum(c['lost'] or 0 for c in per_topic.values()),
+            'recorder_counts': per_topic}
+
+
 def summarize_run(bag_dir, scenario: Scenario, duration: float) -> dict:
     """The run summary: F at start and end (of the references), classes, s0, message counts, and
     the bag's files with the gaps between them (a recorder restarted during the run)."""
@@ -45,6 +65,7 @@ def summarize_run(bag_dir, scenario: Scenario, duration: float) -> dict:
         'bag_files': [span.path.name for span in spans],
         'bag_file_gaps_s': [round(gap.gap_s, 3) for gap in file_gaps(bag_dir, spans)],
     }
+    summary.update(recorder_loss(bag_dir))
     if not np.any(valid):
         summary.update(formation_value_start=None, formation_value_end=None, final_graph_class=None,
                        class_timeline=[], s0_start=None, s0_end=None)

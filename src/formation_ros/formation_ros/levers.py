@@ -1,0 +1,68 @@
+"""Switches for the wall-time data path's optimisations, so that a benchmark can measure each one.
+
+Every lever is on unless the environment variable ``FORMATION_WALL_LEVERS`` says otherwise; a run
+started by the runner passes its environment on to every node, so ``bench/scale.py --levers``
+sets it per configuration (bench/README.md, "Levers"). The value is a comma-separated list:
+``all`` (the default), ``none``, lever names (only those on), or ``no-name`` (or ``-name``) items
+(all but those).
+
+* ``events_executor``: nodes spin in ``rclpy.experimental.EventsExecutor`` instead of the
+  ``SingleThreadedExecutor`` (formation_ros.node_main).
+* ``latest_qos``: wall-time control inputs subscribe best effort, keep last 1 (``LATEST_QOS``) and
+  publishers keep 1000 samples for the recorder (``STREAM_QOS``); off: reliable, keep last 10 on
+  both sides (formation_ros.qos).
+* ``event_triggered``: a wall-time robot steps when its neighbour set arrives and publishes its
+  pose half a sensor period later; its timer is a watchdog. Off: it steps on its own timer
+  (robot_agent.node).
+* ``lean_nodes``: the robots hosted by ``robot_host`` have no parameter services, no /rosout
+  and no type description service (robot_agent.host).
+* ``batched_host``: ``robot_host`` subscribes once to ``/formation/neighbour_sets`` and once to
+  the leader state and steps its robots in one batch (robot_agent.host).
+
+None of them changes a lock-step run's numbers: lock-step streams keep ``LOCKSTEP_QOS``, and its
+robots, sensor and leader act on ticks whatever the executor.
+"""
+
+from __future__ import annotations
+
+import os
+
+ENVIRONMENT_VARIABLE = 'FORMATION_WALL_LEVERS'
+LEVERS = ('events_executor', 'latest_qos', 'event_triggered', 'lean_nodes', 'batched_host')
+
+
+def parse(text: str | None) -> frozenset[str]:
+    """The levers that are on for a ``FORMATION_WALL_LEVERS`` value (None or empty: all).
+
+    Raises:
+        ValueError: an item is not a lever name (the message names it and the known levers).
+    """
+    items = [item.strip() for item in (text or 'all').split(',') if item.strip()]
+    on: set[str] = set()
+    off: set[str] = set()
+    for item in items:
+        negated = item.startswith(('-', 'no-'))
+        name = item.removeprefix('-') if item.startswith('-') else item.removeprefix('no-')
+        if name in ('all', 'none') and not negated:
+            on |= set(LEVERS) if name == 'all' else set()
+            continue
+        if name not in LEVERS:
+            raise ValueError(f'{ENVIRONMENT_VARIABLE}: unknown lever {name!r} in {text!r}; levers are '
+                             f'{", ".join(LEVERS)} (or all, none, no-name)')
+        (off if negated else on).add(name)
+    if off and not on:
+        on = set(LEVERS)
+    return frozenset(on - off)
+
+
+_ENABLED: frozenset[str] | None = None
+
+
+def enabled(name: str) -> bool:
+    """Whether lever ``name`` is on in this process (read from the environment once)."""
+    global _ENABLED
+    if name not in LEVERS:
+        raise ValueError(f'unknown lever {name!r}; levers are {", ".join(LEVERS)}')
+    if _ENABLED is None:
+        _ENABLED = parse(os.environ.get(ENVIRONMENT_VARIABLE))
+    return name in _ENABLED

@@ -1,0 +1,151 @@
+"""The wall-time data path: nothing lost in the bag, counted; event-triggered robots.
+
+A 10-robot wall-time run, one process per robot and all in one ``robot_host``: the recorder's own
+count (the publishers' sequence numbers against what it wrote, ``summary.json``) says that every
+message of every topic reached the bag. And one robot node in this process, fed by hand: it steps
+once per neighbour set, publishes its pose half a period after the step, and once the sets stop its
+timer steps it until the inputs are stale, then it holds.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+import time
+
+import numpy as np
+import pytest
+import yaml
+from formation_msgs.msg import LeaderState, NeighbourSet, RobotStatus
+from geometry_msgs.msg import PoseStamped
+
+from formation_bag import topic_counts
+from formation_ros import codes, names
+from formation_ros import conversions as conv
+from formation_ros.qos import STREAM_QOS
+from robot_agent.node import RobotAgentNode
+
+pytestmark = pytest.mark.integration
+
+RATE_HZ = 20.0
+DEADLINE_S = 20.0
+
+
+def ring_scenario(n: int, duration_s: float) -> dict:
+    """A regular n-gon, ring pairs, side 1 m, ranges 3 m, straight-line leader, every rate 20 Hz."""
+    radius = 1.0 / (2.0 * math.sin(math.pi / n))
+    angles = 2.0 * math.pi * np.arange(n) / n
+    return {
+        'name': f'wall_ring_{n}', 'dimension': 2, 'duration': float(duration_s), 'stale_timeout': 1.0,
+        'robots': [{'id': i, 'initial_position': [round(radius * math.cos(a), 4), round(radius * math.sin(a), 4)],
+                    'sensing_range': 3.0, 'alpha': 1.0} for i, a in enumerate(angles)],
+        'formation': {'shape': 'regular_polygon', 'side': 1.0, 'pairs': 'ring', 'weight': 1.0, 'leader_weight': 0.0},
+        'leader': {'path': {'type': 'straight_line', 'start': [0.0, 0.0], 'direction': [1.0, 0.0]},
+                   's0_initial': 0.0, 'c0': 0.1, 'alpha0': 1.0},
+        'reference': {'c': 0.1},
+        'robot_model': {'type': 'single_integrator', 'tracking_gain': 2.0, 'max_speed': 1.0},
+        'rates': {'control_hz': RATE_HZ, 'leader_hz': RATE_HZ, 'sensor_hz': RATE_HZ, 'monitor_hz': RATE_HZ},
+    }
+
+
+@pytest.mark.parametrize('hosting', ['process', 'shared'])
+def test_a_ten_robot_wall_time_run_loses_nothing(hosting, run_graph, tmp_path):
+    n = 10
+    scenario = tmp_path / 'ring.yaml'
+    scenario.write_text(yaml.safe_dump(ring_scenario(n, 8.0), sort_keys=False))
+    out, summary = run_graph(scenario, clock='wall', hosting=hosting, startup_timeout=90.0)
+
+    counts = summary['recorder_counts']
+    expected = {names.LEADER_STATE, names.SENSING_GRAPH, names.FORMATION_STATUS, names.NEIGHBOUR_SETS,
+                *(t for i in range(n) for t in names.robot_topics(i))}
+    assert expected <= set(counts), sorted(expected - set(counts))
+    for topic in expected:
+        c = counts[topic]
+        assert c['published'] is not None and c['published'] > 0, (topic, c)
+        assert (c['recorded'], c['lost']) == (c['published'], 0), (topic, c)
+    assert summary['messages_lost'] == 0
+    assert summary['messages_published'] == sum(c['published'] for c in counts.values())
+    # The count is the recorder's, the bag agrees with it.
+    in_bag = topic_counts(out / 'bag')
+    full = json.loads((out / 'bag' / 'recorder_counts.json').read_text())
+    assert {t: c['in_bag'] for t, c in full.items()} == {t: in_bag.get(t, 0) for t in full}
+    # Every robot tracked at about the rate for most of the run.
+    for i in range(n):
+        assert counts[names.robot_topic(i, names.STATUS)]['published'] >= 0.5 * RATE_HZ * 8.0, i
+    if hosting == 'shared':
+        assert 'stepped in one batch' in (out / 'logs' / 'robot_host.log').read_text()
+
+
+# --- one robot, by hand ----------------------------------------------------------------------------
+
+ROBOT_ID = 1
+STALE_S = 0.6
+
+
+def test_a_wall_time_robot_steps_once_per_neighbour_set_and_holds_when_they_stop(in_process):
+    robot = in_process.add(functools.partial(RobotAgentNode, namespace=names.robot_namespace(ROBOT_ID)),
+                           robot_id=ROBOT_ID, initial_position_m=[0.0, 0.0], partner_ids=[2], partner_weights=[1.0],
+                           partner_distances_m=[1.0], control_rate_hz=RATE_HZ, stale_timeout_s=STALE_S,
+                           clock_mode='wall')
+    probe = in_process.probe()
+    leader_pub = probe.create_publisher(LeaderState, names.LEADER_STATE, STREAM_QOS)
+    sets_pub = probe.create_publisher(NeighbourSet, names.robot_topic(ROBOT_ID, names.NEIGHBOURS), STREAM_QOS)
+    statuses: list[tuple[float, RobotStatus]] = []
+    poses: list[PoseStamped] = []
+    probe.create_subscription(RobotStatus, names.robot_topic(ROBOT_ID, names.STATUS),
+                              lambda m: statuses.append((time.monotonic(), m)), STREAM_QOS)
+    probe.create_subscription(PoseStamped, names.robot_topic(ROBOT_ID, names.POSE), poses.append, STREAM_QOS)
+    in_process.spin_until(lambda: leader_pub.get_subscription_count() and sets_pub.get_subscription_count()
+                          and probe.count_publishers(names.robot_topic(ROBOT_ID, names.STATUS)), DEADLINE_S,
+                          'the robot and the probe to match')
+
+    def send_leader():
+        msg = LeaderState()
+        conv.fill_leader_state(msg, probe.get_clock().now().to_msg(), 0.0, 0.0, 0.0, True, np.zeros(2),
+                               np.zeros(2), 2, [])
+        leader_pub.publish(msg)
+
+    def send_set():
+        now = probe.get_clock().now()
+        msg = NeighbourSet()
+        conv.fill_neighbour_set(msg, now.to_msg(), ROBOT_ID, 3.0, np.array([2]), np.array([[1.2, 0.0, 0.0]]),
+                                np.array([1.2]), np.array([now.nanoseconds * 1e-9]))
+        sets_pub.publish(msg)
+
+    def tracking():
+        return [m for _, m in statuses if m.state == codes.STATE_TRACKING]
+
+    send_leader()
+    # The leader runs, no neighbour set yet: the robot holds (not WAITING: it heard the leader).
+    in_process.spin_until(lambda: any(m.state == codes.STATE_HOLDING for _, m in statuses), DEADLINE_S,
+                          'the robot to hear the leader')
+    # Sets spaced by a period, each after the step of the one before: one step each, within the period.
+    steps = 10
+    for k in range(steps):
+        send_leader()
+        before = len(tracking())
+        sent = time.monotonic()
+        send_set()
+        in_process.spin_until(lambda: len(tracking()) > before, DEADLINE_S, f'the step of neighbour set {k}')
+        in_process.spin_for(max(0.0, sent + 1.0 / RATE_HZ - time.monotonic()))
+    steps_seen = tracking()
+    assert len(steps_seen) == steps, [m.state for _, m in statuses]
+    for m in steps_seen:
+        assert 0.0 <= m.sensed_pose_age < STALE_S, m.sensed_pose_age       # the set's own stamp, just sent
+        assert m.partners_sensed == 1
+    # The pose goes out after the step, half a period later (the timer, reset by the step).
+    step_ns = [conv.stamp_nanoseconds(m.header.stamp) for m in steps_seen]
+    pose_ns = sorted(conv.stamp_nanoseconds(p.header.stamp) for p in poses)
+    for t in step_ns[:-1]:
+        after = [p for p in pose_ns if p > t]
+        assert after and after[0] - t >= 0.45e9 / RATE_HZ, (t, after[:1])
+    # No more sets: the watchdog steps the robot on the last one until it is stale, then it holds.
+    last_set = time.monotonic()
+    in_process.spin_until(lambda: (send_leader() or True) and statuses and statuses[-1][1].state == codes.STATE_HOLDING,
+                          DEADLINE_S, 'the robot to hold once the set is stale')
+    held_at = next(t for t, m in statuses if m.state == codes.STATE_HOLDING and t > last_set)
+    assert held_at - last_set >= STALE_S * 0.9
+    watchdog_steps = [t for t, m in statuses if m.state == codes.STATE_TRACKING and last_set < t < held_at]
+    assert len(watchdog_steps) >= 3, 'the timer kept stepping the robot while its inputs were fresh'
+    assert robot.config.robot_id == ROBOT_ID

@@ -1,0 +1,214 @@
+"""The wall-time data path without DDS: lever switches, the batched neighbour message, the
+recorder's loss count, and a host's batched step against each robot's own step."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from builtin_interfaces.msg import Time
+from formation_msgs.msg import NeighbourSet, NeighbourSets
+
+from formation_coordinator.nodes.recorder import TopicCounts
+from formation_core.agent import agent_step
+from formation_ros import conversions as conv
+from formation_ros import levers
+from robot_agent.config import RobotAgentConfig
+from robot_agent.host import BatchStep, step_row
+from robot_agent.node import RobotAgentNode, team_of
+
+STAMP = Time(sec=12, nanosec=500_000_000)
+
+
+# --- levers ------------------------------------------------------------------------------------
+
+def test_levers_default_all_and_each_form_of_the_variable():
+    assert levers.parse(None) == levers.parse('') == levers.parse('all') == frozenset(levers.LEVERS)
+    assert levers.parse('none') == frozenset()
+    assert levers.parse('events_executor, latest_qos') == {'events_executor', 'latest_qos'}
+    assert levers.parse('no-event_triggered') == frozenset(levers.LEVERS) - {'event_triggered'}
+    assert levers.parse('-lean_nodes,-batched_host') == frozenset(levers.LEVERS) - {'lean_nodes', 'batched_host'}
+    assert levers.parse('all,no-latest_qos') == frozenset(levers.LEVERS) - {'latest_qos'}
+
+
+def test_an_unknown_lever_is_refused_naming_it_and_the_known_ones():
+    with pytest.raises(ValueError, match=r"unknown lever 'fast'.*events_executor"):
+        levers.parse('events_executor,fast')
+    with pytest.raises(ValueError, match='unknown lever'):
+        levers.enabled('fast')
+
+
+# --- formation_msgs/NeighbourSets --------------------------------------------------------------
+
+def _sensing_round(m: int, seed: int):
+    rng = np.random.default_rng(seed)
+    ids = np.arange(10, 10 + m)
+    adjacency = rng.random((m, m)) < 0.4
+    np.fill_diagonal(adjacency, False)
+    adjacency[1] = False                                  # an observer that senses nothing
+    measured = rng.normal(size=(m, m, 3))
+    distances = rng.random((m, m)) * 3.0
+    stamps = 100.0 + rng.random(m)
+    ranges = 1.0 + rng.random(m)
+    return ids, ranges, adjacency, measured, distances, stamps
+
+
+def test_neighbour_sets_carry_exactly_the_per_robot_sets():
+    ids, ranges, adjacency, measured, distances, stamps = _sensing_round(7, seed=3)
+    batch = NeighbourSets()
+    conv.fill_neighbour_sets(batch, STAMP, ids, ranges, adjacency, measured, distances, stamps)
+    split = conv.neighbour_sets_arrays(batch)
+    assert list(split) == ids.tolist()
+    for k, robot_id in enumerate(ids):
+        one = NeighbourSet()
+        cols = np.flatnonzero(adjacency[k])
+        conv.fill_neighbour_set(one, STAMP, robot_id, ranges[k], ids[cols], measured[k, cols], distances[k, cols],
+                                stamps[cols])
+        expected = conv.neighbour_arrays(one, expected_observer=int(robot_id))
+        for got, want in zip(split[int(robot_id)], expected):
+            np.testing.assert_array_equal(got, want)
+    assert split[int(ids[1])][0].size == 0                # the empty set is there, empty
+    np.testing.assert_array_equal(batch.sensing_ranges, ranges)
+
+
+@pytest.mark.parametrize('field, value, rule', [
+    ('counts', [1], 'counts must hold one number per observer'),
+    ('ids', [1, 2, 3, 4, 5, 6, 7, 8, 9], 'ids, positions and stamps must hold'),
+    ('stamps', [0.0], 'ids, positions and stamps must hold'),
+])
+def test_inconsistent_neighbour_sets_are_refused_naming_the_rule(field, value, rule):
+    ids, ranges, adjacency, measured, distances, stamps = _sensing_round(5, seed=1)
+    msg = NeighbourSets()
+    conv.fill_neighbour_sets(msg, STAMP, ids, ranges, adjacency, measured, distances, stamps)
+    setattr(msg, field, value)
+    with pytest.raises(conv.BadMessage, match=rule):
+        conv.neighbour_sets_arrays(msg)
+
+
+def test_neighbour_sets_with_a_nan_or_another_frame_are_refused():
+    ids, ranges, adjacency, measured, distances, stamps = _sensing_round(5, seed=2)
+    measured[:] = np.nan
+    msg = NeighbourSets()
+    conv.fill_neighbour_sets(msg, STAMP, ids, ranges, adjacency, measured, distances, stamps)
+    with pytest.raises(conv.BadMessage, match='positions must be finite'):
+        conv.neighbour_sets_arrays(msg)
+    msg.header.frame_id = 'map'
+    with pytest.raises(conv.BadMessage, match="frame_id must be 'world'"):
+        conv.neighbour_sets_arrays(msg)
+
+
+# --- the recorder's loss count ---------------------------------------------------------------------
+
+def _count(sequence, several=False) -> TopicCounts:
+    counts = TopicCounts(several_publishers=several)
+    for seq in sequence:
+        counts.received(seq)
+    return counts
+
+
+def test_every_sample_in_order_is_no_loss():
+    c = _count(range(5, 105)).as_dict(in_bag=100)
+    assert (c['published'], c['recorded'], c['gaps'], c['lost']) == (100, 100, 0, 0)
+
+
+def test_missing_sequence_numbers_are_lost_and_message_lost_events_count_too():
+    counts = _count([1, 2, 3, 6, 7, 10])
+    c = counts.as_dict(in_bag=6)
+    assert (c['published'], c['recorded'], c['gaps'], c['lost']) == (10, 6, 4, 4)
+    counts.message_lost = 7                                # the middleware knew of more
+    assert counts.as_dict(in_bag=6)['lost'] == 7
+
+
+def test_a_restarted_publisher_starts_a_new_run_of_sequence_numbers():
+    c = _count([*range(1, 51), *range(1, 31)]).as_dict(in_bag=80)
+    assert (c['published'], c['recorded'], c['lost']) == (80, 80, 0)
+    c = _count([*range(1, 51), *range(3, 31)]).as_dict(in_bag=78)    # the new one's first 2 unseen: not counted
+    assert (c['published'], c['lost']) == (78, 0)
+
+
+def test_several_publishers_or_no_sequence_numbers_give_no_published_count():
+    assert _count([1, 1, 2, 2], several=True).as_dict(in_bag=4)['published'] is None
+    c = _count([None, None]).as_dict(in_bag=2)
+    assert c['published'] is None and c['recorded'] == 2 and c['lost'] == 0
+
+
+def test_an_appended_recorder_continues_the_count_and_the_outage_is_lost():
+    first = _count(range(1, 101)).as_dict(in_bag=100)        # the recorder killed at its last flush
+    second = TopicCounts.continued(first, several_publishers=False)
+    for seq in range(131, 201):                               # 30 published while no recorder ran
+        second.received(seq)
+    c = second.as_dict(in_bag=170)
+    assert (c['published'], c['recorded'], c['lost']) == (200, 170, 30)
+    assert TopicCounts.continued(None, False).as_dict(0)['published'] == 0
+
+
+# --- a host's batch step == each robot's own step ----------------------------------------------------
+
+class _Robot:
+    """What BatchStep uses of a robot node, with the node's own step code (no DDS)."""
+
+    step_rows = RobotAgentNode.step_rows
+    _step = RobotAgentNode._step
+
+    def __init__(self, config: RobotAgentConfig, ref_tilde: np.ndarray) -> None:
+        self.config = config
+        self.potential = config.potential() if config.coordination_law == 'social_potential' else None
+        self._team = team_of([config], [self.potential])
+        self._ref_tilde = ref_tilde
+        self._planar = True
+        self.finished = None
+
+    def wall_end(self, tick, step) -> None:
+        self.finished = step
+
+
+class _Tick:
+    def __init__(self, step_inputs) -> None:
+        self.step_inputs = step_inputs
+
+
+def _config(robot_id: int, partners, law: str = 'gradient') -> RobotAgentConfig:
+    k = len(partners)
+    return RobotAgentConfig(
+        robot_id=robot_id, initial_position=np.zeros(2), control_rate_hz=20.0, path_rate_c=0.5, alpha=1.0,
+        partner_ids=np.array(partners), partner_weights=np.ones(k), partner_distances=np.full(k, 1.0),
+        leader_weight=0.0, leader_distance=0.0, plant_model='single_integrator', tracking_gain=2.0, max_speed=1.0,
+        stale_timeout=1.0, coordination_law=law, sensing_range=3.0)
+
+
+def test_a_batch_step_computes_what_each_robot_computes_alone():
+    rng = np.random.default_rng(7)
+    m = 6
+    configs = [_config(i, [(i - 1) % m, (i + 1) % m], 'social_potential' if i == 4 else 'gradient')
+               for i in range(m)]
+    x0, x0_next, dt = np.array([0.3, 0.1, 0.0]), np.array([0.305, 0.1, 0.0]), 0.05
+    robots, ticks, alone = [], [], []
+    for i, cfg in enumerate(configs):
+        robot = _Robot(cfg, np.append(rng.normal(size=2), 0.0))
+        seen = [j for j in range(m) if j != i and rng.random() < 0.7]        # sets of different widths
+        ids = np.array(seen, dtype=np.int64)
+        sensed = np.column_stack([rng.normal(size=(len(seen), 2)), np.zeros(len(seen))])
+        x0_sensed = np.tile(x0, (len(seen), 1)) - 0.01
+        position = np.append(rng.normal(size=2), 0.0)
+        inputs = (position, x0, x0_next, ids, sensed, x0_sensed, dt)
+        robots.append(robot)
+        ticks.append(_Tick(inputs))
+        alone.append(robot._step(*inputs))
+    BatchStep(robots).run(list(zip(robots, ticks)))
+    for robot, own in zip(robots, alone):
+        got = robot.finished
+        for name in ('references', 'tracking_error', 's_rate', 'value', 'gradient_norm', 'partners_sensed', 'limited',
+                     'path_advance', 'neighbours_used', 'reference_world', 'reference_velocity'):
+            np.testing.assert_allclose(getattr(got, name), getattr(own, name), rtol=0, atol=1e-12, err_msg=name)
+
+
+def test_step_row_cuts_a_row_to_its_own_width():
+    configs = [_config(0, [1]), _config(1, [0])]
+    team = team_of(configs, [None, None])
+    ids = np.array([[1, -1, -1], [0, 2, 3]])
+    tilde = np.zeros((2, 3, 3))
+    tilde[0, 0] = [1.0, 0.0, 0.0]
+    tilde[1, 0] = [-1.0, 0.0, 0.0]
+    step = agent_step(team, np.zeros((2, 3)), np.zeros((2, 3)), ids, tilde, np.zeros(3), np.zeros(3), 0.05)
+    row = step_row(step, 0, 1)
+    assert row.neighbours_used.shape == (1, 1) and row.references.shape == (1, 3)
+    np.testing.assert_array_equal(row.references, step.references[:1])
