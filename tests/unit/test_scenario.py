@@ -698,7 +698,7 @@ def test_load_scenario_refuses_binary_and_too_deep_files(tmp_path):
         load_scenario(binary)
     deep = tmp_path / 'deep.yaml'
     deep.write_text('name: ' + '[' * 5000 + ']' * 5000 + '\n')
-    with pytest.raises(ScenarioError, match='nested too deeply'):
+    with pytest.raises(ScenarioError, match='nested too deeply|maximum nesting depth'):   # PyYAML's or libyaml's limit
         load_scenario(deep)
     empty = tmp_path / 'empty.yaml'
     empty.write_text('')
