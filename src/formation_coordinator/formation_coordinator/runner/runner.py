@@ -249,7 +249,7 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domain
         back['recorder'] = lambda since: _bag_files(out / 'bag') > bag_files_before[0]
         start_node('leader', 'formation_coordinator', 'leader', leader_parameters(
             sc, options.clock, duration, options.step_timeout, options.real_time_factor, start_on_command=True),
-            lambda: watcher.leader_resume())
+            lambda: watcher.leader_resume(scenario.stale_timeout))
         back['leader'] = heard(names.LEADER_STATE)
         start_node('monitor', 'formation_coordinator', 'monitor', monitor_parameters(sc, options.clock))
         back['monitor'] = heard(names.FORMATION_STATUS)
@@ -338,7 +338,7 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domain
         wall_start, epoch_start = time.monotonic(), time.time()
         start_mono = wall_start
         wait_for(watcher.all_tracking, lambda: f'robots {watcher.not_tracking()} never reported tracking')
-        if lockstep:
+        if lockstep or not options.respawn:            # respawn: restarts resume from the statuses
             watcher.stop_robot_subscriptions()
         _log(options, f'graph up: all {len(ids)} robots tracking; running for {duration:g} s')
         next_report = time.monotonic() + 5.0

@@ -45,30 +45,34 @@ class GraphWatcher:
         self._heard: dict[str, float] = {}             # topic -> last receive time [s; time.monotonic]
         self._last_status: dict[int, conv.StatusArrays] = {}
         self._heading: dict[int, float] = {}           # robot -> yaw of its last pose [rad; world]
-        self._s0: float | None = None
+        self._leader: tuple[float, float, float] | None = None   # last running state: s0, ds0/dt, received
+        self._taken = 0                                # messages handled (spin drains the queues)
         self._status_subscriptions = []
         for robot_id in robot_ids:
-            self._status_subscriptions.append(self._node.create_subscription(
+            self._status_subscriptions.append(self._subscribe(
                 RobotStatus, names.robot_topic(robot_id, names.STATUS), lambda msg, i=robot_id: self._on_status(i, msg),
                 STREAM_QOS))
             if keep_state:
-                self._node.create_subscription(PoseStamped, names.robot_topic(robot_id, names.POSE),
+                self._subscribe(PoseStamped, names.robot_topic(robot_id, names.POSE),
                                                lambda msg, i=robot_id: self._on_pose(i, msg), STREAM_QOS)
-        self._node.create_subscription(FormationStatus, names.FORMATION_STATUS, self._on_formation_status, STREAM_QOS)
+        self._subscribe(FormationStatus, names.FORMATION_STATUS, self._on_formation_status, STREAM_QOS)
         if keep_state:
-            self._node.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader, STREAM_QOS)
-            self._node.create_subscription(SensingGraph, names.SENSING_GRAPH,
-                                           lambda _msg: self._hear(names.SENSING_GRAPH), STREAM_QOS)
+            self._subscribe(LeaderState, names.LEADER_STATE, self._on_leader, STREAM_QOS)
+            self._subscribe(SensingGraph, names.SENSING_GRAPH, lambda _msg: self._hear(names.SENSING_GRAPH), STREAM_QOS)
         if keep_state and markers:
             from visualization_msgs.msg import MarkerArray
-            self._node.create_subscription(MarkerArray, names.MARKERS, lambda _msg: self._hear(names.MARKERS),
-                                           STREAM_QOS)
+            self._subscribe(MarkerArray, names.MARKERS, lambda _msg: self._hear(names.MARKERS), STREAM_QOS)
 
         self.clock_ns: int | None = None              # the lock-step run's last /clock [ns]
-        self._node.create_subscription(Clock, names.CLOCK, self._on_clock,
-                                       QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+        self._subscribe(Clock, names.CLOCK, self._on_clock, QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
         self._start_pub = self._node.create_publisher(Empty, names.START, LATCHED_QOS)
         self._robot_ids = list(robot_ids)
+
+    def _subscribe(self, msg_type, topic: str, callback, qos):
+        def counted(msg) -> None:
+            self._taken += 1
+            callback(msg)
+        return self._node.create_subscription(msg_type, topic, counted, qos)
 
     def stop_robot_subscriptions(self) -> None:
         """Stop hearing every robot's status (once the graph is up, /clock and /formation/status say
@@ -98,12 +102,12 @@ class GraphWatcher:
 
     def _on_leader(self, msg: LeaderState) -> None:
         try:
-            s0, _, _, _ = conv.leader_arrays(msg)
+            s0, rate, _, _ = conv.leader_arrays(msg)
         except conv.BadMessage:
             return
         self._hear(names.LEADER_STATE)
         if msg.running:
-            self._s0 = s0
+            self._leader = (s0, rate, time.monotonic())
 
     def _on_formation_status(self, msg: FormationStatus) -> None:
         if msg.header.frame_id != names.WORLD_FRAME:
@@ -126,9 +130,15 @@ class GraphWatcher:
                 'resume_reference_m': [float(v) for v in status.reference_relative[:dimension]],
                 'resume_heading_rad': float(self._heading.get(robot_id, 0.0))}
 
-    def leader_resume(self) -> dict | None:
-        """The leader's resume parameters (its last running state's s0), or None before it ran."""
-        return None if self._s0 is None else {'resume_s0': float(self._s0)}
+    def leader_resume(self, stale_timeout: float) -> dict | None:
+        """The leader's resume parameters, or None before it ran: the s0 the robots extrapolated it to
+        before they stopped (its last running state's s0 advanced at its last rate ds0/dt for the time
+        since, at most ``stale_timeout`` [s]: each robot moves on the extrapolated leader until its
+        leader data is stale, then holds), so that x0 goes on from where the robots hold."""
+        if self._leader is None:
+            return None
+        s0, rate, received = self._leader
+        return {'resume_s0': float(s0 + rate * min(time.monotonic() - received, stale_timeout))}
 
     def _on_clock(self, msg: Clock) -> None:
         self.clock_ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
@@ -165,8 +175,16 @@ class GraphWatcher:
             topics += names.robot_topics(robot_id)
         return self.unsubscribed_topics(recorder_name, topics)
 
-    def spin(self, timeout: float) -> None:
+    def spin(self, timeout: float, drain: int = 1000) -> None:
+        """Handle what arrives within ``timeout`` [s], then everything already queued (up to ``drain``
+        messages): one message per wake would leave the watcher behind its queues (STREAM_QOS keeps
+        10), and a restarted robot would resume from a status several ticks old."""
         self._executor.spin_once(timeout_sec=timeout)
+        for _ in range(drain):
+            taken = self._taken
+            self._executor.spin_once(timeout_sec=0.0)
+            if self._taken == taken:
+                break
 
     def not_tracking(self) -> list[int]:
         return [i for i, s in self._state.items() if s != codes.STATE_TRACKING]
