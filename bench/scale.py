@@ -286,7 +286,8 @@ def bag_arrays(bag_dir: pathlib.Path, n: int) -> tuple[dict[int, dict[str, np.nd
     from formation_ros import names
     topics = {names.robot_topic(i, names.STATUS): i for i in range(n)}
     kinds = {**{names.robot_topic(i, names.POSE): 'pose' for i in range(n)},
-             **{names.robot_topic(i, names.NEIGHBOURS): 'neighbours' for i in range(n)}}
+             **{names.robot_topic(i, names.NEIGHBOURS): 'neighbours' for i in range(n)},
+             names.NEIGHBOUR_SETS: 'neighbours'}
     rows: dict[int, list[tuple[float, int, float, float, float]]] = {i: [] for i in range(n)}
     hops: dict[str, list[tuple[float, float]]] = {'pose': [], 'neighbours': []}
     for topic, _, received_ns, msg in read_bag(bag_dir, topics=[*topics, *kinds]):

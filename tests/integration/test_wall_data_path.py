@@ -57,13 +57,22 @@ def test_a_ten_robot_wall_time_run_loses_nothing(hosting, run_graph, tmp_path):
     out, summary = run_graph(scenario, clock='wall', hosting=hosting, startup_timeout=90.0)
 
     counts = summary['recorder_counts']
-    expected = {names.LEADER_STATE, names.SENSING_GRAPH, names.FORMATION_STATUS, names.NEIGHBOUR_SETS,
-                *(t for i in range(n) for t in names.robot_topics(i))}
-    assert expected <= set(counts), sorted(expected - set(counts))
-    for topic in expected:
+    streams = {names.LEADER_STATE, names.SENSING_GRAPH, names.FORMATION_STATUS, names.NEIGHBOUR_SETS,
+               *(names.robot_topic(i, t) for i in range(n) for t in (names.POSE, names.STATUS))}
+    if hosting == 'process':                      # each robot process subscribes to its own set
+        streams |= {names.robot_topic(i, names.NEIGHBOURS) for i in range(n)}
+    # Published on demand (formation_ros.demand): only the recorder listens, the status and the
+    # batched sets hold the same, so none is sent; the recorder subscribes all the same.
+    on_demand = {names.robot_topic(i, names.REFERENCE) for i in range(n)}
+    if hosting == 'shared':
+        on_demand |= {names.robot_topic(i, names.NEIGHBOURS) for i in range(n)}
+    assert streams | on_demand <= set(counts), sorted((streams | on_demand) - set(counts))
+    for topic in streams:
         c = counts[topic]
         assert c['published'] is not None and c['published'] > 0, (topic, c)
         assert (c['recorded'], c['lost']) == (c['published'], 0), (topic, c)
+    for topic in on_demand:
+        assert (counts[topic]['published'], counts[topic]['lost']) == (0, 0), (topic, counts[topic])
     assert summary['messages_lost'] == 0
     assert summary['messages_published'] == sum(c['published'] for c in counts.values())
     # The count is the recorder's, the bag agrees with it.
@@ -120,26 +129,37 @@ def test_a_wall_time_robot_steps_once_per_neighbour_set_and_holds_when_they_stop
     # The leader runs, no neighbour set yet: the robot holds (not WAITING: it heard the leader).
     in_process.spin_until(lambda: any(m.state == codes.STATE_HOLDING for _, m in statuses), DEADLINE_S,
                           'the robot to hear the leader')
-    # Sets spaced by a period, each after the step of the one before: one step each, within the period.
-    steps = 10
-    for k in range(steps):
-        send_leader()
-        before = len(tracking())
-        sent = time.monotonic()
-        send_set()
-        in_process.spin_until(lambda: len(tracking()) > before, DEADLINE_S, f'the step of neighbour set {k}')
-        in_process.spin_for(max(0.0, sent + 1.0 / RATE_HZ - time.monotonic()))
-    steps_seen = tracking()
-    assert len(steps_seen) == steps, [m.state for _, m in statuses]
+    # A set every period from a timer of the probe (as the sensor does): one step per set, no
+    # watchdog step in between, each status right after its set.
+    sets = 20
+    sent: list[float] = []
+
+    def tick():
+        if len(sent) < sets:
+            send_leader()
+            sent.append(time.monotonic())
+            send_set()
+    before = len(tracking())
+    probe.create_timer(1.0 / RATE_HZ, tick)
+    in_process.spin_until(lambda: len(sent) == sets, DEADLINE_S, 'the probe to send its neighbour sets')
+    in_process.spin_for(0.5 / RATE_HZ)
+    window = [(t, m) for t, m in statuses if sent[0] <= t and m.state == codes.STATE_TRACKING][:sets]
+    steps_seen = [m for _, m in window]
+    assert len(tracking()) - before <= sets                 # no step without a set while the sets come
+    assert len(steps_seen) >= sets - 2, [m.state for _, m in statuses]
     for m in steps_seen:
         assert 0.0 <= m.sensed_pose_age < STALE_S, m.sensed_pose_age       # the set's own stamp, just sent
         assert m.partners_sensed == 1
     # The pose goes out after the step, half a period later (the timer, reset by the step).
     step_ns = [conv.stamp_nanoseconds(m.header.stamp) for m in steps_seen]
     pose_ns = sorted(conv.stamp_nanoseconds(p.header.stamp) for p in poses)
+    delays = []
     for t in step_ns[:-1]:
         after = [p for p in pose_ns if p > t]
-        assert after and after[0] - t >= 0.45e9 / RATE_HZ, (t, after[:1])
+        assert after, (t, 'no pose after the step')
+        delays.append((after[0] - t) * 1e-9)
+    assert min(delays) >= 0.45 / RATE_HZ, delays             # never with the status: the timer, reset
+    assert np.median(delays) < 0.9 / RATE_HZ, delays         # before the next set
     # No more sets: the watchdog steps the robot on the last one until it is stale, then it holds.
     last_set = time.monotonic()
     in_process.spin_until(lambda: (send_leader() or True) and statuses and statuses[-1][1].state == codes.STATE_HOLDING,

@@ -18,6 +18,9 @@ sets it per configuration (bench/README.md, "Levers"). The value is a comma-sepa
   and no type description service (robot_agent.host).
 * ``batched_host``: ``robot_host`` subscribes once to ``/formation/neighbour_sets`` and once to
   the leader state and steps its robots in one batch (robot_agent.host).
+* ``on_demand``: a robot's ``reference`` and the per-robot ``neighbours`` sets (duplicates of the
+  status and of ``/formation/neighbour_sets``) are published only while a node other than the
+  recorder subscribes (formation_ros.demand).
 
 None of them changes a lock-step run's numbers: lock-step streams keep ``LOCKSTEP_QOS``, and its
 robots, sensor and leader act on ticks whatever the executor.
@@ -28,7 +31,7 @@ from __future__ import annotations
 import os
 
 ENVIRONMENT_VARIABLE = 'FORMATION_WALL_LEVERS'
-LEVERS = ('events_executor', 'latest_qos', 'event_triggered', 'lean_nodes', 'batched_host')
+LEVERS = ('events_executor', 'latest_qos', 'event_triggered', 'lean_nodes', 'batched_host', 'on_demand')
 
 
 def parse(text: str | None) -> frozenset[str]:

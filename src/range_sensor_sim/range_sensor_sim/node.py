@@ -20,7 +20,8 @@ Clocks (``clock_mode``): ``wall`` senses the latest poses on a timer at ``rate_h
 the robots, which step when their set arrives; a tick waits up to a quarter period for the poses of
 robots that have not sent one since the last sensing) and publishes every set once more in one
 ``/formation/neighbour_sets`` (formation_msgs/NeighbourSets) for ``robot_host``; poses are taken
-best effort, the latest only (formation_ros.qos, ``LATEST_QOS``);
+best effort, the latest only (formation_ros.qos, ``LATEST_QOS``); a robot's own set goes out only
+while a node other than the recorder subscribes to it (formation_ros.demand);
 ``lockstep`` senses tick k once it holds every robot's pose stamped t_k (robots in
 ``robot_ids`` order, the scenario's), and publishes every neighbour set and the graph stamped
 t_k. A robot whose pose of t_k has not come within ``step_timeout_s`` of wall time is left out of
@@ -43,6 +44,7 @@ from rclpy.parameter import Parameter
 from formation_core.sensor_models import SensingStage
 from formation_ros import conversions as conv
 from formation_ros import levers, names
+from formation_ros.demand import DemandWatch
 from formation_ros.lockstep import TickInbox, Ticks
 from formation_ros.node_main import ParameterReader, main_for
 from formation_ros.qos import input_qos, stream_qos
@@ -112,6 +114,8 @@ class RangeSensorSimNode(Node):
         # Wall time: every set once more in one message, for robot_host (one subscription per process).
         self._sets_pub = (self.create_publisher(NeighbourSets, names.NEIGHBOUR_SETS, qos)
                           if self._clock_mode == 'wall' else None)
+        # Wall time: a per-robot set only while someone but the recorder listens (the batch has it).
+        self._demand = DemandWatch(self, self._pubs) if self._clock_mode == 'wall' else None
         if self._clock_mode == 'lockstep':
             self._ticks = Ticks(rate)
             self._k = 0                                # the next tick to sense
@@ -244,6 +248,8 @@ class RangeSensorSimNode(Node):
             sensed = np.concatenate([sensed, np.zeros(sensed.shape[:2] + (3 - n,))], axis=2)
         msgs = []
         for k, pub in enumerate(self._pubs):
+            if self._demand is not None and not self._demand[k]:
+                continue
             cols = np.flatnonzero(adj[k])
             msg = NeighbourSet()
             conv.fill_neighbour_set(msg, stamp, self._ids[k], self._ranges[k], self._ids[cols], sensed[k, cols],

@@ -34,6 +34,7 @@ from formation_ros import conversions as conv
 from formation_ros import levers, names
 from formation_ros.lockstep import Ticks
 from formation_ros.config import ConfigError
+from formation_ros.demand import DemandWatch
 from formation_ros.messages import point, pose_stamped, quaternion_from_yaw
 from formation_ros.node_main import ParameterReader, main_for
 from formation_ros.qos import input_qos, stream_qos
@@ -428,6 +429,7 @@ class RobotAgentNode(Node):
         two periods), so the pose and the status describe the instant of their stamp.
         """
         self._event_triggered = levers.enabled('event_triggered')
+        self._reference_demand = DemandWatch(self, [self._ref_pub])   # the status carries it too
         self._plant_ns: int | None = None             # the instant self._state describes [ns]
         self._plant_input = None                       # (reference (3,), velocity (3,)) [m, m/s; world] tracked since
         self._set_interval = self._period              # interval between neighbour sets [s], smoothed
@@ -706,7 +708,8 @@ class RobotAgentNode(Node):
             pose = pose_stamped(position, stamp if pose_stamp is None else pose_stamp)
             pose.pose.orientation = quaternion_from_yaw(heading)
             self._pose_pub.publish(pose)
-        self._ref_pub.publish(pose_stamped(reference, stamp))
+        if self._reference_demand[0]:
+            self._ref_pub.publish(pose_stamped(reference, stamp))
         self._status_pub.publish(status)
 
 

@@ -1,0 +1,47 @@
+"""Topics published on demand: only while a node other than the recorder subscribes.
+
+Two wall-time streams duplicate another one: a robot's ``reference`` is also in its ``status``,
+and the per-robot ``neighbours`` sets are all in ``/formation/neighbour_sets``. They stay the
+interface of a robot process and of ``ros2 run`` (a robot subscribes to its own neighbours, a user
+or a visualiser to a reference), but when only the recorder listens, publishing them costs the
+publisher and the recorder a message each for nothing the bag does not already hold. With the
+``on_demand`` lever (formation_ros.levers) a :class:`DemandWatch` looks at the graph every
+``period_s`` and says which of its publishers have a subscriber other than the recorder.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from rclpy.node import Node
+from rclpy.publisher import Publisher
+
+from . import levers
+
+#: Node names whose subscriptions do not create a demand (the graph's own recorder).
+RECORDER_NODES = frozenset({'recorder'})
+
+
+class DemandWatch:
+    """Which of ``publishers`` have a subscriber that is not the recorder, looked up every ``period_s``.
+
+    Without the ``on_demand`` lever every publisher is always wanted. A new subscriber is heard
+    within one period; until the first look-up everything is wanted.
+    """
+
+    def __init__(self, node: Node, publishers: Sequence[Publisher], period_s: float = 1.0) -> None:
+        self._node = node
+        self._publishers = list(publishers)
+        self.wanted = [True] * len(self._publishers)
+        self.enabled = levers.enabled('on_demand')
+        if self.enabled and self._publishers:
+            self._refresh()
+            node.create_timer(period_s, self._refresh)
+
+    def _refresh(self) -> None:
+        for k, pub in enumerate(self._publishers):
+            self.wanted[k] = any(info.node_name not in RECORDER_NODES
+                                 for info in self._node.get_subscriptions_info_by_topic(pub.topic_name))
+
+    def __getitem__(self, k: int) -> bool:
+        return self.wanted[k]
