@@ -48,10 +48,13 @@ LONG_BACKOFF_S = 2.0
 
 
 def _kind_options(kind: str, out) -> RunOptions:
-    return RunOptions(out_dir=out, duration=12.0, clock='wall', respawn=True, quiet=True,
+    # The long outages (robot, sensor, leader) get 6 s more to recover: a killed robot comes back ~c0 x
+    # outage behind and pulls its partners (F rises, then falls again over ~6 s; longer on a loaded box).
+    long_outage = kind in ('robot', 'range_sensor_sim', 'leader')
+    return RunOptions(out_dir=out, duration=18.0 if long_outage else 12.0, clock='wall', respawn=True, quiet=True,
                       hosting='shared' if kind == 'robot_host' else 'process', markers=kind == 'markers',
                       live_port=free_port() if kind == 'live_view' else None,
-                      respawn_backoff=LONG_BACKOFF_S if kind in ('robot', 'range_sensor_sim', 'leader') else 0.5)
+                      respawn_backoff=LONG_BACKOFF_S if long_outage else 0.5)
 
 
 def _max_step(values: np.ndarray, times: np.ndarray, before: float) -> float:
