@@ -86,7 +86,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .reference import ReferenceStep
+from .reference import ReferenceStep, bounded_step
 from .sensing import DENSE_MAX_ROBOTS, min_pair_distance
 
 # max over t in [0, 1] of |d/dt smootherstep| = 30 t^2 (1 - t)^2 (at t = 1/2) and of
@@ -398,20 +398,7 @@ def social_value_and_gradient_edges(y: np.ndarray, terms: EdgeNeighbourTerms) ->
 def advance_social_edges(references: np.ndarray, terms: EdgeNeighbourTerms, path_advance: np.ndarray) -> ReferenceStep:
     """:func:`advance_social` with the sensed neighbours as an edge list (the same step)."""
     y = np.asarray(references, dtype=float)
-    want = path_advance if (isinstance(path_advance, np.ndarray) and path_advance.shape == (y.shape[0],)
-                            and path_advance.dtype == float) else \
-        np.array(np.broadcast_to(path_advance, (y.shape[0],)), dtype=float)
-    geo = _SocialGeometry(y, terms)
-    value, grad = geo.value_and_gradient(y)
-    g2 = grad[:, 0] * grad[:, 0]
-    for k in range(1, grad.shape[1]):
-        g2 = g2 + grad[:, k] * grad[:, k]
-    gnorm = np.sqrt(g2)
-    with np.errstate(divide='ignore'):
-        h0 = np.minimum(want, 1.0 / geo.curvature(None))
-        h = np.minimum(want, 1.0 / geo.curvature(2.0 * h0 * gnorm))
-    return ReferenceStep(references=y - h[:, None] * grad, advanced=h, limited=h < want,
-                         value=value, gradient=grad, gradient_norm=gnorm)
+    return bounded_step(y, _SocialGeometry(y, terms), path_advance)
 
 
 def total_potential(x: np.ndarray, delta: float, potential: SocialPotential) -> np.ndarray:

@@ -207,20 +207,32 @@ def pair_curvature_bound(y: np.ndarray, terms: PairTerms, reach: np.ndarray | fl
     return _Geometry(y, terms).curvature(reach)
 
 
-def advance_pairs(references: np.ndarray, terms: PairTerms, path_advance: np.ndarray) -> ReferenceStep:
-    """:func:`advance_references` with the terms as :class:`PairTerms` (the sparse form; the same step)."""
-    y = np.asarray(references, dtype=float)
+def bounded_step(references: np.ndarray, geometry, path_advance) -> ReferenceStep:
+    """The bounded gradient step of the module docstring, for any law given as a ``geometry``.
+
+    ``geometry`` has ``value_and_gradient(y) -> ((m,), (m, n))`` and ``curvature(reach) -> (m,)``
+    (R_i, with ``reach`` None for the bound at ``y``): one step ``y - h_i grad f_i(y)`` with
+    ``h_i = min(path_advance_i, 1 / R_i)``, R_i first at ``y`` and then over twice the step's length.
+    Used by :func:`advance_pairs` (gradient law) and
+    :func:`formation_core.potentials.advance_social_edges` (social potential).
+    """
+    y = references
     want = path_advance if (isinstance(path_advance, np.ndarray) and path_advance.shape == (y.shape[0],)
                             and path_advance.dtype == float) else \
         np.array(np.broadcast_to(path_advance, (y.shape[0],)), dtype=float)
-    geo = _Geometry(y, terms)
-    value, grad = geo.value_and_gradient(y)
+    value, grad = geometry.value_and_gradient(y)
     gnorm = np.sqrt(_sq(grad))
     with np.errstate(divide='ignore'):
-        h0 = np.minimum(want, 1.0 / geo.curvature(None))
-        h = np.minimum(want, 1.0 / geo.curvature(2.0 * h0 * gnorm))
+        h0 = np.minimum(want, 1.0 / geometry.curvature(None))
+        h = np.minimum(want, 1.0 / geometry.curvature(2.0 * h0 * gnorm))
     return ReferenceStep(references=y - h[:, None] * grad, advanced=h, limited=h < want,
                          value=value, gradient=grad, gradient_norm=gnorm)
+
+
+def advance_pairs(references: np.ndarray, terms: PairTerms, path_advance: np.ndarray) -> ReferenceStep:
+    """:func:`advance_references` with the terms as :class:`PairTerms` (the sparse form; the same step)."""
+    y = np.asarray(references, dtype=float)
+    return bounded_step(y, _Geometry(y, terms), path_advance)
 
 
 def local_value_and_gradient(y: np.ndarray, terms: LocalTerms) -> tuple[np.ndarray, np.ndarray]:

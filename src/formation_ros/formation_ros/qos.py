@@ -31,44 +31,25 @@ from . import levers
 #: Publisher depth of the reliable streams: samples a slow reliable reader may be behind [samples].
 STREAM_DEPTH = 1000
 
-STREAM_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=STREAM_DEPTH,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
+def _keep_last(depth: int, reliability: ReliabilityPolicy,
+               durability: DurabilityPolicy = DurabilityPolicy.VOLATILE) -> QoSProfile:
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=reliability, durability=durability)
 
-LATEST_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1,
-    reliability=ReliabilityPolicy.BEST_EFFORT,
-    durability=DurabilityPolicy.VOLATILE,
-)
 
-LOCKSTEP_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1000,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
+STREAM_QOS = _keep_last(STREAM_DEPTH, ReliabilityPolicy.RELIABLE)
+
+LATEST_QOS = _keep_last(1, ReliabilityPolicy.BEST_EFFORT)
+
+#: The same profile as the wall streams' publishers, on both sides of every lock-step stream.
+LOCKSTEP_QOS = _keep_last(STREAM_DEPTH, ReliabilityPolicy.RELIABLE)
 
 RECORDER_QOS = LOCKSTEP_QOS
 
 #: The wall-time profile of both sides before issue 10 (reliable, keep last 10), used only when the
 #: ``latest_qos`` lever is off (formation_ros.levers), so that a benchmark can measure the change.
-UNTUNED_STREAM_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=10,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
+UNTUNED_STREAM_QOS = _keep_last(10, ReliabilityPolicy.RELIABLE)
 
-LATCHED_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
+LATCHED_QOS = _keep_last(1, ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def stream_qos(clock_mode: str) -> QoSProfile:
