@@ -324,7 +324,14 @@ def test_verlet_list_stays_exact_while_robots_move_and_drift():
         # every pair not listed is farther than complete_within
         outside = np.setdiff1d(full.key, cand.key)
         assert np.all(d_all[np.searchsorted(full.key, outside)] > cand.complete_within)
-    assert 1 <= search.rebuilds < 60           # the common drift alone never forces a rebuild
+    assert search.rebuilds < 60                # the list is reused: fewer than one rebuild per two ticks
+    # The common drift alone never forces a rebuild: only the first build happens.
+    drifting = NeighbourSearch(ranges, 'spatial')
+    y = x.copy()
+    for _ in range(120):
+        y = y + np.array([0.3, 0.0])
+        drifting.candidates(y)
+    assert drifting.rebuilds == 1
     # robots not known (NaN) are never candidates
     x[5] = np.nan
     cand = search.candidates(x)
