@@ -44,10 +44,14 @@ from formation_msgs.msg import LeaderState
 from geometry_msgs.msg import PoseStamped
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-# Reliable, keep last 10 (not the graph's STREAM_QOS, which keeps 1000): the restart test bounds the
-# burst a restarted recorder receives from the writer's history by this depth.
-QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 duration_s, rate_hz, ack_timeout_s = (float(a) for a in sys.argv[1:4])
+if sys.argv[4] == 'stream':
+    # The graph's wall-time publishers: reliable, transient local, keep last 1000.
+    from formation_ros.qos import STREAM_QOS as QOS
+else:
+    # Reliable, volatile, keep last 10: the restart test bounds the burst a restarted recorder
+    # receives from the writer's unacknowledged samples by this depth.
+    QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 rclpy.init()
 node = Node('recorder_test_publisher')
 leader = node.create_publisher(LeaderState, '/formation/leader', QOS)
@@ -135,9 +139,10 @@ def start_recorder(group: ProcessGroup, bag: pathlib.Path, name: str = 'recorder
                               '-p', f'flush_period_s:={FLUSH_PERIOD_S}', '-p', f'append:={str(append).lower()}'])
 
 
-def start_publisher(group: ProcessGroup, duration_s: float, ack_timeout_s: float):
+def start_publisher(group: ProcessGroup, duration_s: float, ack_timeout_s: float, qos: str = 'volatile'):
+    """The publisher process; ``qos`` 'volatile' (reliable, keep last 10) or 'stream' (STREAM_QOS)."""
     return group.start('publisher', [sys.executable, '-c', PUBLISHER, str(duration_s), str(RATE_HZ),
-                                     str(ack_timeout_s)])
+                                     str(ack_timeout_s), qos])
 
 
 def test_clean_stop_gives_a_complete_bag(graph):
@@ -304,6 +309,41 @@ def test_restarted_with_append_the_recorder_continues_the_bag(graph):
     assert published_gap_s - 0.05 <= gap.gap_s <= published_gap_s + 10 / RATE_HZ + 0.25, (gap.gap_s, published_gap_s)
     print(f'\nrestart: sent {sent}, recorded {counts} in 2 files; missed {missed} (published over '
           f'{published_gap_s:.3f} s), gap {gap.gap_s:.3f} s between the files')
+
+
+def test_a_restarted_recorder_takes_the_outage_from_transient_local_writers(graph):
+    """With the graph's publisher profile (STREAM_QOS, transient local, keep last 1000) a recorder
+    killed and restarted with append:=true loses nothing: the writers deliver their history to the
+    new subscription, the restarted recorder drops what the bag already holds (by source timestamp)
+    and records the rest, so the bag holds every message exactly once, across two files."""
+    group, bag = graph
+    first = start_recorder(group, bag)
+    publisher = start_publisher(group, duration_s=6.0, ack_timeout_s=10.0, qos='stream')
+    wait_for(lambda: metadata_count(bag) >= 40, 30.0, 'metadata.yaml to count 40 messages', [first, publisher])
+    time.sleep(0.3)                                   # unflushed messages at the kill: recovered too
+    os.killpg(first.popen.pid, signal.SIGKILL)
+    first.popen.wait(timeout=10.0)
+    time.sleep(1.0)                                   # an outage: messages published while no recorder runs
+    second = start_recorder(group, bag, name='recorder_2', append=True)
+    wait_for(lambda: publisher.popen.poll() is not None, 60.0, 'the publisher to finish', [second, publisher])
+    assert publisher.popen.returncode == 0, publisher.log_tail(30)
+    codes = group.stop(stages=[[second]], sigint_grace=10.0)
+    assert codes['recorder_2'] == 0, second.log_tail(30)
+    sent = publisher_report(publisher)['sent']
+
+    meta = read_metadata(bag)
+    assert meta['relative_file_paths'] == ['bag_0.mcap', 'bag_1.mcap']
+    loss = json.loads((bag / 'recorder_counts.json').read_text())
+    for topic, value in ((LEADER_TOPIC, lambda m: m.s0), (POSE_TOPIC, lambda m: m.pose.position.x)):
+        runs = [[int(value(m.msg)) for m in formation_bag.read_bag(bag / name, topics=[topic])]
+                for name in meta['relative_file_paths']]
+        assert runs[0] and runs[1], (topic, runs)
+        assert runs[0] + runs[1] == list(range(sent[topic])), (topic, runs)   # each message once, in order
+        assert loss[topic]['already_recorded'] > 0, (topic, loss[topic])      # history it dropped
+        assert (loss[topic]['published'], loss[topic]['in_bag'], loss[topic]['lost']) == (
+            sent[topic], sent[topic], 0), (topic, loss[topic])
+    print(f'\nrestart with transient-local writers: sent {sent}, files {[f["message_count"] for f in meta["files"]]}, '
+          f'dropped as already recorded {[c["already_recorded"] for c in loss.values()]}')
 
 
 def test_refuses_a_non_empty_output_dir(tmp_path):

@@ -32,7 +32,6 @@ import fcntl
 import os
 import pathlib
 from collections.abc import Iterable
-from collections import Counter
 from dataclasses import dataclass
 from importlib.metadata import PackageNotFoundError, version
 
@@ -60,6 +59,12 @@ class BagTopic:
     serialization_format: str = 'cdr'
     count: int = 0
     channel_id: int | None = None   # its channel in the open file (None: not registered there yet)
+    last_publish_ns: int | None = None  # the latest publish time of its messages in the bag so far [ns]
+
+    def logged(self, publish_time_ns: int) -> None:
+        self.count += 1
+        if self.last_publish_ns is None or publish_time_ns > self.last_publish_ns:
+            self.last_publish_ns = publish_time_ns
 
 
 @dataclass
@@ -230,9 +235,9 @@ class Rosbag2McapWriter:
             _lock(probe, file)                      # released at once: only a test that no one writes it
         whole = is_whole_mcap(file)
         walk = McapWalk(file)
-        counts: Counter[str] = Counter()
-        for channel, _ in walk.messages():
-            counts[self._prior_topic(walk, channel, listed).name] += 1
+        logged: list[tuple[BagTopic, int]] = []
+        for channel, msg in walk.messages():
+            logged.append((self._prior_topic(walk, channel, listed), msg.publish_time))
         report = walk.report
         if report.not_mcap:
             raise BagWriteError(f'cannot continue bag {str(self.path)!r}: {file.name} is not an MCAP file')
@@ -241,8 +246,8 @@ class Rosbag2McapWriter:
         self.continued.append(report)
         if not (whole and report.whole):
             return self._rewrite_readable(file)
-        for name, count in counts.items():
-            self.topics[name].count += count
+        for topic, publish_time in logged:
+            topic.logged(publish_time)
         return BagFile(file.name, report.message_count, report.first_ns, report.last_ns)
 
     def _prior_topic(self, walk: McapWalk, channel, listed) -> BagTopic:
@@ -271,7 +276,7 @@ class Rosbag2McapWriter:
                     channels[channel.topic] = out.register(topic)
                 out.writer.add_message(channels[channel.topic], msg.log_time, msg.data, msg.publish_time,
                                        sequence=msg.sequence)
-                topic.count += 1
+                topic.logged(msg.publish_time)
                 entry.add(msg.log_time)
         finally:
             out.close(None)
@@ -339,10 +344,9 @@ class Rosbag2McapWriter:
                 raise BagWriteError(f'bag {str(self.path)!r}: topic {entry.name!r} has no message definition '
                                     '(add_topic with its definition first)')
             entry.channel_id = self._file.register(entry)
-        self._file.writer.add_message(entry.channel_id, timestamp_ns, data,
-                                      timestamp_ns if publish_time_ns is None else publish_time_ns,
-                                      sequence=entry.count)
-        entry.count += 1
+        publish_time_ns = timestamp_ns if publish_time_ns is None else publish_time_ns
+        self._file.writer.add_message(entry.channel_id, timestamp_ns, data, publish_time_ns, sequence=entry.count)
+        entry.logged(publish_time_ns)
         self.files[-1].add(timestamp_ns)
         self._dirty = True
 

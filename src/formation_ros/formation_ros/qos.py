@@ -2,12 +2,16 @@
 
 Which stream uses which, and why (docs/qos.md has the table):
 
-* ``STREAM_QOS`` (reliable, keep last 1000): every wall-time **publisher** of the graph's
-  streams (pose, reference, status, neighbours, neighbour sets, leader state, sensing graph,
-  formation status). Reliable so that a reliable reader (the recorder) gets every sample: the
-  writer keeps what that reader has not acknowledged, up to 1000 samples (50 s at 20 Hz), and
-  re-sends it. A best-effort reader of the same writer takes only what arrives, and the writer
-  keeps nothing for it.
+* ``STREAM_QOS`` (reliable, transient local, keep last 1000): every wall-time **publisher** of
+  the graph's streams (pose, reference, status, neighbours, neighbour sets, leader state, sensing
+  graph, formation status). Reliable so that a reliable reader (the recorder) gets every sample:
+  the writer keeps what that reader has not acknowledged, up to 1000 samples (50 s at 20 Hz), and
+  re-sends it. Transient local so that a reader that matches the writer late gets the writer's
+  last 1000 samples too: a restarted robot publishes before the recorder has discovered it (up to
+  seconds on a loaded machine), and without it those samples would never reach the bag. Only the
+  recorder asks for that history (it subscribes transient local when every publisher offers it);
+  every other reader is volatile and gets nothing old. A best-effort reader of the same writer
+  takes only what arrives.
 * ``LATEST_QOS`` (best effort, keep last 1): the wall-time **control inputs**, where a node
   only wants the newest value (a robot's neighbours and leader state, the sensor's poses, the
   leader's and monitor's statuses). A lost or late sample is superseded by the next one within
@@ -18,6 +22,8 @@ Which stream uses which, and why (docs/qos.md has the table):
   latest", so nothing may be overwritten before it is taken (1000 ticks of slack).
 * ``RECORDER_QOS`` (reliable, keep last 1000): the recorder's subscriptions, so that a burst is
   written, not overwritten, while the recorder is busy; with a reliable writer nothing is lost.
+* ``WATCH_QOS`` (reliable, volatile, keep last 1000): readers that want every sample from now on
+  but no history (the runner's watcher, markers, tests' probes).
 * ``LATCHED_QOS``: one-shot commands (the start signal), kept for late joiners.
 
 :func:`stream_qos` and :func:`input_qos` pick the publisher and the control-input profile of a
@@ -36,11 +42,14 @@ def _keep_last(depth: int, reliability: ReliabilityPolicy,
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=reliability, durability=durability)
 
 
-STREAM_QOS = _keep_last(STREAM_DEPTH, ReliabilityPolicy.RELIABLE)
+STREAM_QOS = _keep_last(STREAM_DEPTH, ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL)
+
+WATCH_QOS = _keep_last(STREAM_DEPTH, ReliabilityPolicy.RELIABLE)
 
 LATEST_QOS = _keep_last(1, ReliabilityPolicy.BEST_EFFORT)
 
-#: The same profile as the wall streams' publishers, on both sides of every lock-step stream.
+#: Both sides of every lock-step stream (volatile: the start barrier re-announces tick 0 until
+#: every reader holds it, so no reader needs history).
 LOCKSTEP_QOS = _keep_last(STREAM_DEPTH, ReliabilityPolicy.RELIABLE)
 
 RECORDER_QOS = LOCKSTEP_QOS

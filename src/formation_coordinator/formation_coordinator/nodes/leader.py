@@ -47,7 +47,7 @@ from formation_ros import conversions as conv
 from formation_ros import names
 from formation_ros.lockstep import TickInbox, Ticks
 from formation_ros.node_main import ParameterReader, main_for
-from formation_ros.qos import LATCHED_QOS, stream_qos
+from formation_ros.qos import LATCHED_QOS, input_qos, stream_qos
 from formation_ros.subscriptions import status_subscriptions
 
 from .config import LeaderConfig
@@ -92,7 +92,7 @@ class LeaderNode(Node):
         self._period = 1.0 / sc.rates.leader_hz
         qos = stream_qos(self._clock_mode)
         self._pub = self.create_publisher(LeaderState, names.LEADER_STATE, qos)
-        status_subscriptions(self, self._ids, self._on_status, qos)
+        status_subscriptions(self, self._ids, self._on_status, input_qos(self._clock_mode))
         self.create_subscription(Empty, names.START, self._on_start, LATCHED_QOS)
         if self._clock_mode == 'lockstep':
             self._init_lockstep(cfg.run_duration)

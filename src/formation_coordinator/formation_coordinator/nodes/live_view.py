@@ -119,8 +119,9 @@ class LiveViewNode(Node):
 
 
 def _qos_for(publishers) -> QoSProfile:
-    """A subscription every publisher matches (best effort if any publisher is)."""
-    return subscription_qos([info.qos_profile for info in publishers]) if publishers else RECORDER_QOS
+    """A subscription every publisher matches (best effort if any publisher is), volatile: a viewer
+    wants what happens from now on, not the writers' kept history."""
+    return subscription_qos([info.qos_profile for info in publishers], history=False) if publishers else RECORDER_QOS
 
 
 main = main_for(LiveViewNode, 'live_view')

@@ -24,7 +24,7 @@ from formation_ros import conversions as conv
 from formation_ros import names
 from formation_ros.messages import point
 from formation_ros.node_main import ParameterReader, main_for
-from formation_ros.qos import STREAM_QOS
+from formation_ros.qos import STREAM_QOS, WATCH_QOS
 from formation_ros.subscriptions import status_subscriptions
 
 from .config import MarkersConfig
@@ -57,9 +57,9 @@ class MarkersNode(Node):
         self._leader: np.ndarray | None = None
         self._s0 = sc.leader.s0_initial
         self._pub = self.create_publisher(MarkerArray, names.MARKERS, STREAM_QOS)
-        self.create_subscription(SensingGraph, names.SENSING_GRAPH, self._on_graph, STREAM_QOS)
-        self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader, STREAM_QOS)
-        status_subscriptions(self, self._ids, self._on_status, STREAM_QOS)
+        self.create_subscription(SensingGraph, names.SENSING_GRAPH, self._on_graph, WATCH_QOS)
+        self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader, WATCH_QOS)
+        status_subscriptions(self, self._ids, self._on_status, WATCH_QOS)
         self.create_timer(1.0 / cfg.rate_hz, self._tick)
         self.get_logger().info(f'markers for {sc.size} robots on {names.MARKERS} at {cfg.rate_hz} Hz')
 

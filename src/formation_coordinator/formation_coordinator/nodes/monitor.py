@@ -28,7 +28,7 @@ from formation_ros import conversions as conv
 from formation_ros import names
 from formation_ros.lockstep import TickInbox, Ticks
 from formation_ros.node_main import ParameterReader, main_for
-from formation_ros.qos import stream_qos
+from formation_ros.qos import input_qos, stream_qos
 from formation_ros.subscriptions import status_subscriptions
 
 from .config import MonitorConfig
@@ -68,8 +68,8 @@ class MonitorNode(Node):
             self._pending: int | None = 0              # the tick to publish once complete (t_0 first)
             self._tick0: FormationStatus | None = None # re-announced until the clock runs (late joiners)
             self._hello = self.create_timer(0.5, self._announce, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        qos = stream_qos(self._clock_mode)
-        self._pub = self.create_publisher(FormationStatus, names.FORMATION_STATUS, qos)
+        qos = input_qos(self._clock_mode)
+        self._pub = self.create_publisher(FormationStatus, names.FORMATION_STATUS, stream_qos(self._clock_mode))
         status_subscriptions(self, self._ids, self._on_status, qos)
         self.create_subscription(SensingGraph, names.SENSING_GRAPH, self._on_graph, qos)
         self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader, qos)

@@ -2,7 +2,11 @@
 
 What ``ros2 bag record -s mcap`` would write on a full Jazzy install (there is no rosbag2_py
 here): the topics are discovered periodically, subscribed with ``raw=True`` and their CDR bytes
-written as they are, with the receive time from the node clock as log and publish time [ns].
+written as they are, with the receive time from the node clock as log time and the publisher's
+source timestamp as publish time [ns] (as rosbag2 Jazzy's recv and send timestamps). A topic
+whose publishers are all transient local (the graph's wall-time streams, formation_ros.qos) is
+subscribed transient local, so a writer that the recorder discovers late (a restarted robot)
+still delivers what it published before the match, up to its history depth.
 Each type's ``ros2msg`` schema is :func:`formation_bag.message_definition` (its ``.msg`` text
 from the ament index followed by its dependencies in rosbag2's format), so the bag is
 self-describing (rosbags, Foxglove). The ``offered_qos_profiles`` are the publishers' QoS at
@@ -34,7 +38,13 @@ Restart: with ``append:=true`` a recorder started on the ``output_dir`` of a pre
 that was killed continues the same bag: the earlier file is rewritten with its readable part if
 it was cut off, the new messages go to a new MCAP file (``<bag>_<n>.mcap``), metadata.yaml lists
 every file, and the counts (metadata.yaml, ``in_bag`` of recorder_counts.json) are the whole bag's. The time
-between the files is what the recorder missed (:func:`formation_bag.file_gaps`). Without
+between the files is when no recorder ran (:func:`formation_bag.file_gaps`). The
+transient-local writers deliver their history again to the restarted recorder: a sample whose
+source timestamp is not later than the publish time (the source timestamp) of the topic's last
+message in the bag is dropped as already recorded (counted in ``already_recorded``), and the
+others, including what was published while no recorder ran, are recorded: a restart loses nothing
+that the writers still hold (1000 samples). A topic with publishers on several hosts needs their
+clocks synchronised (chrony) for this. Without
 ``append`` a non-empty ``output_dir`` is refused (exit code 2).
 """
 
@@ -82,14 +92,15 @@ def qos_dict(qos: QoSProfile) -> dict:
     }
 
 
-def subscription_qos(offered: list[QoSProfile]) -> QoSProfile:
+def subscription_qos(offered: list[QoSProfile], history: bool = True) -> QoSProfile:
     """RECORDER_QOS, made compatible with every publisher as rosbag2 does: best effort if any
-    publisher is, transient local only if all publishers are."""
+    publisher is, transient local only if all publishers are (and ``history`` is asked for: the
+    writers' kept samples are delivered when the subscription matches them)."""
     reliability = RECORDER_QOS.reliability
     durability = RECORDER_QOS.durability
     if any(q.reliability == ReliabilityPolicy.BEST_EFFORT for q in offered):
         reliability = ReliabilityPolicy.BEST_EFFORT
-    if offered and all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered):
+    if history and offered and all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered):
         durability = DurabilityPolicy.TRANSIENT_LOCAL
     return QoSProfile(history=RECORDER_QOS.history, depth=RECORDER_QOS.depth,
                       reliability=reliability, durability=durability)
@@ -108,6 +119,7 @@ class TopicCounts:
     last: int | None = None
     message_lost: int = 0           # total_count_change of the message_lost events
     no_sequence: int = 0            # samples without a publication sequence number (an RMW without them)
+    already_recorded: int = 0       # history samples a restarted recorder dropped (in the bag already)
 
     def received(self, seq: int | None) -> None:
         self.recorded += 1
@@ -130,7 +142,7 @@ class TopicCounts:
         published = self.published
         gaps = None if published is None else published - self.recorded
         return {'published': published, 'recorded': self.recorded, 'gaps': gaps, 'message_lost': self.message_lost,
-                'lost': max(gaps or 0, self.message_lost), 'in_bag': in_bag,
+                'lost': max(gaps or 0, self.message_lost), 'in_bag': in_bag, 'already_recorded': self.already_recorded,
                 'sequence': {'first': self.first, 'last': self.last, 'published_before': self.published_before,
                              'without': self.no_sequence, 'several_publishers': self.several_publishers}}
 
@@ -226,25 +238,31 @@ class RecorderNode(Node):
                 self.get_logger().warn(f'not recording {topic}: {exc}')
                 continue
             self._subscribed.add(topic)
+            recorded_until = entry.last_publish_ns if self.config.append else None
             counts = self.counts[topic] = TopicCounts.continued(self._previous_counts.get(topic), len(offered) > 1,
                                                                 entry.count)
 
             def on_lost(event, counts=counts) -> None:
                 counts.message_lost += event.total_count_change
 
-            def on_message(*args, entry=entry, counts=counts) -> None:
+            def on_message(*args, entry=entry, counts=counts, recorded_until=recorded_until) -> None:
                 # (data, info) from the SingleThreadedExecutor, one (data, info) tuple from the
                 # EventsExecutor of rclpy 7.1.6 (it passes the taken tuple as one argument).
                 data, info = args[0] if len(args) == 1 else args
-                self._on_message(entry, counts, data, info)
+                sent = info.get('source_timestamp') or None
+                if recorded_until is not None and sent is not None and sent <= recorded_until:
+                    counts.already_recorded += 1           # history the killed recorder wrote
+                    return
+                self._on_message(entry, counts, data, info, sent)
             sub = self.create_subscription(msg_class, topic, on_message, subscription_qos(offered), raw=True,
                                            event_callbacks=SubscriptionEventCallbacks(message_lost=on_lost))
             # rclpy picks "with message info" from the callback's signature; *args reads as message only.
             sub._callback_type = Subscription.CallbackType.WithMessageInfo
             self.get_logger().info(f'recording {topic} ({msgtype}, {len(offered)} publisher(s))')
 
-    def _on_message(self, topic: BagTopic, counts: TopicCounts, data: bytes, info: dict) -> None:
-        self.bag.write(topic, self.get_clock().now().nanoseconds, data)
+    def _on_message(self, topic: BagTopic, counts: TopicCounts, data: bytes, info: dict, sent: int | None) -> None:
+        received = self.get_clock().now().nanoseconds
+        self.bag.write(topic, received, data, publish_time_ns=sent or received)
         counts.received(info.get('publication_sequence_number'))
 
     def loss_counts(self) -> dict[str, dict]:

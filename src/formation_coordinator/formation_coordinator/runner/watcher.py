@@ -19,7 +19,7 @@ from rclpy.node import Node
 
 from formation_ros import codes, names
 from formation_ros import conversions as conv
-from formation_ros.qos import LATCHED_QOS, STREAM_QOS
+from formation_ros.qos import LATCHED_QOS, WATCH_QOS
 
 
 class GraphWatcher:
@@ -51,17 +51,17 @@ class GraphWatcher:
         for robot_id in robot_ids:
             self._status_subscriptions.append(self._subscribe(
                 RobotStatus, names.robot_topic(robot_id, names.STATUS), lambda msg, i=robot_id: self._on_status(i, msg),
-                STREAM_QOS))
+                WATCH_QOS))
             if keep_state:
                 self._subscribe(PoseStamped, names.robot_topic(robot_id, names.POSE),
-                                               lambda msg, i=robot_id: self._on_pose(i, msg), STREAM_QOS)
-        self._subscribe(FormationStatus, names.FORMATION_STATUS, self._on_formation_status, STREAM_QOS)
+                                               lambda msg, i=robot_id: self._on_pose(i, msg), WATCH_QOS)
+        self._subscribe(FormationStatus, names.FORMATION_STATUS, self._on_formation_status, WATCH_QOS)
         if keep_state:
-            self._subscribe(LeaderState, names.LEADER_STATE, self._on_leader, STREAM_QOS)
-            self._subscribe(SensingGraph, names.SENSING_GRAPH, lambda _msg: self._hear(names.SENSING_GRAPH), STREAM_QOS)
+            self._subscribe(LeaderState, names.LEADER_STATE, self._on_leader, WATCH_QOS)
+            self._subscribe(SensingGraph, names.SENSING_GRAPH, lambda _msg: self._hear(names.SENSING_GRAPH), WATCH_QOS)
         if keep_state and markers:
             from visualization_msgs.msg import MarkerArray
-            self._subscribe(MarkerArray, names.MARKERS, lambda _msg: self._hear(names.MARKERS), STREAM_QOS)
+            self._subscribe(MarkerArray, names.MARKERS, lambda _msg: self._hear(names.MARKERS), WATCH_QOS)
 
         self.clock_ns: int | None = None              # the lock-step run's last /clock [ns]
         self._subscribe(Clock, names.CLOCK, self._on_clock, QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
@@ -177,7 +177,7 @@ class GraphWatcher:
 
     def spin(self, timeout: float, drain: int = 1000) -> None:
         """Handle what arrives within ``timeout`` [s], then everything already queued (up to ``drain``
-        messages): one message per wake would leave the watcher behind its queues (STREAM_QOS keeps
+        messages): one message per wake would leave the watcher behind its queues (WATCH_QOS keeps
         10), and a restarted robot would resume from a status several ticks old."""
         self._executor.spin_once(timeout_sec=timeout)
         for _ in range(drain):
