@@ -12,6 +12,26 @@ from .. import runner
 from ..runner import RunFailed, RunOptions, check_options, default_out_dir, repo_root
 from ..runner.summary import format_summary
 from ..scenario_files import DEFAULT_SCENARIO, resolve_scenario
+from .inputs import BadArgument
+
+#: ``--discovery-range``: ROS_AUTOMATIC_DISCOVERY_RANGE of every process of the run. LOCALHOST (the
+#: default) keeps a run on this machine; SUBNET reaches robots on other machines (docs/faults.md).
+DISCOVERY_RANGES = ('LOCALHOST', 'SUBNET')
+
+
+def robot_id_list(text: str) -> tuple[int, ...]:
+    """``--external-robots``: robot ids separated by commas (``0,1,2``), each once, as a tuple."""
+    items = [item.strip() for item in text.split(',')]
+    try:
+        ids = tuple(int(item) for item in items)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'must be robot ids separated by commas (e.g. 0,1,2), got {text!r}') from None
+    if any(i < 0 for i in ids):
+        raise argparse.ArgumentTypeError(f'robot ids must be integers >= 0, got {text!r}')
+    repeated = sorted({i for i in ids if ids.count(i) > 1})
+    if repeated:
+        raise argparse.ArgumentTypeError(f'names robots {repeated} more than once, got {text!r}')
+    return ids
 
 
 def _run_options(p: argparse.ArgumentParser) -> None:
@@ -43,6 +63,13 @@ def _run_options(p: argparse.ArgumentParser) -> None:
                    help='wait before restarting a node [s], doubled per further restart of it (default 0.5)')
     p.add_argument('--max-restarts', type=int, default=5, metavar='N',
                    help='restarts allowed per node; one more exit ends the run (default 5)')
+    p.add_argument('--external-robots', type=robot_id_list, default=(), metavar='IDS',
+                   help='wall time: robots (ids separated by commas, e.g. 0,1,2) the runner does not start but '
+                        'waits for, started by hand or on another machine (docs/faults.md)')
+    p.add_argument('--discovery-range', choices=DISCOVERY_RANGES, default='LOCALHOST',
+                   help='ROS_AUTOMATIC_DISCOVERY_RANGE of every process: LOCALHOST (default, this machine only) or '
+                        'SUBNET (multicast discovery on the local network: robots on other machines; with '
+                        'ROS_STATIC_PEERS set in the environment where multicast is filtered)')
 
 
 def add_run_parser(subparsers) -> argparse.ArgumentParser:
@@ -70,10 +97,15 @@ def run_run(args: argparse.Namespace) -> int:
     rtf = args.real_time_factor
     if rtf is None:
         rtf = 1.0 if args.command == 'demo' else 0.0
+    unknown = sorted(set(args.external_robots) - {int(i) for i in scenario.ids})
+    if unknown:
+        raise BadArgument(f'--external-robots {unknown} are not robots of the scenario '
+                          f'(its ids: {[int(i) for i in scenario.ids]})')
     options = RunOptions(out_dir=out, duration=args.duration, domain_id=args.domain_id, hosting=args.hosting,
                          startup_timeout=args.startup_timeout, markers=args.markers, clock=args.clock,
                          real_time_factor=rtf, step_timeout=args.step_timeout, live_port=args.live,
-                         respawn=args.respawn, respawn_backoff=args.respawn_backoff, max_restarts=args.max_restarts)
+                         respawn=args.respawn, respawn_backoff=args.respawn_backoff, max_restarts=args.max_restarts,
+                         external_robots=args.external_robots, discovery_range=args.discovery_range)
     check_options(scenario, options)                         # bad options: one line, status 2, before rclpy loads
     try:
         summary = runner.run_scenario(path, options)        # loads rclpy (see formation_coordinator.runner)
