@@ -27,6 +27,7 @@ setup(
             'recorder = formation_coordinator.nodes.recorder:main',
             'markers = formation_coordinator.nodes.markers:main',
             'live_view = formation_coordinator.nodes.live_view:main',
+            'fuzzer = formation_coordinator.nodes.fuzzer:main',
             'formation = formation_coordinator.cli:main',
         ],
     },

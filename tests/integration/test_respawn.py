@@ -2,8 +2,8 @@
 
 Each node kind is killed once in its own short run of hexagon_global, and the graph resumes: a
 robot from its last reference and position (within one tick's motion, not from its start), the
-leader from its s0, the recorder into the same bag (a new file, the gap no longer than the outage,
-at most one flush period of data lost); while the sensor or the leader is down every robot holds,
+leader from its s0, the recorder into the same bag (a new file, the gap between the files reported,
+and nothing lost: the transient-local writers deliver what was published while no recorder ran); while the sensor or the leader is down every robot holds,
 while a robot is down the others keep tracking and the leader lists it as stale. The chaos run
 kills a random node every 5 s for 60 s, each kind at least once, and the formation still converges.
 """
@@ -20,6 +20,7 @@ import pytest
 from formation_bag import file_spans, read_bag, topic_counts
 from formation_core.scenario import load_scenario
 from formation_coordinator.runner import RunOptions
+from formation_ros import conversions as conv
 from formation_ros import names
 
 from .fault_helpers import (HOLDING, TRACKING, WAITING, BackgroundRun, leader_states, robot_statuses, states_between,
@@ -154,7 +155,19 @@ def test_node_killed_once_and_the_graph_resumes(kind, tmp_path, domain_lease):
         assert [s.path.name for s in spans] == summary['bag_files'] and len(spans) == 2, summary['bag_files']
         lost = kill.epoch - spans[0].end_ns * 1e-9
         assert lost <= FLUSH_PERIOD_S + FLUSH_SLACK_S, f'the killed recorder lost its last {lost:.3f} s'
-        assert 0 < summary['bag_file_gaps_s'][0] <= outage['down_to_s'] - outage['down_from_s'] + 2.0, summary
+        # The gap between the files' log times is reported; what was published in it is not lost: the
+        # transient-local writers deliver it to the restarted recorder (formation_ros.qos), which drops
+        # only what the first file holds. Every status of every robot is in the bag: its stamps have
+        # no hole as long as the outage (>= the 0.5 s back-off; the jitter of a loaded machine stays
+        # below that), and no topic lost a message by its sequence numbers.
+        assert summary['bag_file_gaps_s'][0] > 0, summary
+        assert summary['messages_lost'] == 0, summary['recorder_counts']
+        hole_limit = min(0.5, outage['down_to_s'] - outage['down_from_s'])
+        for robot_id in ids:
+            stamps = np.sort([conv.status_arrays(m.msg, validate=False).stamp_ns * 1e-9
+                              for m in read_bag(bag, topics=[names.robot_topic(robot_id, names.STATUS)])])
+            assert np.max(np.diff(stamps)) < hole_limit, (robot_id, float(np.max(np.diff(stamps))), hole_limit)
+            assert np.min(np.diff(stamps)) > 0, f'robot {robot_id}: a status recorded twice'
         counts = topic_counts(bag)
         read = sum(1 for _ in read_bag(bag))
         assert read == sum(counts.values()) == summary['messages_recorded']

@@ -47,7 +47,7 @@ def _sensing_round(m: int, seed: int):
     adjacency[1] = False                                  # an observer that senses nothing
     measured = rng.normal(size=(m, m, 3))
     distances = rng.random((m, m)) * 3.0
-    stamps = 100.0 + rng.random(m)
+    stamps = 12.0 + 0.5 * rng.random(m)                  # pose stamps up to the sets' stamp (12.5 s)
     ranges = 1.0 + rng.random(m)
     return ids, ranges, adjacency, measured, distances, stamps
 

@@ -23,6 +23,7 @@ from typing import Any, NamedTuple
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Message, Schema
+from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from .errors import BagReadError
@@ -78,8 +79,9 @@ def read_bag(bag: str | pathlib.Path, topics: Collection[str] | None = None) -> 
     """Yield the messages of ``bag`` (on ``topics``, or all), decoded with the bag's own definitions.
 
     Order as :func:`iter_raw_messages`. Raises :class:`~.errors.BagReadError` for a topic whose
-    definition is not ``ros2msg`` or is missing, :class:`~.errors.NotABagError` for a path that
-    is not a bag.
+    definition is not ``ros2msg`` or is missing and for a message its definition cannot decode
+    (e.g. garbage a faulty publisher sent: the recorder writes the bytes it receives),
+    :class:`~.errors.NotABagError` for a path that is not a bag.
     """
     wanted = None if topics is None else set(topics)
     typestore = get_typestore(Stores.EMPTY)
@@ -91,8 +93,12 @@ def read_bag(bag: str | pathlib.Path, topics: Collection[str] | None = None) -> 
             if schema.name not in registered:
                 typestore.register(get_types_from_msg(schema.data.decode('utf-8'), schema.name))
                 registered.add(schema.name)
-            yield BagMessage(channel.topic, schema.name, msg.log_time,
-                             typestore.deserialize_cdr(msg.data, schema.name))
+            try:
+                decoded = typestore.deserialize_cdr(msg.data, schema.name)
+            except SerdeError as exc:
+                raise BagReadError(f'{str(file)!r}: a message on {channel.topic} at log time {msg.log_time} ns is not '
+                                   f'a valid {schema.name} ({exc}): its bytes stay in the bag as recorded') from None
+            yield BagMessage(channel.topic, schema.name, msg.log_time, decoded)
 
 
 # --- counts and spans per file ---------------------------------------------------------------------

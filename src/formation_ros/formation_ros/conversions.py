@@ -77,9 +77,64 @@ def check_finite(name: str, value: np.ndarray) -> np.ndarray:
 
 
 def pose_position(msg) -> np.ndarray:
-    """Validated position ``(3,)`` [m; world] of a PoseStamped."""
+    """Validated position ``(3,)`` [m; world] of a PoseStamped (its orientation finite too)."""
     check_frame(msg.header)
+    q = msg.pose.orientation
+    check_finite('pose.orientation', np.array([q.x, q.y, q.z, q.w], dtype=float))
     return check_finite('pose.position', from_point(msg.pose.position))
+
+
+# --- stamps (wall time) -------------------------------------------------------------------------
+
+#: Wall time: a stamp more than this ahead of the receiver's clock is bad: the sender's clock is not
+#: synchronised with the receiver's (chrony keeps hosts within milliseconds), or the message is corrupt [s].
+STAMP_MAX_AHEAD_S = 1.0
+#: Wall time: a sensed pose's stamp more than this before its neighbour set's stamp is bad: the
+#: sensor sends only poses it holds as fresh (within its stale timeout) [s].
+SENSED_MAX_AGE_S = 60.0
+
+
+class StampGuard:
+    """The wall-time stamp rules of one input stream (one topic, or one robot on a shared topic).
+
+    :meth:`admit` a message once every other check passed: its stamp may lie at most
+    :data:`STAMP_MAX_AHEAD_S` ahead of the receiver's clock, and not before the stamp of the last
+    message admitted (a reordered, replayed or forged old message: the newest value wins). A
+    lock-step node matches exact tick stamps instead and needs no guard.
+    """
+
+    def __init__(self) -> None:
+        self.last = -np.inf                # the last admitted stamp [s]
+
+    def admit(self, stamp, now_s: float, field: str = 'header.stamp') -> float:
+        """The stamp [s] of an admitted message, or :class:`BadMessage` naming the rule."""
+        t = stamp_seconds(stamp)
+        if t > now_s + STAMP_MAX_AHEAD_S:
+            raise BadMessage(f"{field} must be at most {STAMP_MAX_AHEAD_S:g} s ahead of this node's clock, "
+                             f'got {t - now_s:.3f} s ahead')
+        if t < self.last:
+            raise BadMessage(f'{field} must not be older than the last one taken ({self.last:.9f} s), got {t:.9f} s')
+        self.last = t
+        return t
+
+
+def check_sensed_stamps(stamps: np.ndarray, set_stamp_s: float) -> np.ndarray:
+    """``stamps`` (K,) of sensed poses [s], or :class:`BadMessage`: each within :data:`SENSED_MAX_AGE_S`
+    before the neighbour set's stamp ``set_stamp_s`` and at most :data:`STAMP_MAX_AHEAD_S` after it."""
+    if stamps.size and (np.any(stamps > set_stamp_s + STAMP_MAX_AHEAD_S)
+                        or np.any(stamps < set_stamp_s - SENSED_MAX_AGE_S)):
+        worst = float((stamps - set_stamp_s)[np.argmax(np.abs(stamps - set_stamp_s))])
+        raise BadMessage(f'stamps must lie within {SENSED_MAX_AGE_S:g} s before and {STAMP_MAX_AHEAD_S:g} s after '
+                         f'header.stamp, got {worst:+.3f} s')
+    return stamps
+
+
+def check_distinct_ids(ids: np.ndarray, observer: int) -> None:
+    """A neighbour set's ``ids`` name distinct robots other than its ``observer``, else :class:`BadMessage`."""
+    if np.any(ids == observer):
+        raise BadMessage(f'ids must not name the observer {observer}, got {ids.tolist()[:20]}')
+    if np.unique(ids).shape[0] != ids.shape[0]:
+        raise BadMessage(f'ids must be distinct, got {ids.tolist()[:20]}')
 
 
 # --- formation_msgs/NeighbourSet ----------------------------------------------------------------
@@ -96,7 +151,10 @@ def neighbour_arrays(msg, expected_observer: int | None = None) -> tuple[np.ndar
     stamps = np.asarray(msg.stamps, dtype=float)
     if stamps.shape[0] != ids.shape[0]:
         raise BadMessage(f'stamps must hold one time per id ({ids.shape[0]}), got {stamps.shape[0]}')
-    return ids, check_finite('positions', positions.reshape(-1, 3)), check_finite('stamps', stamps)
+    check_distinct_ids(ids, int(msg.robot_id))
+    positions = check_finite('positions', positions.reshape(-1, 3))
+    check_sensed_stamps(check_finite('stamps', stamps), stamp_seconds(msg.header.stamp))
+    return ids, positions, stamps
 
 
 def fill_neighbour_set(msg, stamp, robot_id: int, sensing_range: float, ids: np.ndarray, positions: np.ndarray,
@@ -147,7 +205,14 @@ def neighbour_sets_arrays(msg) -> dict[int, tuple[np.ndarray, np.ndarray, np.nda
         raise BadMessage(f'ids, positions and stamps must hold 1, 3 and 1 numbers per entry (sum(counts) = {total}), '
                          f'got {ids.shape[0]}, {positions.shape[0]} and {stamps.shape[0]}')
     positions = check_finite('positions', positions).reshape(-1, 3)
-    check_finite('stamps', stamps)
+    check_sensed_stamps(check_finite('stamps', stamps), stamp_seconds(msg.header.stamp))
+    if np.unique(observers).shape[0] != observers.shape[0]:
+        raise BadMessage(f'observer_ids must be distinct, got {observers.tolist()[:20]}')
+    owner = np.repeat(observers, counts)
+    if np.any(ids == owner):
+        raise BadMessage('ids must not name their own observer')
+    if np.unique(owner * 2**32 + ids).shape[0] != ids.shape[0]:
+        raise BadMessage("each observer's ids must be distinct")
     ends = np.cumsum(counts)
     return {int(i): (ids[e - c:e], positions[e - c:e], stamps[e - c:e])
             for i, c, e in zip(observers.tolist(), counts.tolist(), ends.tolist())}
@@ -188,6 +253,8 @@ def graph_positions(msg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     if positions.shape[0] != 3 * ids.shape[0] or ranges.shape[0] != ids.shape[0]:
         raise BadMessage(f'positions and sensing_ranges must hold 3 and 1 numbers per robot id ({ids.shape[0]}), '
                          f'got {positions.shape[0]} and {ranges.shape[0]}')
+    if np.any(~(ranges >= 0.0)) or np.any(np.isinf(ranges)):
+        raise BadMessage(f'sensing_ranges must be finite and >= 0, got {ranges.tolist()[:20]}')
     return ids, positions.reshape(-1, 3), ranges
 
 

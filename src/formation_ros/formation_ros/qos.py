@@ -24,6 +24,8 @@ Which stream uses which, and why (docs/qos.md has the table):
   written, not overwritten, while the recorder is busy; with a reliable writer nothing is lost.
 * ``WATCH_QOS`` (reliable, volatile, keep last 1000): readers that want every sample from now on
   but no history (the runner's watcher, markers, tests' probes).
+* ``COMMAND_QOS`` (reliable, volatile, keep last 10, the ROS default): ``cmd_vel`` to a base, so
+  that a base driver never receives a command that was meant for an earlier instant.
 * ``LATCHED_QOS``: one-shot commands (the start signal), kept for late joiners.
 
 :func:`stream_qos` and :func:`input_qos` pick the publisher and the control-input profile of a
@@ -45,6 +47,8 @@ def _keep_last(depth: int, reliability: ReliabilityPolicy,
 STREAM_QOS = _keep_last(STREAM_DEPTH, ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL)
 
 WATCH_QOS = _keep_last(STREAM_DEPTH, ReliabilityPolicy.RELIABLE)
+
+COMMAND_QOS = _keep_last(10, ReliabilityPolicy.RELIABLE)
 
 LATEST_QOS = _keep_last(1, ReliabilityPolicy.BEST_EFFORT)
 

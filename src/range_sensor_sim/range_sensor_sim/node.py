@@ -104,6 +104,7 @@ class RangeSensorSimNode(Node):
         self._stage = SensingStage(self._model, self._ranges, seed)
         self._pose_stamps = np.zeros(m)               # each pose's own header stamp [s]
         self._dropped = 0
+        self._pose_guards = [conv.StampGuard() for _ in range(m)]   # wall time: per robot
         self._pubs = []
         qos, pose_qos = stream_qos(self._clock_mode), input_qos(self._clock_mode)
         for k, robot_id in enumerate(self._ids):
@@ -153,10 +154,15 @@ class RangeSensorSimNode(Node):
         if self._clock_mode == 'lockstep':
             self._on_pose_lockstep(k, msg.header.stamp, position, heading)
             return
+        now = self.get_clock().now().nanoseconds * 1e-9
+        try:
+            self._pose_stamps[k] = self._pose_guards[k].admit(msg.header.stamp, now)
+        except conv.BadMessage as exc:
+            self._drop(k, exc)
+            return
         self._positions[k] = position
-        self._pose_stamps[k] = conv.stamp_seconds(msg.header.stamp)
         self._headings[k] = heading
-        self._stamps[k] = self.get_clock().now().nanoseconds * 1e-9
+        self._stamps[k] = now
         if self._waiting and self._round_complete(self._stamps[k]):
             self._sense_latest()
 

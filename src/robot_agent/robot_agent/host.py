@@ -143,6 +143,7 @@ class RobotHostNode(Node):
                 parameter_overrides=[Parameter(k, value=v) for k, v in values.items()],
                 **(LEAN_NODE_OPTIONS if lean else {})))
         self._dropped = 0
+        self._sets_stamp, self._leader_stamp = conv.StampGuard(), conv.StampGuard()
         if self._batched:
             self._by_id = {robot.config.robot_id: robot for robot in self.robots}
             self._batch = BatchStep(self.robots)
@@ -165,6 +166,7 @@ class RobotHostNode(Node):
         now = self.get_clock().now()
         try:
             sets = conv.neighbour_sets_arrays(msg)
+            self._sets_stamp.admit(msg.header.stamp, now.nanoseconds * 1e-9)
         except conv.BadMessage as exc:
             self._drop('neighbour sets', exc)
             return
@@ -178,13 +180,13 @@ class RobotHostNode(Node):
             self._timer.reset()                    # the deferred poses half a period from now
 
     def _on_leader(self, msg: LeaderState) -> None:
+        now_ns = self.get_clock().now().nanoseconds
         try:
             _, _, x0, v0 = conv.leader_arrays(msg)
+            stamp = self._leader_stamp.admit(msg.header.stamp, now_ns * 1e-9)
         except conv.BadMessage as exc:
             self._drop('leader state', exc)
             return
-        now_ns = self.get_clock().now().nanoseconds
-        stamp = conv.stamp_seconds(msg.header.stamp)
         for robot in self.robots:
             robot.take_leader(now_ns, stamp, x0, v0, msg.running)
 

@@ -37,7 +37,7 @@ from formation_ros.config import ConfigError
 from formation_ros.demand import DemandWatch
 from formation_ros.messages import point, pose_stamped, quaternion_from_yaw
 from formation_ros.node_main import ParameterReader, main_for
-from formation_ros.qos import input_qos, stream_qos
+from formation_ros.qos import COMMAND_QOS, input_qos, stream_qos
 
 from .config import RobotAgentConfig
 
@@ -116,6 +116,7 @@ class RobotAgentNode(Node):
         self._neighbours = None                        # (receive_ns, ids, positions, stamps_s)
         self._last_tick_ns: int | None = None
         self._dropped = 0
+        self._neighbours_stamp, self._leader_stamp = conv.StampGuard(), conv.StampGuard()   # wall time
         self._period = 1.0 / cfg.control_rate_hz
         self._potential = cfg.potential() if cfg.coordination_law == 'social_potential' else None
         self._team = team_of([cfg], [self._potential])
@@ -133,7 +134,7 @@ class RobotAgentNode(Node):
             self.create_subscription(NeighbourSet, names.NEIGHBOURS, self._on_neighbours, inputs)
             self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader, inputs)
         if cfg.external:
-            self._cmd_pub = self.create_publisher(Twist, CMD_VEL, qos)
+            self._cmd_pub = self.create_publisher(Twist, CMD_VEL, COMMAND_QOS)
             if cfg.pose_source == 'odometry':
                 self._pose_topic = self.create_subscription(Odometry, ODOM, self._on_odometry,
                                                             EXTERNAL_POSE_QOS).topic_name
@@ -259,7 +260,13 @@ class RobotAgentNode(Node):
         if self._lockstep:
             self._lockstep_input(self._inbox_neighbours, msg.header.stamp, (ids, pos, stamps), 'neighbour set')
             return
-        if self.take_neighbours(self.get_clock().now().nanoseconds, ids, pos, stamps):
+        now_ns = self.get_clock().now().nanoseconds
+        try:
+            self._neighbours_stamp.admit(msg.header.stamp, now_ns * 1e-9)
+        except conv.BadMessage as exc:
+            self._drop('neighbour set', exc)
+            return
+        if self.take_neighbours(now_ns, ids, pos, stamps):
             self._tick()
 
     def _on_leader(self, msg: LeaderState) -> None:
@@ -271,7 +278,13 @@ class RobotAgentNode(Node):
         if self._lockstep:
             self._lockstep_input(self._inbox_leader, msg.header.stamp, (x0, msg.running), 'leader state')
             return
-        self.take_leader(self.get_clock().now().nanoseconds, conv.stamp_seconds(msg.header.stamp), x0, v0, msg.running)
+        now_ns = self.get_clock().now().nanoseconds
+        try:
+            stamp = self._leader_stamp.admit(msg.header.stamp, now_ns * 1e-9)
+        except conv.BadMessage as exc:
+            self._drop('leader state', exc)
+            return
+        self.take_leader(now_ns, stamp, x0, v0, msg.running)
 
     def _odom_to_world(self, position: np.ndarray, yaw: float) -> tuple[np.ndarray, float]:
         """A pose in ``odom_frame`` ``((3,) [m], yaw [rad])`` in the world frame (the static offset)."""

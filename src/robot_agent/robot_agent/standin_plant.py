@@ -18,7 +18,7 @@ from rclpy.node import Node
 
 from formation_ros.messages import quaternion_from_yaw
 from formation_ros.node_main import ParameterReader, main_for
-from formation_ros.qos import STREAM_QOS
+from formation_ros.qos import COMMAND_QOS, STREAM_QOS
 
 from .config import StandinConfig
 
@@ -51,7 +51,7 @@ class StandinPlantNode(Node):
         self._cmd_time = None
         self._last = None
         self._pub = self.create_publisher(Odometry, 'odom', STREAM_QOS)
-        self.create_subscription(Twist, 'cmd_vel', self._on_cmd, STREAM_QOS)
+        self.create_subscription(Twist, 'cmd_vel', self._on_cmd, COMMAND_QOS)
         self.create_timer(1.0 / rate, self._tick)
         self.get_logger().info(f'{self._kinematics} stand-in at {list(start)} in {self._odom_frame}, {rate} Hz')
 

@@ -102,6 +102,28 @@ class LiveViewConfig:
         positive('discovery_period_s', self.discovery_period_s)
 
 
+@dataclass(frozen=True)
+class FuzzerConfig(ScenarioNodeConfig):
+    """The message fuzzer's parameters (see :mod:`.fuzzer`)."""
+
+    rate_factor: float = 10.0         # bad messages at this many times each topic's normal rate [1]
+    duration_s: float = 10.0          # fuzz this long, then exit [s]
+    seed: int = 0                     # seed of the random messages
+    discovery_s: float = 2.0          # look for the subscribed topics this long first [s]
+    huge_length: int = 20000          # length of the huge arrays and length fields
+    report_file: str = ''             # JSON counts at the end ('' : log only)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        positive('rate_factor', self.rate_factor)
+        positive('duration_s', self.duration_s)
+        non_negative('discovery_s', self.discovery_s)
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ConfigError(f'seed must be an integer >= 0, got {self.seed!r}')
+        if isinstance(self.huge_length, bool) or not isinstance(self.huge_length, int) or not 1 <= self.huge_length <= 10**6:
+            raise ConfigError(f'huge_length must be an integer in [1, 1000000], got {self.huge_length!r}')
+
+
 #: Recorded only if topic_regex names them (see RecorderConfig.wants).
 ROS_INTERNAL_TOPICS = ('/rosout', '/parameter_events')
 

@@ -87,6 +87,7 @@ class LeaderNode(Node):
         self._rho = np.full(sc.size, np.nan)          # last rho_i per robot [m]
         self._seen = np.full(sc.size, -np.inf)        # receive time [s]
         self._dropped = 0
+        self._status_stamps = [conv.StampGuard() for _ in range(sc.size)]   # wall time: per robot
         self._s0 = cfg.start_s0                        # s0_initial, or where a restarted leader was
         self._last_ns: int | None = None
         self._period = 1.0 / sc.rates.leader_hz
@@ -128,8 +129,15 @@ class LeaderNode(Node):
                 self._inbox.put(tick, k, status.tracking_error)
                 self._advance_lockstep()
             return
+        now = self.get_clock().now().nanoseconds * 1e-9
+        try:
+            self._status_stamps[k].admit(msg.header.stamp, now)
+        except conv.BadMessage as exc:
+            self._dropped += 1
+            self.get_logger().warn(f'dropped status ({self._dropped} so far): {exc}', throttle_duration_sec=5.0)
+            return
         self._rho[k] = status.tracking_error
-        self._seen[k] = self.get_clock().now().nanoseconds * 1e-9
+        self._seen[k] = now
 
     # -- lock-step: the run's clock -------------------------------------------------------------
     def _init_lockstep(self, duration: float) -> None:

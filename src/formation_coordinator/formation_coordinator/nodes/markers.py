@@ -52,8 +52,11 @@ class MarkersNode(Node):
         self.config = cfg = read_config(ParameterReader(self))
         self.scenario = sc = cfg.scenario
         self._ids = sc.ids
-        self._graph: SensingGraph | None = None
+        self._graph = None                             # ((ids, positions, ranges), adjacency) of the last valid graph
         self._refs = np.full((sc.size, 3), np.nan)
+        self._dropped = 0
+        self._status_stamps = [conv.StampGuard() for _ in range(sc.size)]
+        self._graph_stamp, self._leader_stamp = conv.StampGuard(), conv.StampGuard()
         self._leader: np.ndarray | None = None
         self._s0 = sc.leader.s0_initial
         self._pub = self.create_publisher(MarkerArray, names.MARKERS, STREAM_QOS)
@@ -63,20 +66,41 @@ class MarkersNode(Node):
         self.create_timer(1.0 / cfg.rate_hz, self._tick)
         self.get_logger().info(f'markers for {sc.size} robots on {names.MARKERS} at {cfg.rate_hz} Hz')
 
+    def _take(self, guard: conv.StampGuard, msg, read):
+        """``read(msg)`` of a valid message whose stamp ``guard`` admits, else None (dropped, counted)."""
+        try:
+            value = read(msg)
+            guard.admit(msg.header.stamp, self.get_clock().now().nanoseconds * 1e-9)
+            return value
+        except conv.BadMessage as exc:
+            self._dropped += 1
+            self.get_logger().warn(f'dropped message ({self._dropped} so far): {exc}', throttle_duration_sec=5.0)
+            return None
+
+    def _read_graph(self, msg: SensingGraph):
+        """``((ids, positions, ranges), adjacency)`` of a graph of distinct robots of the scenario."""
+        conv.check_frame(msg.header)
+        ids = np.asarray(msg.robot_ids, dtype=np.int64)
+        unknown = np.setdiff1d(ids, self._ids)
+        if unknown.size or np.unique(ids).shape[0] != ids.shape[0]:
+            raise conv.BadMessage(f'robot_ids must be distinct robots of the scenario, got unknown {unknown.tolist()[:20]} '
+                                  f'among {ids.shape[0]} ids')
+        return conv.graph_positions(msg), conv.graph_adjacency(msg, ids.tolist())
+
     def _on_graph(self, msg: SensingGraph) -> None:
-        self._graph = msg
+        graph = self._take(self._graph_stamp, msg, self._read_graph)
+        if graph is not None:
+            self._graph = graph
 
     def _on_leader(self, msg: LeaderState) -> None:
-        try:
-            self._s0, _, self._leader, _ = conv.leader_arrays(msg)
-        except conv.BadMessage:
-            pass
+        lead = self._take(self._leader_stamp, msg, conv.leader_arrays)
+        if lead is not None:
+            self._s0, _, self._leader, _ = lead
 
     def _on_status(self, k: int, msg: RobotStatus) -> None:
-        try:
-            self._refs[k] = conv.status_arrays(msg, expected_id=self._ids[k]).reference
-        except conv.BadMessage:
-            pass
+        status = self._take(self._status_stamps[k], msg, lambda m: conv.status_arrays(m, expected_id=self._ids[k]))
+        if status is not None:
+            self._refs[k] = status.reference
 
     def _marker(self, ns: str, mid: int, mtype: int, stamp) -> Marker:
         m = Marker()
@@ -109,11 +133,7 @@ class MarkersNode(Node):
                 ref.scale = Vector3(x=0.06, y=0.06, z=0.06)
                 ref.color = ColorRGBA(r=0.6, g=0.6, b=0.6, a=0.9)
                 out.markers.append(ref)
-        g = self._graph
-        try:
-            graph = None if g is None else (conv.graph_positions(g), conv.graph_adjacency(g, g.robot_ids, strict=False))
-        except conv.BadMessage:
-            graph = None
+        graph = self._graph
         if graph is not None:
             (ids, pos, ranges), adj = graph
             ids = ids.tolist()

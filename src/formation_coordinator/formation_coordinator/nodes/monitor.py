@@ -59,6 +59,8 @@ class MonitorNode(Node):
         self._x0: np.ndarray | None = None
         self._s0 = float('nan')
         self._dropped = 0
+        self._status_stamps = [conv.StampGuard() for _ in range(m)]   # wall time: per robot
+        self._graph_stamp, self._leader_stamp = conv.StampGuard(), conv.StampGuard()
         self._lockstep = self._clock_mode == 'lockstep'
         if self._lockstep:
             self._ticks = Ticks(sc.rates.control_hz)
@@ -81,6 +83,16 @@ class MonitorNode(Node):
         self._dropped += 1
         self.get_logger().warn(f'dropped message ({self._dropped} so far): {exc}', throttle_duration_sec=5.0)
 
+    def _admit(self, guard: conv.StampGuard, msg) -> float | None:
+        """Wall time: the receive time [s] of a message whose stamp ``guard`` admits, else None (dropped)."""
+        now = self.get_clock().now().nanoseconds * 1e-9
+        try:
+            guard.admit(msg.header.stamp, now)
+        except conv.BadMessage as exc:
+            self._drop(exc)
+            return None
+        return now
+
     def _on_status(self, k: int, msg: RobotStatus) -> None:
         try:
             status = conv.status_arrays(msg, expected_id=self._ids[k])
@@ -94,8 +106,11 @@ class MonitorNode(Node):
         if self._lockstep:
             self._by_tick(msg.header.stamp, lambda tick: self._inbox.put(tick, k, (ref, pos)))
             return
+        now = self._admit(self._status_stamps[k], msg)
+        if now is None:
+            return
         self._ref_tilde[k], self._position[k] = ref, pos
-        self._seen[k] = self.get_clock().now().nanoseconds * 1e-9
+        self._seen[k] = now
 
     def _on_graph(self, msg: SensingGraph) -> None:
         try:
@@ -107,6 +122,8 @@ class MonitorNode(Node):
             return
         if self._lockstep:
             self._by_tick(msg.header.stamp, lambda tick: self._graphs.__setitem__(tick, adj))
+            return
+        if self._admit(self._graph_stamp, msg) is None:
             return
         # Until the sensor has seen every robot once, missing robots are start-up, not isolation.
         if self._adjacency is not None or np.all(np.isfinite(positions)):
@@ -120,6 +137,8 @@ class MonitorNode(Node):
             return
         if self._lockstep:
             self._by_tick(msg.header.stamp, lambda tick: self._leaders.__setitem__(tick, (s0, x0)))
+            return
+        if self._admit(self._leader_stamp, msg) is None:
             return
         self._s0, self._x0 = s0, x0
 

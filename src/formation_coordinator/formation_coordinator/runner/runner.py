@@ -29,6 +29,7 @@ from range_sensor_sim.config import sensor_parameters
 from robot_agent.config import robot_parameters
 
 from ..nodes.config import leader_parameters, markers_parameters, monitor_parameters
+from ..progress import Progress, progress_mode
 from .options import MAX_BACKOFF, RunFailed, RunOptions, check_options, not_lockstep_ticks
 from .processes import DomainLease, ManagedProcess, ProcessGroup, dds_environment, find_executable, lease_domain
 from .summary import summarize_run
@@ -342,14 +343,22 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domain
             watcher.stop_robot_subscriptions()
         _log(options, f'graph up: all {len(ids)} robots tracking; running for {duration:g} s')
         next_report = time.monotonic() + 5.0
+        # On a terminal a bar (run time / duration, real-time factor, F); elsewhere a line every 5 s.
+        bar_mode = progress_mode(options.quiet) == 'bar'
+        bar = Progress(ticks if lockstep else round(duration), 'run', 'tick' if lockstep else 's',
+                       'bar' if bar_mode else 'off')
         if lockstep:
             final_ns = round(ticks * 1e9 / scenario.rates.control_hz)
             while (watcher.clock_ns or 0) < final_ns:
                 supervisor.poll()
                 watcher.spin(0.1)
-                if time.monotonic() >= next_report:
+                if bar_mode:
+                    tick = round((watcher.clock_ns or 0) * scenario.rates.control_hz * 1e-9)
+                    bar.update(max(0, min(tick, ticks) - bar.n), **_bar_postfix(watcher, wall_start))
+                elif time.monotonic() >= next_report:
                     next_report += 5.0
                     _log(options, _lockstep_progress(watcher, wall_start, duration, scenario.size))
+            bar.close()
             wall = time.monotonic() - wall_start
             timing = {'wall_time_s': wall, 'real_time_factor': duration / wall,
                       'robot_ticks_per_s': scenario.size * ticks / wall,
@@ -364,9 +373,13 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domain
             while time.monotonic() < end:
                 supervisor.poll()
                 watcher.spin(0.1)
-                if time.monotonic() >= next_report:
+                if bar_mode:
+                    done = min(int(time.monotonic() - wall_start), round(duration))
+                    bar.update(max(0, done - bar.n), **_bar_postfix(watcher, None))
+                elif time.monotonic() >= next_report:
                     next_report += 5.0
                     _log(options, watcher.progress_line())
+            bar.close()
     finally:
         if watcher is not None:
             watcher.close()
@@ -395,6 +408,16 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domain
     if bad:
         _log(options, f'warning: processes ended abnormally at stop (killed after the grace period): {bad}')
     return summary
+
+
+def _bar_postfix(watcher: GraphWatcher, wall_start: float | None) -> dict:
+    """What the run's bar shows after the count: the real-time factor (lock-step) and F of the references."""
+    out = {}
+    if wall_start is not None:
+        out['RTF'] = f'{(watcher.clock_ns or 0) * 1e-9 / max(time.monotonic() - wall_start, 1e-9):.2f}'
+    if watcher.latest_status is not None:
+        out['F'] = f'{watcher.latest_status.formation_value_reference:.3g}'
+    return out
 
 
 def _lockstep_progress(watcher: GraphWatcher, wall_start: float, duration: float, robots: int) -> str:

@@ -1,0 +1,122 @@
+"""Integration: the message fuzzer (issue 14 item 6) against a converging wall-time run.
+
+The ``fuzzer`` node publishes, on every topic that a node of the graph subscribes to, ten times
+the topic's rate of bad messages for 10 s: random bytes, truncated CDR and huge length fields
+(the middleware cannot decode them and drops them before any callback), NaN and infinite
+fields, wrong frames, unknown and negative ids, neighbour sets naming their observer or a robot
+twice, arrays of mismatched and huge length, stamps 10^3-10^6 s off. Every node stays up (the
+run ends normally: the runner fails a run whose node exits), counts what it dropped, and the
+formation still converges as far as without the fuzzer.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import time
+
+import numpy as np
+import pytest
+from rosbags.serde import SerdeError
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+from formation_bag import iter_raw_messages, message_definition
+from formation_core.scenario import load_scenario
+from formation_coordinator.runner import RunOptions
+from formation_coordinator.runner.processes import ProcessGroup, dds_environment, find_executable
+from formation_ros import conversions as conv
+from formation_ros import names
+
+from .fault_helpers import BackgroundRun
+from .graph_helpers import CONFIG
+
+pytestmark = pytest.mark.integration
+
+SCENARIO = CONFIG / 'hexagon_global.yaml'
+HEX = load_scenario(SCENARIO)
+FUZZ_S = 10.0
+RATE_FACTOR = 10.0
+
+
+def _max_count(log, pattern: str) -> int:
+    """The largest running drop count a node logged (its warnings are throttled: a lower bound)."""
+    counts = [int(m) for m in re.findall(pattern, log.read_text(errors='replace'))]
+    return max(counts, default=0)
+
+
+def _genuine_statuses(bag, robot_id: int) -> list[tuple[conv.StatusArrays, int]]:
+    """Robot ``robot_id``'s own statuses in the bag, with their ``dropped_messages``: decodable,
+    valid for its topic, stamped within a second of their log time (the fuzzer's are not: that is
+    what makes each of them bad)."""
+    name = 'formation_msgs/msg/RobotStatus'
+    store = get_typestore(Stores.EMPTY)
+    store.register(get_types_from_msg(message_definition(name), name))
+    out = []
+    for raw in iter_raw_messages(bag, topics=[names.robot_topic(robot_id, names.STATUS)]):
+        try:
+            msg = store.deserialize_cdr(raw.data, name)
+            status = conv.status_arrays(msg, expected_id=robot_id)
+        except (SerdeError, conv.BadMessage):
+            continue
+        if abs(status.stamp_ns - raw.log_time_ns) < 1e9:
+            out.append((raw.log_time_ns, status, int(msg.dropped_messages)))
+    return [(s, d) for _, s, d in sorted(out, key=lambda r: r[0])]
+
+
+def test_fuzzed_messages_are_dropped_and_the_formation_still_converges(tmp_path, domain_lease):
+    out = tmp_path / 'run'
+    run = BackgroundRun(SCENARIO, RunOptions(out_dir=out, duration=32.0, clock='wall', quiet=True, markers=True),
+                        domain_lease).start()
+    run.wait_started()
+    report = tmp_path / 'fuzz.json'
+    group = ProcessGroup(tmp_path / 'fuzz_logs', dds_environment(domain_lease.domain_id))
+    try:                                          # the run always ends (its duration) and stops its nodes
+        fuzzer = group.start('fuzzer', [
+            str(find_executable('formation_coordinator', 'fuzzer')), '--ros-args', '-p', f'scenario_file:={SCENARIO}',
+            '-p', f'duration_s:={FUZZ_S}', '-p', f'rate_factor:={RATE_FACTOR}', '-p', 'discovery_s:=2.0',
+            '-p', f'report_file:={report}'])
+        deadline = time.monotonic() + 90.0
+        while fuzzer.popen.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.2)
+        fuzzer_code = fuzzer.popen.returncode
+    finally:
+        group.stop(sigint_grace=5.0)
+        summary = run.join(timeout=120.0)        # raises if a node of the graph exited
+    assert fuzzer_code == 0, fuzzer.log_tail(40)
+    sent = json.loads(report.read_text())
+
+    # Every input of every node was fuzzed, at about ten times its rate.
+    ids = [int(i) for i in HEX.ids]
+    inputs = ({names.LEADER_STATE, names.SENSING_GRAPH}
+              | {names.robot_topic(i, t) for i in ids for t in (names.POSE, names.NEIGHBOURS, names.STATUS)})
+    assert inputs <= set(sent['sent']), sorted(inputs - set(sent['sent']))
+    for topic in inputs:
+        kinds = sent['sent'][topic]
+        assert {'random_bytes', 'truncated', 'nan', 'wrong_frame', 'wrong_stamp'} <= set(kinds), (topic, kinds)
+    leader_sent = sum(sent['sent'][names.LEADER_STATE].values())
+    assert leader_sent >= 0.5 * RATE_FACTOR * HEX.rates.leader_hz * FUZZ_S, leader_sent
+
+    # Each node counted drops (robots in their statuses and logs, the others in their logs).
+    logs = out / 'logs'
+    statuses = {robot_id: _genuine_statuses(out / 'bag', robot_id) for robot_id in ids}
+    dropped = {robot_id: max(d for _, d in statuses[robot_id]) for robot_id in ids}
+    assert all(d > 0 for d in dropped.values()), dropped
+    assert _max_count(logs / 'range_sensor_sim.log', r'\((\d+) so far\)') > 0
+    assert _max_count(logs / 'leader.log', r'dropped status \((\d+) so far\)') > 0
+    assert _max_count(logs / 'monitor.log', r'dropped message \((\d+) so far\)') > 0
+    assert _max_count(logs / 'markers.log', r'dropped message \((\d+) so far\)') > 0
+    for robot_id in ids:
+        assert _max_count(logs / f'robot_{robot_id}.log', r'\((\d+) dropped so far\)') > 0, robot_id
+
+    # The formation converges: the references' F falls as in an unfuzzed run (<= 1e-3 F(0) in 32 s).
+    assert summary['formation_value_end'] <= 1e-3 * summary['formation_value_start'], summary
+    # The robots' own statuses move smoothly: no step beyond the speed limit, no position 20 m away.
+    vmax = max(model.max_speed for model in HEX.robot_models)
+    for robot_id in ids:
+        stamps = np.array([s.stamp_ns for s, _ in statuses[robot_id]]) * 1e-9
+        pos = np.array([s.position for s, _ in statuses[robot_id]])
+        speed = np.linalg.norm(np.diff(pos, axis=0), axis=1) / np.maximum(np.diff(stamps), 1e-3)
+        assert np.all(speed <= vmax * 1.01 + 1e-9), (robot_id, float(speed.max()))
+    print(f'\nfuzzed {sum(sum(k.values()) for k in sent["sent"].values())} messages on {len(sent["sent"])} topics; '
+          f'robots dropped {dropped}; F {summary["formation_value_start"]:.3g} -> '
+          f'{summary["formation_value_end"]:.3g} m^4')
