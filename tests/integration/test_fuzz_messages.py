@@ -13,15 +13,18 @@ from __future__ import annotations
 
 import json
 import re
+import struct
 import time
 
 import numpy as np
 import pytest
+from rclpy.serialization import deserialize_message
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from formation_bag import iter_raw_messages, message_definition
+from formation_bag import iter_raw_messages, message_class, message_definition
 from formation_core.scenario import load_scenario
+from formation_coordinator.nodes.fuzzer import FuzzerNode, stamp_parts
 from formation_coordinator.runner import RunOptions
 from formation_coordinator.runner.processes import ProcessGroup, dds_environment, find_executable
 from formation_ros import conversions as conv
@@ -120,3 +123,54 @@ def test_fuzzed_messages_are_dropped_and_the_formation_still_converges(tmp_path,
     print(f'\nfuzzed {sum(sum(k.values()) for k in sent["sent"].values())} messages on {len(sent["sent"])} topics; '
           f'robots dropped {dropped}; F {summary["formation_value_start"]:.3g} -> '
           f'{summary["formation_value_end"]:.3g} m^4')
+
+
+# --- the fuzzer never sends a message a receiver should take ---------------------------------------
+
+def _receiver_check(msgtype: str, topic_robot: int, ids):
+    """What a node of the graph checks on a message of ``msgtype`` (the same conversions it uses)."""
+    if msgtype == 'geometry_msgs/msg/PoseStamped':
+        return conv.pose_position
+    if msgtype == 'formation_msgs/msg/NeighbourSet':
+        return lambda m: conv.neighbour_arrays(m, expected_observer=topic_robot)
+    if msgtype == 'formation_msgs/msg/RobotStatus':
+        return lambda m: conv.status_arrays(m, expected_id=topic_robot)
+    if msgtype == 'formation_msgs/msg/LeaderState':
+        return conv.leader_arrays
+    assert msgtype == 'formation_msgs/msg/SensingGraph'
+    return lambda m: (conv.check_frame(m.header), conv.graph_adjacency(m, ids), conv.graph_positions(m))
+
+
+@pytest.mark.parametrize('topic, msgtype', [
+    ('/robot_1/pose', 'geometry_msgs/msg/PoseStamped'),
+    ('/robot_1/neighbours', 'formation_msgs/msg/NeighbourSet'),
+    ('/robot_1/status', 'formation_msgs/msg/RobotStatus'),
+    (names.LEADER_STATE, 'formation_msgs/msg/LeaderState'),
+    (names.SENSING_GRAPH, 'formation_msgs/msg/SensingGraph'),
+])
+def test_every_fuzzed_message_breaks_a_rule_its_receiver_checks(in_process, topic, msgtype):
+    """Each message of the fuzzer's pools, with its header stamp written as at publication, is
+    undecodable or refused by the receiver's own checks (BadMessage): so a run that converges under
+    the fuzzer converges because the receivers drop what they must, not because nothing was bad."""
+    fuzzer = in_process.add(FuzzerNode, scenario_file=str(SCENARIO), seed=3)
+    pool = fuzzer._pool(topic, msgtype)
+    check = _receiver_check(msgtype, 1, [int(i) for i in HEX.ids])
+    now = time.time()
+    fresh = struct.pack('<iI', *stamp_parts(now))
+    refused: dict[str, int] = {}
+    for kind, data, patch in pool.entries:
+        if patch and len(data) >= 12:
+            data = data[:4] + fresh + data[12:]
+        guard = conv.StampGuard()
+        guard.last = now - 0.05                          # the receiver took a good message 50 ms ago
+        try:
+            msg = deserialize_message(data, message_class(msgtype))
+        except Exception:                                # noqa: BLE001 - whatever the middleware's decoder raises
+            refused['undecodable'] = refused.get('undecodable', 0) + 1
+            continue
+        with pytest.raises(conv.BadMessage):
+            check(msg)
+            guard.admit(msg.header.stamp, now)
+        refused[kind] = refused.get(kind, 0) + 1
+    assert {'nan', 'wrong_frame', 'wrong_stamp'} <= set(refused), refused
+    assert sum(refused.values()) == len(pool.entries)

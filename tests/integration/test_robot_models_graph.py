@@ -244,7 +244,7 @@ def test_external_holonomic_base_from_mocap_commands_body_frame_and_stops_when_s
     from rclpy.node import Node
     from rclpy.parameter import Parameter
 
-    from formation_ros.qos import STREAM_QOS
+    from formation_ros.qos import COMMAND_QOS, STREAM_QOS
     from robot_agent.node import RobotAgentNode
 
     # A context of its own, destroyed at the end: a participant left alive in this process would
@@ -272,7 +272,7 @@ def test_external_holonomic_base_from_mocap_commands_body_frame_and_stops_when_s
         mocap_pub = io.create_publisher(PoseStamped, '/robot_1/mocap_pose', STREAM_QOS)
         commands: list[tuple[float, Twist]] = []
         statuses: list[RobotStatus] = []
-        io.create_subscription(Twist, '/robot_1/cmd_vel', lambda m: commands.append((time.monotonic(), m)), STREAM_QOS)
+        io.create_subscription(Twist, '/robot_1/cmd_vel', lambda m: commands.append((time.monotonic(), m)), COMMAND_QOS)
         io.create_subscription(RobotStatus, '/robot_1/status', statuses.append, STREAM_QOS)
         executor.add_node(agent)
         executor.add_node(io)

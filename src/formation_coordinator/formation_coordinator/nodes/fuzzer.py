@@ -76,9 +76,10 @@ def read_config(p: ParameterReader) -> FuzzerConfig:
     )
 
 
-def _stamp(t: float) -> tuple[int, int]:
-    sec = math.floor(t)
-    return int(sec), int(round((t - sec) * 1e9)) % 1_000_000_000
+def stamp_parts(t: float) -> tuple[int, int]:
+    """``(sec, nanosec)`` of a builtin_interfaces/Time at ``t`` [s]."""
+    sec, nanosec = divmod(int(round(t * 1e9)), 1_000_000_000)
+    return int(sec), int(nanosec)
 
 
 class _Pool:
@@ -191,7 +192,7 @@ class FuzzerNode(Node):
         else:
             msg.header.frame_id = names.WORLD_FRAME
         if kind == 'wrong_stamp':
-            msg.header.stamp.sec, msg.header.stamp.nanosec = _stamp(self._bad_time())
+            msg.header.stamp.sec, msg.header.stamp.nanosec = stamp_parts(self._bad_time())
         return msg
 
     def _poses(self, _robot) -> list[tuple[str, PoseStamped]]:
@@ -335,7 +336,7 @@ class FuzzerNode(Node):
             self._last_discovery = now
             self._discover()                             # readers that appear later get fuzzed too
         stamp = bytearray(8)
-        struct.pack_into('<iI', stamp, 0, *_stamp(self._wall.now().nanoseconds * 1e-9))
+        struct.pack_into('<iI', stamp, 0, *stamp_parts(self._wall.now().nanoseconds * 1e-9))
         for entry in self._topics.values():
             if entry is None:
                 continue
