@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from formation_core.plants import DoubleIntegrator, SingleIntegrator, Unicycle
+from formation_core.plants import DoubleIntegrator, SingleIntegrator, Unicycle, unstable_step
 
 DT = 0.05
 
@@ -69,3 +69,19 @@ def test_unicycle_is_planar_and_models_validate():
         Unicycle(0.0, 1.0, 1.0, 1.0, 1.0)
     with pytest.raises(ValueError, match='max_accel'):
         DoubleIntegrator(1.0, 1.0, 1.0, -1.0)
+
+
+@pytest.mark.parametrize('kind, gain, damping, dt, expected', [
+    ('double_integrator', 20.0, 40.0, 0.05, 5.0),         # (20 * 0.05)^2 + 2 * 40 * 0.05 = 1 + 4: unstable
+    ('double_integrator', 10.0, 20.0, 0.05, None),        # 0.25 + 2.0 = 2.25 < 4: stable
+    ('double_integrator', 20.0, 30.0, 0.05, 4.0),         # 1 + 3 = 4: on the boundary, unstable
+    ('single_integrator', 20.0, 0.0, 0.05, None),         # k dt = 1: stable
+    ('single_integrator', 30.0, 0.0, 0.05, 1.5),
+    ('unicycle', 30.0, 0.0, 0.05, 1.5),
+])
+def test_the_plant_step_stability_rule_is_jury_or_euler(kind, gain, damping, dt, expected):
+    got = unstable_step(kind, gain, damping, dt)
+    if expected is None:
+        assert got is None
+    else:
+        assert got == pytest.approx(expected)

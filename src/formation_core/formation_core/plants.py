@@ -66,6 +66,20 @@ class SingleIntegrator:
         return state
 
 
+def unstable_step(kind: str, gain: float, damping: float, dt: float) -> float | None:
+    """The quantity by which a plant's discrete step of ``dt`` [s] is unstable, or None if it is stable.
+
+    ``'double_integrator'``: semi-implicit Euler of x'' = -k^2 x - k_d x' is stable iff
+    (k dt)^2 + 2 k_d dt < 4 (Jury's criterion on its 2x2 step matrix, which also gives k_d dt < 2);
+    returns (k dt)^2 + 2 k_d dt when it is >= 4. Every other model's Euler step of
+    x' = k (x_ref - x) is stable iff k dt <= 1; returns k dt when it is > 1.
+    """
+    if kind == 'double_integrator':
+        jury = (gain * dt)**2 + 2.0 * damping * dt
+        return None if jury < 4.0 else jury
+    return None if gain * dt <= 1.0 else gain * dt
+
+
 def _norm_last(v: np.ndarray) -> np.ndarray:
     """``|v|`` over the last axis (kept, length 1), summed one coordinate at a time (fast for n = 2, 3)."""
     s = v[..., 0:1] * v[..., 0:1]

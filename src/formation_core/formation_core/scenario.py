@@ -20,7 +20,7 @@ import yaml
 
 from .formation import Formation, all_pairs, formation_from_positions, regular_polygon, ring_pairs
 from .paths import Circle, Path, Polyline, Sinusoid, StraightLine
-from .plants import DoubleIntegrator, PerfectTracking, SingleIntegrator, Unicycle
+from .plants import DoubleIntegrator, PerfectTracking, SingleIntegrator, Unicycle, unstable_step
 from .potentials import MIN_WIDTH_FRACTION, SocialPotential
 from .sensor_models import SensorModel
 
@@ -798,18 +798,15 @@ def _robot_model(ck: _Checker, value: Any, path: str, rates: Rates, dimension: i
     max_turn_rate = ck.bounded(ck.positive(raw.get('max_turn_rate', DEFAULT_MAX_TURN_RATE), f'{path}.max_turn_rate'),
                                raw.get('max_turn_rate'), f'{path}.max_turn_rate', None, MAX_TURN_RATE_RADPS, 'rad/s')
     dt = 1.0 / rates.control_hz
-    if kind == 'double_integrator':
-        # Semi-implicit Euler of x'' = -k^2 x - k_d x' is stable iff k_d dt < 2 and
-        # (k dt)^2 + 2 k_d dt < 4 (Jury's criterion on its 2x2 step matrix).
-        jury = (gain * dt)**2 + 2.0 * damping * dt
-        if not jury < 4.0:
-            field = 'damping' if 'damping' in raw else 'tracking_gain'
-            raise ck.fail(f'{path}.{field}', f'(tracking_gain * dt)^2 + 2 * damping * dt must be < 4 for a stable '
-                          f'plant step (dt = 1 / rates.control_hz = {dt:g} s), got ({gain:g} * {dt:g})^2 + 2 * '
-                          f'{damping:g} * {dt:g} = {jury:g}', show_value=False)
-    elif gain * dt > 1.0:
+    unstable = unstable_step(kind, gain, damping, dt)
+    if unstable is not None and kind == 'double_integrator':
+        field = 'damping' if 'damping' in raw else 'tracking_gain'
+        raise ck.fail(f'{path}.{field}', f'(tracking_gain * dt)^2 + 2 * damping * dt must be < 4 for a stable '
+                      f'plant step (dt = 1 / rates.control_hz = {dt:g} s), got ({gain:g} * {dt:g})^2 + 2 * '
+                      f'{damping:g} * {dt:g} = {unstable:g}', show_value=False)
+    if unstable is not None:
         raise ck.fail(f'{path}.tracking_gain', f'tracking_gain * (1 / rates.control_hz) must be <= 1 for a '
-                      f'stable Euler plant step, got {gain:g} * {dt:g} = {gain * dt:g}', show_value=False)
+                      f'stable Euler plant step, got {gain:g} * {dt:g} = {unstable:g}', show_value=False)
     return RobotModel(type=kind, tracking_gain=gain, max_speed=max_speed, damping=damping, max_accel=max_accel,
                       look_ahead=look_ahead, max_turn_rate=max_turn_rate)
 

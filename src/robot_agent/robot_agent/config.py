@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from formation_core.plants import SingleIntegrator, Unicycle
+from formation_core.plants import SingleIntegrator, Unicycle, unstable_step
 from formation_core.potentials import SocialPotential
 from formation_core.scenario import (DEFAULT_LOOK_AHEAD, DEFAULT_MAX_ACCEL, DEFAULT_MAX_TURN_RATE, LAW_TYPES,
                                      MODEL_TYPES, RobotModel, Scenario, load_scenario)
@@ -115,13 +115,11 @@ class RobotAgentConfig:
         positive('max_turn_rate_radps', self.max_turn_rate)
         if not math.isfinite(self.initial_heading):
             raise ConfigError(f'initial_heading_rad must be finite, got {self.initial_heading}')
-        dt = 1.0 / self.control_rate_hz
-        if self.plant_model == 'double_integrator':
-            jury = (self.tracking_gain * dt)**2 + 2.0 * self.damping * dt
-            if not jury < 4.0:
-                raise ConfigError(f'(tracking_gain_per_s / control_rate_hz)^2 + 2 damping_per_s / control_rate_hz '
-                                  f'must be < 4 (stable plant step), got {jury:g}')
-        elif self.tracking_gain * dt > 1.0:
+        unstable = unstable_step(self.plant_model, self.tracking_gain, self.damping, 1.0 / self.control_rate_hz)
+        if unstable is not None and self.plant_model == 'double_integrator':
+            raise ConfigError(f'(tracking_gain_per_s / control_rate_hz)^2 + 2 damping_per_s / control_rate_hz '
+                              f'must be < 4 (stable plant step), got {unstable:g}')
+        if unstable is not None:
             raise ConfigError(f'tracking_gain_per_s / control_rate_hz must be <= 1 (stable plant step), '
                               f'got {self.tracking_gain} / {self.control_rate_hz}')
         if self.plant_model == 'unicycle' and dimension != 2:
