@@ -15,6 +15,7 @@ subscriptions and timers, then one info line.
 from __future__ import annotations
 
 import sys
+import time
 from collections.abc import Callable
 
 import rclpy
@@ -52,7 +53,10 @@ def spin_until_shutdown(executor: Executor, context=None) -> None:
     One ``spin_once`` at a time: the pinned rclpy 7.1.6 EventsExecutor's ``spin()`` neither runs
     timers nor returns on SIGINT (measured here), its ``spin_once(timeout_sec)`` does both. An
     exception from a callback that ran while the context was shutting down ends the spin as a
-    shutdown; one while it is up propagates (a bug).
+    shutdown; one while it stays up propagates (a bug). The EventsExecutor can raise a moment
+    before the context reports the shutdown (``RuntimeError: Unable to convert call argument``
+    from an event of an entity being torn down by SIGINT, about one monitor stop in seven), so an
+    exception is a shutdown if the context goes down within :data:`SHUTDOWN_GRACE_S`.
     """
     while rclpy.ok(context=context):
         try:
@@ -60,9 +64,23 @@ def spin_until_shutdown(executor: Executor, context=None) -> None:
         except (KeyboardInterrupt, ExternalShutdownException):
             return
         except Exception:
-            if rclpy.ok(context=context):
-                raise
-            return
+            if _shutting_down(context):
+                return
+            raise
+
+
+#: How long an exception in spin_once waits for the context to report a shutdown under way [s].
+SHUTDOWN_GRACE_S = 1.0
+
+
+def _shutting_down(context) -> bool:
+    """The context goes down within SHUTDOWN_GRACE_S (steady clock)."""
+    deadline = time.monotonic() + SHUTDOWN_GRACE_S
+    while rclpy.ok(context=context):
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.01)
+    return True
 
 
 def spin_nodes(build: Callable[[], list[Node]], name: str, args=None) -> int:

@@ -1,7 +1,8 @@
 """``formation``: the project's command line (run by ./formation at the workspace root).
 
 Subcommands:
-  run SCENARIO [--out DIR] [--duration S] [--domain-id N] [--hosting process|shared]
+  run SCENARIO [--out DIR] [--duration S] [--domain-id N] [--hosting process|shared] [--clock lockstep|wall]
+      [--markers] [--live [PORT]] [--respawn] [--external-robots IDS] [--discovery-range LOCALHOST|SUBNET]
       the scenario as a ROS 2 graph of separate processes, recorded to DIR/bag, summary in DIR/summary.json
   demo   ``run`` on the built-in default scenario (config/triangle.yaml)
   batch SCENARIO [--duration S] [--perfect-tracking]

@@ -10,13 +10,11 @@ from formation_core.scenario import load_scenario
 
 from .. import runner
 from ..runner import RunFailed, RunOptions, check_options, default_out_dir, repo_root
+from ..runner.options import DISCOVERY_RANGES
 from ..runner.summary import format_summary
 from ..scenario_files import DEFAULT_SCENARIO, resolve_scenario
 from .inputs import BadArgument
 
-#: ``--discovery-range``: ROS_AUTOMATIC_DISCOVERY_RANGE of every process of the run. LOCALHOST (the
-#: default) keeps a run on this machine; SUBNET reaches robots on other machines (docs/faults.md).
-DISCOVERY_RANGES = ('LOCALHOST', 'SUBNET')
 
 
 def robot_id_list(text: str) -> tuple[int, ...]:
@@ -70,6 +68,8 @@ def _run_options(p: argparse.ArgumentParser) -> None:
                    help='ROS_AUTOMATIC_DISCOVERY_RANGE of every process: LOCALHOST (default, this machine only) or '
                         'SUBNET (multicast discovery on the local network: robots on other machines; with '
                         'ROS_STATIC_PEERS set in the environment where multicast is filtered)')
+    p.add_argument('--quiet', action='store_true',
+                   help='no progress bar or progress lines; the summary is still printed at the end')
 
 
 def add_run_parser(subparsers) -> argparse.ArgumentParser:
@@ -105,7 +105,8 @@ def run_run(args: argparse.Namespace) -> int:
                          startup_timeout=args.startup_timeout, markers=args.markers, clock=args.clock,
                          real_time_factor=rtf, step_timeout=args.step_timeout, live_port=args.live,
                          respawn=args.respawn, respawn_backoff=args.respawn_backoff, max_restarts=args.max_restarts,
-                         external_robots=args.external_robots, discovery_range=args.discovery_range)
+                         external_robots=args.external_robots, discovery_range=args.discovery_range,
+                         quiet=args.quiet)
     check_options(scenario, options)                         # bad options: one line, status 2, before rclpy loads
     try:
         summary = runner.run_scenario(path, options)        # loads rclpy (see formation_coordinator.runner)

@@ -12,6 +12,9 @@ from dataclasses import dataclass
 from formation_core.scenario import Scenario
 
 CLOCKS = ('lockstep', 'wall')
+#: ROS_AUTOMATIC_DISCOVERY_RANGE of every process of a run: LOCALHOST (the default) keeps a run on
+#: this machine; SUBNET reaches robots on other machines (docs/faults.md).
+DISCOVERY_RANGES = ('LOCALHOST', 'SUBNET')
 #: LOCALHOST discovery reaches the first 32 participants of a host (ENVIRONMENT.md): the runner's
 #: watcher and the shared nodes (recorder, leader, monitor, sensor, markers) take these.
 LOCALHOST_PARTICIPANTS = 32
@@ -84,6 +87,8 @@ def check_options(scenario: Scenario, options: RunOptions) -> float:
         raise ValueError(f"hosting must be 'process' or 'shared', got {options.hosting!r}")
     if options.clock not in CLOCKS:
         raise ValueError(f"clock must be one of {CLOCKS}, got {options.clock!r}")
+    if options.discovery_range not in DISCOVERY_RANGES:
+        raise ValueError(f'discovery_range must be one of {DISCOVERY_RANGES}, got {options.discovery_range!r}')
     duration = scenario.duration if options.duration is None else float(options.duration)
     if not duration > 0:
         raise ValueError(f'duration must be > 0, got {duration}')
