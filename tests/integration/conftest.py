@@ -4,6 +4,8 @@
 re-leased, so no other test's graph can take it in between). ``in_process``: nodes built in this
 process with parameter overrides, in their own rclpy Context on that domain, spun with a
 deadline. ``run_graph``: :func:`formation_coordinator.runner.run_scenario` on that domain.
+``background_run``: such a run in a thread (the fault tests kill its nodes meanwhile), always
+waited for at teardown, so a test that fails early leaves no graph running.
 """
 
 from __future__ import annotations
@@ -23,6 +25,25 @@ from rclpy.signals import SignalHandlerOptions
 
 from formation_coordinator.runner import RunOptions, run_scenario
 from formation_coordinator.runner.processes import lease_domain
+
+from .fault_helpers import BackgroundRun
+
+
+@pytest.fixture
+def background_run(domain_lease):
+    """``background_run(scenario_path, options) -> BackgroundRun``, started on the test's domain. At
+    teardown every run is waited for (it ends after its duration and stops its nodes): a test that
+    fails before :meth:`BackgroundRun.join` must not leave its graph running into the next test,
+    nor orphaned when pytest exits."""
+    runs: list[BackgroundRun] = []
+
+    def start(scenario_path, options: RunOptions) -> BackgroundRun:
+        run = BackgroundRun(scenario_path, options, domain_lease).start()
+        runs.append(run)
+        return run
+    yield start
+    for run in runs:
+        run.wait_ended()
 
 
 @pytest.fixture

@@ -100,6 +100,11 @@ class BackgroundRun:
         self.kills.append(kill)
         return kill
 
+    def wait_ended(self) -> None:
+        """Wait for the run to end by itself: its duration, start-up and stop, with a margin."""
+        limit = (self.options.duration or 0.0) + self.options.startup_timeout + 180.0
+        self._thread.join(limit)
+
     def join(self, timeout: float) -> dict:
         self._thread.join(timeout)
         assert not self._thread.is_alive(), f'the run did not end within {timeout:g} s'

@@ -30,7 +30,6 @@ from formation_coordinator.runner.processes import ProcessGroup, dds_environment
 from formation_ros import conversions as conv
 from formation_ros import names
 
-from .fault_helpers import BackgroundRun
 from .graph_helpers import CONFIG
 
 pytestmark = pytest.mark.integration
@@ -66,10 +65,9 @@ def _genuine_statuses(bag, robot_id: int) -> list[tuple[conv.StatusArrays, int]]
     return [(s, d) for _, s, d in sorted(out, key=lambda r: r[0])]
 
 
-def test_fuzzed_messages_are_dropped_and_the_formation_still_converges(tmp_path, domain_lease):
+def test_fuzzed_messages_are_dropped_and_the_formation_still_converges(tmp_path, domain_lease, background_run):
     out = tmp_path / 'run'
-    run = BackgroundRun(SCENARIO, RunOptions(out_dir=out, duration=32.0, clock='wall', quiet=True, markers=True),
-                        domain_lease).start()
+    run = background_run(SCENARIO, RunOptions(out_dir=out, duration=32.0, clock='wall', quiet=True, markers=True))
     run.wait_started()
     report = tmp_path / 'fuzz.json'
     group = ProcessGroup(tmp_path / 'fuzz_logs', dds_environment(domain_lease.domain_id))

@@ -23,7 +23,7 @@ from formation_coordinator.runner import RunOptions
 from formation_ros import conversions as conv
 from formation_ros import names
 
-from .fault_helpers import (HOLDING, TRACKING, WAITING, BackgroundRun, leader_states, robot_statuses, states_between,
+from .fault_helpers import (HOLDING, TRACKING, WAITING, leader_states, robot_statuses, states_between,
                             topic_times)
 from .graph_helpers import CONFIG, processes_mentioning
 
@@ -98,9 +98,9 @@ KINDS = ['robot', 'robot_host', 'range_sensor_sim', 'leader', 'monitor', 'marker
 
 
 @pytest.mark.parametrize('kind', KINDS)
-def test_node_killed_once_and_the_graph_resumes(kind, tmp_path, domain_lease):
+def test_node_killed_once_and_the_graph_resumes(kind, tmp_path, background_run):
     out = tmp_path / 'run'
-    run = BackgroundRun(SCENARIO, _kind_options(kind, out), domain_lease).start()
+    run = background_run(SCENARIO, _kind_options(kind, out))
     run.wait_started()
     time.sleep(4.0)
     node = 'robot_2' if kind == 'robot' else kind
@@ -174,7 +174,7 @@ def test_node_killed_once_and_the_graph_resumes(kind, tmp_path, domain_lease):
     assert processes_mentioning(str(out)) == []
 
 
-def test_chaos_run_kills_a_random_node_every_5_s(tmp_path, domain_lease):
+def test_chaos_run_kills_a_random_node_every_5_s(tmp_path, background_run):
     """60 s of hexagon_global on wall time with --respawn; every 5 s one node is SIGKILLed (each kind at
     least once, then at random): the run completes and converges, every outage is listed, the bag
     reads with every file, and each recorder kill lost at most one flush period."""
@@ -184,7 +184,7 @@ def test_chaos_run_kills_a_random_node_every_5_s(tmp_path, domain_lease):
     out = tmp_path / 'run'
     options = RunOptions(out_dir=out, duration=60.0, clock='wall', respawn=True, markers=True, quiet=True,
                          max_restarts=5)
-    run = BackgroundRun(SCENARIO, options, domain_lease).start()
+    run = background_run(SCENARIO, options)
     start = run.wait_started()
     for n, kind in enumerate(order, start=1):
         time.sleep(max(0.0, start + 5.0 * n - time.time()))
