@@ -40,7 +40,6 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
-import math
 import os
 import pathlib
 import platform
@@ -69,11 +68,9 @@ def ring_scenario(m: int, duration: float, seed: int = 0):
     import numpy as np
     from formation_core.formation import regular_polygon
     from formation_core.paths import StraightLine
+    from formation_core.ring import ring_start
     from formation_core.scenario import LeaderSpec, Rates, RobotModel, RobotSpec, Scenario
-    rng = np.random.default_rng(seed)
-    radius = 1.0 / (2.0 * math.sin(math.pi / m))
-    angle = 2.0 * math.pi * np.arange(m) / m
-    start = radius * np.column_stack([np.cos(angle), np.sin(angle)]) + rng.uniform(-0.05, 0.05, (m, 2))
+    start = ring_start(m, seed=seed)
     robots = tuple(RobotSpec(id=k, initial_position=start[k], sensing_range=3.0, alpha=1.0) for k in range(m))
     return Scenario(
         name=f'ring_{m}', dimension=2, robots=robots, formation=regular_polygon(m, 1.0, 'ring', 1.0, 0.0),
@@ -86,22 +83,8 @@ def ring_scenario(m: int, duration: float, seed: int = 0):
 
 def ring_dict(m: int, duration: float, seed: int = 0) -> dict:
     """The same ring as a scenario file's dict (for the CLI)."""
-    import numpy as np
-    rng = np.random.default_rng(seed)
-    radius = 1.0 / (2.0 * math.sin(math.pi / m))
-    angle = 2.0 * math.pi * np.arange(m) / m
-    start = radius * np.column_stack([np.cos(angle), np.sin(angle)]) + rng.uniform(-0.05, 0.05, (m, 2))
-    return {
-        'name': f'ring_{m}', 'dimension': 2, 'duration': float(duration), 'stale_timeout': 1.0,
-        'robots': [{'id': k, 'initial_position': [float(x), float(y)], 'sensing_range': 3.0, 'alpha': 1.0}
-                   for k, (x, y) in enumerate(start)],
-        'formation': {'shape': 'regular_polygon', 'side': 1.0, 'pairs': 'ring', 'weight': 1.0, 'leader_weight': 0.0},
-        'leader': {'path': {'type': 'straight_line', 'start': [0.0, 0.0], 'direction': [1.0, 0.0]},
-                   's0_initial': 0.0, 'c0': 0.1, 'alpha0': 1.0},
-        'reference': {'c': 0.1},
-        'robot_model': {'type': 'single_integrator', 'tracking_gain': 2.0, 'max_speed': 1.0},
-        'rates': {'control_hz': RATE_HZ, 'leader_hz': RATE_HZ, 'sensor_hz': RATE_HZ, 'monitor_hz': RATE_HZ},
-    }
+    from formation_core.ring import ring_scenario_data
+    return ring_scenario_data(m, duration, RATE_HZ, seed=seed)
 
 
 def _wrap_before(sim_module, spent: dict) -> None:

@@ -60,6 +60,7 @@ import numpy as np
 import yaml
 
 from formation_coordinator.runner.options import LOCALHOST_PARTICIPANTS, SHARED_PARTICIPANTS
+from formation_core.ring import ring_scenario_data
 
 BENCH_DIR = pathlib.Path(__file__).resolve().parent
 PROCESS_SIZES = (5, 10, 15, 20, 25)
@@ -78,30 +79,9 @@ STATE_TRACKING = 0                     # formation_msgs/RobotStatus.STATE_TRACKI
 # --- stage 1: the scenario ---------------------------------------------------------------------
 
 def ring_scenario(n: int, rate_hz: float, duration_s: float, seed: int = 0) -> dict:
-    """A regular n-gon (ring pairs, side 1 m, ranges 3 m) on a straight line, every rate ``rate_hz``.
-
-    The robots start on the polygon's vertices around the leader's start, each moved by up to
-    5 cm (seeded), so every ring partner is sensed from the first tick.
-    """
-    rng = np.random.default_rng(seed)
-    radius = 1.0 / (2.0 * math.sin(math.pi / n))            # circumradius of side 1 [m]
-    angles = 2.0 * math.pi * np.arange(n) / n
-    start = radius * np.column_stack([np.cos(angles), np.sin(angles)]) + rng.uniform(-0.05, 0.05, (n, 2))
-    return {
-        'name': f'scale_ring_{n}',
-        'dimension': 2,
-        'duration': float(duration_s),
-        'stale_timeout': max(1.0, 5.0 / rate_hz),
-        'robots': [{'id': i, 'initial_position': [round(float(x), 4), round(float(y), 4)],
-                    'sensing_range': 3.0, 'alpha': 1.0} for i, (x, y) in enumerate(start)],
-        'formation': {'shape': 'regular_polygon', 'side': 1.0, 'pairs': 'ring', 'weight': 1.0,
-                      'leader_weight': 0.0},
-        'leader': {'path': {'type': 'straight_line', 'start': [0.0, 0.0], 'direction': [1.0, 0.0]},
-                   's0_initial': 0.0, 'c0': 0.1, 'alpha0': 1.0},
-        'reference': {'c': 0.1},
-        'robot_model': {'type': 'single_integrator', 'tracking_gain': min(2.0, rate_hz), 'max_speed': 1.0},
-        'rates': {'control_hz': rate_hz, 'leader_hz': rate_hz, 'sensor_hz': rate_hz, 'monitor_hz': rate_hz},
-    }
+    """The ring of :mod:`formation_core.ring` (side 1 m, ranges 3 m, 5 cm seeded start jitter) at
+    ``rate_hz``, start positions to 0.1 mm."""
+    return ring_scenario_data(n, duration_s, rate_hz, name=f'scale_ring_{n}', seed=seed, decimals=4)
 
 
 # --- stage 2: run with a /proc sampler ---------------------------------------------------------

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import functools
 import json
-import math
 import time
 
 import numpy as np
@@ -21,6 +20,7 @@ from formation_msgs.msg import LeaderState, NeighbourSet, RobotStatus
 from geometry_msgs.msg import PoseStamped
 
 from formation_bag import topic_counts
+from formation_core.ring import ring_scenario_data
 from formation_ros import codes, names
 from formation_ros import conversions as conv
 from formation_ros.qos import STREAM_QOS
@@ -33,20 +33,8 @@ DEADLINE_S = 20.0
 
 
 def ring_scenario(n: int, duration_s: float) -> dict:
-    """A regular n-gon, ring pairs, side 1 m, ranges 3 m, straight-line leader, every rate 20 Hz."""
-    radius = 1.0 / (2.0 * math.sin(math.pi / n))
-    angles = 2.0 * math.pi * np.arange(n) / n
-    return {
-        'name': f'wall_ring_{n}', 'dimension': 2, 'duration': float(duration_s), 'stale_timeout': 1.0,
-        'robots': [{'id': i, 'initial_position': [round(radius * math.cos(a), 4), round(radius * math.sin(a), 4)],
-                    'sensing_range': 3.0, 'alpha': 1.0} for i, a in enumerate(angles)],
-        'formation': {'shape': 'regular_polygon', 'side': 1.0, 'pairs': 'ring', 'weight': 1.0, 'leader_weight': 0.0},
-        'leader': {'path': {'type': 'straight_line', 'start': [0.0, 0.0], 'direction': [1.0, 0.0]},
-                   's0_initial': 0.0, 'c0': 0.1, 'alpha0': 1.0},
-        'reference': {'c': 0.1},
-        'robot_model': {'type': 'single_integrator', 'tracking_gain': 2.0, 'max_speed': 1.0},
-        'rates': {'control_hz': RATE_HZ, 'leader_hz': RATE_HZ, 'sensor_hz': RATE_HZ, 'monitor_hz': RATE_HZ},
-    }
+    """The ring of :mod:`formation_core.ring` without start jitter, every rate 20 Hz."""
+    return ring_scenario_data(n, duration_s, RATE_HZ, name=f'wall_ring_{n}', jitter_m=0.0, decimals=4)
 
 
 @pytest.mark.parametrize('hosting', ['process', 'shared'])
