@@ -9,8 +9,9 @@ nothing either way). :meth:`TwoHosts.close` kills what is still running inside t
 namespaces (``ip netns pids``: only processes started in them, so only this test's) and deletes
 them, which deletes the veth pair too.
 
-Where namespaces cannot be made (``ip`` missing, not root and no CAP_NET_ADMIN),
-:class:`NetnsUnavailable` says why, for a skip.
+Where namespaces cannot be made (``ip`` missing, or no CAP_SYS_ADMIN and CAP_NET_ADMIN),
+:class:`NetnsUnavailable` says why, for a skip; a process that holds both and is still refused
+gets a RuntimeError instead (a broken machine is a failure, not a skip).
 """
 
 from __future__ import annotations
@@ -84,11 +85,23 @@ class TwoHosts:
         return killed
 
 
+#: Linux capability bits ``ip netns add`` needs: mounting /run/netns and creating the namespace.
+CAP_NET_ADMIN, CAP_SYS_ADMIN = 12, 21
+
+
+def may_create_namespaces() -> bool:
+    """This process holds CAP_SYS_ADMIN and CAP_NET_ADMIN (its effective set, /proc/self/status)."""
+    with open('/proc/self/status') as status:
+        effective = next(int(line.split()[1], 16) for line in status if line.startswith('CapEff:'))
+    return all(effective >> bit & 1 for bit in (CAP_NET_ADMIN, CAP_SYS_ADMIN))
+
+
 def two_hosts(subnet_octet: int | None = None) -> TwoHosts:
     """Create the two namespaces and their link (see the module docstring).
 
     Raises:
-        NetnsUnavailable: ``ip`` is missing or creating a namespace is not permitted.
+        NetnsUnavailable: ``ip`` is missing, or creating a namespace is refused to a process without
+            CAP_SYS_ADMIN and CAP_NET_ADMIN. A refusal despite both is a RuntimeError: the test fails.
     """
     if shutil.which('ip') is None:
         raise NetnsUnavailable('the ip command (iproute2) is not installed')
@@ -101,8 +114,11 @@ def two_hosts(subnet_octet: int | None = None) -> TwoHosts:
     made = TwoHosts(ns, dev, address)
     proc = _ip('netns', 'add', ns['a'], check=False)
     if proc.returncode != 0:
-        raise NetnsUnavailable(f'creating a network namespace is not permitted here (needs root or '
-                               f'CAP_NET_ADMIN): ip netns add: {proc.stderr.strip()}')
+        if may_create_namespaces():
+            raise RuntimeError(f'ip netns add failed although this process holds CAP_SYS_ADMIN and CAP_NET_ADMIN: '
+                               f'{proc.stderr.strip()}')
+        raise NetnsUnavailable(f'creating a network namespace is not permitted here (needs CAP_SYS_ADMIN and '
+                               f'CAP_NET_ADMIN, e.g. root): ip netns add: {proc.stderr.strip()}')
     try:
         _ip('netns', 'add', ns['b'])
         _ip('link', 'add', dev['a'], 'type', 'veth', 'peer', 'name', dev['b'])

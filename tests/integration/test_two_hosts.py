@@ -30,6 +30,7 @@ from __future__ import annotations
 import json
 import os
 import pathlib
+import shutil
 import signal
 import subprocess
 import sys
@@ -48,7 +49,7 @@ from formation_ros import conversions as conv
 
 from .fault_helpers import HOLDING, TRACKING
 from .graph_helpers import CONFIG, ROOT
-from .netns_helpers import NetnsUnavailable, two_hosts
+from .netns_helpers import NetnsUnavailable, may_create_namespaces, two_hosts
 
 pytestmark = pytest.mark.integration
 
@@ -114,6 +115,8 @@ def test_robots_on_a_second_host_hold_while_the_link_is_down(tmp_path, domain_le
     try:
         hosts = two_hosts()
     except NetnsUnavailable as exc:
+        # Only a process that may not create namespaces skips (two_hosts raises otherwise): say so.
+        assert shutil.which('ip') is None or not may_create_namespaces(), exc
         pytest.skip(str(exc))
     domain = domain_lease.domain_id
     out = tmp_path / 'run'
