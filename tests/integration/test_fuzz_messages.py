@@ -107,7 +107,7 @@ def test_fuzzed_messages_are_dropped_and_the_formation_still_converges(tmp_path,
     assert _max_count(logs / 'monitor.log', r'dropped message \((\d+) so far\)') > 0
     assert _max_count(logs / 'markers.log', r'dropped message \((\d+) so far\)') > 0
     for robot_id in ids:
-        assert _max_count(logs / f'robot_{robot_id}.log', r'\((\d+) dropped so far\)') > 0, robot_id
+        assert _max_count(logs / f'robot_{robot_id}.log', r'\((\d+) so far\)') > 0, robot_id
 
     # The formation converges: the references' F falls as in an unfuzzed run (<= 1e-3 F(0) in 32 s).
     assert summary['formation_value_end'] <= 1e-3 * summary['formation_value_start'], summary

@@ -105,7 +105,7 @@ def test_leader_lockstep_closes_tick_0_with_clock_and_the_state_of_tick_1(in_pro
     assert tick1.rho_a == float(np.sum(rho))
     np.testing.assert_array_equal(conv.from_point(tick1.position)[:2], lead.path.position(s0))
     assert list(tick1.stale_robot_ids) == [] and tick1.robots_reporting == sc.size
-    assert leader._dropped == 1
+    assert leader.drops.count == 1
 
 
 def test_leader_rejects_a_bad_parameter_naming_it(in_process):
@@ -176,7 +176,7 @@ def test_monitor_drops_a_graph_naming_an_unknown_robot(in_process):
     conv.fill_sensing_graph(graph, Ticks(sc.rates.control_hz).stamp(0), ids, sc.sensing_ranges,
                             np.zeros((3, 3)), np.ones((3, 3), dtype=bool))
     graph_pub.publish(graph)
-    in_process.spin_until(lambda: monitor._dropped == 1, DEADLINE_S, 'the monitor drops the graph')
+    in_process.spin_until(lambda: monitor.drops.count == 1, DEADLINE_S, 'the monitor drops the graph')
     assert monitor._graphs == {}
 
 

@@ -111,6 +111,20 @@ def main_for(node_class: type[Node], name: str) -> Callable[[], None]:
     return main
 
 
+class DropCounter:
+    """The bad inputs a node dropped: ``drops(what, exc)`` counts one and logs ``dropped WHAT (N so
+    far): REASON`` at most every 5 s (a flood of bad messages must not flood the log); ``count`` is
+    the total (a robot reports it in its status)."""
+
+    def __init__(self, node: Node) -> None:
+        self._logger = node.get_logger()
+        self.count = 0
+
+    def __call__(self, what: str, exc: Exception) -> None:
+        self.count += 1
+        self._logger.warn(f'dropped {what} ({self.count} so far): {exc}', throttle_duration_sec=5.0)
+
+
 class ParameterReader:
     """Declare a node's parameters with descriptors (and ranges), and read them."""
 

@@ -23,7 +23,7 @@ Which stream uses which, and why (docs/qos.md has the table):
 * ``RECORDER_QOS`` (reliable, keep last 1000): the recorder's subscriptions, so that a burst is
   written, not overwritten, while the recorder is busy; with a reliable writer nothing is lost.
 * ``WATCH_QOS`` (reliable, volatile, keep last 1000): readers that want every sample from now on
-  but no history (the runner's watcher, markers, tests' probes).
+  but no history (the runner's watcher, markers).
 * ``COMMAND_QOS`` (reliable, volatile, keep last 10, the ROS default): ``cmd_vel`` to a base, so
   that a base driver never receives a command that was meant for an earlier instant.
 * ``LATCHED_QOS``: one-shot commands (the start signal), kept for late joiners.

@@ -46,7 +46,7 @@ from formation_ros import conversions as conv
 from formation_ros import levers, names
 from formation_ros.demand import DemandWatch
 from formation_ros.lockstep import TickInbox, Ticks
-from formation_ros.node_main import ParameterReader, main_for
+from formation_ros.node_main import DropCounter, ParameterReader, main_for
 from formation_ros.qos import input_qos, stream_qos
 
 from .config import SensorConfig, sensor_model
@@ -103,7 +103,7 @@ class RangeSensorSimNode(Node):
         self._headings = np.zeros(m)                  # yaw of each pose [rad; world]
         self._stage = SensingStage(self._model, self._ranges, seed)
         self._pose_stamps = np.zeros(m)               # each pose's own header stamp [s]
-        self._dropped = 0
+        self.drops = DropCounter(self)
         self._pose_guards = [conv.StampGuard() for _ in range(m)]   # wall time: per robot
         self._pubs = []
         qos, pose_qos = stream_qos(self._clock_mode), input_qos(self._clock_mode)
@@ -140,9 +140,7 @@ class RangeSensorSimNode(Node):
                                f'at {rate} Hz ({self._clock_mode}); ' + ('ideal threshold' if self._model.ideal else f'{self._model}'))
 
     def _drop(self, k: int, exc: Exception) -> None:
-        self._dropped += 1
-        self.get_logger().warn(f'dropped pose of robot {self._ids[k]} ({self._dropped} so far): {exc}',
-                               throttle_duration_sec=5.0)
+        self.drops(f'pose of robot {self._ids[k]}', exc)
 
     def _on_pose(self, k: int, msg: PoseStamped) -> None:
         try:

@@ -34,7 +34,7 @@ from rclpy.parameter import Parameter
 from formation_core.agent import AgentStep, agent_step
 from formation_ros import conversions as conv
 from formation_ros import levers, names
-from formation_ros.node_main import ParameterReader, spin_nodes
+from formation_ros.node_main import DropCounter, ParameterReader, spin_nodes
 from formation_ros.qos import input_qos
 
 from .config import HostConfig, robot_parameters
@@ -142,7 +142,7 @@ class RobotHostNode(Node):
                 namespace=names.robot_namespace(robot_id), context=self.context, shared_inputs=self._batched,
                 parameter_overrides=[Parameter(k, value=v) for k, v in values.items()],
                 **(LEAN_NODE_OPTIONS if lean else {})))
-        self._dropped = 0
+        self.drops = DropCounter(self)
         self._sets_stamp, self._leader_stamp = conv.StampGuard(), conv.StampGuard()
         if self._batched:
             self._by_id = {robot.config.robot_id: robot for robot in self.robots}
@@ -158,17 +158,13 @@ class RobotHostNode(Node):
             + (', inputs from /formation/neighbour_sets and one leader subscription, stepped in one batch'
                if self._batched else '') + (', robot nodes without parameter services and /rosout' if lean else ''))
 
-    def _drop(self, what: str, exc: Exception) -> None:
-        self._dropped += 1
-        self.get_logger().warn(f'dropped {what} ({self._dropped} dropped so far): {exc}', throttle_duration_sec=5.0)
-
     def _on_sets(self, msg: NeighbourSets) -> None:
         now = self.get_clock().now()
         try:
             sets = conv.neighbour_sets_arrays(msg)
             self._sets_stamp.admit(msg.header.stamp, now.nanoseconds * 1e-9)
         except conv.BadMessage as exc:
-            self._drop('neighbour sets', exc)
+            self.drops('neighbour sets', exc)
             return
         due = []
         for robot_id, (ids, positions, stamps) in sets.items():
@@ -185,7 +181,7 @@ class RobotHostNode(Node):
             _, _, x0, v0 = conv.leader_arrays(msg)
             stamp = self._leader_stamp.admit(msg.header.stamp, now_ns * 1e-9)
         except conv.BadMessage as exc:
-            self._drop('leader state', exc)
+            self.drops('leader state', exc)
             return
         for robot in self.robots:
             robot.take_leader(now_ns, stamp, x0, v0, msg.running)

@@ -36,7 +36,7 @@ from formation_ros.lockstep import Ticks
 from formation_ros.config import ConfigError
 from formation_ros.demand import DemandWatch
 from formation_ros.messages import point, pose_stamped, quaternion_from_yaw
-from formation_ros.node_main import ParameterReader, main_for
+from formation_ros.node_main import DropCounter, ParameterReader, main_for
 from formation_ros.qos import COMMAND_QOS, input_qos, stream_qos
 
 from .config import RobotAgentConfig
@@ -115,7 +115,7 @@ class RobotAgentNode(Node):
         self._leader = None                            # (receive_ns, stamp_s, x0, v0, running)
         self._neighbours = None                        # (receive_ns, ids, positions, stamps_s)
         self._last_tick_ns: int | None = None
-        self._dropped = 0
+        self.drops = DropCounter(self)                 # invalid inputs, reported in every status
         self._neighbours_stamp, self._leader_stamp = conv.StampGuard(), conv.StampGuard()   # wall time
         self._period = 1.0 / cfg.control_rate_hz
         self._potential = cfg.potential() if cfg.coordination_law == 'social_potential' else None
@@ -246,16 +246,11 @@ class RobotAgentNode(Node):
         )
 
     # -- inputs: validate, cache ------------------------------------------------------------
-    def _drop(self, what: str, exc: Exception) -> None:
-        self._dropped += 1
-        self.get_logger().warn(f'dropped {what} ({self._dropped} dropped so far): {exc}',
-                               throttle_duration_sec=5.0)
-
     def _on_neighbours(self, msg: NeighbourSet) -> None:
         try:
             ids, pos, stamps = conv.neighbour_arrays(msg, expected_observer=self.config.robot_id)
         except conv.BadMessage as exc:
-            self._drop('neighbour set', exc)
+            self.drops('neighbour set', exc)
             return
         if self._lockstep:
             self._lockstep_input(self._inbox_neighbours, msg.header.stamp, (ids, pos, stamps), 'neighbour set')
@@ -264,7 +259,7 @@ class RobotAgentNode(Node):
         try:
             self._neighbours_stamp.admit(msg.header.stamp, now_ns * 1e-9)
         except conv.BadMessage as exc:
-            self._drop('neighbour set', exc)
+            self.drops('neighbour set', exc)
             return
         if self.take_neighbours(now_ns, ids, pos, stamps):
             self._tick()
@@ -273,7 +268,7 @@ class RobotAgentNode(Node):
         try:
             _, _, x0, v0 = conv.leader_arrays(msg)
         except conv.BadMessage as exc:
-            self._drop('leader state', exc)
+            self.drops('leader state', exc)
             return
         if self._lockstep:
             self._lockstep_input(self._inbox_leader, msg.header.stamp, (x0, msg.running), 'leader state')
@@ -282,7 +277,7 @@ class RobotAgentNode(Node):
         try:
             stamp = self._leader_stamp.admit(msg.header.stamp, now_ns * 1e-9)
         except conv.BadMessage as exc:
-            self._drop('leader state', exc)
+            self.drops('leader state', exc)
             return
         self.take_leader(now_ns, stamp, x0, v0, msg.running)
 
@@ -303,7 +298,7 @@ class RobotAgentNode(Node):
             q = pose.orientation
             conv.check_finite('orientation', np.array([q.x, q.y, q.z, q.w]))
         except conv.BadMessage as exc:
-            self._drop(what, exc)
+            self.drops(what, exc)
             return
         world, heading = self._odom_to_world(position, conv.yaw(q))
         stamp = header.stamp if (header.stamp.sec or header.stamp.nanosec) else None
@@ -358,7 +353,7 @@ class RobotAgentNode(Node):
         status = RobotStatus()
         status.robot_id = cfg.robot_id
         status.partners_total = len(cfg.partner_ids)
-        status.dropped_messages = self._dropped
+        status.dropped_messages = self.drops.count
         pose = self._current_pose(now_ns)
         if pose is None:                                  # an external base without a fresh pose
             self._hold_base()
@@ -602,7 +597,7 @@ class RobotAgentNode(Node):
     def _lockstep_input(self, inbox: dict, stamp, value, what: str) -> None:
         k = self._ticks.index(stamp)
         if k is None or k < self._k:
-            self._drop(what, conv.BadMessage(f'header.stamp {conv.stamp_seconds(stamp):.9f} s is not a tick '
+            self.drops(what, conv.BadMessage(f'header.stamp {conv.stamp_seconds(stamp):.9f} s is not a tick '
                                              f'>= {self._k} of {self._ticks.hz} Hz'))
             return
         inbox[k] = value
@@ -651,7 +646,7 @@ class RobotAgentNode(Node):
         status = RobotStatus()
         status.robot_id = cfg.robot_id
         status.partners_total = len(cfg.partner_ids)
-        status.dropped_messages = self._dropped
+        status.dropped_messages = self.drops.count
         status.state = state
         if self._last_step is not None:
             step, age = self._last_step

@@ -46,7 +46,7 @@ from formation_core.paths import advance_leader, leader_rate, leader_velocity
 from formation_ros import conversions as conv
 from formation_ros import names
 from formation_ros.lockstep import TickInbox, Ticks
-from formation_ros.node_main import ParameterReader, main_for
+from formation_ros.node_main import DropCounter, ParameterReader, main_for
 from formation_ros.qos import LATCHED_QOS, input_qos, stream_qos
 from formation_ros.subscriptions import status_subscriptions
 
@@ -86,7 +86,7 @@ class LeaderNode(Node):
         self._ids = sc.ids
         self._rho = np.full(sc.size, np.nan)          # last rho_i per robot [m]
         self._seen = np.full(sc.size, -np.inf)        # receive time [s]
-        self._dropped = 0
+        self.drops = DropCounter(self)
         self._status_stamps = [conv.StampGuard() for _ in range(sc.size)]   # wall time: per robot
         self._s0 = cfg.start_s0                        # s0_initial, or where a restarted leader was
         self._last_ns: int | None = None
@@ -116,15 +116,12 @@ class LeaderNode(Node):
         try:
             status = conv.status_arrays(msg, expected_id=self._ids[k])
         except conv.BadMessage as exc:
-            self._dropped += 1
-            self.get_logger().warn(f'dropped status ({self._dropped} so far): {exc}', throttle_duration_sec=5.0)
+            self.drops('status', exc)
             return
         if self._clock_mode == 'lockstep':
             tick = self._ticks.index(msg.header.stamp)
             if tick is None:
-                self._dropped += 1
-                self.get_logger().warn(f'dropped status of robot {msg.robot_id}: its stamp is not a tick',
-                                       throttle_duration_sec=5.0)
+                self.drops(f'status of robot {msg.robot_id}', conv.BadMessage('its stamp is not a tick'))
             elif tick >= self._k:
                 self._inbox.put(tick, k, status.tracking_error)
                 self._advance_lockstep()
@@ -133,8 +130,7 @@ class LeaderNode(Node):
         try:
             self._status_stamps[k].admit(msg.header.stamp, now)
         except conv.BadMessage as exc:
-            self._dropped += 1
-            self.get_logger().warn(f'dropped status ({self._dropped} so far): {exc}', throttle_duration_sec=5.0)
+            self.drops('status', exc)
             return
         self._rho[k] = status.tracking_error
         self._seen[k] = now

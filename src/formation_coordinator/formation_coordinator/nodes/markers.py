@@ -23,7 +23,7 @@ from formation_ros import codes
 from formation_ros import conversions as conv
 from formation_ros import names
 from formation_ros.messages import point
-from formation_ros.node_main import ParameterReader, main_for
+from formation_ros.node_main import DropCounter, ParameterReader, main_for
 from formation_ros.qos import STREAM_QOS, WATCH_QOS
 from formation_ros.subscriptions import status_subscriptions
 
@@ -54,7 +54,7 @@ class MarkersNode(Node):
         self._ids = sc.ids
         self._graph = None                             # ((ids, positions, ranges), adjacency) of the last valid graph
         self._refs = np.full((sc.size, 3), np.nan)
-        self._dropped = 0
+        self.drops = DropCounter(self)
         self._status_stamps = [conv.StampGuard() for _ in range(sc.size)]
         self._graph_stamp, self._leader_stamp = conv.StampGuard(), conv.StampGuard()
         self._leader: np.ndarray | None = None
@@ -73,8 +73,7 @@ class MarkersNode(Node):
             guard.admit(msg.header.stamp, self.get_clock().now().nanoseconds * 1e-9)
             return value
         except conv.BadMessage as exc:
-            self._dropped += 1
-            self.get_logger().warn(f'dropped message ({self._dropped} so far): {exc}', throttle_duration_sec=5.0)
+            self.drops('message', exc)
             return None
 
     def _read_graph(self, msg: SensingGraph):

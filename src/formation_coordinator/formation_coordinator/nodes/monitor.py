@@ -27,7 +27,7 @@ from formation_ros import codes
 from formation_ros import conversions as conv
 from formation_ros import names
 from formation_ros.lockstep import TickInbox, Ticks
-from formation_ros.node_main import ParameterReader, main_for
+from formation_ros.node_main import DropCounter, ParameterReader, main_for
 from formation_ros.qos import input_qos, stream_qos
 from formation_ros.subscriptions import status_subscriptions
 
@@ -58,7 +58,7 @@ class MonitorNode(Node):
         self._adjacency: np.ndarray | None = None
         self._x0: np.ndarray | None = None
         self._s0 = float('nan')
-        self._dropped = 0
+        self.drops = DropCounter(self)
         self._status_stamps = [conv.StampGuard() for _ in range(m)]   # wall time: per robot
         self._graph_stamp, self._leader_stamp = conv.StampGuard(), conv.StampGuard()
         self._lockstep = self._clock_mode == 'lockstep'
@@ -80,8 +80,7 @@ class MonitorNode(Node):
                                f'{sc.rates.monitor_hz} Hz, ' + ('lock-step ticks' if self._lockstep else 'wall time'))
 
     def _drop(self, exc: Exception) -> None:
-        self._dropped += 1
-        self.get_logger().warn(f'dropped message ({self._dropped} so far): {exc}', throttle_duration_sec=5.0)
+        self.drops('message', exc)
 
     def _admit(self, guard: conv.StampGuard, msg) -> float | None:
         """Wall time: the receive time [s] of a message whose stamp ``guard`` admits, else None (dropped)."""
