@@ -59,7 +59,6 @@ OBSERVERS = ('recorder', 'live_view', 'formation_runner', 'fuzzer')
 NEGATIVE_ID = 2**32 - 1          # -1 as a uint32
 UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'   # rmw's name of a reader whose node is not discovered yet
 DISCOVERY_PERIOD_S = 0.5         # topics are looked for again this often while fuzzing
-UNDECODABLE = ('random_bytes', 'truncated', 'huge_length')
 BURST_HZ = 50.0                  # the publishing timer's rate; each tick sends a burst per topic
 
 

@@ -22,6 +22,7 @@ from collections.abc import Callable
 
 import yaml
 
+from formation_bag import metadata_topics, read_metadata
 from formation_core.scenario import Scenario, load_scenario
 from formation_ros import names
 
@@ -158,11 +159,9 @@ def _signal_name(code: int | None) -> str | None:
 
 
 def _bag_files(bag: pathlib.Path) -> int:
-    try:
-        meta = yaml.safe_load((bag / 'metadata.yaml').read_text())
-        return len(meta['rosbag2_bagfile_information']['relative_file_paths'])
-    except (OSError, KeyError, TypeError, yaml.YAMLError):
-        return 0
+    """Files the bag's metadata.yaml lists (0 without a readable one)."""
+    info, _ = read_metadata(bag)
+    return len((info or {}).get('relative_file_paths') or ())
 
 
 def _port_open(port: int) -> bool:
@@ -443,12 +442,8 @@ def _wait_for_recorder(bag: pathlib.Path, ids: list[int], expected: int, group: 
 
 
 def _recorded_counts(bag: pathlib.Path) -> dict[str, int]:
-    try:
-        meta = yaml.safe_load((bag / 'metadata.yaml').read_text())
-        topics = meta['rosbag2_bagfile_information']['topics_with_message_count']
-        return {t['topic_metadata']['name']: int(t['message_count']) for t in topics}
-    except (OSError, KeyError, TypeError, yaml.YAMLError):
-        return {}
+    """Messages per topic as the bag's metadata.yaml counts them (empty without a readable one)."""
+    return {name: t.count for name, t in metadata_topics(read_metadata(bag)[0]).items()}
 
 
 def _tails(group: ProcessGroup, wanted: list[str]) -> str:

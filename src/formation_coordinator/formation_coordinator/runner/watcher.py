@@ -28,7 +28,8 @@ class GraphWatcher:
     ``keep_state`` (a run with respawn): also keep each robot's last valid status and the heading
     of its last pose (:meth:`robot_resume`), and the leader's last s0 (:meth:`leader_resume`), so
     that a restarted node resumes where it was. Statuses that fail validation (another robot's id,
-    not finite, wrong frame) are ignored. :meth:`heard_since` tells when a node's output was last
+    not finite, wrong frame) are ignored, and the resume sources pass the nodes' wall-time stamp
+    rules (:class:`formation_ros.conversions.StampGuard`). :meth:`heard_since` tells when a node's output was last
     received (a restarted node is back once its output is heard again).
     """
 
@@ -44,6 +45,8 @@ class GraphWatcher:
         self.latest_status: FormationStatus | None = None
         self._heard: dict[str, float] = {}             # topic -> last receive time [s; time.monotonic]
         self._last_status: dict[int, conv.StatusArrays] = {}
+        self._status_stamps = {i: conv.StampGuard() for i in robot_ids}   # of the resume sources
+        self._leader_stamp = conv.StampGuard()
         self._heading: dict[int, float] = {}           # robot -> yaw of its last pose [rad; world]
         self._leader: tuple[float, float, float] | None = None   # last running state: s0, ds0/dt, received
         self._taken = 0                                # messages handled (spin drains the queues)
@@ -84,6 +87,16 @@ class GraphWatcher:
     def _hear(self, topic: str) -> None:
         self._heard[topic] = time.monotonic()
 
+    @staticmethod
+    def _admit(guard: conv.StampGuard, msg) -> bool:
+        """A resume source's stamp passes the nodes' wall-time stamp rules (a forged or replayed old
+        status or leader state must not become a restarted node's state)."""
+        try:
+            guard.admit(msg.header.stamp, time.time())
+            return True
+        except conv.BadMessage:
+            return False
+
     def _on_status(self, robot_id: int, msg: RobotStatus) -> None:
         try:
             status = conv.status_arrays(msg, expected_id=robot_id)
@@ -91,7 +104,7 @@ class GraphWatcher:
             return                                     # not this robot's (a fuzzer, a stray publisher)
         self._state[robot_id] = status.state
         self._hear(names.robot_topic(robot_id, names.STATUS))
-        if status.state in (codes.STATE_TRACKING, codes.STATE_HOLDING):
+        if status.state in (codes.STATE_TRACKING, codes.STATE_HOLDING) and self._admit(self._status_stamps[robot_id], msg):
             self._last_status[robot_id] = status
 
     def _on_pose(self, robot_id: int, msg: PoseStamped) -> None:
@@ -106,7 +119,7 @@ class GraphWatcher:
         except conv.BadMessage:
             return
         self._hear(names.LEADER_STATE)
-        if msg.running:
+        if msg.running and self._admit(self._leader_stamp, msg):
             self._leader = (s0, rate, time.monotonic())
 
     def _on_formation_status(self, msg: FormationStatus) -> None:
