@@ -21,6 +21,7 @@ from formation_core.formation import formation_value
 from formation_core.scenario import load_scenario
 from formation_core.simulate import simulate
 from formation_coordinator.runner import RunOptions, run_scenario
+from formation_ros import names
 
 from .graph_helpers import CONFIG, lockstep_arrays, processes_mentioning
 
@@ -62,6 +63,28 @@ def test_lockstep_run_equals_batch(name, tmp_path):
     assert summary['not_lockstep_ticks'] == [], summary['not_lockstep_ticks']
     assert summary['real_time_factor'] > 0
     assert_equals_batch(CONFIG / f'{name}.yaml', out, EQUALITY_DURATION_S)
+
+
+@pytest.mark.parametrize('name', ['hexagon_mixed', 'hexagon_local', 'triangle_noisy'])
+def test_a_batched_robot_host_equals_batch(name, tmp_path):
+    """Every robot in one robot_host, stepped in one batch per tick from /formation/neighbour_sets."""
+    out = tmp_path / 'run'
+    summary = run_lockstep(CONFIG / f'{name}.yaml', out, EQUALITY_DURATION_S, hosting='shared')
+    assert processes_mentioning(str(out)) == []
+    assert summary['not_lockstep_ticks'] == [], summary['not_lockstep_ticks']
+    assert 'stepped in one batch' in (out / 'logs' / 'robot_host.log').read_text()
+    scenario, _, _ = assert_equals_batch(CONFIG / f'{name}.yaml', out, EQUALITY_DURATION_S)
+    # Only the recorder listened to the robots' own sets and references (formation_ros.demand): none was
+    # sent; the batch of sets and every status were, all recorded.
+    counts = summary['recorder_counts']
+    ticks = int(round(EQUALITY_DURATION_S * scenario.rates.control_hz))
+    for i in scenario.ids:
+        for topic in (names.NEIGHBOURS, names.REFERENCE):
+            assert counts[names.robot_topic(i, topic)]['published'] == 0, (i, topic)
+        status = counts[names.robot_topic(i, names.STATUS)]
+        assert status['recorded'] == status['published'] >= ticks, (i, status)
+    assert counts[names.NEIGHBOUR_SETS]['recorded'] == counts[names.NEIGHBOUR_SETS]['published'] >= ticks
+    assert summary['messages_lost'] == 0
 
 
 def perfect_variant(name: str, tmp_path) -> object:

@@ -157,13 +157,8 @@ class _Robot:
         self._planar = True
         self.finished = None
 
-    def wall_end(self, tick, step) -> None:
+    def finish(self, step) -> None:
         self.finished = step
-
-
-class _Tick:
-    def __init__(self, step_inputs) -> None:
-        self.step_inputs = step_inputs
 
 
 def _config(robot_id: int, partners, law: str = 'gradient') -> RobotAgentConfig:
@@ -181,7 +176,7 @@ def test_a_batch_step_computes_what_each_robot_computes_alone():
     configs = [_config(i, [(i - 1) % m, (i + 1) % m], 'social_potential' if i == 4 else 'gradient')
                for i in range(m)]
     x0, x0_next, dt = np.array([0.3, 0.1, 0.0]), np.array([0.305, 0.1, 0.0]), 0.05
-    robots, ticks, alone = [], [], []
+    robots, step_inputs, alone = [], [], []
     for i, cfg in enumerate(configs):
         robot = _Robot(cfg, np.append(rng.normal(size=2), 0.0))
         seen = [j for j in range(m) if j != i and rng.random() < 0.7]        # sets of different widths
@@ -191,9 +186,9 @@ def test_a_batch_step_computes_what_each_robot_computes_alone():
         position = np.append(rng.normal(size=2), 0.0)
         inputs = (position, x0, x0_next, ids, sensed, x0_sensed, dt)
         robots.append(robot)
-        ticks.append(_Tick(inputs))
+        step_inputs.append(inputs)
         alone.append(robot._step(*inputs))
-    BatchStep(robots).run(list(zip(robots, ticks)))
+    BatchStep(robots).run([(robot, inputs, robot.finish) for robot, inputs in zip(robots, step_inputs)])
     for robot, own in zip(robots, alone):
         got = robot.finished
         for name in ('references', 'tracking_error', 's_rate', 'value', 'gradient_norm', 'partners_sensed', 'limited',

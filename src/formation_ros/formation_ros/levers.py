@@ -17,13 +17,15 @@ sets it per configuration (bench/README.md, "Levers"). The value is a comma-sepa
 * ``lean_nodes``: the robots hosted by ``robot_host`` have no parameter services, no /rosout
   and no type description service (robot_agent.host).
 * ``batched_host``: ``robot_host`` subscribes once to ``/formation/neighbour_sets`` and once to
-  the leader state and steps its robots in one batch (robot_agent.host).
+  the leader state and steps its robots in one batch (robot_agent.host), in lock-step too.
 * ``on_demand``: a robot's ``reference`` and the per-robot ``neighbours`` sets (duplicates of the
   status and of ``/formation/neighbour_sets``) are published only while a node other than the
   recorder subscribes (formation_ros.demand).
 
-None of them changes a lock-step run's numbers: lock-step streams keep ``LOCKSTEP_QOS``, and its
-robots, sensor and leader act on ticks whatever the executor.
+None of them changes what a lock-step run computes: lock-step streams keep ``LOCKSTEP_QOS``, and
+its robots, sensor and leader act on ticks whatever the executor. ``batched_host`` steps a
+lock-step host's robots in one batch, whose rows equal each robot's own step to rounding (the
+sums run over padded rows), and ``on_demand`` leaves out only topics no node acts on.
 """
 
 from __future__ import annotations
@@ -59,6 +61,13 @@ def parse(text: str | None) -> frozenset[str]:
 
 
 _ENABLED: frozenset[str] | None = None
+
+
+def enabled_in(environment, name: str) -> bool:
+    """Whether lever ``name`` is on in the processes started with ``environment`` (read now)."""
+    if name not in LEVERS:
+        raise ValueError(f'unknown lever {name!r}; levers are {", ".join(LEVERS)}')
+    return name in parse(environment.get(ENVIRONMENT_VARIABLE))
 
 
 def enabled(name: str) -> bool:

@@ -19,7 +19,7 @@ NEIGHBOURS = 'neighbours'        # formation_msgs/NeighbourSet, delivered by ran
 # Shared.
 LEADER_STATE = '/formation/leader'          # formation_msgs/LeaderState
 SENSING_GRAPH = '/formation/sensing_graph'  # formation_msgs/SensingGraph
-NEIGHBOUR_SETS = '/formation/neighbour_sets'  # formation_msgs/NeighbourSets: every robot's neighbours (wall time)
+NEIGHBOUR_SETS = '/formation/neighbour_sets'  # formation_msgs/NeighbourSets: every robot's neighbours, for robot_host
 FORMATION_STATUS = '/formation/status'      # formation_msgs/FormationStatus
 START = '/formation/start'                  # std_msgs/Empty: the leader may start (see nodes/leader.py)
 MARKERS = '/formation/markers'              # visualization_msgs/MarkerArray, for RViz and Foxglove

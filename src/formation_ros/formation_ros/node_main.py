@@ -168,3 +168,16 @@ class ParameterReader:
         if isinstance(value, (list, tuple)) or type(value).__name__ == 'array':
             return list(value)
         return value
+
+    def optional_array(self, name: str, kind, description: str) -> list:
+        """An array parameter of ``Parameter.Type`` ``kind`` that may be left unset: ``[]`` then.
+
+        Raises:
+            ConfigError: the parameter is given with another type.
+        """
+        try:
+            return self.get(name, kind, description)
+        except ConfigError:
+            if not self._node.has_parameter(name):
+                raise                                     # not declared: a value of the wrong type
+            return []                                     # declared, not given

@@ -38,6 +38,7 @@ class SensorConfig:
     seed: int = 0                        # of the noise and detection draws
     clock_mode: str = 'wall'
     step_timeout_s: float = 5.0          # lockstep: wall time to wait for a tick's poses [s]
+    hosted_ids: tuple[int, ...] = ()     # robots a robot_host steps from /formation/neighbour_sets
 
     def __post_init__(self) -> None:
         ids, ranges = tuple(int(i) for i in self.robot_ids), tuple(float(r) for r in self.sensing_ranges)
@@ -46,6 +47,11 @@ class SensorConfig:
         if len(ranges) != len(ids) or not all(math.isfinite(r) and r > 0 for r in ranges):
             raise ConfigError(f'sensing_ranges_m must hold one finite range > 0 per robot id ({len(ids)}), '
                               f'got {list(ranges)}')
+        hosted = tuple(int(i) for i in self.hosted_ids)
+        if not set(hosted) <= set(ids):
+            raise ConfigError(f'hosted_robot_ids must be ids of robot_ids, got {sorted(set(hosted) - set(ids))} '
+                              f'that are not')
+        object.__setattr__(self, 'hosted_ids', hosted)
         object.__setattr__(self, 'robot_ids', ids)
         object.__setattr__(self, 'sensing_ranges', ranges)
         positive('rate_hz', self.rate_hz)
@@ -66,9 +72,11 @@ class SensorConfig:
         return np.asarray(self.sensing_ranges, dtype=float)
 
 
-def sensor_parameters(scenario, clock_mode: str = 'wall', step_timeout: float = 5.0) -> dict:
+def sensor_parameters(scenario, clock_mode: str = 'wall', step_timeout: float = 5.0,
+                      hosted_ids: tuple[int, ...] = ()) -> dict:
     """The node's ROS parameters for a validated scenario: robots in the scenario's order (the
-    order of the seeded draws), ranges, the ``sensing`` section (the ideal sensor by default).
+    order of the seeded draws), ranges, the ``sensing`` section (the ideal sensor by default),
+    and the robots a ``robot_host`` steps from ``/formation/neighbour_sets`` (``hosted_ids``).
 
     In lock-step the sensor acts once per control tick, so ``rate_hz`` is ``control_hz``.
     """
@@ -89,4 +97,5 @@ def sensor_parameters(scenario, clock_mode: str = 'wall', step_timeout: float = 
         'seed': int(seed),
         'clock_mode': clock_mode,
         'step_timeout_s': float(step_timeout),
+        **({'hosted_robot_ids': [int(i) for i in hosted_ids]} if hosted_ids else {}),
     }

@@ -23,8 +23,10 @@ robots that have not sent one since the last sensing) and publishes every set on
 best effort, the latest only (formation_ros.qos, ``LATEST_QOS``); a robot's own set goes out only
 while a node other than the recorder subscribes to it (formation_ros.demand);
 ``lockstep`` senses tick k once it holds every robot's pose stamped t_k (robots in
-``robot_ids`` order, the scenario's), and publishes every neighbour set and the graph stamped
-t_k. A robot whose pose of t_k has not come within ``step_timeout_s`` of wall time is left out of
+``robot_ids`` order, the scenario's), and publishes every neighbour set, the batch and the graph
+stamped t_k. The own set of a robot in ``hosted_robot_ids`` (one a ``robot_host`` steps from the
+batch; the runner sets them) goes out only on demand, as in wall time; every other robot's always
+does, since a robot process steps on it and a demand seen late would stall the tick. A robot whose pose of t_k has not come within ``step_timeout_s`` of wall time is left out of
 tick k (unsensed, its row of ``positions`` NaN in the graph) and the tick is logged as not
 lock-step. Until the run starts, tick 0's output is re-sent (not re-drawn) whenever a robot
 re-announces its pose of t_0, so that late-matched robots get it.
@@ -79,6 +81,9 @@ def read_config(p: ParameterReader) -> SensorConfig:
         clock_mode=p.get('clock_mode', 'wall', "'wall' (timer, latest poses) or 'lockstep' (tick by tick)"),
         step_timeout_s=p.get('step_timeout_s', 5.0,
                              "lockstep: wall time to wait for a tick's poses before leaving robots out [s]", low=0.0),
+        hosted_ids=p.optional_array('hosted_robot_ids', T.INTEGER_ARRAY,
+                                    'robots a robot_host steps from /formation/neighbour_sets (lockstep: their '
+                                    'own sets go out only while a node other than the recorder subscribes)'),
     )
 
 
@@ -112,11 +117,13 @@ class RangeSensorSimNode(Node):
                                      lambda msg, k=k: self._on_pose(k, msg), pose_qos)
             self._pubs.append(self.create_publisher(NeighbourSet, names.robot_topic(robot_id, names.NEIGHBOURS), qos))
         self._graph_pub = self.create_publisher(SensingGraph, names.SENSING_GRAPH, qos)
-        # Wall time: every set once more in one message, for robot_host (one subscription per process).
-        self._sets_pub = (self.create_publisher(NeighbourSets, names.NEIGHBOUR_SETS, qos)
-                          if self._clock_mode == 'wall' else None)
-        # Wall time: a per-robot set only while someone but the recorder listens (the batch has it).
-        self._demand = DemandWatch(self, self._pubs) if self._clock_mode == 'wall' else None
+        # Every set once more in one message, for robot_host (one subscription per process).
+        self._sets_pub = self.create_publisher(NeighbourSets, names.NEIGHBOUR_SETS, qos)
+        # A per-robot set only while someone but the recorder listens (the batch has it); in
+        # lock-step only for the hosted robots.
+        self._demand = DemandWatch(self, self._pubs)
+        self._always = (np.zeros(m, dtype=bool) if self._clock_mode == 'wall'
+                        else ~np.isin(self._ids, np.asarray(cfg.hosted_ids, dtype=np.int64)))
         if self._clock_mode == 'lockstep':
             self._ticks = Ticks(rate)
             self._k = 0                                # the next tick to sense
@@ -185,7 +192,7 @@ class RangeSensorSimNode(Node):
         now = self._wall.now().nanoseconds * 1e-9
         if now - self._last_resend >= 0.25:
             self._last_resend = now
-            for pub, msg in zip([*self._pubs, self._graph_pub], self._tick0):
+            for pub, msg in self._tick0:
                 pub.publish(msg)
 
     def _check_timeout(self) -> None:
@@ -242,7 +249,8 @@ class RangeSensorSimNode(Node):
 
     def _publish(self, stamp, t: float, positions: np.ndarray, headings: np.ndarray, pose_stamps: np.ndarray,
                  fresh: np.ndarray) -> list:
-        """Sense the world of ``t`` (delayed by the latency) and publish every neighbour set and the graph."""
+        """Sense the world of ``t`` (delayed by the latency) and publish every neighbour set, the
+        batch and the graph; returns the ``(publisher, message)`` pairs sent."""
         n = self._dimension
         adj, sensed, (pose_stamps, fresh, known) = self._stage.sense(
             t, positions[:, :n], headings, (pose_stamps.copy(), fresh.copy(), positions.copy()))
@@ -250,25 +258,23 @@ class RangeSensorSimNode(Node):
         dist = np.linalg.norm(sensed - known[:, None, :n], axis=2)   # measured ranges [m]
         if n < 3:
             sensed = np.concatenate([sensed, np.zeros(sensed.shape[:2] + (3 - n,))], axis=2)
-        msgs = []
+        sent = []
         for k, pub in enumerate(self._pubs):
-            if self._demand is not None and not self._demand[k]:
+            if not (self._always[k] or self._demand[k]):
                 continue
             cols = np.flatnonzero(adj[k])
             msg = NeighbourSet()
             conv.fill_neighbour_set(msg, stamp, self._ids[k], self._ranges[k], self._ids[cols], sensed[k, cols],
                                     dist[k, cols], pose_stamps[cols])
-            pub.publish(msg)
-            msgs.append(msg)
-        if self._sets_pub is not None:
-            sets = NeighbourSets()
-            conv.fill_neighbour_sets(sets, stamp, self._ids, self._ranges, adj, sensed, dist, pose_stamps)
-            self._sets_pub.publish(sets)
+            sent.append((pub, msg))
+        sets = NeighbourSets()
+        conv.fill_neighbour_sets(sets, stamp, self._ids, self._ranges, adj, sensed, dist, pose_stamps)
         graph = SensingGraph()
         conv.fill_sensing_graph(graph, stamp, self._ids, self._ranges, known, adj)
-        self._graph_pub.publish(graph)
-        msgs.append(graph)
-        return msgs
+        sent += [(self._sets_pub, sets), (self._graph_pub, graph)]
+        for pub, msg in sent:
+            pub.publish(msg)
+        return sent
 
 
 main = main_for(RangeSensorSimNode, 'range_sensor_sim')

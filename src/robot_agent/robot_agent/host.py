@@ -11,20 +11,23 @@ parameters are the host's ``scenario_file`` and ``robot_ids`` (``ros2 param get 
 robot_ids``), and their log lines go to the host's log. The ``lean_nodes`` lever
 (formation_ros.levers) turns this off for a benchmark.
 
-Wall time (``batched_host`` lever, on by default): the host subscribes once to
+With the ``batched_host`` lever (on by default) the host subscribes once to
 ``/formation/neighbour_sets`` (every robot's set in one message) and once to the leader state,
-hands each robot its inputs, and steps every robot that a set triggers in one
-:func:`formation_core.agent.agent_step` (a batch row computes what the robot computes alone;
-rows that do not share the tick's dt and leader state step alone). One timer does the robots'
-deferred poses and the watchdog (robot_agent.node, "wall time"). The robots still publish their
-own ``pose``, ``reference`` and ``status``. Lock-step: every robot node subscribes to its own
-topics, as a robot process does.
+hands each robot its inputs, and steps every robot that is due in one
+:func:`formation_core.agent.agent_step` (a batch row computes what the robot computes alone, to
+rounding; rows that do not share the tick's dt and leader state step alone). Wall time: a set
+triggers the step, and one timer does the robots' deferred poses and the watchdog (robot_agent.node,
+"wall time"). Lock-step: the robots at tick k step together once each holds its set of t_k and
+the leader state of t_(k+1). The robots still publish their own ``pose``, ``reference`` and
+``status``. Without the lever every robot node subscribes to its own topics, as a robot process does.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import sys
+from collections.abc import Callable
 
 import numpy as np
 from formation_msgs.msg import LeaderState, NeighbourSets
@@ -38,7 +41,7 @@ from formation_ros.node_main import DropCounter, ParameterReader, spin_nodes
 from formation_ros.qos import input_qos
 
 from .config import HostConfig, robot_parameters
-from .node import RobotAgentNode, WallTick, team_of
+from .node import RobotAgentNode, team_of
 
 #: Node options of a hosted robot with the ``lean_nodes`` lever: what a robot in a host does not need.
 LEAN_NODE_OPTIONS = {'start_parameter_services': False, 'enable_rosout': False}
@@ -76,23 +79,24 @@ class BatchStep:
             team = self._teams[key] = team_of([r.config for r in robots], [r.potential for r in robots])
         return team
 
-    def run(self, ticks: list[tuple[RobotAgentNode, WallTick]]) -> None:
-        """Step every ``(robot, tick)`` and finish its tick (:meth:`RobotAgentNode.wall_end`)."""
-        groups: dict[tuple, list[tuple[RobotAgentNode, WallTick]]] = {}
-        for robot, tick in ticks:
-            _, x0, x0_next, _, _, _, dt = tick.step_inputs
-            groups.setdefault((dt, x0.tobytes(), x0_next.tobytes()), []).append((robot, tick))
+    def run(self, ticks: list[tuple[RobotAgentNode, tuple, Callable[[AgentStep], None]]]) -> None:
+        """Step every ``(robot, inputs, finish)``: ``inputs`` are the arguments of the robot's
+        ``_step``, ``finish`` takes the robot's one-row :class:`AgentStep`."""
+        groups: dict[tuple, list[tuple[RobotAgentNode, tuple, Callable]]] = {}
+        for item in ticks:
+            _, x0, x0_next, _, _, _, dt = item[1]
+            groups.setdefault((dt, x0.tobytes(), x0_next.tobytes()), []).append(item)
         for group in groups.values():
             if len(group) == 1 or not self._shared_c:
-                for robot, tick in group:
-                    robot.wall_end(tick, robot._step(*tick.step_inputs))
+                for robot, inputs, finish in group:
+                    finish(robot._step(*inputs))
                 continue
             self._run_group(group)
 
-    def _run_group(self, group: list[tuple[RobotAgentNode, WallTick]]) -> None:
+    def _run_group(self, group: list[tuple[RobotAgentNode, tuple, Callable]]) -> None:
         rows = []
-        for robot, tick in group:
-            position, _, _, ids, sensed, x0_sensed, _ = tick.step_inputs
+        for robot, inputs, _ in group:
+            position, _, _, ids, sensed, x0_sensed, _ = inputs
             rows.append(robot.step_rows(position, ids, sensed, x0_sensed))
         r = len(rows)
         width = max(row[2].shape[1] for row in rows)
@@ -104,10 +108,10 @@ class BatchStep:
             j = row[2].shape[1]
             ids[k, :j] = row[2][0]
             tilde[k, :j] = row[3][0]
-        _, x0, x0_next, _, _, _, dt = group[0][1].step_inputs
-        step = agent_step(self._team([robot for robot, _ in group]), refs, positions, ids, tilde, x0, x0_next, dt)
-        for k, (robot, tick) in enumerate(group):
-            robot.wall_end(tick, step_row(step, k, rows[k][2].shape[1]))
+        _, x0, x0_next, _, _, _, dt = group[0][1]
+        step = agent_step(self._team([robot for robot, _, _ in group]), refs, positions, ids, tilde, x0, x0_next, dt)
+        for k, (_, _, finish) in enumerate(group):
+            finish(step_row(step, k, rows[k][2].shape[1]))
 
 
 def step_row(step: AgentStep, k: int, width: int) -> AgentStep:
@@ -131,7 +135,8 @@ class RobotHostNode(Node):
         self.config = cfg = read_config(ParameterReader(self))
         use_sim_time = bool(self.get_parameter('use_sim_time').value)
         lean = levers.enabled('lean_nodes')
-        self._batched = cfg.clock_mode == 'wall' and levers.enabled('batched_host')
+        self._batched = levers.enabled('batched_host')
+        self._lockstep = cfg.clock_mode == 'lockstep'
         self.robots: list[RobotAgentNode] = []
         for robot_id in cfg.robot_ids:
             values = robot_parameters(cfg.scenario, robot_id, cfg.clock_mode)
@@ -147,9 +152,13 @@ class RobotHostNode(Node):
         if self._batched:
             self._by_id = {robot.config.robot_id: robot for robot in self.robots}
             self._batch = BatchStep(self.robots)
+            qos = input_qos(cfg.clock_mode)
+            if self._lockstep:
+                self.create_subscription(NeighbourSets, names.NEIGHBOUR_SETS, self._on_sets_lockstep, qos)
+                self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader_lockstep, qos)
+        if self._batched and not self._lockstep:
             self._event_triggered = levers.enabled('event_triggered')
             period = min(1.0 / robot.config.control_rate_hz for robot in self.robots) if self.robots else 1.0
-            qos = input_qos(cfg.clock_mode)
             self.create_subscription(NeighbourSets, names.NEIGHBOUR_SETS, self._on_sets, qos)
             self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader, qos)
             self._timer = self.create_timer(period / 2 if self._event_triggered else period, self._on_timer)
@@ -158,6 +167,39 @@ class RobotHostNode(Node):
             + (', inputs from /formation/neighbour_sets and one leader subscription, stepped in one batch'
                if self._batched else '') + (', robot nodes without parameter services and /rosout' if lean else ''))
 
+    # -- lock-step ----------------------------------------------------------------------------
+    def _on_sets_lockstep(self, msg: NeighbourSets) -> None:
+        try:
+            sets = conv.neighbour_sets_arrays(msg)
+        except conv.BadMessage as exc:
+            self.drops('neighbour sets', exc)
+            return
+        for robot_id, (ids, positions, stamps) in sets.items():
+            robot = self._by_id.get(robot_id)
+            if robot is not None:
+                robot.take_lockstep_neighbours(msg.header.stamp, ids, positions, stamps)
+        self._step_lockstep()
+
+    def _on_leader_lockstep(self, msg: LeaderState) -> None:
+        try:
+            _, _, x0, _ = conv.leader_arrays(msg)
+        except conv.BadMessage as exc:
+            self.drops('leader state', exc)
+            return
+        for robot in self.robots:
+            robot.take_lockstep_leader(msg.header.stamp, x0, msg.running)
+        self._step_lockstep()
+
+    def _step_lockstep(self) -> None:
+        """Step every robot whose tick is due, in one batch per round (a robot may be a tick behind)."""
+        while due := [robot for robot in self.robots if robot.lockstep_due]:
+            items = []
+            for robot in due:
+                inputs, stamps = robot.lockstep_begin()
+                items.append((robot, inputs, functools.partial(robot.lockstep_end, inputs, stamps)))
+            self._batch.run(items)
+
+    # -- wall time ----------------------------------------------------------------------------
     def _on_sets(self, msg: NeighbourSets) -> None:
         now = self.get_clock().now()
         try:
@@ -201,7 +243,8 @@ class RobotHostNode(Node):
             self._step(watchdog, now)
 
     def _step(self, robots: list[RobotAgentNode], now) -> None:
-        ticks = [(robot, tick) for robot in robots if (tick := robot.wall_begin(now)) is not None]
+        ticks = [(robot, tick.step_inputs, functools.partial(robot.wall_end, tick))
+                 for robot in robots if (tick := robot.wall_begin(now)) is not None]
         if ticks:
             self._batch.run(ticks)
 

@@ -84,9 +84,11 @@ class WallTick:
 class RobotAgentNode(Node):
     """One robot; many may share a process (see :mod:`robot_agent.host`).
 
-    ``shared_inputs`` (wall time): the node makes no neighbour or leader subscription and no timer
-    of its own; its host feeds it (:meth:`take_neighbours`, :meth:`take_leader`) and steps it
-    (:meth:`wall_begin`, :meth:`wall_end`, :meth:`publish_due_pose`).
+    ``shared_inputs``: the node makes no neighbour or leader subscription; its host feeds it and
+    steps it. Wall time (no timer of its own either): :meth:`take_neighbours`, :meth:`take_leader`,
+    :meth:`wall_begin`, :meth:`wall_end`, :meth:`publish_due_pose`. Lock-step:
+    :meth:`take_lockstep_neighbours`, :meth:`take_lockstep_leader`, :attr:`lockstep_due`,
+    :meth:`lockstep_begin`, :meth:`lockstep_end`.
     """
 
     def __init__(self, node_name: str = 'robot_agent', *, shared_inputs: bool = False, **kwargs) -> None:
@@ -125,7 +127,7 @@ class RobotAgentNode(Node):
             raise ConfigError("clock_mode 'lockstep' needs a simulated plant: an external base runs on wall time "
                               "(clock_mode:=wall)")
         qos, inputs = stream_qos(cfg.clock_mode), input_qos(cfg.clock_mode)
-        shared_inputs = shared_inputs and not self._lockstep
+        self._shared_inputs = shared_inputs
 
         self._pose_pub = self.create_publisher(PoseStamped, names.POSE, qos)
         self._ref_pub = self.create_publisher(PoseStamped, names.REFERENCE, qos)
@@ -172,15 +174,6 @@ class RobotAgentNode(Node):
         return (f'external {cfg.external_kinematics} base ({limits}): pose from {self._pose_topic} in frame '
                 f'{cfg.odom_frame!r} at {list(cfg.odom_origin)} m, {cfg.odom_yaw} rad in the world, commands on '
                 f'{self._cmd_pub.topic_name}')
-
-    def _resume_array(self, p: ParameterReader, name: str, description: str) -> list[float]:
-        """An optional resume parameter (a double array): empty when not given; a bad one raises."""
-        try:
-            return p.get(name, Parameter.Type.DOUBLE_ARRAY, description)
-        except ConfigError:
-            if not self.has_parameter(name):
-                raise                                     # not declared: a value of the wrong type
-            return []                                     # declared, not given: not a restart
 
     def _read_config(self, p: ParameterReader, T) -> RobotAgentConfig:
         return RobotAgentConfig(
@@ -235,11 +228,11 @@ class RobotAgentNode(Node):
             clock_mode=p.get('clock_mode', 'wall',
                              "'wall': step on a wall-time timer with the latest inputs; 'lockstep': step tick k "
                              'once the neighbour set of t_k and the leader state of t_(k+1) are in (README)'),
-            resume_position=self._resume_array(
-                p, 'resume_position_m', 'a restarted robot (wall time, simulated plant): its position, 2 or 3 numbers '
+            resume_position=p.optional_array(
+                'resume_position_m', T.DOUBLE_ARRAY, 'a restarted robot (wall time, simulated plant): its position, 2 or 3 numbers '
                 'as initial_position_m [m; world frame]; unset: initial_position_m (docs/faults.md)'),
-            resume_reference=self._resume_array(
-                p, 'resume_reference_m', "a restarted robot (wall time): its reference x~_id in the leader's frame "
+            resume_reference=p.optional_array(
+                'resume_reference_m', T.DOUBLE_ARRAY, "a restarted robot (wall time): its reference x~_id in the leader's frame "
                 '[m; world axes, origin x0]; unset: the reference starts on the robot'),
             resume_heading=p.get('resume_heading_rad', 0.0,
                                  'a restarted robot with resume_position_m: its heading [rad; world frame, about z]'),
@@ -592,6 +585,7 @@ class RobotAgentNode(Node):
         self._inbox_leader: dict[int, tuple] = {}
         self._last_step = None
         self._ref_tilde = None
+        self._reference_demand = DemandWatch(self, [self._ref_pub])   # the status carries it too
         self._hello = self.create_timer(0.5, self._announce, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _lockstep_input(self, inbox: dict, stamp, value, what: str) -> None:
@@ -605,8 +599,22 @@ class RobotAgentNode(Node):
             self._x0_history[k] = value[0]
             if self._ref_tilde is None and k == 0:
                 self._ref_tilde = self._position() - value[0]     # the reference starts on the robot
-        while self._k in self._inbox_neighbours and self._inbox_leader.get(self._k + 1, (None, False))[1]:
-            self._lockstep_step()
+        while not self._shared_inputs and self.lockstep_due:
+            inputs, stamps = self.lockstep_begin()
+            self.lockstep_end(inputs, stamps, self._step(*inputs))
+
+    def take_lockstep_neighbours(self, stamp, ids: np.ndarray, positions: np.ndarray, stamps: np.ndarray) -> None:
+        """Lock-step, inputs from a host: a validated neighbour set stamped ``stamp`` (a tick's)."""
+        self._lockstep_input(self._inbox_neighbours, stamp, (ids, positions, stamps), 'neighbour set')
+
+    def take_lockstep_leader(self, stamp, x0: np.ndarray, running: bool) -> None:
+        """Lock-step, inputs from a host: a validated leader state stamped ``stamp``."""
+        self._lockstep_input(self._inbox_leader, stamp, (x0, running), 'leader state')
+
+    @property
+    def lockstep_due(self) -> bool:
+        """Lock-step: the inputs of tick k are in (the neighbour set of t_k, the running leader of t_(k+1))."""
+        return self._k in self._inbox_neighbours and self._inbox_leader.get(self._k + 1, (None, False))[1]
 
     def _position(self) -> np.ndarray:
         return conv.to3(self._plant.position(self._state))
@@ -618,12 +626,18 @@ class RobotAgentNode(Node):
         ready = 0 in self._inbox_neighbours and 0 in self._x0_history
         self._publish_lockstep(RobotStatus.STATE_READY if ready else RobotStatus.STATE_WAITING)
 
-    def _lockstep_step(self) -> None:
-        k, dt = self._k, self._ticks.dt
+    def lockstep_begin(self) -> tuple[tuple, np.ndarray]:
+        """Lock-step tick k (:attr:`lockstep_due`): ``(the arguments of _step, the sensed poses' stamps [s])``."""
+        k = self._k
         ids, sensed, stamps = self._inbox_neighbours.pop(k)
         x0_sensed = np.array([self._x0_history[self._tick_of(s)] for s in stamps]).reshape(-1, 3)
-        position = self._position()
-        step = self._step(position, self._x0_history[k], self._x0_history[k + 1], ids, sensed, x0_sensed, dt)
+        inputs = (self._position(), self._x0_history[k], self._x0_history[k + 1], ids, sensed, x0_sensed,
+                  self._ticks.dt)
+        return inputs, stamps
+
+    def lockstep_end(self, inputs: tuple, stamps: np.ndarray, step: AgentStep) -> None:
+        """Finish lock-step tick k with its ``step``: the plant moves, the robot publishes the state of t_(k+1)."""
+        k, position, dt = self._k, inputs[0], inputs[-1]
         self._advance_plant(position, step, dt)
         self._ref_tilde = step.references[0]
         self._last_step = (step, float(self._ticks.time(k) - stamps[step.neighbours_used[0]].min())
@@ -671,7 +685,8 @@ class RobotAgentNode(Node):
         pose = pose_stamped(position, stamp)
         pose.pose.orientation = quaternion_from_yaw(self._heading)
         self._pose_pub.publish(pose)
-        self._ref_pub.publish(pose_stamped(ref_world, stamp))
+        if self._reference_demand[0]:
+            self._ref_pub.publish(pose_stamped(ref_world, stamp))
         self._status_pub.publish(status)
 
     # -- external base ----------------------------------------------------------------------

@@ -13,6 +13,7 @@ docs/faults.md).
 from __future__ import annotations
 
 import json
+import os
 import pathlib
 import shutil
 import signal
@@ -24,7 +25,7 @@ import yaml
 
 from formation_bag import metadata_topics, read_metadata
 from formation_core.scenario import Scenario, load_scenario
-from formation_ros import names
+from formation_ros import levers, names
 
 from range_sensor_sim.config import sensor_parameters
 from robot_agent.config import robot_parameters
@@ -253,8 +254,11 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domain
         back['leader'] = heard(names.LEADER_STATE)
         start_node('monitor', 'formation_coordinator', 'monitor', monitor_parameters(sc, options.clock))
         back['monitor'] = heard(names.FORMATION_STATUS)
+        local_ids = [i for i in ids if i not in options.external_robots]
+        # A batched robot_host steps its robots from /formation/neighbour_sets (robot_agent.host).
+        batched = options.hosting == 'shared' and levers.enabled_in(os.environ, 'batched_host')
         start_node('range_sensor_sim', 'range_sensor_sim', 'range_sensor_sim',
-                   sensor_parameters(scenario, options.clock, options.step_timeout))
+                   sensor_parameters(scenario, options.clock, options.step_timeout, local_ids if batched else ()))
         back['range_sensor_sim'] = heard(names.SENSING_GRAPH)
         if options.markers:
             start_node('markers', 'formation_coordinator', 'markers', markers_parameters(sc))
@@ -263,7 +267,6 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domain
             start_node('live_view', 'formation_coordinator', 'live_view', {'port': int(options.live_port)})
             back['live_view'] = lambda since: _port_open(int(options.live_port))
             _log(options, f'live view: open ws://<this host>:{options.live_port} in Foxglove ("Open connection")')
-        local_ids = [i for i in ids if i not in options.external_robots]
         if options.external_robots:
             _log(options, f'waiting for robots {list(options.external_robots)} to be started outside the runner')
 
@@ -321,9 +324,14 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domain
         # 1. every robot reports (lock-step: READY, it holds its inputs of t_0), the monitor knows the
         # class and the recorder hears every topic; 2. start; 3. every robot tracks.
         reporting = watcher.ready if lockstep else watcher.reporting
-        # Lock-step: tick 0 is announced until the start; start once the bag holds it on every topic.
-        graph_topics = [names.LEADER_STATE, names.SENSING_GRAPH, names.FORMATION_STATUS,
-                        *(t for i in ids for t in names.robot_topics(i))]
+        # Lock-step: tick 0 is announced until the start; start once the bag holds it on every topic
+        # but those sent only on demand (formation_ros.demand: nothing the recorder alone asks for).
+        on_demand = set()
+        if levers.enabled_in(os.environ, 'on_demand'):
+            on_demand = {names.robot_topic(i, names.REFERENCE) for i in ids}
+            on_demand |= {names.robot_topic(i, names.NEIGHBOURS) for i in (local_ids if batched else ())}
+        graph_topics = [names.LEADER_STATE, names.SENSING_GRAPH, names.FORMATION_STATUS, names.NEIGHBOUR_SETS,
+                        *(t for i in ids for t in names.robot_topics(i) if t not in on_demand)]
 
         def not_in_bag():
             counts = _recorded_counts(out / 'bag')
