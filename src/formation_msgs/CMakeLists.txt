@@ -11,6 +11,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/RobotStatus.msg"
   "msg/NeighbourSet.msg"
   "msg/NeighbourSets.msg"
+  "msg/RobotStates.msg"
   "msg/SensingGraph.msg"
   "msg/FormationStatus.msg"
   DEPENDENCIES std_msgs geometry_msgs

@@ -67,7 +67,8 @@ def test_lockstep_run_equals_batch(name, tmp_path):
 
 @pytest.mark.parametrize('name', ['hexagon_mixed', 'hexagon_local', 'triangle_noisy'])
 def test_a_batched_robot_host_equals_batch(name, tmp_path):
-    """Every robot in one robot_host, stepped in one batch per tick from /formation/neighbour_sets."""
+    """Every robot in one robot_host, stepped in one batch per tick from /formation/neighbour_sets and
+    reported to the sensor, the leader and the monitor in one /formation/robot_states per tick."""
     out = tmp_path / 'run'
     summary = run_lockstep(CONFIG / f'{name}.yaml', out, EQUALITY_DURATION_S, hosting='shared')
     assert processes_mentioning(str(out)) == []
@@ -83,7 +84,8 @@ def test_a_batched_robot_host_equals_batch(name, tmp_path):
             assert counts[names.robot_topic(i, topic)]['published'] == 0, (i, topic)
         status = counts[names.robot_topic(i, names.STATUS)]
         assert status['recorded'] == status['published'] >= ticks, (i, status)
-    assert counts[names.NEIGHBOUR_SETS]['recorded'] == counts[names.NEIGHBOUR_SETS]['published'] >= ticks
+    for batch in (names.NEIGHBOUR_SETS, names.ROBOT_STATES):      # what the host and its readers take
+        assert counts[batch]['recorded'] == counts[batch]['published'] >= ticks, (batch, counts[batch])
     assert summary['messages_lost'] == 0
 
 

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
-from formation_msgs.msg import NeighbourSet, NeighbourSets, SensingGraph
+from formation_msgs.msg import NeighbourSet, NeighbourSets, RobotStates, RobotStatus, SensingGraph
 from geometry_msgs.msg import PoseStamped
 
 from formation_ros import conversions as conv
@@ -107,3 +107,38 @@ def test_a_sensing_graph_with_a_range_that_is_not_finite_or_negative_is_refused(
                             np.zeros((2, 2), dtype=bool))
     with pytest.raises(conv.BadMessage, match='sensing_ranges must be finite and >= 0'):
         conv.graph_positions(msg)
+
+
+def _states(ids=(3, 5), **changes) -> RobotStates:
+    r = len(ids)
+    msg = RobotStates()
+    conv.fill_robot_states(msg, _time(NOW), ids, [RobotStatus.STATE_TRACKING] * r, np.arange(3.0 * r).reshape(r, 3),
+                           np.linspace(0.0, 1.0, r), np.ones((r, 3)), np.full((r, 3), 0.5), np.full(r, 0.25))
+    for name, value in changes.items():
+        setattr(msg, name, value)
+    return msg
+
+
+def test_robot_states_give_each_robot_what_its_status_and_pose_say():
+    entries = conv.robot_states_arrays(_states())
+    assert [(s.robot_id, s.state, s.tracking_error, h) for s, h in entries] == [
+        (3, RobotStatus.STATE_TRACKING, 0.25, 0.0), (5, RobotStatus.STATE_TRACKING, 0.25, 1.0)]
+    np.testing.assert_array_equal(entries[1][0].position, [3.0, 4.0, 5.0])
+    np.testing.assert_array_equal(entries[1][0].position_relative, [3.0 - 0.5, 4.0 - 0.5, 5.0 - 0.5])
+    assert entries[0][0].stamp_ns == conv.stamp_nanoseconds(_time(NOW))
+
+
+@pytest.mark.parametrize('changes, rule', [
+    ({'robot_ids': [3, 3]}, r'robot_ids must be distinct'),
+    ({'headings': [0.0]}, r"per robot \(2\), got \{'headings': 1\}"),
+    ({'positions': [0.0] * 5}, r"positions"),
+    ({'tracking_errors': [0.25, math.nan]}, r'tracking_errors'),
+    ({'references_relative': [math.inf] + [0.0] * 5}, r'references_relative'),
+])
+def test_robot_states_with_mismatched_repeated_or_not_finite_fields_are_refused(changes, rule):
+    with pytest.raises(conv.BadMessage, match=rule):
+        conv.robot_states_arrays(_states(**changes))
+    msg = _states()
+    msg.header.frame_id = 'map'
+    with pytest.raises(conv.BadMessage, match='frame'):
+        conv.robot_states_arrays(msg)

@@ -31,6 +31,7 @@ from __future__ import annotations
 import fcntl
 import os
 import pathlib
+import time
 from collections.abc import Iterable
 from dataclasses import dataclass
 from importlib.metadata import PackageNotFoundError, version
@@ -43,6 +44,8 @@ from .metadata import (METADATA_FILE, ROSBAG2_VERSION, dump_yaml, looks_like_bag
                        split_index, storage_files, write_atomically)
 
 DEFAULT_CHUNK_SIZE = 1024 * 1024          # mcap's default: an unflushed chunk holds up to ~1 MiB
+METADATA_TIME_SHARE = 0.05                # flush(): metadata.yaml rewrites take at most this share of the time,
+METADATA_QUICK_S = 0.01                   # unless each takes less than this [s]
 _COMPRESSION = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4, 'none': CompressionType.NONE}
 
 
@@ -198,6 +201,7 @@ class Rosbag2McapWriter:
         self.files: list[BagFile] = []
         self.continued: list[FileReport] = []
         self.closed = False
+        self._next_metadata = 0.0                 # time.monotonic() before which flush() leaves metadata.yaml
         continuing = check_output(self.path, append)
         self.path.mkdir(parents=True, exist_ok=True)
         if continuing:
@@ -382,11 +386,22 @@ class Rosbag2McapWriter:
         write_atomically(self.path / METADATA_FILE, dump_yaml({'rosbag2_bagfile_information': self.metadata()}))
 
     def flush(self) -> None:
-        """Write the open chunk to the file and rewrite metadata.yaml (if anything changed)."""
+        """Write the open chunk to the file and rewrite metadata.yaml (if anything changed).
+
+        A rewrite that took t > ``METADATA_QUICK_S`` seconds waits t / ``METADATA_TIME_SHARE``
+        for the next, so that rewriting takes at most that share of the time (a bag of 2,000
+        topics has a 1.4 MB metadata.yaml); the chunk still goes to the file every time, and
+        :meth:`close` always writes the final metadata.
+        """
         if self.closed or not self._dirty:
             return
         self._file.writer.flush()
+        now = time.monotonic()
+        if now < self._next_metadata:
+            return
         self.write_metadata()
+        cost = time.monotonic() - now
+        self._next_metadata = now + cost / METADATA_TIME_SHARE if cost > METADATA_QUICK_S else now
         self._dirty = False
 
     def close(self) -> None:

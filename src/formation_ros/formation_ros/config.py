@@ -54,6 +54,16 @@ def clock_mode(value: str, name: str = 'clock_mode') -> str:
     return one_of(name, value, CLOCK_MODES)
 
 
+def hosted_robot_ids(value: Sequence[int], ids: Sequence[int], name: str = 'hosted_robot_ids') -> tuple[int, ...]:
+    """Robots a lock-step ``robot_host`` steps (their poses and statuses also come batched on
+    ``/formation/robot_states``): distinct ids of the run's ``ids``."""
+    hosted = tuple(int(i) for i in value)
+    unknown = sorted(set(hosted) - {int(i) for i in ids})
+    if unknown or len(set(hosted)) != len(hosted):
+        raise ConfigError(f'{name} must be distinct ids of the run\'s robots {list(ids)}, got {list(hosted)}')
+    return hosted
+
+
 def core_error(exc: ValueError, parameters: dict[str, str]) -> ConfigError:
     """A core object's ValueError (``'<field> must ...'``) as a ConfigError naming the node's parameter.
 

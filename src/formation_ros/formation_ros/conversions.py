@@ -315,6 +315,49 @@ def status_arrays(msg, expected_id: int | None = None, validate: bool = True) ->
     return out
 
 
+# --- formation_msgs/RobotStates -----------------------------------------------------------------
+
+def fill_robot_states(msg, stamp, ids: Sequence[int], states: Sequence[int], positions: np.ndarray,
+                      headings: np.ndarray, references: np.ndarray, references_relative: np.ndarray,
+                      tracking_errors: np.ndarray) -> None:
+    """Fill a RobotStates from ``r`` robots' ids and states, ``(r, 3)`` positions, references and
+    references x~_id [m], ``(r,)`` headings [rad] and rho_i [m], all of the tick ``stamp``."""
+    set_header(msg.header, stamp)
+    msg.robot_ids = [int(i) for i in ids]
+    msg.states = [int(s) for s in states]
+    msg.positions = np.asarray(positions, dtype=float).reshape(-1).tolist()
+    msg.headings = np.asarray(headings, dtype=float).tolist()
+    msg.references = np.asarray(references, dtype=float).reshape(-1).tolist()
+    msg.references_relative = np.asarray(references_relative, dtype=float).reshape(-1).tolist()
+    msg.tracking_errors = np.asarray(tracking_errors, dtype=float).tolist()
+
+
+def robot_states_arrays(msg) -> list[tuple[StatusArrays, float]]:
+    """Validated ``[(status, heading [rad])]`` of a formation_msgs/RobotStates, one per robot in
+    its order: what :func:`status_arrays` and :func:`yaw` give for each robot's status and pose."""
+    check_frame(msg.header)
+    ids = np.asarray(msg.robot_ids, dtype=np.int64)
+    r = ids.shape[0]
+    lengths = {'states': len(msg.states), 'headings': len(msg.headings), 'tracking_errors': len(msg.tracking_errors),
+               'positions': len(msg.positions) / 3, 'references': len(msg.references) / 3,
+               'references_relative': len(msg.references_relative) / 3}
+    wrong = {name: n for name, n in lengths.items() if n != r}
+    if wrong:
+        raise BadMessage(f'states, headings and tracking_errors must hold 1 and positions, references and '
+                         f'references_relative 3 numbers per robot ({r}), got {wrong}')
+    if np.unique(ids).shape[0] != r:
+        raise BadMessage(f'robot_ids must be distinct, got {ids.tolist()[:20]}')
+    vectors = {name: check_finite(name, np.asarray(getattr(msg, name), dtype=float)).reshape(-1, 3)
+               for name in ('positions', 'references', 'references_relative')}
+    headings = check_finite('headings', np.asarray(msg.headings, dtype=float))
+    errors = check_finite('tracking_errors', np.asarray(msg.tracking_errors, dtype=float))
+    stamp_ns = stamp_nanoseconds(msg.header.stamp)
+    states = np.asarray(msg.states, dtype=np.int64)
+    return [(StatusArrays(int(ids[k]), int(states[k]), stamp_ns, vectors['positions'][k], vectors['references'][k],
+                          vectors['references_relative'][k], float(errors[k])), float(headings[k]))
+            for k in range(r)]
+
+
 # --- formation_msgs/LeaderState -----------------------------------------------------------------
 
 def leader_arrays(msg) -> tuple[float, float, np.ndarray, np.ndarray]:

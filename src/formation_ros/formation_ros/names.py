@@ -20,6 +20,7 @@ NEIGHBOURS = 'neighbours'        # formation_msgs/NeighbourSet, delivered by ran
 LEADER_STATE = '/formation/leader'          # formation_msgs/LeaderState
 SENSING_GRAPH = '/formation/sensing_graph'  # formation_msgs/SensingGraph
 NEIGHBOUR_SETS = '/formation/neighbour_sets'  # formation_msgs/NeighbourSets: every robot's neighbours, for robot_host
+ROBOT_STATES = '/formation/robot_states'  # formation_msgs/RobotStates: a lock-step robot_host's poses and statuses
 FORMATION_STATUS = '/formation/status'      # formation_msgs/FormationStatus
 START = '/formation/start'                  # std_msgs/Empty: the leader may start (see nodes/leader.py)
 MARKERS = '/formation/markers'              # visualization_msgs/MarkerArray, for RViz and Foxglove

@@ -4,16 +4,44 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 
-from formation_msgs.msg import RobotStatus
+from formation_msgs.msg import RobotStates, RobotStatus
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
+from . import conversions as conv
 from . import names
 
 
 def status_subscriptions(node: Node, robot_ids: Sequence[int], callback: Callable[[int, RobotStatus], None],
-                         qos: QoSProfile) -> None:
-    """Subscribe ``callback(k, msg)`` to ``/robot_<id>/status`` of every robot ``robot_ids[k]``."""
+                         qos: QoSProfile, hosted_ids: Sequence[int] = ()) -> None:
+    """Subscribe ``callback(k, msg)`` to ``/robot_<id>/status`` of every robot ``robot_ids[k]``
+    that is not in ``hosted_ids`` (those come in :func:`robot_states_subscription`)."""
+    hosted = {int(i) for i in hosted_ids}
     for k, robot_id in enumerate(robot_ids):
-        node.create_subscription(RobotStatus, names.robot_topic(robot_id, names.STATUS),
-                                 lambda msg, k=k: callback(k, msg), qos)
+        if int(robot_id) not in hosted:
+            node.create_subscription(RobotStatus, names.robot_topic(robot_id, names.STATUS),
+                                     lambda msg, k=k: callback(k, msg), qos)
+
+
+def robot_states_subscription(node: Node, robot_ids: Sequence[int],
+                              callback: Callable[[int, object, conv.StatusArrays, float], None],
+                              on_bad: Callable[[Exception], None], qos: QoSProfile) -> None:
+    """Subscribe to ``/formation/robot_states`` (a lock-step robot_host's batch): for each robot
+    ``robot_ids[k]`` in a message, ``callback(k, stamp, status, heading [rad])``; a message that
+    is not valid, or an entry naming another robot, goes to ``on_bad(exc)`` (the rest still count)."""
+    index = {int(i): k for k, i in enumerate(robot_ids)}
+
+    def on_message(msg: RobotStates) -> None:
+        try:
+            entries = conv.robot_states_arrays(msg)
+        except conv.BadMessage as exc:
+            on_bad(exc)
+            return
+        for status, heading in entries:
+            k = index.get(status.robot_id)
+            if k is None:
+                on_bad(conv.BadMessage(f'robot_ids names robot {status.robot_id}, not one of the run'))
+                continue
+            callback(k, msg.header.stamp, status, heading)
+
+    node.create_subscription(RobotStates, names.ROBOT_STATES, on_message, qos)

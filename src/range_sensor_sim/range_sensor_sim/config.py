@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from formation_core.sensor_models import SensorModel
-from formation_ros.config import ConfigError, clock_mode, core_error, positive
+from formation_ros.config import ConfigError, clock_mode, core_error, hosted_robot_ids, positive
 
 #: SensorModel field -> the node's parameter.
 MODEL_PARAMETERS = {'noise_std': 'noise_std_m', 'noise_std_per_m': 'noise_std_per_m', 'p_near': 'detection_p_near',
@@ -47,11 +47,7 @@ class SensorConfig:
         if len(ranges) != len(ids) or not all(math.isfinite(r) and r > 0 for r in ranges):
             raise ConfigError(f'sensing_ranges_m must hold one finite range > 0 per robot id ({len(ids)}), '
                               f'got {list(ranges)}')
-        hosted = tuple(int(i) for i in self.hosted_ids)
-        if not set(hosted) <= set(ids):
-            raise ConfigError(f'hosted_robot_ids must be ids of robot_ids, got {sorted(set(hosted) - set(ids))} '
-                              f'that are not')
-        object.__setattr__(self, 'hosted_ids', hosted)
+        object.__setattr__(self, 'hosted_ids', hosted_robot_ids(self.hosted_ids, ids))
         object.__setattr__(self, 'robot_ids', ids)
         object.__setattr__(self, 'sensing_ranges', ranges)
         positive('rate_hz', self.rate_hz)

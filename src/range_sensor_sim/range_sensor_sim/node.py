@@ -23,8 +23,9 @@ robots that have not sent one since the last sensing) and publishes every set on
 best effort, the latest only (formation_ros.qos, ``LATEST_QOS``); a robot's own set goes out only
 while a node other than the recorder subscribes to it (formation_ros.demand);
 ``lockstep`` senses tick k once it holds every robot's pose stamped t_k (robots in
-``robot_ids`` order, the scenario's), and publishes every neighbour set, the batch and the graph
-stamped t_k. The own set of a robot in ``hosted_robot_ids`` (one a ``robot_host`` steps from the
+``robot_ids`` order, the scenario's; the poses of a robot_host's robots, ``hosted_robot_ids``,
+come in its one ``/formation/robot_states`` per tick), and publishes every neighbour set, the batch
+and the graph stamped t_k. The own set of a robot in ``hosted_robot_ids`` (one a ``robot_host`` steps from the
 batch; the runner sets them) goes out only on demand, as in wall time; every other robot's always
 does, since a robot process steps on it and a demand seen late would stall the tick. A robot whose pose of t_k has not come within ``step_timeout_s`` of wall time is left out of
 tick k (unsensed, its row of ``positions`` NaN in the graph) and the tick is logged as not
@@ -50,6 +51,7 @@ from formation_ros.demand import DemandWatch
 from formation_ros.lockstep import TickInbox, Ticks
 from formation_ros.node_main import DropCounter, ParameterReader, main_for
 from formation_ros.qos import input_qos, stream_qos
+from formation_ros.subscriptions import robot_states_subscription
 
 from .config import SensorConfig, sensor_model
 
@@ -83,7 +85,8 @@ def read_config(p: ParameterReader) -> SensorConfig:
                              "lockstep: wall time to wait for a tick's poses before leaving robots out [s]", low=0.0),
         hosted_ids=p.optional_array('hosted_robot_ids', T.INTEGER_ARRAY,
                                     'robots a robot_host steps from /formation/neighbour_sets (lockstep: their '
-                                    'own sets go out only while a node other than the recorder subscribes)'),
+                                    'poses come on /formation/robot_states, their own sets go out only while a '
+                                    'node other than the recorder subscribes)'),
     )
 
 
@@ -112,11 +115,18 @@ class RangeSensorSimNode(Node):
         self._pose_guards = [conv.StampGuard() for _ in range(m)]   # wall time: per robot
         self._pubs = []
         qos, pose_qos = stream_qos(self._clock_mode), input_qos(self._clock_mode)
+        # Lock-step: a robot_host's robots' poses come in its batch (robot_agent.host), the others' on their own topics.
+        hosted = set(cfg.hosted_ids) if self._clock_mode == 'lockstep' else set()
         for k, robot_id in enumerate(self._ids):
-            self.create_subscription(PoseStamped, names.robot_topic(robot_id, names.POSE),
-                                     lambda msg, k=k: self._on_pose(k, msg), pose_qos)
+            if int(robot_id) not in hosted:
+                self.create_subscription(PoseStamped, names.robot_topic(robot_id, names.POSE),
+                                         lambda msg, k=k: self._on_pose(k, msg), pose_qos)
             self._pubs.append(self.create_publisher(NeighbourSet, names.robot_topic(robot_id, names.NEIGHBOURS), qos))
         self._graph_pub = self.create_publisher(SensingGraph, names.SENSING_GRAPH, qos)
+        if hosted:
+            robot_states_subscription(
+                self, self._ids, lambda k, stamp, status, heading: self._on_pose_lockstep(k, stamp, status.position, heading),
+                lambda exc: self.drops('robot states', exc), pose_qos)
         # Every set once more in one message, for robot_host (one subscription per process).
         self._sets_pub = self.create_publisher(NeighbourSets, names.NEIGHBOUR_SETS, qos)
         # A per-robot set only while someone but the recorder listens (the batch has it); in

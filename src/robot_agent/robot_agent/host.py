@@ -30,7 +30,8 @@ import sys
 from collections.abc import Callable
 
 import numpy as np
-from formation_msgs.msg import LeaderState, NeighbourSets
+from formation_msgs.msg import LeaderState, NeighbourSets, RobotStates
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -38,7 +39,8 @@ from formation_core.agent import AgentStep, agent_step
 from formation_ros import conversions as conv
 from formation_ros import levers, names
 from formation_ros.node_main import DropCounter, ParameterReader, spin_nodes
-from formation_ros.qos import input_qos
+from formation_ros.lockstep import Ticks
+from formation_ros.qos import input_qos, stream_qos
 
 from .config import HostConfig, robot_parameters
 from .node import RobotAgentNode, team_of
@@ -154,8 +156,11 @@ class RobotHostNode(Node):
             self._batch = BatchStep(self.robots)
             qos = input_qos(cfg.clock_mode)
             if self._lockstep:
+                self._ticks = Ticks(self.robots[0].config.control_rate_hz if self.robots else 1.0)
+                self._states_pub = self.create_publisher(RobotStates, names.ROBOT_STATES, stream_qos(cfg.clock_mode))
                 self.create_subscription(NeighbourSets, names.NEIGHBOUR_SETS, self._on_sets_lockstep, qos)
                 self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader_lockstep, qos)
+                self._hello = self.create_timer(0.5, self._announce_states, clock=Clock(clock_type=ClockType.STEADY_TIME))
         if self._batched and not self._lockstep:
             self._event_triggered = levers.enabled('event_triggered')
             period = min(1.0 / robot.config.control_rate_hz for robot in self.robots) if self.robots else 1.0
@@ -191,13 +196,34 @@ class RobotHostNode(Node):
         self._step_lockstep()
 
     def _step_lockstep(self) -> None:
-        """Step every robot whose tick is due, in one batch per round (a robot may be a tick behind)."""
+        """Step every robot whose tick is due, in one batch per round (a robot may be a tick behind),
+        and publish the round's poses and statuses once more in one ``/formation/robot_states``."""
         while due := [robot for robot in self.robots if robot.lockstep_due]:
             items = []
             for robot in due:
                 inputs, stamps = robot.lockstep_begin()
                 items.append((robot, inputs, functools.partial(robot.lockstep_end, inputs, stamps)))
             self._batch.run(items)
+            self._publish_states(due)
+
+    def _announce_states(self) -> None:
+        """Until the run starts: the robots' states of t_0 (each robot re-announces its own too)."""
+        waiting = [robot for robot in self.robots if robot.reported is not None and robot.reported[0] == 0]
+        if waiting:
+            self._publish_states(waiting)
+        elif all(robot.reported is not None for robot in self.robots):
+            self._hello.cancel()
+
+    def _publish_states(self, robots: list[RobotAgentNode]) -> None:
+        by_tick: dict[int, list[tuple]] = {}
+        for robot in robots:
+            by_tick.setdefault(robot.reported[0], []).append((robot.config.robot_id, *robot.reported[1:]))
+        for k, rows in by_tick.items():
+            ids, states, positions, headings, references, relative, errors = zip(*rows)
+            msg = RobotStates()
+            conv.fill_robot_states(msg, self._ticks.stamp(k), ids, states, np.array(positions), np.array(headings),
+                                   np.array(references), np.array(relative), np.array(errors))
+            self._states_pub.publish(msg)
 
     # -- wall time ----------------------------------------------------------------------------
     def _on_sets(self, msg: NeighbourSets) -> None:

@@ -586,6 +586,7 @@ class RobotAgentNode(Node):
         self._last_step = None
         self._ref_tilde = None
         self._reference_demand = DemandWatch(self, [self._ref_pub])   # the status carries it too
+        self.reported: tuple | None = None             # the last tick published (_publish_lockstep)
         self._hello = self.create_timer(0.5, self._announce, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _lockstep_input(self, inbox: dict, stamp, value, what: str) -> None:
@@ -655,7 +656,10 @@ class RobotAgentNode(Node):
         return k if k in self._x0_history else min(self._x0_history)
 
     def _publish_lockstep(self, state: int) -> None:
-        """Pose, reference and status of tick ``self._k``; the step fields describe the step that led here."""
+        """Pose, reference and status of tick ``self._k``; the step fields describe the step that led here.
+
+        ``reported`` then holds what they said, ``(tick, state, position (3,), heading, x_id (3,), x~_id
+        (3,), rho_i)``, for a host's batch (robot_agent.host)."""
         cfg, k = self.config, self._k
         status = RobotStatus()
         status.robot_id = cfg.robot_id
@@ -688,6 +692,7 @@ class RobotAgentNode(Node):
         if self._reference_demand[0]:
             self._ref_pub.publish(pose_stamped(ref_world, stamp))
         self._status_pub.publish(status)
+        self.reported = (k, state, position, self._heading, ref_world, ref_tilde, status.tracking_error)
 
     # -- external base ----------------------------------------------------------------------
     def _command(self, position: np.ndarray, heading: float, reference: np.ndarray, velocity: np.ndarray,

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 from formation_bag import BagError, check_output
 from formation_core.scenario import Scenario, load_scenario
-from formation_ros.config import ConfigError, clock_mode, finite, non_negative, positive
+from formation_ros.config import ConfigError, clock_mode, finite, hosted_robot_ids, non_negative, positive
 
 
 @dataclass(frozen=True)
@@ -41,10 +41,12 @@ class LeaderConfig(ScenarioNodeConfig):
     real_time_factor: float = 0.0     # lockstep: sim time at most R x wall time; 0: as fast as possible
     duration_s: float = 0.0           # lockstep: the clock stops after this [s]; 0: the scenario's duration
     resume_s0: float = math.nan       # a restarted leader: start from this s0 (NaN: the scenario's s0_initial)
+    hosted_ids: tuple[int, ...] = ()  # lockstep: robots whose statuses come on /formation/robot_states
 
     def __post_init__(self) -> None:
         super().__post_init__()
         clock_mode(self.clock_mode)
+        object.__setattr__(self, 'hosted_ids', hosted_robot_ids(self.hosted_ids, self.scenario.ids.tolist()))
         positive('step_timeout_s', self.step_timeout_s)
         non_negative('real_time_factor', self.real_time_factor)
         non_negative('duration_s', self.duration_s)
@@ -69,10 +71,12 @@ class MonitorConfig(ScenarioNodeConfig):
     """The monitor's parameters (see :mod:`.monitor`)."""
 
     clock_mode: str = 'wall'          # 'wall': latest inputs; 'lockstep': one whole tick at a time
+    hosted_ids: tuple[int, ...] = ()  # lockstep: robots whose statuses come on /formation/robot_states
 
     def __post_init__(self) -> None:
         super().__post_init__()
         clock_mode(self.clock_mode)
+        object.__setattr__(self, 'hosted_ids', hosted_robot_ids(self.hosted_ids, self.scenario.ids.tolist()))
 
 
 @dataclass(frozen=True)
@@ -164,16 +168,22 @@ class RecorderConfig:
 # --- the parameters the runner passes -----------------------------------------------------------
 
 def leader_parameters(scenario_file: str, clock: str = 'wall', duration: float = 0.0, step_timeout: float = 5.0,
-                      real_time_factor: float = 0.0, start_on_command: bool = False) -> dict:
+                      real_time_factor: float = 0.0, start_on_command: bool = False,
+                      hosted: tuple[int, ...] = ()) -> dict:
     """The leader's ROS parameters (the fields of :class:`LeaderConfig`)."""
     return {'scenario_file': str(scenario_file), 'start_on_command': bool(start_on_command), 'clock_mode': clock,
             'duration_s': float(duration), 'step_timeout_s': float(step_timeout),
-            'real_time_factor': float(real_time_factor)}
+            'real_time_factor': float(real_time_factor), **_hosted_parameter(hosted)}
 
 
-def monitor_parameters(scenario_file: str, clock: str = 'wall') -> dict:
+def monitor_parameters(scenario_file: str, clock: str = 'wall', hosted: tuple[int, ...] = ()) -> dict:
     """The monitor's ROS parameters (the fields of :class:`MonitorConfig`)."""
-    return {'scenario_file': str(scenario_file), 'clock_mode': clock}
+    return {'scenario_file': str(scenario_file), 'clock_mode': clock, **_hosted_parameter(hosted)}
+
+
+def _hosted_parameter(hosted: tuple[int, ...]) -> dict:
+    """``hosted_robot_ids`` when there are any (an empty integer array is not a ROS parameter value)."""
+    return {'hosted_robot_ids': [int(i) for i in hosted]} if hosted else {}
 
 
 def markers_parameters(scenario_file: str, rate_hz: float = 5.0) -> dict:

@@ -48,7 +48,7 @@ from formation_ros import names
 from formation_ros.lockstep import TickInbox, Ticks
 from formation_ros.node_main import DropCounter, ParameterReader, main_for
 from formation_ros.qos import LATCHED_QOS, input_qos, stream_qos
-from formation_ros.subscriptions import status_subscriptions
+from formation_ros.subscriptions import robot_states_subscription, status_subscriptions
 
 from .config import LeaderConfig
 
@@ -68,6 +68,9 @@ def read_config(p: ParameterReader) -> LeaderConfig:
         resume_s0=p.get('resume_s0', math.nan,
                         "wall: a restarted leader starts from this s0 (its last state's; the runner's respawn "
                         "sets it, docs/faults.md); NaN: the scenario's s0_initial"),
+        hosted_ids=p.optional_array('hosted_robot_ids', Parameter.Type.INTEGER_ARRAY,
+                                    "lockstep: robots a robot_host steps, whose statuses come on "
+                                    "/formation/robot_states instead of their own status topics"),
     )
 
 
@@ -93,7 +96,12 @@ class LeaderNode(Node):
         self._period = 1.0 / sc.rates.leader_hz
         qos = stream_qos(self._clock_mode)
         self._pub = self.create_publisher(LeaderState, names.LEADER_STATE, qos)
-        status_subscriptions(self, self._ids, self._on_status, input_qos(self._clock_mode))
+        # Lock-step: a robot_host's robots report in its batch (robot_agent.host), the others on their own topics.
+        hosted = cfg.hosted_ids if self._clock_mode == 'lockstep' else ()
+        status_subscriptions(self, self._ids, self._on_status, input_qos(self._clock_mode), hosted)
+        if hosted:
+            robot_states_subscription(self, self._ids, self._take_status, lambda exc: self.drops('robot states', exc),
+                                      input_qos(self._clock_mode))
         self.create_subscription(Empty, names.START, self._on_start, LATCHED_QOS)
         if self._clock_mode == 'lockstep':
             self._init_lockstep(cfg.run_duration)
@@ -118,17 +126,20 @@ class LeaderNode(Node):
         except conv.BadMessage as exc:
             self.drops('status', exc)
             return
+        self._take_status(k, msg.header.stamp, status)
+
+    def _take_status(self, k: int, stamp, status: conv.StatusArrays, _heading: float = 0.0) -> None:
         if self._clock_mode == 'lockstep':
-            tick = self._ticks.index(msg.header.stamp)
+            tick = self._ticks.index(stamp)
             if tick is None:
-                self.drops(f'status of robot {msg.robot_id}', conv.BadMessage('its stamp is not a tick'))
+                self.drops(f'status of robot {status.robot_id}', conv.BadMessage('its stamp is not a tick'))
             elif tick >= self._k:
                 self._inbox.put(tick, k, status.tracking_error)
                 self._advance_lockstep()
             return
         now = self.get_clock().now().nanoseconds * 1e-9
         try:
-            self._status_stamps[k].admit(msg.header.stamp, now)
+            self._status_stamps[k].admit(stamp, now)
         except conv.BadMessage as exc:
             self.drops('status', exc)
             return

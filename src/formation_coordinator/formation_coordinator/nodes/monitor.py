@@ -29,7 +29,7 @@ from formation_ros import names
 from formation_ros.lockstep import TickInbox, Ticks
 from formation_ros.node_main import DropCounter, ParameterReader, main_for
 from formation_ros.qos import input_qos, stream_qos
-from formation_ros.subscriptions import status_subscriptions
+from formation_ros.subscriptions import robot_states_subscription, status_subscriptions
 
 from .config import MonitorConfig
 
@@ -39,6 +39,9 @@ def read_config(p: ParameterReader) -> MonitorConfig:
     return MonitorConfig(
         scenario_file=p.get('scenario_file', Parameter.Type.STRING, 'scenario YAML: robots and formation'),
         clock_mode=p.get('clock_mode', 'wall', "'wall' (latest inputs) or 'lockstep' (one tick at a time)"),
+        hosted_ids=p.optional_array('hosted_robot_ids', Parameter.Type.INTEGER_ARRAY,
+                                    "lockstep: robots a robot_host steps, whose statuses come on "
+                                    "/formation/robot_states instead of their own status topics"),
     )
 
 
@@ -72,7 +75,11 @@ class MonitorNode(Node):
             self._hello = self.create_timer(0.5, self._announce, clock=Clock(clock_type=ClockType.STEADY_TIME))
         qos = input_qos(self._clock_mode)
         self._pub = self.create_publisher(FormationStatus, names.FORMATION_STATUS, stream_qos(self._clock_mode))
-        status_subscriptions(self, self._ids, self._on_status, qos)
+        # Lock-step: a robot_host's robots report in its batch (robot_agent.host), the others on their own topics.
+        hosted = cfg.hosted_ids if self._lockstep else ()
+        status_subscriptions(self, self._ids, self._on_status, qos, hosted)
+        if hosted:
+            robot_states_subscription(self, self._ids, self._take_status, self._drop, qos)
         self.create_subscription(SensingGraph, names.SENSING_GRAPH, self._on_graph, qos)
         self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader, qos)
         self.create_timer(1.0 / sc.rates.monitor_hz, self._tick)
@@ -82,11 +89,11 @@ class MonitorNode(Node):
     def _drop(self, exc: Exception) -> None:
         self.drops('message', exc)
 
-    def _admit(self, guard: conv.StampGuard, msg) -> float | None:
-        """Wall time: the receive time [s] of a message whose stamp ``guard`` admits, else None (dropped)."""
+    def _admit(self, guard: conv.StampGuard, stamp) -> float | None:
+        """Wall time: the receive time [s] of a message stamped ``stamp`` that ``guard`` admits, else None (dropped)."""
         now = self.get_clock().now().nanoseconds * 1e-9
         try:
-            guard.admit(msg.header.stamp, now)
+            guard.admit(stamp, now)
         except conv.BadMessage as exc:
             self._drop(exc)
             return None
@@ -98,14 +105,17 @@ class MonitorNode(Node):
         except conv.BadMessage as exc:
             self._drop(exc)
             return
+        self._take_status(k, msg.header.stamp, status)
+
+    def _take_status(self, k: int, stamp, status: conv.StatusArrays, _heading: float = 0.0) -> None:
         # x~_id as reported, and the true position in the leader frame with the robot's own x0 of that instant.
         ref, pos = status.reference_relative, status.position_relative
         if status.state == codes.STATE_WAITING:
             return
         if self._lockstep:
-            self._by_tick(msg.header.stamp, lambda tick: self._inbox.put(tick, k, (ref, pos)))
+            self._by_tick(stamp, lambda tick: self._inbox.put(tick, k, (ref, pos)))
             return
-        now = self._admit(self._status_stamps[k], msg)
+        now = self._admit(self._status_stamps[k], stamp)
         if now is None:
             return
         self._ref_tilde[k], self._position[k] = ref, pos
@@ -122,7 +132,7 @@ class MonitorNode(Node):
         if self._lockstep:
             self._by_tick(msg.header.stamp, lambda tick: self._graphs.__setitem__(tick, adj))
             return
-        if self._admit(self._graph_stamp, msg) is None:
+        if self._admit(self._graph_stamp, msg.header.stamp) is None:
             return
         # Until the sensor has seen every robot once, missing robots are start-up, not isolation.
         if self._adjacency is not None or np.all(np.isfinite(positions)):
@@ -137,7 +147,7 @@ class MonitorNode(Node):
         if self._lockstep:
             self._by_tick(msg.header.stamp, lambda tick: self._leaders.__setitem__(tick, (s0, x0)))
             return
-        if self._admit(self._leader_stamp, msg) is None:
+        if self._admit(self._leader_stamp, msg.header.stamp) is None:
             return
         self._s0, self._x0 = s0, x0
 

@@ -14,9 +14,11 @@ subscription time.
 
 The bag itself is written by :class:`formation_bag.Rosbag2McapWriter` (no ROS in it).
 
-Crash safety: every ``flush_period_s`` the MCAP writer flushes its open chunk to the file and
-``metadata.yaml`` is rewritten atomically, so a SIGKILL loses at most one flush period (the file
-then lacks its summary and footer; :mod:`formation_bag` still reads it). On SIGINT/SIGTERM the
+Crash safety: every ``flush_period_s`` the MCAP writer flushes its open chunk to the file, so a
+SIGKILL loses at most one flush period (the file then lacks its summary and footer;
+:mod:`formation_bag` still reads it, and ``./formation repair`` rebuilds it), and ``metadata.yaml``
+is rewritten atomically, as often as that takes at most 5 % of the time (a bag of thousands of
+topics: less often than every flush). On SIGINT/SIGTERM the
 node's ``destroy_node`` closes the MCAP file (summary, footer), writes the final
 ``metadata.yaml`` and ``recorder_counts.json`` and logs one line per topic.
 

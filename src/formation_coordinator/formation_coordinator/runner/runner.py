@@ -248,17 +248,20 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domain
         start_node('recorder', 'formation_coordinator', 'recorder', {'output_dir': str(out / 'bag'),
                                                                       'use_sim_time': False}, recorder_resume)
         back['recorder'] = lambda since: _bag_files(out / 'bag') > bag_files_before[0]
-        start_node('leader', 'formation_coordinator', 'leader', leader_parameters(
-            sc, options.clock, duration, options.step_timeout, options.real_time_factor, start_on_command=True),
-            lambda: watcher.leader_resume(scenario.stale_timeout))
-        back['leader'] = heard(names.LEADER_STATE)
-        start_node('monitor', 'formation_coordinator', 'monitor', monitor_parameters(sc, options.clock))
-        back['monitor'] = heard(names.FORMATION_STATUS)
         local_ids = [i for i in ids if i not in options.external_robots]
-        # A batched robot_host steps its robots from /formation/neighbour_sets (robot_agent.host).
+        # A batched robot_host steps its robots from /formation/neighbour_sets and, in lock-step, reports
+        # them in one /formation/robot_states per tick (robot_agent.host).
         batched = options.hosting == 'shared' and levers.enabled_in(os.environ, 'batched_host')
+        hosted = tuple(local_ids) if batched else ()
+        status_batch = hosted if lockstep else ()
+        start_node('leader', 'formation_coordinator', 'leader', leader_parameters(
+            sc, options.clock, duration, options.step_timeout, options.real_time_factor, start_on_command=True,
+            hosted=status_batch), lambda: watcher.leader_resume(scenario.stale_timeout))
+        back['leader'] = heard(names.LEADER_STATE)
+        start_node('monitor', 'formation_coordinator', 'monitor', monitor_parameters(sc, options.clock, status_batch))
+        back['monitor'] = heard(names.FORMATION_STATUS)
         start_node('range_sensor_sim', 'range_sensor_sim', 'range_sensor_sim',
-                   sensor_parameters(scenario, options.clock, options.step_timeout, local_ids if batched else ()))
+                   sensor_parameters(scenario, options.clock, options.step_timeout, hosted))
         back['range_sensor_sim'] = heard(names.SENSING_GRAPH)
         if options.markers:
             start_node('markers', 'formation_coordinator', 'markers', markers_parameters(sc))
@@ -329,13 +332,20 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domain
         on_demand = set()
         if levers.enabled_in(os.environ, 'on_demand'):
             on_demand = {names.robot_topic(i, names.REFERENCE) for i in ids}
-            on_demand |= {names.robot_topic(i, names.NEIGHBOURS) for i in (local_ids if batched else ())}
+            on_demand |= {names.robot_topic(i, names.NEIGHBOURS) for i in hosted}
         graph_topics = [names.LEADER_STATE, names.SENSING_GRAPH, names.FORMATION_STATUS, names.NEIGHBOUR_SETS,
+                        *([names.ROBOT_STATES] if status_batch else []),
                         *(t for i in ids for t in names.robot_topics(i) if t not in on_demand)]
 
+        missing_in_bag: list = [-1.0, graph_topics]    # (when read [s; monotonic], topics): read once a second
+
         def not_in_bag():
-            counts = _recorded_counts(out / 'bag')
-            return [t for t in graph_topics if counts.get(t, 0) == 0] if lockstep else []
+            if not lockstep:
+                return []
+            if time.monotonic() - missing_in_bag[0] >= 1.0:     # a big bag's metadata.yaml takes a while to read
+                counts = _recorded_counts(out / 'bag')
+                missing_in_bag[:] = [time.monotonic(), [t for t in graph_topics if counts.get(t, 0) == 0]]
+            return missing_in_bag[1]
 
         wait_for(lambda: (len(reporting()) == len(ids) and watcher.monitor_ready()
                           and not watcher.unrecorded_topics() and not not_in_bag()),
