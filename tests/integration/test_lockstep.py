@@ -170,3 +170,30 @@ def test_killed_robot_fails_the_run_naming_it_and_the_tick(tmp_path):
 def _clock_running(out) -> bool:
     """The run is past its start: the leader logged the start command."""
     return 'start command received' in (out / 'logs' / 'leader.log').read_text(errors='replace')
+
+
+@pytest.mark.parametrize('signals', [['SIGTERM'], ['SIGINT', 'SIGINT']], ids=['kill', 'ctrl_c_twice'])
+def test_a_run_stopped_by_a_signal_leaves_no_process_behind(signals, tmp_path):
+    """`kill <run pid>`, or Ctrl-C pressed again while the run stops its graph: every node is stopped."""
+    out = tmp_path / 'stopped'
+    cmd = [sys.executable, '-m', 'formation_coordinator.cli', 'run', str(CONFIG / 'hexagon_global.yaml'), '--out',
+           str(out), '--duration', '60', '--real-time-factor', '1.0']
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 90.0
+        while time.monotonic() < deadline and not ((out / 'logs' / 'leader.log').is_file() and _clock_running(out)):
+            time.sleep(0.2)
+        assert _clock_running(out), 'the run never came up'
+        assert len(processes_mentioning(str(out))) >= 10          # 6 robots, 4 shared nodes (the runner itself)
+        for k, name in enumerate(signals):
+            if k:
+                time.sleep(0.3)                                    # the second while the first stops the graph
+            proc.send_signal(getattr(signal, name))                # the runner only, as `kill PID` would
+        _, stderr = proc.communicate(timeout=90.0)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130, stderr
+    assert 'interrupted: every process was stopped' in stderr, stderr
+    assert processes_mentioning(str(out)) == []

@@ -14,6 +14,7 @@ import argparse
 import json
 import pathlib
 import shutil
+import time
 
 import pytest
 import yaml
@@ -179,6 +180,32 @@ def test_writer_rejects_duplicate_and_unknown_topics(tmp_path):
         Rosbag2McapWriter(tmp_path / 'other', compression='gzip')
     with pytest.raises(BagWriteError, match='must not exist or be an empty directory'):
         Rosbag2McapWriter(tmp_path / 'bag')                      # a bag is there: only append continues it
+
+
+def test_a_slow_metadata_rewrite_waits_until_it_is_5_percent_of_the_time(tmp_path, monkeypatch):
+    """A bag of thousands of topics: the chunk goes to the file at every flush, metadata.yaml less often."""
+    writer, written = write_bag(tmp_path / 'bag', chunks=1, close=False)
+    start = time.monotonic() + 1000.0                             # past whatever write_bag's flushes set
+    clock = [start]                                               # time.monotonic() [s], driven by the test
+    monkeypatch.setattr(formation_bag.writer.time, 'monotonic', lambda: clock[0])
+    rewrites = []
+
+    def slow_rewrite():                                           # each rewrite takes 0.1 s
+        rewrites.append(clock[0])
+        clock[0] += 0.1
+
+    monkeypatch.setattr(writer, 'write_metadata', slow_rewrite)
+    topic = written[0][0]
+    for k in range(40):                                           # a flush every 0.5 s for 20 s
+        writer.write(topic, T0_NS + 10**9 + k, written[0][2])
+        writer.flush()
+        clock[0] += 0.4
+    assert rewrites[0] == start
+    gaps = [b - a for a, b in zip(rewrites, rewrites[1:])]
+    wait = 0.1 / formation_bag.writer.METADATA_TIME_SHARE             # 2 s after a rewrite of 0.1 s
+    assert len(rewrites) >= 6 and all(wait <= gap <= wait + 0.5 for gap in gaps), rewrites   # the first flush after
+    assert inspect_bag(damaged_copy(tmp_path / 'bag', tmp_path / 'killed')).messages_readable == len(written) + 40
+    writer.close()
 
 
 def test_flush_makes_data_readable_before_close(tmp_path):

@@ -18,8 +18,11 @@ hands each robot its inputs, and steps every robot that is due in one
 rounding; rows that do not share the tick's dt and leader state step alone). Wall time: a set
 triggers the step, and one timer does the robots' deferred poses and the watchdog (robot_agent.node,
 "wall time"). Lock-step: the robots at tick k step together once each holds its set of t_k and
-the leader state of t_(k+1). The robots still publish their own ``pose``, ``reference`` and
-``status``. Without the lever every robot node subscribes to its own topics, as a robot process does.
+the leader state of t_(k+1), and the host publishes their poses and statuses of t_(k+1) once more
+in one ``/formation/robot_states`` (formation_msgs/RobotStates), which range_sensor_sim, the
+leader and the monitor take instead of two topics per robot (their ``hosted_robot_ids``). The
+robots still publish their own ``pose``, ``reference`` (on demand) and ``status``. Without the
+lever every robot node subscribes to its own topics, as a robot process does.
 """
 
 from __future__ import annotations

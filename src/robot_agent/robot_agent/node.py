@@ -645,8 +645,7 @@ class RobotAgentNode(Node):
                            if step.neighbours_used.any() else 0.0)
         self._k = k + 1
         self._inbox_leader.pop(k, None)
-        for old in [j for j in self._x0_history if j < k - 1000]:
-            del self._x0_history[old]
+        self._x0_history.pop(k - 1001, None)           # one leader state a tick: the last 1000 stay
         self._publish_lockstep(RobotStatus.STATE_TRACKING)
 
     def _tick_of(self, stamp_s: float) -> int:

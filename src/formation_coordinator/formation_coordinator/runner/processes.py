@@ -16,6 +16,7 @@ import os
 import pathlib
 import signal
 import subprocess
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -118,8 +119,14 @@ class ProcessGroup:
              sigterm_grace: float = 3.0) -> dict[str, int]:
         """Stop every process, stage by stage (the rest last): SIGINT, then SIGTERM, then SIGKILL.
 
-        Returns each process's exit code (negative: ended by that signal).
+        Returns each process's exit code (negative: ended by that signal). A SIGINT or SIGTERM to
+        this process meanwhile (a second Ctrl-C) waits until every process is stopped
+        (:func:`signals_deferred`), so that none is left running.
         """
+        with signals_deferred():
+            return self._stop(stages, sigint_grace, sigterm_grace)
+
+    def _stop(self, stages, sigint_grace: float, sigterm_grace: float) -> dict[str, int]:
         staged = [p for stage in (stages or []) for p in stage]
         rest = [p for p in self.processes if p not in staged]
         for stage in [*(stages or []), rest]:
@@ -171,6 +178,53 @@ def _signal(proc: ManagedProcess, sig: int) -> None:
 def _wait(proc: ManagedProcess, timeout: float) -> None:
     with contextlib.suppress(subprocess.TimeoutExpired):
         proc.popen.wait(timeout=timeout)
+
+
+INTERRUPTS = {signal.SIGINT, signal.SIGTERM}
+
+
+@contextlib.contextmanager
+def signals_deferred():
+    """A SIGINT or SIGTERM meanwhile is held: KeyboardInterrupt is raised when the block ends, not
+    inside it. Only in the main thread (where Python runs signal handlers); elsewhere a no-op.
+
+    (Handlers, not the signal mask: DDS threads do not block the signals, and Python's handler
+    interrupts the main thread whichever thread the kernel hands a signal to.)
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    previous = {sig: signal.getsignal(sig) for sig in INTERRUPTS}
+    for sig in INTERRUPTS:
+        signal.signal(sig, lambda signum, _frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, signal.SIG_DFL if handler is None else handler)
+    if caught:
+        raise KeyboardInterrupt(signal.Signals(caught[0]).name)
+
+
+def _raise_interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt(signal.Signals(signum).name)
+
+
+@contextlib.contextmanager
+def terminate_as_interrupt():
+    """SIGTERM raises KeyboardInterrupt (as Ctrl-C does) instead of ending Python at once, so that a
+    run stopped with ``kill`` still stops its graph; only where SIGTERM has its default action and
+    in the main thread."""
+    if (threading.current_thread() is not threading.main_thread()
+            or signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL):
+        yield
+        return
+    signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def _shm_files() -> set[str]:

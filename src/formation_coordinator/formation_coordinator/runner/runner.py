@@ -33,7 +33,8 @@ from robot_agent.config import robot_parameters
 from ..nodes.config import leader_parameters, markers_parameters, monitor_parameters
 from ..progress import Progress, progress_mode
 from .options import MAX_BACKOFF, RunFailed, RunOptions, check_options, not_lockstep_ticks
-from .processes import DomainLease, ManagedProcess, ProcessGroup, dds_environment, find_executable, lease_domain
+from .processes import (DomainLease, ManagedProcess, ProcessGroup, dds_environment, find_executable, lease_domain,
+                        signals_deferred, terminate_as_interrupt)
 from .summary import summarize_run
 from .watcher import GraphWatcher
 
@@ -179,10 +180,17 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domain
     ``lease``: a domain the caller holds (and releases; e.g. a test that starts nodes of its own
     on it); by default the run leases ``options.domain_id`` or a free one and releases it at the end.
 
+    SIGTERM, like Ctrl-C, stops the graph before the run ends with KeyboardInterrupt.
+
     Raises:
         ScenarioError: the scenario is invalid (nothing was started).
         RunFailed: the graph did not come up in time or a process exited early.
     """
+    with terminate_as_interrupt():
+        return _run_scenario(scenario_path, options, lease)
+
+
+def _run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: DomainLease | None) -> dict:
     scenario = load_scenario(scenario_path)
     duration = check_options(scenario, options)
     lockstep = options.clock == 'lockstep'
@@ -398,16 +406,17 @@ def run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domain
                     _log(options, watcher.progress_line())
             bar.close()
     finally:
-        if watcher is not None:
-            watcher.close()
-        # Monitor and leader first, so that the bag's last formation status is the run's state (not
-        # robots going stale while they exit); then the sensor and robots; the recorder last.
-        codes = group.stop(stages=[[p for p in group.processes
-                                    if node_name(p.name) in ('monitor', 'leader', 'markers', 'live_view')],
-                                   [p for p in group.processes if node_name(p.name) == 'range_sensor_sim'],
-                                   [p for p in group.processes if p.name.startswith('robot_')]])
-        if own_lease:
-            lease.release()
+        with signals_deferred():                       # a second Ctrl-C or kill waits: nothing is left running
+            if watcher is not None:
+                watcher.close()
+            # Monitor and leader first, so that the bag's last formation status is the run's state (not
+            # robots going stale while they exit); then the sensor and robots; the recorder last.
+            codes = group.stop(stages=[[p for p in group.processes
+                                        if node_name(p.name) in ('monitor', 'leader', 'markers', 'live_view')],
+                                       [p for p in group.processes if node_name(p.name) == 'range_sensor_sim'],
+                                       [p for p in group.processes if p.name.startswith('robot_')]])
+            if own_lease:
+                lease.release()
     bad = {name: code for name, code in codes.items() if code not in (0, -2, -15)}
     summary = summarize_run(out / 'bag', scenario, duration)
     summary['domain_id'] = lease.domain_id
