@@ -70,8 +70,11 @@ def test_recorded_bag_reads_back_completely(triangle_run):
     for topic, msgtype, _, msg in read_bag(bag):
         decoded[topic] = decoded.get(topic, 0) + 1
         assert type(msg).__name__ == msgtype.replace('/', '__'), (topic, msgtype, type(msg))
-    assert decoded == expected == topic_counts(bag)
-    assert summary['message_counts'] == expected
+    # The references are sent on demand (formation_ros.demand): only the recorder listened, so their
+    # topics are in the bag without a message; every other topic's count is what the bag holds.
+    assert {t for t, c in expected.items() if c == 0} == {f'/robot_{i}/reference' for i in (1, 2, 3)}, expected
+    assert decoded == {t: c for t, c in expected.items() if c} == {t: c for t, c in topic_counts(bag).items() if c}
+    assert summary['message_counts'] == decoded
     with Reader(bag) as reader:
         types = {c.topic: c.msgtype for c in reader.connections}
     assert types['/robot_1/pose'] == 'geometry_msgs/msg/PoseStamped'

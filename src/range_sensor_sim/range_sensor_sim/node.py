@@ -24,12 +24,13 @@ best effort, the latest only (formation_ros.qos, ``LATEST_QOS``); a robot's own 
 while a node other than the recorder subscribes to it (formation_ros.demand);
 ``lockstep`` senses tick k once it holds every robot's pose stamped t_k (robots in
 ``robot_ids`` order, the scenario's; the poses of a robot_host's robots, ``hosted_robot_ids``,
-come in its one ``/formation/robot_states`` per tick), and publishes every neighbour set, the batch
-and the graph stamped t_k. The own set of a robot in ``hosted_robot_ids`` (one a ``robot_host`` steps from the
-batch; the runner sets them) goes out only on demand, as in wall time; every other robot's always
-does, since a robot process steps on it and a demand seen late would stall the tick. A robot whose pose of t_k has not come within ``step_timeout_s`` of wall time is left out of
-tick k (unsensed, its row of ``positions`` NaN in the graph) and the tick is logged as not
-lock-step. Until the run starts, tick 0's output is re-sent (not re-drawn) whenever a robot
+come in its one ``/formation/robot_states`` per tick), and publishes every neighbour set, the
+batch and the graph stamped t_k. The own set of a hosted robot goes out only on demand, as in wall
+time (the runner sets ``hosted_robot_ids``); every other robot's always does, since a robot
+process steps on it and a demand seen late would stall the tick. A robot whose pose of t_k has not
+come within ``step_timeout_s`` of wall time is left out of tick k (unsensed, its row of
+``positions`` NaN in the graph) and the tick is logged as not lock-step. Until the run starts,
+tick 0's output is re-sent (not re-drawn) whenever a robot
 re-announces its pose of t_0, so that late-matched robots get it.
 """
 
@@ -125,7 +126,8 @@ class RangeSensorSimNode(Node):
         self._graph_pub = self.create_publisher(SensingGraph, names.SENSING_GRAPH, qos)
         if hosted:
             robot_states_subscription(
-                self, self._ids, lambda k, stamp, status, heading: self._on_pose_lockstep(k, stamp, status.position, heading),
+                self, self._ids,
+                lambda k, stamp, status, heading: self._on_pose_lockstep(k, stamp, status.position, heading),
                 lambda exc: self.drops('robot states', exc), pose_qos)
         # Every set once more in one message, for robot_host (one subscription per process).
         self._sets_pub = self.create_publisher(NeighbourSets, names.NEIGHBOUR_SETS, qos)

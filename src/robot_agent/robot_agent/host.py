@@ -163,7 +163,8 @@ class RobotHostNode(Node):
                 self._states_pub = self.create_publisher(RobotStates, names.ROBOT_STATES, stream_qos(cfg.clock_mode))
                 self.create_subscription(NeighbourSets, names.NEIGHBOUR_SETS, self._on_sets_lockstep, qos)
                 self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader_lockstep, qos)
-                self._hello = self.create_timer(0.5, self._announce_states, clock=Clock(clock_type=ClockType.STEADY_TIME))
+                self._hello = self.create_timer(0.5, self._announce_states,
+                                                clock=Clock(clock_type=ClockType.STEADY_TIME))
         if self._batched and not self._lockstep:
             self._event_triggered = levers.enabled('event_triggered')
             period = min(1.0 / robot.config.control_rate_hz for robot in self.robots) if self.robots else 1.0

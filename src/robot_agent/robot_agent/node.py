@@ -229,11 +229,11 @@ class RobotAgentNode(Node):
                              "'wall': step on a wall-time timer with the latest inputs; 'lockstep': step tick k "
                              'once the neighbour set of t_k and the leader state of t_(k+1) are in (README)'),
             resume_position=p.optional_array(
-                'resume_position_m', T.DOUBLE_ARRAY, 'a restarted robot (wall time, simulated plant): its position, 2 or 3 numbers '
-                'as initial_position_m [m; world frame]; unset: initial_position_m (docs/faults.md)'),
+                'resume_position_m', T.DOUBLE_ARRAY, 'a restarted robot (wall time, simulated plant): its position, '
+                '2 or 3 numbers as initial_position_m [m; world frame]; unset: initial_position_m (docs/faults.md)'),
             resume_reference=p.optional_array(
-                'resume_reference_m', T.DOUBLE_ARRAY, "a restarted robot (wall time): its reference x~_id in the leader's frame "
-                '[m; world axes, origin x0]; unset: the reference starts on the robot'),
+                'resume_reference_m', T.DOUBLE_ARRAY, "a restarted robot (wall time): its reference x~_id in the "
+                "leader's frame [m; world axes, origin x0]; unset: the reference starts on the robot"),
             resume_heading=p.get('resume_heading_rad', 0.0,
                                  'a restarted robot with resume_position_m: its heading [rad; world frame, about z]'),
         )
