@@ -181,6 +181,7 @@ def _wait(proc: ManagedProcess, timeout: float) -> None:
 
 
 INTERRUPTS = {signal.SIGINT, signal.SIGTERM}
+_DEFERRING: list[bool] = []                            # non-empty while signals_deferred holds them
 
 
 @contextlib.contextmanager
@@ -191,16 +192,18 @@ def signals_deferred():
     (Handlers, not the signal mask: DDS threads do not block the signals, and Python's handler
     interrupts the main thread whichever thread the kernel hands a signal to.)
     """
-    if threading.current_thread() is not threading.main_thread():
-        yield
+    if threading.current_thread() is not threading.main_thread() or _DEFERRING:
+        yield                                          # (nested: the outer block raises at its end)
         return
     caught: list[int] = []
     previous = {sig: signal.getsignal(sig) for sig in INTERRUPTS}
     for sig in INTERRUPTS:
         signal.signal(sig, lambda signum, _frame: caught.append(signum))
+    _DEFERRING.append(True)
     try:
         yield
     finally:
+        _DEFERRING.clear()
         for sig, handler in previous.items():
             signal.signal(sig, signal.SIG_DFL if handler is None else handler)
     if caught:
