@@ -64,6 +64,12 @@ def hosted_robot_ids(value: Sequence[int], ids: Sequence[int], name: str = 'host
     return hosted
 
 
+def hosted_parameter(hosted: Sequence[int]) -> dict:
+    """The ``hosted_robot_ids`` parameter of a node's overrides, when there are any (an empty
+    integer array is not a ROS parameter value: left unset, the node reads ``[]``)."""
+    return {'hosted_robot_ids': [int(i) for i in hosted]} if hosted else {}
+
+
 def core_error(exc: ValueError, parameters: dict[str, str]) -> ConfigError:
     """A core object's ValueError (``'<field> must ...'``) as a ConfigError naming the node's parameter.
 

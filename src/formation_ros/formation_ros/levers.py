@@ -63,18 +63,21 @@ def parse(text: str | None) -> frozenset[str]:
 _ENABLED: frozenset[str] | None = None
 
 
-def enabled_in(environment, name: str) -> bool:
-    """Whether lever ``name`` is on in the processes started with ``environment`` (read now)."""
+def _known(name: str) -> str:
     if name not in LEVERS:
         raise ValueError(f'unknown lever {name!r}; levers are {", ".join(LEVERS)}')
-    return name in parse(environment.get(ENVIRONMENT_VARIABLE))
+    return name
+
+
+def enabled_in(environment, name: str) -> bool:
+    """Whether lever ``name`` is on in the processes started with ``environment`` (read now)."""
+    return _known(name) in parse(environment.get(ENVIRONMENT_VARIABLE))
 
 
 def enabled(name: str) -> bool:
     """Whether lever ``name`` is on in this process (read from the environment once)."""
     global _ENABLED
-    if name not in LEVERS:
-        raise ValueError(f'unknown lever {name!r}; levers are {", ".join(LEVERS)}')
+    _known(name)
     if _ENABLED is None:
         _ENABLED = parse(os.environ.get(ENVIRONMENT_VARIABLE))
     return name in _ENABLED

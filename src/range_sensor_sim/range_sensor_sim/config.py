@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from formation_core.sensor_models import SensorModel
-from formation_ros.config import ConfigError, clock_mode, core_error, hosted_robot_ids, positive
+from formation_ros.config import ConfigError, clock_mode, core_error, hosted_parameter, hosted_robot_ids, positive
 
 #: SensorModel field -> the node's parameter.
 MODEL_PARAMETERS = {'noise_std': 'noise_std_m', 'noise_std_per_m': 'noise_std_per_m', 'p_near': 'detection_p_near',
@@ -93,5 +93,5 @@ def sensor_parameters(scenario, clock_mode: str = 'wall', step_timeout: float = 
         'seed': int(seed),
         'clock_mode': clock_mode,
         'step_timeout_s': float(step_timeout),
-        **({'hosted_robot_ids': [int(i) for i in hosted_ids]} if hosted_ids else {}),
+        **hosted_parameter(hosted_ids),
     }

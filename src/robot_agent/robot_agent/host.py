@@ -165,12 +165,12 @@ class RobotHostNode(Node):
                 self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader_lockstep, qos)
                 self._hello = self.create_timer(0.5, self._announce_states,
                                                 clock=Clock(clock_type=ClockType.STEADY_TIME))
-        if self._batched and not self._lockstep:
-            self._event_triggered = levers.enabled('event_triggered')
-            period = min(1.0 / robot.config.control_rate_hz for robot in self.robots) if self.robots else 1.0
-            self.create_subscription(NeighbourSets, names.NEIGHBOUR_SETS, self._on_sets, qos)
-            self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader, qos)
-            self._timer = self.create_timer(period / 2 if self._event_triggered else period, self._on_timer)
+            else:
+                self._event_triggered = levers.enabled('event_triggered')
+                period = min(1.0 / robot.config.control_rate_hz for robot in self.robots) if self.robots else 1.0
+                self.create_subscription(NeighbourSets, names.NEIGHBOUR_SETS, self._on_sets, qos)
+                self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader, qos)
+                self._timer = self.create_timer(period / 2 if self._event_triggered else period, self._on_timer)
         self.get_logger().info(
             f'hosting {len(cfg.robot_ids)} robots {list(cfg.robot_ids)} from {cfg.scenario_file}'
             + (', inputs from /formation/neighbour_sets and one leader subscription, stepped in one batch'

@@ -246,7 +246,7 @@ class RobotAgentNode(Node):
             self.drops('neighbour set', exc)
             return
         if self._lockstep:
-            self._lockstep_input(self._inbox_neighbours, msg.header.stamp, (ids, pos, stamps), 'neighbour set')
+            self.take_lockstep_neighbours(msg.header.stamp, ids, pos, stamps)
             return
         now_ns = self.get_clock().now().nanoseconds
         try:
@@ -264,7 +264,7 @@ class RobotAgentNode(Node):
             self.drops('leader state', exc)
             return
         if self._lockstep:
-            self._lockstep_input(self._inbox_leader, msg.header.stamp, (x0, msg.running), 'leader state')
+            self.take_lockstep_leader(msg.header.stamp, x0, msg.running)
             return
         now_ns = self.get_clock().now().nanoseconds
         try:
@@ -605,11 +605,12 @@ class RobotAgentNode(Node):
             self.lockstep_end(inputs, stamps, self._step(*inputs))
 
     def take_lockstep_neighbours(self, stamp, ids: np.ndarray, positions: np.ndarray, stamps: np.ndarray) -> None:
-        """Lock-step, inputs from a host: a validated neighbour set stamped ``stamp`` (a tick's)."""
+        """Lock-step: a validated neighbour set stamped ``stamp`` (a tick's), from the robot's own
+        subscription or its host."""
         self._lockstep_input(self._inbox_neighbours, stamp, (ids, positions, stamps), 'neighbour set')
 
     def take_lockstep_leader(self, stamp, x0: np.ndarray, running: bool) -> None:
-        """Lock-step, inputs from a host: a validated leader state stamped ``stamp``."""
+        """Lock-step: a validated leader state stamped ``stamp``, from the robot's own subscription or its host."""
         self._lockstep_input(self._inbox_leader, stamp, (x0, running), 'leader state')
 
     @property

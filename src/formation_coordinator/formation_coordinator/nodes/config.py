@@ -15,7 +15,8 @@ from dataclasses import dataclass, field
 
 from formation_bag import BagError, check_output
 from formation_core.scenario import Scenario, load_scenario
-from formation_ros.config import ConfigError, clock_mode, finite, hosted_robot_ids, non_negative, positive
+from formation_ros.config import (ConfigError, clock_mode, finite, hosted_parameter, hosted_robot_ids, non_negative,
+                                  positive)
 
 
 @dataclass(frozen=True)
@@ -173,17 +174,12 @@ def leader_parameters(scenario_file: str, clock: str = 'wall', duration: float =
     """The leader's ROS parameters (the fields of :class:`LeaderConfig`)."""
     return {'scenario_file': str(scenario_file), 'start_on_command': bool(start_on_command), 'clock_mode': clock,
             'duration_s': float(duration), 'step_timeout_s': float(step_timeout),
-            'real_time_factor': float(real_time_factor), **_hosted_parameter(hosted)}
+            'real_time_factor': float(real_time_factor), **hosted_parameter(hosted)}
 
 
 def monitor_parameters(scenario_file: str, clock: str = 'wall', hosted: tuple[int, ...] = ()) -> dict:
     """The monitor's ROS parameters (the fields of :class:`MonitorConfig`)."""
-    return {'scenario_file': str(scenario_file), 'clock_mode': clock, **_hosted_parameter(hosted)}
-
-
-def _hosted_parameter(hosted: tuple[int, ...]) -> dict:
-    """``hosted_robot_ids`` when there are any (an empty integer array is not a ROS parameter value)."""
-    return {'hosted_robot_ids': [int(i) for i in hosted]} if hosted else {}
+    return {'scenario_file': str(scenario_file), 'clock_mode': clock, **hosted_parameter(hosted)}
 
 
 def markers_parameters(scenario_file: str, rate_hz: float = 5.0) -> dict:
