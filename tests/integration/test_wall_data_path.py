@@ -4,7 +4,8 @@ A 10-robot wall-time run, one process per robot and all in one ``robot_host``: t
 count (the publishers' sequence numbers against what it wrote, ``summary.json``) says that every
 message of every topic reached the bag. And one robot node in this process, fed by hand: it steps
 once per neighbour set, publishes its pose half a period after the step, and once the sets stop its
-timer steps it until the inputs are stale, then it holds.
+timer steps it until the inputs are stale, then it holds. Its leader state is polled when it steps
+(formation_ros.polled): the newest one, once.
 """
 
 from __future__ import annotations
@@ -23,7 +24,8 @@ from formation_bag import topic_counts
 from formation_core.ring import ring_scenario_data
 from formation_ros import codes, names
 from formation_ros import conversions as conv
-from formation_ros.qos import STREAM_QOS
+from formation_ros.polled import LatestSample
+from formation_ros.qos import LATEST_QOS, STREAM_QOS
 from robot_agent.node import RobotAgentNode
 
 pytestmark = pytest.mark.integration
@@ -157,3 +159,29 @@ def test_a_wall_time_robot_steps_once_per_neighbour_set_and_holds_when_they_stop
     watchdog_steps = [t for t, m in statuses if m.state == codes.STATE_TRACKING and last_set < t < held_at]
     assert len(watchdog_steps) >= 3, 'the timer kept stepping the robot while its inputs were fresh'
     assert robot.config.robot_id == ROBOT_ID
+
+
+def test_a_polled_leader_state_is_handed_over_newest_first_and_once(in_process):
+    """formation_ros.polled: what a wall-time robot process reads its leader state through."""
+    owner = in_process.probe('owner')
+    polled = LatestSample(owner, LeaderState, names.LEADER_STATE, LATEST_QOS)
+    try:
+        assert polled.node.get_name() == 'owner_polled'
+        assert polled.node not in in_process.executor.get_nodes()        # no executor wakes for it
+        sender = in_process.probe('sender')
+        pub = sender.create_publisher(LeaderState, names.LEADER_STATE, STREAM_QOS)
+        in_process.spin_until(lambda: pub.get_subscription_count() == 1, DEADLINE_S, 'the polled reader to match')
+        assert polled.take() is None
+        sent_ns = time.time_ns()
+        for s0 in (1.0, 2.0, 3.0):
+            msg = LeaderState()
+            conv.fill_leader_state(msg, sender.get_clock().now().to_msg(), s0, 0.0, 0.0, True, np.zeros(2),
+                                   np.zeros(2), 1, [])
+            pub.publish(msg)
+        time.sleep(1.0)                                                  # delivered within it on one host
+        msg, received_ns = polled.take()
+        assert msg.s0 == 3.0                                             # keep last 1: the newest only
+        assert sent_ns <= received_ns <= time.time_ns()
+        assert polled.take() is None                                     # handed over once
+    finally:
+        polled.destroy()

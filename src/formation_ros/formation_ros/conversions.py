@@ -13,6 +13,7 @@ the rule; nodes drop and count them, and they never reach the maths.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -33,6 +34,12 @@ def to3(vector) -> np.ndarray:
     return v if v.shape[0] == 3 else np.concatenate([v, np.zeros(3 - v.shape[0])])
 
 
+def xyz(vector) -> tuple[float, float, float]:
+    """``(x, y, z)`` floats of a 2- or 3-vector (z = 0 for 2-D)."""
+    v = np.asarray(vector, dtype=float).reshape(-1).tolist()
+    return v[0], v[1], (v[2] if len(v) == 3 else 0.0)
+
+
 def from_point(p) -> np.ndarray:
     """``(3,)`` of a geometry_msgs/Point or Vector3."""
     return np.array([p.x, p.y, p.z], dtype=float)
@@ -40,8 +47,7 @@ def from_point(p) -> np.ndarray:
 
 def set_xyz(target, vector) -> None:
     """Set ``target.x, .y, .z`` (a Point or Vector3) from a 2- or 3-vector."""
-    v = to3(vector)
-    target.x, target.y, target.z = float(v[0]), float(v[1]), float(v[2])
+    target.x, target.y, target.z = xyz(vector)
 
 
 def yaw(q) -> float:
@@ -71,7 +77,7 @@ def check_frame(header, field: str = 'header.frame_id') -> None:
 
 
 def check_finite(name: str, value: np.ndarray) -> np.ndarray:
-    if not np.all(np.isfinite(value)):
+    if not np.isfinite(value).all():
         raise BadMessage(f'{name} must be finite, got {np.asarray(value).tolist()}')
     return value
 
@@ -121,19 +127,24 @@ class StampGuard:
 def check_sensed_stamps(stamps: np.ndarray, set_stamp_s: float) -> np.ndarray:
     """``stamps`` (K,) of sensed poses [s], or :class:`BadMessage`: each within :data:`SENSED_MAX_AGE_S`
     before the neighbour set's stamp ``set_stamp_s`` and at most :data:`STAMP_MAX_AHEAD_S` after it."""
-    if stamps.size and (np.any(stamps > set_stamp_s + STAMP_MAX_AHEAD_S)
-                        or np.any(stamps < set_stamp_s - SENSED_MAX_AGE_S)):
+    if stamps.size and ((stamps > set_stamp_s + STAMP_MAX_AHEAD_S).any()
+                        or (stamps < set_stamp_s - SENSED_MAX_AGE_S).any()):
         worst = float((stamps - set_stamp_s)[np.argmax(np.abs(stamps - set_stamp_s))])
         raise BadMessage(f'stamps must lie within {SENSED_MAX_AGE_S:g} s before and {STAMP_MAX_AHEAD_S:g} s after '
                          f'header.stamp, got {worst:+.3f} s')
     return stamps
 
 
+#: Up to this many ids, distinctness is checked with a Python set (faster than np.unique when small).
+SMALL_SET = 64
+
+
 def check_distinct_ids(ids: np.ndarray, observer: int) -> None:
     """A neighbour set's ``ids`` name distinct robots other than its ``observer``, else :class:`BadMessage`."""
-    if np.any(ids == observer):
+    if (ids == observer).any():
         raise BadMessage(f'ids must not name the observer {observer}, got {ids.tolist()[:20]}')
-    if np.unique(ids).shape[0] != ids.shape[0]:
+    if ids.shape[0] > 1 and (len(set(ids.tolist())) if ids.shape[0] <= SMALL_SET else np.unique(ids).shape[0]) \
+            != ids.shape[0]:
         raise BadMessage(f'ids must be distinct, got {ids.tolist()[:20]}')
 
 
@@ -363,7 +374,9 @@ def robot_states_arrays(msg) -> list[tuple[StatusArrays, float]]:
 def leader_arrays(msg) -> tuple[float, float, np.ndarray, np.ndarray]:
     """Validated ``(s0, s0_rate, x0 (3,), v0 (3,))`` of a formation_msgs/LeaderState."""
     check_frame(msg.header)
-    s0, rate = check_finite('s0, s0_rate', np.array([msg.s0, msg.s0_rate]))
+    s0, rate = msg.s0, msg.s0_rate
+    if not (math.isfinite(s0) and math.isfinite(rate)):
+        raise BadMessage(f's0, s0_rate must be finite, got {[s0, rate]}')
     return (float(s0), float(rate), check_finite('position', from_point(msg.position)),
             check_finite('velocity', from_point(msg.velocity)))
 

@@ -18,6 +18,9 @@ sets it per configuration (bench/README.md, "Levers"). The value is a comma-sepa
   and no type description service (robot_agent.host).
 * ``batched_host``: ``robot_host`` subscribes once to ``/formation/neighbour_sets`` and once to
   the leader state and steps its robots in one batch (robot_agent.host), in lock-step too.
+* ``polled_leader``: a wall-time robot process takes the newest leader state when it steps,
+  from a subscription no executor serves, instead of waking for each state (formation_ros.polled,
+  robot_agent.node). Hosted robots share one leader subscription anyway.
 * ``on_demand``: a robot's ``reference`` and the per-robot ``neighbours`` sets (duplicates of the
   status and of ``/formation/neighbour_sets``) are published only while a node other than the
   recorder subscribes (formation_ros.demand).
@@ -33,7 +36,8 @@ from __future__ import annotations
 import os
 
 ENVIRONMENT_VARIABLE = 'FORMATION_WALL_LEVERS'
-LEVERS = ('events_executor', 'latest_qos', 'event_triggered', 'lean_nodes', 'batched_host', 'on_demand')
+LEVERS = ('events_executor', 'latest_qos', 'event_triggered', 'lean_nodes', 'batched_host', 'on_demand',
+          'polled_leader')
 
 
 def parse(text: str | None) -> frozenset[str]:

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-import numpy as np
+import math
+
 from geometry_msgs.msg import Point, PoseStamped, Quaternion, Vector3
 
 from .conversions import set_header, set_xyz
@@ -24,13 +25,20 @@ def vector3(vector) -> Vector3:
 
 def quaternion_from_yaw(theta: float) -> Quaternion:
     """The rotation by ``theta`` [rad] about z."""
-    return Quaternion(x=0.0, y=0.0, z=float(np.sin(0.5 * theta)), w=float(np.cos(0.5 * theta)))
+    q = Quaternion()
+    set_yaw(q, theta)
+    return q
 
 
-def pose_stamped(vector, stamp, frame_id: str = WORLD_FRAME) -> PoseStamped:
-    """A PoseStamped at ``vector`` [m] with identity orientation."""
+def set_yaw(q: Quaternion, theta: float) -> None:
+    """Set ``q`` to the rotation by ``theta`` [rad] about z."""
+    q.x, q.y, q.z, q.w = 0.0, 0.0, math.sin(0.5 * theta), math.cos(0.5 * theta)
+
+
+def pose_stamped(vector, stamp, frame_id: str = WORLD_FRAME, yaw: float = 0.0) -> PoseStamped:
+    """A PoseStamped at ``vector`` [m] rotated by ``yaw`` [rad] about z (identity orientation by default)."""
     msg = PoseStamped()
     set_header(msg.header, stamp, frame_id)
     set_xyz(msg.pose.position, vector)
-    msg.pose.orientation.w = 1.0
+    set_yaw(msg.pose.orientation, yaw)
     return msg

@@ -35,8 +35,9 @@ from formation_ros import levers, names
 from formation_ros.lockstep import Ticks
 from formation_ros.config import ConfigError
 from formation_ros.demand import DemandWatch
-from formation_ros.messages import point, pose_stamped, quaternion_from_yaw
+from formation_ros.messages import pose_stamped
 from formation_ros.node_main import DropCounter, ParameterReader, main_for
+from formation_ros.polled import LatestSample
 from formation_ros.qos import COMMAND_QOS, input_qos, stream_qos
 
 from .config import RobotAgentConfig
@@ -132,9 +133,15 @@ class RobotAgentNode(Node):
         self._pose_pub = self.create_publisher(PoseStamped, names.POSE, qos)
         self._ref_pub = self.create_publisher(PoseStamped, names.REFERENCE, qos)
         self._status_pub = self.create_publisher(RobotStatus, names.STATUS, qos)
+        # Wall time, one robot per process (the polled_leader lever): the newest leader state is
+        # taken when the robot steps instead of waking the executor for each (formation_ros.polled).
+        self._leader_input = None
         if not shared_inputs:
             self.create_subscription(NeighbourSet, names.NEIGHBOURS, self._on_neighbours, inputs)
-            self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader, inputs)
+            if not self._lockstep and levers.enabled('polled_leader'):
+                self._leader_input = LatestSample(self, LeaderState, names.LEADER_STATE, inputs)
+            else:
+                self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader, inputs)
         if cfg.external:
             self._cmd_pub = self.create_publisher(Twist, CMD_VEL, COMMAND_QOS)
             if cfg.pose_source == 'odometry':
@@ -248,16 +255,17 @@ class RobotAgentNode(Node):
         if self._lockstep:
             self.take_lockstep_neighbours(msg.header.stamp, ids, pos, stamps)
             return
-        now_ns = self.get_clock().now().nanoseconds
+        now = self.get_clock().now()
         try:
-            self._neighbours_stamp.admit(msg.header.stamp, now_ns * 1e-9)
+            self._neighbours_stamp.admit(msg.header.stamp, now.nanoseconds * 1e-9)
         except conv.BadMessage as exc:
             self.drops('neighbour set', exc)
             return
-        if self.take_neighbours(now_ns, ids, pos, stamps):
-            self._tick()
+        if self.take_neighbours(now.nanoseconds, ids, pos, stamps):
+            self._tick(now)
 
-    def _on_leader(self, msg: LeaderState) -> None:
+    def _on_leader(self, msg: LeaderState, received_ns: int | None = None) -> None:
+        """A leader state, received at ``received_ns`` [ns; the node's clock] (None: now)."""
         try:
             _, _, x0, v0 = conv.leader_arrays(msg)
         except conv.BadMessage as exc:
@@ -272,7 +280,17 @@ class RobotAgentNode(Node):
         except conv.BadMessage as exc:
             self.drops('leader state', exc)
             return
-        self.take_leader(now_ns, stamp, x0, v0, msg.running)
+        self.take_leader(now_ns if received_ns is None else min(received_ns, now_ns), stamp, x0, v0, msg.running)
+
+    def _poll_leader(self) -> None:
+        """Take the newest leader state from a polled subscription, if one came since the last tick."""
+        if self._leader_input is not None and (sample := self._leader_input.take()) is not None:
+            self._on_leader(*sample)
+
+    def destroy_node(self) -> None:
+        if self._leader_input is not None:
+            self._leader_input.destroy()
+        super().destroy_node()
 
     def _odom_to_world(self, position: np.ndarray, yaw: float) -> tuple[np.ndarray, float]:
         """A pose in ``odom_frame`` ``((3,) [m], yaw [rad])`` in the world frame (the static offset)."""
@@ -324,9 +342,10 @@ class RobotAgentNode(Node):
             return None
         return position, heading, stamp
 
-    def _tick(self) -> None:
-        """One wall-time tick on the latest inputs: a step, or hold when they are stale."""
-        tick = self.wall_begin(self.get_clock().now())
+    def _tick(self, now=None) -> None:
+        """One wall-time tick at ``now`` (an rclpy Time; None: the clock's) on the latest inputs: a
+        step, or hold when they are stale."""
+        tick = self.wall_begin(self.get_clock().now() if now is None else now)
         if tick is not None:
             self.wall_end(tick, self._step(*tick.step_inputs))
 
@@ -337,7 +356,8 @@ class RobotAgentNode(Node):
         inputs, an external base without a fresh pose) publishes its status here and gets None;
         otherwise the tick is returned for :meth:`wall_end` with the step's inputs.
         """
-        now_ns = now.nanoseconds
+        now_ns, stamp = now.nanoseconds, now.to_msg()
+        self._poll_leader()
         dt = self._period if self._last_tick_ns is None else min(2.0 * self._period, (now_ns - self._last_tick_ns) * 1e-9)
         self._last_tick_ns = now_ns
         self._move_plant_to(now_ns)
@@ -355,14 +375,14 @@ class RobotAgentNode(Node):
                 _, _, position, _ = self._external_pose
                 ref_world = self._leader_at(now_ns * 1e-9) + self._ref_tilde
                 status.tracking_error = float(np.linalg.norm(position - ref_world))
-                self._publish(now, position, ref_world, self._ref_tilde, status, publish_pose=False)
+                self._publish(stamp, position, ref_world, self._ref_tilde, status, publish_pose=False)
             return None
         position, heading, pose_stamp = pose
 
         if self._leader is None:
             status.state = RobotStatus.STATE_WAITING
             self._hold_base()
-            self._publish(now, position, position, np.zeros(3), status, heading, pose_stamp, not defer_pose)
+            self._publish(stamp, position, position, np.zeros(3), status, heading, pose_stamp, not defer_pose)
             self._pose_after(defer_pose)
             return None
         t = now_ns * 1e-9
@@ -377,7 +397,7 @@ class RobotAgentNode(Node):
         if not self._leader[4]:
             status.state = RobotStatus.STATE_READY        # the leader waits for every robot
             self._hold_base()
-            self._publish(now, position, ref_world, self._ref_tilde, status, heading, pose_stamp, not defer_pose)
+            self._publish(stamp, position, ref_world, self._ref_tilde, status, heading, pose_stamp, not defer_pose)
             self._pose_after(defer_pose)
             return None
         if leader_age > cfg.stale_timeout or neigh_age > cfg.stale_timeout or dt <= 0.0:
@@ -386,7 +406,7 @@ class RobotAgentNode(Node):
                 f'holding still: leader data {leader_age:.2f} s old, neighbour data {neigh_age:.2f} s old '
                 f'(stale after {cfg.stale_timeout} s)', throttle_duration_sec=5.0)
             self._hold_base()
-            self._publish(now, position, ref_world, self._ref_tilde, status, heading, pose_stamp, not defer_pose)
+            self._publish(stamp, position, ref_world, self._ref_tilde, status, heading, pose_stamp, not defer_pose)
             self._pose_after(defer_pose)
             return None
 
@@ -402,8 +422,8 @@ class RobotAgentNode(Node):
         self._fill_step_status(status, step)
         used = step.neighbours_used[0]
         status.sensed_pose_age = float(tick.t - tick.stamps[used].min()) if used.any() else 0.0
-        self._publish(tick.now, tick.position, tick.ref_world, self._ref_tilde, status, tick.heading, tick.pose_stamp,
-                      not tick.defer_pose)
+        self._publish(tick.now.to_msg(), tick.position, tick.ref_world, self._ref_tilde, status, tick.heading,
+                      tick.pose_stamp, not tick.defer_pose)
         if self.config.external:
             dt = tick.step_inputs[-1]
             self._cmd_pub.publish(self._command(tick.position, tick.heading, step.reference_world[0],
@@ -482,12 +502,13 @@ class RobotAgentNode(Node):
         return False
 
     def _on_timer(self) -> None:
+        now = self.get_clock().now()
         if not self._event_triggered:
-            self._tick()
+            self._tick(now)
         elif self._pose_due:
-            self.publish_due_pose(self.get_clock().now())
-        elif self.watchdog_due(self.get_clock().now().nanoseconds):
-            self._tick()
+            self.publish_due_pose(now)
+        elif self.watchdog_due(now.nanoseconds):
+            self._tick(now)
 
     def _pose_after(self, deferred: bool) -> None:
         """After a tick: an event-triggered tick's pose goes out half a period later (the timer, reset)."""
@@ -509,9 +530,7 @@ class RobotAgentNode(Node):
         else:
             state, heading = self._plant_at(now.nanoseconds)
             position, stamp = conv.to3(self._plant.position(state)), now.to_msg()
-        pose = pose_stamped(position, stamp)
-        pose.pose.orientation = quaternion_from_yaw(heading)
-        self._pose_pub.publish(pose)
+        self._pose_pub.publish(pose_stamped(position, stamp, yaw=heading))
 
     def _plant_at(self, now_ns: int) -> tuple[object, float]:
         """(state, heading [rad]) of the simulated plant at ``now_ns``: moved from the instant it
@@ -680,18 +699,7 @@ class RobotAgentNode(Node):
             status.tracking_error = float(rho[0])
             status.s_rate = float(path_rate(cfg.path_rate_c, cfg.alpha, rho)[0])
         status.state = state
-        stamp = self._ticks.stamp(k)
-        status.header.stamp = stamp
-        status.header.frame_id = names.WORLD_FRAME
-        status.position = point(position)
-        status.reference = point(ref_world)
-        status.reference_relative = point(ref_tilde)
-        pose = pose_stamped(position, stamp)
-        pose.pose.orientation = quaternion_from_yaw(self._heading)
-        self._pose_pub.publish(pose)
-        if self._reference_demand[0]:
-            self._ref_pub.publish(pose_stamped(ref_world, stamp))
-        self._status_pub.publish(status)
+        self._publish(self._ticks.stamp(k), position, ref_world, ref_tilde, status, self._heading)
         self.reported = (k, state, position, self._heading, ref_world, ref_tilde, status.tracking_error)
 
     # -- external base ----------------------------------------------------------------------
@@ -724,18 +732,16 @@ class RobotAgentNode(Node):
         else:
             self._plant_input = None
 
-    def _publish(self, now, position, reference, reference_tilde, status: RobotStatus, heading: float = 0.0,
+    def _publish(self, stamp, position, reference, reference_tilde, status: RobotStatus, heading: float = 0.0,
                  pose_stamp=None, publish_pose: bool = True) -> None:
-        stamp = now.to_msg()
-        status.header.stamp = stamp
-        status.header.frame_id = names.WORLD_FRAME
-        status.position = point(position)
-        status.reference = point(reference)
-        status.reference_relative = point(reference_tilde)
+        """Send the status (stamped ``stamp``, a builtin_interfaces/Time) with its vectors [m], the
+        pose (stamped ``pose_stamp``, else ``stamp``) and, on demand, the reference."""
+        conv.set_header(status.header, stamp)
+        conv.set_xyz(status.position, position)
+        conv.set_xyz(status.reference, reference)
+        conv.set_xyz(status.reference_relative, reference_tilde)
         if publish_pose:
-            pose = pose_stamped(position, stamp if pose_stamp is None else pose_stamp)
-            pose.pose.orientation = quaternion_from_yaw(heading)
-            self._pose_pub.publish(pose)
+            self._pose_pub.publish(pose_stamped(position, stamp if pose_stamp is None else pose_stamp, yaw=heading))
         if self._reference_demand[0]:
             self._ref_pub.publish(pose_stamped(reference, stamp))
         self._status_pub.publish(status)
