@@ -1,0 +1,44 @@
+"""bench/compare_trees.py without graphs: its argument rule and the medians and ratios of --summarize."""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import pathlib
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+_spec = importlib.util.spec_from_file_location('compare_trees', ROOT / 'bench' / 'compare_trees.py')
+compare_trees = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(compare_trees)
+
+
+def _run_json(cpu: float, latency_p99: float) -> dict:
+    return {'results': [{'median': {'cpu_ms_per_robot_tick': cpu, 'rate_median_hz': 20.0, 'rate_min_hz': 19.9,
+                                    'latency_p50_ms': 24.0, 'latency_p99_ms': latency_p99,
+                                    'recorded_fraction': 1.0}}]}
+
+
+def test_a_tree_must_be_name_equals_a_checkout(tmp_path):
+    with pytest.raises(argparse.ArgumentTypeError, match='NAME=PATH'):
+        compare_trees._tree('just-a-path')
+    with pytest.raises(argparse.ArgumentTypeError, match='not a checkout'):
+        compare_trees._tree(f'old={tmp_path}')
+    name, root = compare_trees._tree(f'now={ROOT}')
+    assert (name, root) == ('now', ROOT)
+
+
+def test_summarize_gives_each_trees_medians_and_its_ratio_to_the_first(tmp_path, capsys):
+    (tmp_path / 'trees.json').write_text(json.dumps({'trees': {'old': {}, 'now': {}}}))
+    for r, (old, now) in enumerate([(3.0, 1.0), (2.0, 2.0), (4.0, 1.5)], start=1):
+        (tmp_path / f'old-n10-r{r}.json').write_text(json.dumps(_run_json(old, 100.0 + r)))
+        (tmp_path / f'now-n10-r{r}.json').write_text(json.dumps(_run_json(now, 40.0 + r)))
+    assert compare_trees.main(['--summarize', str(tmp_path)]) == 0
+    rows = {row['tree']: row for row in json.loads((tmp_path / 'trees.json').read_text())['summary']}
+    assert rows['old']['cpu_ms_per_robot_tick'] == 3.0 and rows['old']['cpu_ratio_to_old'] == 1.0
+    assert rows['now']['cpu_ms_per_robot_tick'] == 1.5 and rows['now']['cpu_ratio_to_old'] == 0.5
+    assert rows['now']['latency_p99_ms'] == 42.0 and rows['now']['runs'] == 3
+    out = capsys.readouterr().out
+    assert 'CPU / old' in out and '0.50' in out
