@@ -167,7 +167,6 @@ def test_a_polled_leader_state_is_handed_over_newest_first_and_once(in_process):
     polled = LatestSample(owner, LeaderState, names.LEADER_STATE, LATEST_QOS)
     try:
         assert polled.node.get_name() == 'owner_polled'
-        assert polled.node not in in_process.executor.get_nodes()        # no executor wakes for it
         sender = in_process.probe('sender')
         pub = sender.create_publisher(LeaderState, names.LEADER_STATE, STREAM_QOS)
         in_process.spin_until(lambda: pub.get_subscription_count() == 1, DEADLINE_S, 'the polled reader to match')

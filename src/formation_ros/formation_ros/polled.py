@@ -37,10 +37,6 @@ class LatestSample:
                          parameter_overrides=[Parameter('start_type_description_service', value=False)])
         self._subscription = self.node.create_subscription(msg_type, resolved, lambda msg: None, qos)
 
-    @property
-    def topic_name(self) -> str:
-        return self._subscription.topic_name
-
     def take(self):
         """The newest sample since the last take, with the time DDS received it [ns; system clock],
         as ``(msg, received_ns)``; None when none came."""
