@@ -1,9 +1,9 @@
 """Topics published on demand: only while a node other than the recorder subscribes.
 
-Two wall-time streams duplicate another one: a robot's ``reference`` is also in its ``status``,
-and the per-robot ``neighbours`` sets are all in ``/formation/neighbour_sets``. They stay the
-interface of a robot process and of ``ros2 run`` (a robot subscribes to its own neighbours, a user
-or a visualiser to a reference), but when only the recorder listens, publishing them costs the
+Two streams duplicate another one: a robot's ``reference`` is also in its ``status``, and a
+hosted robot's own ``neighbours`` set is in ``/formation/neighbour_sets`` (range_sensor_sim sends
+every other robot's set always). They stay the interface of ``ros2 run`` (a user or a visualiser
+subscribes to a reference or a set), but when only the recorder listens, publishing them costs the
 publisher and the recorder a message each for nothing the bag does not already hold. With the
 ``on_demand`` lever (formation_ros.levers) a :class:`DemandWatch` looks at the graph every
 ``period_s`` and says which of its publishers have a subscriber other than the recorder.

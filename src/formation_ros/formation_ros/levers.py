@@ -21,9 +21,9 @@ sets it per configuration (bench/README.md, "Levers"). The value is a comma-sepa
 * ``polled_leader``: a wall-time robot process takes the newest leader state when it steps,
   from a subscription no executor serves, instead of waking for each state (formation_ros.polled,
   robot_agent.node). Hosted robots share one leader subscription anyway.
-* ``on_demand``: a robot's ``reference`` and the per-robot ``neighbours`` sets (duplicates of the
-  status and of ``/formation/neighbour_sets``) are published only while a node other than the
-  recorder subscribes (formation_ros.demand).
+* ``on_demand``: a robot's ``reference`` and a hosted robot's own ``neighbours`` set (duplicates
+  of the status and of ``/formation/neighbour_sets``) are published only while a node other than
+  the recorder subscribes (formation_ros.demand); a robot process's set always goes out.
 
 None of them changes what a lock-step run computes: lock-step streams keep ``LOCKSTEP_QOS``, and
 its robots, sensor and leader act on ticks whatever the executor. ``batched_host`` steps a

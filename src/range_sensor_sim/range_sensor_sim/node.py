@@ -20,15 +20,16 @@ Clocks (``clock_mode``): ``wall`` senses the latest poses on a timer at ``rate_h
 the robots, which step when their set arrives; a tick waits up to a quarter period for the poses of
 robots that have not sent one since the last sensing) and publishes every set once more in one
 ``/formation/neighbour_sets`` (formation_msgs/NeighbourSets) for ``robot_host``; poses are taken
-best effort, the latest only (formation_ros.qos, ``LATEST_QOS``); a robot's own set goes out only
-while a node other than the recorder subscribes to it (formation_ros.demand);
+best effort, the latest only (formation_ros.qos, ``LATEST_QOS``);
 ``lockstep`` senses tick k once it holds every robot's pose stamped t_k (robots in
 ``robot_ids`` order, the scenario's; the poses of a robot_host's robots, ``hosted_robot_ids``,
 come in its one ``/formation/robot_states`` per tick), and publishes every neighbour set, the
-batch and the graph stamped t_k. The own set of a hosted robot goes out only on demand, as in wall
-time (the runner sets ``hosted_robot_ids``); every other robot's always does, since a robot
-process steps on it and a demand seen late would stall the tick. A robot whose pose of t_k has not
-come within ``step_timeout_s`` of wall time is left out of tick k (unsensed, its row of
+batch and the graph stamped t_k. On both clocks the own set of a hosted robot goes out only while
+a node other than the recorder subscribes to it (formation_ros.demand; the runner sets
+``hosted_robot_ids``), and every other robot's always does: a robot process steps on it, and a
+demand that the graph reports late would hold the robot (a restarted sensor heard the robots'
+subscriptions 3 s after its start in one run) or stall a lock-step tick. A robot whose pose of
+t_k has not come within ``step_timeout_s`` of wall time is left out of tick k (unsensed, its row of
 ``positions`` NaN in the graph) and the tick is logged as not lock-step. Until the run starts,
 tick 0's output is re-sent (not re-drawn) whenever a robot
 re-announces its pose of t_0, so that late-matched robots get it.
@@ -131,11 +132,10 @@ class RangeSensorSimNode(Node):
                 lambda exc: self.drops('robot states', exc), pose_qos)
         # Every set once more in one message, for robot_host (one subscription per process).
         self._sets_pub = self.create_publisher(NeighbourSets, names.NEIGHBOUR_SETS, qos)
-        # A per-robot set only while someone but the recorder listens (the batch has it); in
-        # lock-step only for the hosted robots.
+        # A hosted robot's own set only while someone but the recorder listens (the batch has it);
+        # a robot process's always.
         self._demand = DemandWatch(self, self._pubs)
-        self._always = (np.zeros(m, dtype=bool) if self._clock_mode == 'wall'
-                        else ~np.isin(self._ids, np.asarray(cfg.hosted_ids, dtype=np.int64)))
+        self._always = ~np.isin(self._ids, np.asarray(cfg.hosted_ids, dtype=np.int64))
         if self._clock_mode == 'lockstep':
             self._ticks = Ticks(rate)
             self._k = 0                                # the next tick to sense
