@@ -1,5 +1,6 @@
 """The wall-time data path without DDS: lever switches, the batched neighbour message, the
-recorder's loss count, and a host's batched step against each robot's own step."""
+recorder's loss count, a host's batched step against each robot's own step, and which
+subscriptions make an on-demand topic go out."""
 
 from __future__ import annotations
 
@@ -12,11 +13,44 @@ from formation_coordinator.nodes.recorder import TopicCounts
 from formation_core.agent import agent_step
 from formation_ros import conversions as conv
 from formation_ros import levers
+from formation_ros.demand import UNKNOWN_NODE, DemandWatch
 from robot_agent.config import RobotAgentConfig
 from robot_agent.host import BatchStep, step_row
 from robot_agent.node import RobotAgentNode, team_of
 
 STAMP = Time(sec=12, nanosec=500_000_000)
+
+
+# --- on demand ---------------------------------------------------------------------------------
+
+class _Graph:
+    """A stand-in node: the subscriptions the graph lists per topic, and the timers asked for."""
+
+    def __init__(self, subscribers: dict[str, list[str]]) -> None:
+        self.subscribers = subscribers
+        self.timers = []
+
+    def get_subscriptions_info_by_topic(self, topic):
+        return [type('Info', (), {'node_name': name})() for name in self.subscribers.get(topic, [])]
+
+    def create_timer(self, period, callback):
+        self.timers.append((period, callback))
+
+
+class _Publisher:
+    def __init__(self, topic: str) -> None:
+        self.topic_name = topic
+
+
+def test_only_a_known_node_other_than_the_recorder_makes_a_demand(monkeypatch):
+    monkeypatch.setattr(levers, '_ENABLED', frozenset(levers.LEVERS))
+    graph = _Graph({'/a': ['recorder'], '/b': [UNKNOWN_NODE], '/c': ['recorder', 'live_view'], '/d': []})
+    watch = DemandWatch(graph, [_Publisher(t) for t in ('/a', '/b', '/c', '/d')])
+    assert [watch[k] for k in range(4)] == [False, False, True, False]
+    graph.subscribers['/b'] = ['rviz2']                    # the node became known: heard at the next look-up
+    (period, refresh), = graph.timers
+    refresh()
+    assert period == 1.0 and watch[1]
 
 
 # --- levers ------------------------------------------------------------------------------------

@@ -21,12 +21,18 @@ from . import levers
 #: Node names whose subscriptions do not create a demand (the graph's own recorder).
 RECORDER_NODES = frozenset({'recorder'})
 
+#: The node name the ROS graph gives a subscription whose node it has not heard of yet (rmw_dds_common:
+#: DDS discovery reports the endpoint before the participant's node list arrives).
+UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'
+
 
 class DemandWatch:
     """Which of ``publishers`` have a subscriber that is not the recorder, looked up every ``period_s``.
 
     Without the ``on_demand`` lever every publisher is always wanted. A new subscriber is heard
-    within one period; until the first look-up everything is wanted.
+    within one period of the graph knowing its node: a subscription of a node not known yet is not
+    a demand, since it is as often the recorder's (in one 10-robot run a reference went out for a
+    second, 19 messages, that only the recorder took). The first look-up is at construction.
     """
 
     def __init__(self, node: Node, publishers: Sequence[Publisher], period_s: float = 1.0) -> None:
@@ -40,7 +46,7 @@ class DemandWatch:
 
     def _refresh(self) -> None:
         for k, pub in enumerate(self._publishers):
-            self.wanted[k] = any(info.node_name not in RECORDER_NODES
+            self.wanted[k] = any(info.node_name not in RECORDER_NODES and info.node_name != UNKNOWN_NODE
                                  for info in self._node.get_subscriptions_info_by_topic(pub.topic_name))
 
     def __getitem__(self, k: int) -> bool:
