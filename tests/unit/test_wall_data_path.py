@@ -53,6 +53,18 @@ def test_only_a_known_node_other_than_the_recorder_makes_a_demand(monkeypatch):
     assert period == 1.0 and watch[1]
 
 
+def test_an_always_wanted_publisher_is_never_looked_up(monkeypatch):
+    monkeypatch.setattr(levers, '_ENABLED', frozenset(levers.LEVERS))
+    graph = _Graph({'/a': ['recorder'], '/b': ['recorder']})
+    looked_up = []
+    lookup = graph.get_subscriptions_info_by_topic
+    graph.get_subscriptions_info_by_topic = lambda topic: looked_up.append(topic) or lookup(topic)
+    watch = DemandWatch(graph, [_Publisher('/a'), _Publisher('/b')], always=[True, False])
+    assert (watch[0], watch[1]) == (True, False) and looked_up == ['/b']
+    assert DemandWatch(graph, [_Publisher('/a')], always=[True]).wanted == [True]
+    assert len(graph.timers) == 1                          # no timer for a watch with nothing to look up
+
+
 # --- levers ------------------------------------------------------------------------------------
 
 def test_levers_default_all_and_each_form_of_the_variable():

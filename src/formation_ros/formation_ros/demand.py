@@ -33,19 +33,23 @@ class DemandWatch:
     within one period of the graph knowing its node: a subscription of a node not known yet is not
     a demand, since it is as often the recorder's (in one 10-robot run a reference went out for a
     second, 19 messages, that only the recorder took). The first look-up is at construction.
+    ``always[k]``: publisher k is always wanted and never looked up (default: none).
     """
 
-    def __init__(self, node: Node, publishers: Sequence[Publisher], period_s: float = 1.0) -> None:
+    def __init__(self, node: Node, publishers: Sequence[Publisher], period_s: float = 1.0,
+                 always: Sequence[bool] | None = None) -> None:
         self._node = node
         self._publishers = list(publishers)
         self.wanted = [True] * len(self._publishers)
         self.enabled = levers.enabled('on_demand')
-        if self.enabled and self._publishers:
+        self._watched = [k for k in range(len(self._publishers)) if always is None or not always[k]]
+        if self.enabled and self._watched:
             self._refresh()
             node.create_timer(period_s, self._refresh)
 
     def _refresh(self) -> None:
-        for k, pub in enumerate(self._publishers):
+        for k in self._watched:
+            pub = self._publishers[k]
             self.wanted[k] = any(info.node_name not in RECORDER_NODES and info.node_name != UNKNOWN_NODE
                                  for info in self._node.get_subscriptions_info_by_topic(pub.topic_name))
 

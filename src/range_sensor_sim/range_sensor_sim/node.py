@@ -134,8 +134,8 @@ class RangeSensorSimNode(Node):
         self._sets_pub = self.create_publisher(NeighbourSets, names.NEIGHBOUR_SETS, qos)
         # A hosted robot's own set only while someone but the recorder listens (the batch has it);
         # a robot process's always.
-        self._demand = DemandWatch(self, self._pubs)
-        self._always = ~np.isin(self._ids, np.asarray(cfg.hosted_ids, dtype=np.int64))
+        self._demand = DemandWatch(self, self._pubs,
+                                   always=~np.isin(self._ids, np.asarray(cfg.hosted_ids, dtype=np.int64)))
         if self._clock_mode == 'lockstep':
             self._ticks = Ticks(rate)
             self._k = 0                                # the next tick to sense
@@ -272,7 +272,7 @@ class RangeSensorSimNode(Node):
             sensed = np.concatenate([sensed, np.zeros(sensed.shape[:2] + (3 - n,))], axis=2)
         sent = []
         for k, pub in enumerate(self._pubs):
-            if not (self._always[k] or self._demand[k]):
+            if not self._demand[k]:
                 continue
             cols = np.flatnonzero(adj[k])
             msg = NeighbourSet()
