@@ -115,9 +115,12 @@ def test_robots_on_a_second_host_hold_while_the_link_is_down(tmp_path, domain_le
     try:
         hosts = two_hosts()
     except NetnsUnavailable as exc:
-        # Only a process that may not create namespaces skips (two_hosts raises otherwise): say so.
-        assert shutil.which('ip') is None or not may_create_namespaces(), exc
-        pytest.skip(str(exc))
+        # two_hosts raises this only without `ip` or without the capabilities: the test needs both
+        # (CI and the machines of ENVIRONMENT.md run the tests as root), so it fails, naming which.
+        missing = [what for what, ok in (('the ip command', shutil.which('ip') is not None),
+                                         ('CAP_SYS_ADMIN and CAP_NET_ADMIN', may_create_namespaces())) if not ok]
+        raise AssertionError(f'two network namespaces are needed and cannot be made here: {exc} (missing: '
+                             f'{", ".join(missing) or "nothing, yet refused"}); run the tests as root') from None
     domain = domain_lease.domain_id
     out = tmp_path / 'run'
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='SUBNET',
