@@ -3,8 +3,8 @@
 A 10-robot wall-time run, one process per robot and all in one ``robot_host``: the recorder's own
 count (the publishers' sequence numbers against what it wrote, ``summary.json``) says that every
 message of every topic reached the bag. And one robot node in this process, fed by hand: it steps
-once per neighbour set, publishes its pose half a period after the step, and once the sets stop its
-timer steps it until the inputs are stale, then it holds. Its leader state is polled when it steps
+once per neighbour set, publishes its pose half a period after the step (its timer wakes once a set),
+and once the sets stop its timer steps it until the inputs are stale, then it holds. Its leader state is polled when it steps
 (formation_ros.polled): the newest one, once.
 """
 
@@ -24,7 +24,7 @@ from formation_bag import topic_counts
 from formation_core.ring import ring_scenario_data
 from formation_ros import codes, names
 from formation_ros import conversions as conv
-from formation_ros.polled import LatestSample
+from formation_ros.polled import LatestSample, LatestSamples
 from formation_ros.qos import LATEST_QOS, STREAM_QOS
 from robot_agent.node import RobotAgentNode
 
@@ -80,6 +80,7 @@ def test_a_ten_robot_wall_time_run_loses_nothing(hosting, run_graph, tmp_path):
 
 ROBOT_ID = 1
 STALE_S = 0.6
+JITTER_S = 0.3 / RATE_HZ          # how late every other neighbour set is sent
 
 
 def test_a_wall_time_robot_steps_once_per_neighbour_set_and_holds_when_they_stop(in_process):
@@ -119,17 +120,22 @@ def test_a_wall_time_robot_steps_once_per_neighbour_set_and_holds_when_they_stop
     # The leader runs, no neighbour set yet: the robot holds (not WAITING: it heard the leader).
     in_process.spin_until(lambda: any(m.state == codes.STATE_HOLDING for _, m in statuses), DEADLINE_S,
                           'the robot to hear the leader')
-    # A set every period from a timer of the probe (as the sensor does): one step per set, no
-    # watchdog step in between, each status right after its set.
+    # A set every period from a timer of the probe (as the sensor does, every other one late): one
+    # step per set, no watchdog step in between, each status right after its set.
     sets = 20
     sent: list[float] = []
 
     def tick():
         if len(sent) < sets:
+            if len(sent) % 2:
+                time.sleep(JITTER_S)                         # every other set late, as under load
             send_leader()
             sent.append(time.monotonic())
             send_set()
     before = len(tracking())
+    wakes: list[float] = []                                  # the robot's timer callbacks
+    timer_callback = robot._timer.callback
+    robot._timer.callback = lambda: (wakes.append(time.monotonic()), timer_callback())
     probe.create_timer(1.0 / RATE_HZ, tick)
     in_process.spin_until(lambda: len(sent) == sets, DEADLINE_S, 'the probe to send its neighbour sets')
     in_process.spin_for(0.5 / RATE_HZ)
@@ -150,6 +156,10 @@ def test_a_wall_time_robot_steps_once_per_neighbour_set_and_holds_when_they_stop
         delays.append((after[0] - t) * 1e-9)
     assert min(delays) >= 0.45 / RATE_HZ, delays             # never with the status: the timer, reset
     assert np.median(delays) < 0.9 / RATE_HZ, delays         # before the next set
+    # After the pose the timer sleeps until the watchdog would be due: while the sets come it
+    # wakes once a set (the pose), not every half period.
+    between = [t for t in wakes if sent[0] < t < sent[-1]]
+    assert len(between) <= len(sent) + 1, (len(between), len(sent))
     # No more sets: the watchdog steps the robot on the last one until it is stale, then it holds.
     last_set = time.monotonic()
     in_process.spin_until(lambda: (send_leader() or True) and statuses and statuses[-1][1].state == codes.STATE_HOLDING,
@@ -182,5 +192,36 @@ def test_a_polled_leader_state_is_handed_over_newest_first_and_once(in_process):
         assert msg.s0 == 3.0                                             # keep last 1: the newest only
         assert sent_ns <= received_ns <= time.time_ns()
         assert polled.take() is None                                     # handed over once
+    finally:
+        polled.destroy()
+
+
+def test_polled_statuses_hand_over_each_robots_newest_once(in_process):
+    """formation_ros.polled.LatestSamples: what the leader and the monitor read the statuses through."""
+    owner = in_process.probe('owner')
+    topics = [names.robot_topic(i, names.STATUS) for i in (3, 4, 5)]
+    polled = LatestSamples(owner, RobotStatus, topics, LATEST_QOS)
+    try:
+        assert polled.node.get_name() == 'owner_polled'
+        sender = in_process.probe('sender')
+        pubs = [sender.create_publisher(RobotStatus, topic, STREAM_QOS) for topic in topics]
+        in_process.spin_until(lambda: all(p.get_subscription_count() == 1 for p in pubs), DEADLINE_S,
+                              'the polled readers to match')
+        taken: list[tuple[int, int, float, int]] = []
+        polled.take(lambda k, msg, received_ns: taken.append((k, msg.robot_id, msg.tracking_error, received_ns)))
+        assert taken == []
+        sent_ns = time.time_ns()
+        for rho in (0.1, 0.2):                                           # robots 3 and 5, not 4
+            for k in (0, 2):
+                msg = RobotStatus()
+                msg.robot_id, msg.tracking_error = 3 + k, rho
+                pubs[k].publish(msg)
+        time.sleep(1.0)
+        polled.take(lambda k, msg, received_ns: taken.append((k, msg.robot_id, msg.tracking_error, received_ns)))
+        assert [(k, i, rho) for k, i, rho, _ in taken] == [(0, 3, 0.2), (2, 5, 0.2)]   # in topic order, newest
+        assert all(sent_ns <= t <= time.time_ns() for *_, t in taken)
+        taken.clear()
+        polled.take(lambda *sample: taken.append(sample))
+        assert taken == []                                               # handed over once
     finally:
         polled.destroy()

@@ -21,6 +21,9 @@ sets it per configuration (bench/README.md, "Levers"). The value is a comma-sepa
 * ``polled_leader``: a wall-time robot process takes the newest leader state when it steps,
   from a subscription no executor serves, instead of waking for each state (formation_ros.polled,
   robot_agent.node). Hosted robots share one leader subscription anyway.
+* ``polled_status``: on wall time the leader and the monitor take every robot's newest status at
+  their own tick, from subscriptions no executor serves, instead of waking for each of the N
+  statuses a tick (formation_ros.polled).
 * ``on_demand``: a robot's ``reference`` and a hosted robot's own ``neighbours`` set (duplicates
   of the status and of ``/formation/neighbour_sets``) are published only while a node other than
   the recorder subscribes (formation_ros.demand); a robot process's set always goes out.
@@ -37,7 +40,7 @@ import os
 
 ENVIRONMENT_VARIABLE = 'FORMATION_WALL_LEVERS'
 LEVERS = ('events_executor', 'latest_qos', 'event_triggered', 'lean_nodes', 'batched_host', 'on_demand',
-          'polled_leader')
+          'polled_leader', 'polled_status')
 
 
 def parse(text: str | None) -> frozenset[str]:

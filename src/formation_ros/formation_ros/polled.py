@@ -1,17 +1,20 @@
-"""An input read when the node needs it, not when it arrives (wall time, the ``polled_leader`` lever).
+"""Inputs read when the node needs them, not when they arrive (wall time, the ``polled_leader``
+and ``polled_status`` levers).
 
 A robot on wall time steps when its neighbour set arrives and uses the newest leader state at that
-instant; a callback per leader state only caches it. Each callback costs a wake of the executor
-and its thread hand-offs (about 0.2 ms of CPU per event on the 2-core benchmark machine, with
-nothing in the callback: bench/README.md), as much as the robot's own step. :class:`LatestSample`
-keeps the subscription out of every executor, so DDS only stores the newest sample (keep last 1),
-and :meth:`LatestSample.take` hands it over when the robot steps.
+instant; the leader and the monitor use every robot's newest status at their own tick. A callback
+per message only caches it. Each callback costs a wake of the executor and its thread hand-offs
+(about 0.2 ms of CPU per event on the 2-core benchmark machine, with nothing in the callback:
+bench/README.md), as much as the robot's own step. :class:`LatestSample` keeps the subscription
+out of every executor, so DDS only stores the newest sample (keep last 1), and
+:meth:`LatestSample.take` hands it over when the node needs it (:class:`LatestSamples`: one per
+topic of several).
 
-The subscription lives on a companion node ``<node>_polled`` in the same namespace and context
+The subscriptions live on a companion node ``<node>_polled`` in the same namespace and context
 (rclpy nodes of one context share one DDS participant, so it adds no participant): an executor
 serves every subscription of the nodes it spins, and this one is never added to one. It has no
-parameter services, no /rosout and no type description service, and takes the topic name as its
-owner resolves it (the owner's remaps apply).
+parameter services, no /rosout and no type description service, and takes the topic names as its
+owner resolves them (the owner's remaps apply).
 """
 
 from __future__ import annotations
@@ -24,17 +27,27 @@ from rclpy.qos import QoSProfile
 POLLED_SUFFIX = '_polled'
 
 
-class LatestSample:
-    """The newest sample of ``topic`` when asked: ``take()`` -> ``(msg, received_ns)`` or None."""
+def companion_node(node: Node) -> Node:
+    """The node ``<node>_polled`` next to ``node`` that holds its polled subscriptions (no executor spins it)."""
+    # It ignores the command line's arguments, so that a node-name remap there does not give two
+    # nodes one name.
+    return Node(node.get_name() + POLLED_SUFFIX, namespace=node.get_namespace(), context=node.context,
+                use_global_arguments=False, start_parameter_services=False, enable_rosout=False,
+                parameter_overrides=[Parameter('start_type_description_service', value=False)])
 
-    def __init__(self, node: Node, msg_type, topic: str, qos: QoSProfile) -> None:
+
+class LatestSample:
+    """The newest sample of ``topic`` when asked: ``take()`` -> ``(msg, received_ns)`` or None.
+
+    The subscription lives on ``companion`` (:func:`companion_node`; None: one of its own, which
+    :meth:`destroy` destroys).
+    """
+
+    def __init__(self, node: Node, msg_type, topic: str, qos: QoSProfile, companion: Node | None = None) -> None:
         self._msg_type = msg_type
-        # The owner resolves the name (its remaps apply); the companion ignores the command line's
-        # arguments, so that a node-name remap there does not give two nodes one name.
-        resolved = node.resolve_topic_name(topic)
-        self.node = Node(node.get_name() + POLLED_SUFFIX, namespace=node.get_namespace(), context=node.context,
-                         use_global_arguments=False, start_parameter_services=False, enable_rosout=False,
-                         parameter_overrides=[Parameter('start_type_description_service', value=False)])
+        resolved = node.resolve_topic_name(topic)      # the owner resolves the name: its remaps apply
+        self._owns_node = companion is None
+        self.node = companion_node(node) if companion is None else companion
         self._subscription = self.node.create_subscription(msg_type, resolved, lambda msg: None, qos)
 
     def take(self):
@@ -48,6 +61,26 @@ class LatestSample:
             return None
         msg, info = latest
         return msg, int(info['received_timestamp'])
+
+    def destroy(self) -> None:
+        if self._owns_node:
+            self.node.destroy_node()
+        else:
+            self.node.destroy_subscription(self._subscription)
+
+
+class LatestSamples:
+    """The newest sample of each of several topics of one type, on one companion node:
+    ``take(callback)`` calls ``callback(k, msg, received_ns)`` for each topic ``k`` that has one."""
+
+    def __init__(self, node: Node, msg_type, topics: list[str], qos: QoSProfile) -> None:
+        self.node = companion_node(node)
+        self._samples = [LatestSample(node, msg_type, topic, qos, self.node) for topic in topics]
+
+    def take(self, callback) -> None:
+        for k, sample in enumerate(self._samples):
+            if (taken := sample.take()) is not None:
+                callback(k, *taken)
 
     def destroy(self) -> None:
         self.node.destroy_node()

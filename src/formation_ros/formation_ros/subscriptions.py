@@ -9,7 +9,8 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
 from . import conversions as conv
-from . import names
+from . import levers, names
+from .polled import LatestSamples
 
 
 def status_subscriptions(node: Node, robot_ids: Sequence[int], callback: Callable[[int, RobotStatus], None],
@@ -21,6 +22,15 @@ def status_subscriptions(node: Node, robot_ids: Sequence[int], callback: Callabl
         if int(robot_id) not in hosted:
             node.create_subscription(RobotStatus, names.robot_topic(robot_id, names.STATUS),
                                      lambda msg, k=k: callback(k, msg), qos)
+
+
+def polled_statuses(node: Node, robot_ids: Sequence[int], qos: QoSProfile, clock_mode: str) -> LatestSamples | None:
+    """On wall time with the ``polled_status`` lever, every robot's ``status`` as newest samples
+    that the node takes at its own tick (formation_ros.polled); otherwise None (subscribe with
+    :func:`status_subscriptions`)."""
+    if clock_mode == 'lockstep' or not levers.enabled('polled_status'):
+        return None
+    return LatestSamples(node, RobotStatus, [names.robot_topic(i, names.STATUS) for i in robot_ids], qos)
 
 
 def robot_states_subscription(node: Node, robot_ids: Sequence[int],

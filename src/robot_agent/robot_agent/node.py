@@ -461,6 +461,7 @@ class RobotAgentNode(Node):
         if own_timer:
             self._timer = self.create_timer(self._period / 2 if self._event_triggered else self._period,
                                             self._on_timer)
+            self._half_period_ns = self._timer.timer_period_ns
 
     def take_neighbours(self, now_ns: int, ids: np.ndarray, positions: np.ndarray, stamps: np.ndarray) -> bool:
         """Wall time: cache a validated neighbour set received at ``now_ns``; True if it should step
@@ -507,14 +508,34 @@ class RobotAgentNode(Node):
             self._tick(now)
         elif self._pose_due:
             self.publish_due_pose(now)
+            self._arm_watchdog(now.nanoseconds)
         elif self.watchdog_due(now.nanoseconds):
             self._tick(now)
+        elif not self._watchdog:
+            self._arm_watchdog(now.nanoseconds)
 
     def _pose_after(self, deferred: bool) -> None:
-        """After a tick: an event-triggered tick's pose goes out half a period later (the timer, reset)."""
+        """After a tick: an event-triggered tick's pose goes out half a period later; a watchdog
+        tick's timer fires every half period (the timer, reset)."""
         self._pose_due = deferred
-        if deferred and self._timer is not None:
-            self._timer.reset()
+        if self._event_triggered and self._timer is not None and (
+                deferred or self._timer.timer_period_ns != self._half_period_ns):
+            self._arm(self._half_period_ns)
+
+    def _arm_watchdog(self, now_ns: int) -> None:
+        """Event-triggered, the pose out: the timer sleeps until the watchdog would be due
+        (:meth:`watchdog_due`), not every half period. A neighbour set comes about half a period
+        later and resets it, so an event-triggered robot wakes twice a tick, not three times."""
+        if self._timer is None or self._last_tick_ns is None:
+            return
+        due_ns = self._last_tick_ns + round(WATCHDOG_INTERVALS * max(self._period, self._set_interval) * 1e9)
+        self._arm(max(due_ns - now_ns, 1_000_000))
+
+    def _arm(self, period_ns: int) -> None:
+        """The timer's next call ``period_ns`` from now, and every ``period_ns`` after it."""
+        if self._timer.timer_period_ns != period_ns:
+            self._timer.timer_period_ns = period_ns
+        self._timer.reset()
 
     def publish_due_pose(self, now) -> None:
         """The pose at ``now`` (the simulated plant moved along its input; an external base's latest

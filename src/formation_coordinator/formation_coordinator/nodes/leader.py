@@ -48,7 +48,7 @@ from formation_ros import names
 from formation_ros.lockstep import TickInbox, Ticks
 from formation_ros.node_main import DropCounter, ParameterReader, main_for
 from formation_ros.qos import LATCHED_QOS, input_qos, stream_qos
-from formation_ros.subscriptions import robot_states_subscription, status_subscriptions
+from formation_ros.subscriptions import polled_statuses, robot_states_subscription, status_subscriptions
 
 from .config import LeaderConfig
 
@@ -98,7 +98,10 @@ class LeaderNode(Node):
         self._pub = self.create_publisher(LeaderState, names.LEADER_STATE, qos)
         # Lock-step: a robot_host's robots report in its batch (robot_agent.host), the others on their own topics.
         hosted = cfg.hosted_ids if self._clock_mode == 'lockstep' else ()
-        status_subscriptions(self, self._ids, self._on_status, input_qos(self._clock_mode), hosted)
+        # Wall time (the polled_status lever): every robot's newest status is taken at the tick.
+        self._statuses = polled_statuses(self, self._ids, input_qos(self._clock_mode), self._clock_mode)
+        if self._statuses is None:
+            status_subscriptions(self, self._ids, self._on_status, input_qos(self._clock_mode), hosted)
         if hosted:
             robot_states_subscription(self, self._ids, self._take_status, lambda exc: self.drops('robot states', exc),
                                       input_qos(self._clock_mode))
@@ -120,15 +123,22 @@ class LeaderNode(Node):
         if self._clock_mode == 'lockstep':
             self._advance_lockstep()
 
-    def _on_status(self, k: int, msg: RobotStatus) -> None:
+    def _on_status(self, k: int, msg: RobotStatus, received_ns: int | None = None) -> None:
+        """Robot ``ids[k]``'s status, received at ``received_ns`` [ns; the node's clock] (None: now)."""
         try:
             status = conv.status_arrays(msg, expected_id=self._ids[k])
         except conv.BadMessage as exc:
             self.drops('status', exc)
             return
-        self._take_status(k, msg.header.stamp, status)
+        self._take_status(k, msg.header.stamp, status, received_ns=received_ns)
 
-    def _take_status(self, k: int, stamp, status: conv.StatusArrays, _heading: float = 0.0) -> None:
+    def destroy_node(self) -> None:
+        if self._statuses is not None:
+            self._statuses.destroy()
+        super().destroy_node()
+
+    def _take_status(self, k: int, stamp, status: conv.StatusArrays, _heading: float = 0.0,
+                     received_ns: int | None = None) -> None:
         if self._clock_mode == 'lockstep':
             tick = self._ticks.index(stamp)
             if tick is None:
@@ -137,14 +147,14 @@ class LeaderNode(Node):
                 self._inbox.put(tick, k, status.tracking_error)
                 self._advance_lockstep()
             return
-        now = self.get_clock().now().nanoseconds * 1e-9
+        now_ns = self.get_clock().now().nanoseconds
         try:
-            self._status_stamps[k].admit(stamp, now)
+            self._status_stamps[k].admit(stamp, now_ns * 1e-9)
         except conv.BadMessage as exc:
             self.drops('status', exc)
             return
         self._rho[k] = status.tracking_error
-        self._seen[k] = now
+        self._seen[k] = (now_ns if received_ns is None else min(received_ns, now_ns)) * 1e-9
 
     # -- lock-step: the run's clock -------------------------------------------------------------
     def _init_lockstep(self, duration: float) -> None:
@@ -235,6 +245,8 @@ class LeaderNode(Node):
             self._advance_lockstep(late=True)
 
     def _tick(self) -> None:
+        if self._statuses is not None:
+            self._statuses.take(self._on_status)
         now = self.get_clock().now()
         t = now.nanoseconds * 1e-9
         dt = 0.0 if self._last_ns is None else (now.nanoseconds - self._last_ns) * 1e-9

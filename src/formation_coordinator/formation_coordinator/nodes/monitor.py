@@ -29,7 +29,7 @@ from formation_ros import names
 from formation_ros.lockstep import TickInbox, Ticks
 from formation_ros.node_main import DropCounter, ParameterReader, main_for
 from formation_ros.qos import input_qos, stream_qos
-from formation_ros.subscriptions import robot_states_subscription, status_subscriptions
+from formation_ros.subscriptions import polled_statuses, robot_states_subscription, status_subscriptions
 
 from .config import MonitorConfig
 
@@ -77,7 +77,10 @@ class MonitorNode(Node):
         self._pub = self.create_publisher(FormationStatus, names.FORMATION_STATUS, stream_qos(self._clock_mode))
         # Lock-step: a robot_host's robots report in its batch (robot_agent.host), the others on their own topics.
         hosted = cfg.hosted_ids if self._lockstep else ()
-        status_subscriptions(self, self._ids, self._on_status, qos, hosted)
+        # Wall time (the polled_status lever): every robot's newest status is taken at the tick.
+        self._statuses = polled_statuses(self, self._ids, qos, self._clock_mode)
+        if self._statuses is None:
+            status_subscriptions(self, self._ids, self._on_status, qos, hosted)
         if hosted:
             robot_states_subscription(self, self._ids, self._take_status, self._drop, qos)
         self.create_subscription(SensingGraph, names.SENSING_GRAPH, self._on_graph, qos)
@@ -89,25 +92,33 @@ class MonitorNode(Node):
     def _drop(self, exc: Exception) -> None:
         self.drops('message', exc)
 
-    def _admit(self, guard: conv.StampGuard, stamp) -> float | None:
-        """Wall time: the receive time [s] of a message stamped ``stamp`` that ``guard`` admits, else None (dropped)."""
-        now = self.get_clock().now().nanoseconds * 1e-9
+    def _admit(self, guard: conv.StampGuard, stamp, received_ns: int | None = None) -> float | None:
+        """Wall time: the receive time [s] of a message stamped ``stamp`` that ``guard`` admits, else
+        None (dropped); ``received_ns`` [ns; the node's clock] (None: now)."""
+        now_ns = self.get_clock().now().nanoseconds
         try:
-            guard.admit(stamp, now)
+            guard.admit(stamp, now_ns * 1e-9)
         except conv.BadMessage as exc:
             self._drop(exc)
             return None
-        return now
+        return (now_ns if received_ns is None else min(received_ns, now_ns)) * 1e-9
 
-    def _on_status(self, k: int, msg: RobotStatus) -> None:
+    def _on_status(self, k: int, msg: RobotStatus, received_ns: int | None = None) -> None:
+        """Robot ``ids[k]``'s status, received at ``received_ns`` [ns; the node's clock] (None: now)."""
         try:
             status = conv.status_arrays(msg, expected_id=self._ids[k])
         except conv.BadMessage as exc:
             self._drop(exc)
             return
-        self._take_status(k, msg.header.stamp, status)
+        self._take_status(k, msg.header.stamp, status, received_ns=received_ns)
 
-    def _take_status(self, k: int, stamp, status: conv.StatusArrays, _heading: float = 0.0) -> None:
+    def destroy_node(self) -> None:
+        if self._statuses is not None:
+            self._statuses.destroy()
+        super().destroy_node()
+
+    def _take_status(self, k: int, stamp, status: conv.StatusArrays, _heading: float = 0.0,
+                     received_ns: int | None = None) -> None:
         # x~_id as reported, and the true position in the leader frame with the robot's own x0 of that instant.
         ref, pos = status.reference_relative, status.position_relative
         if status.state == codes.STATE_WAITING:
@@ -115,7 +126,7 @@ class MonitorNode(Node):
         if self._lockstep:
             self._by_tick(stamp, lambda tick: self._inbox.put(tick, k, (ref, pos)))
             return
-        now = self._admit(self._status_stamps[k], stamp)
+        now = self._admit(self._status_stamps[k], stamp, received_ns)
         if now is None:
             return
         self._ref_tilde[k], self._position[k] = ref, pos
@@ -186,6 +197,8 @@ class MonitorNode(Node):
             self._tick0 = msg
 
     def _tick(self) -> None:
+        if self._statuses is not None:
+            self._statuses.take(self._on_status)
         now = self.get_clock().now()
         if self._lockstep:
             self._pending = round(now.nanoseconds * 1e-9 * self._ticks.hz)
