@@ -11,9 +11,11 @@ graph with :func:`formation_coordinator.runner.run_scenario` on wall time, and r
   ``path_advance / s_rate`` (= dt of the tick, eq. 7) in those statuses;
 - latency pose -> neighbours -> reference [ms]: p50 and p99 of ``RobotStatus.sensed_pose_age`` over
   every ``STATE_TRACKING`` status in the steady window;
-- transport [ms]: one DDS hop of a pose or a neighbour set, the recorder's receive time minus the
-  message's header stamp (an upper bound of what the sensor and the robots see: it includes the
-  recorder's own queueing), p50 and p99;
+- transport [ms]: one DDS hop of a pose or a neighbour set, the bag's log time minus the message's
+  header stamp, p50 and p99. The log time is the instant DDS received the sample in the recorder's
+  process (rosbag2 Jazzy's recv timestamp; since 2026-12-21, before that the recorder's callback
+  time, which added its executor's queueing); it includes the publisher's time from the stamp to
+  the publish (the sensor stamps a tick's sets before computing them);
 - recorded / published: from the recorder's own loss count (``recorder_counts.json``: the
   publishers' sequence numbers against what it wrote), summed over the topics, and the messages lost;
 - CPU [% of one core]: utime + stime of the robot processes over the steady window, divided by N,

@@ -361,3 +361,25 @@ def test_refuses_a_non_empty_output_dir(tmp_path):
         assert result.returncode == 2, result.stdout + result.stderr
         assert 'output_dir' in result.stderr + result.stdout and why in result.stderr + result.stdout
     assert sorted(p.name for p in bag.iterdir()) == ['other.txt']
+
+
+def test_the_log_time_is_when_dds_received_the_sample_not_when_the_recorder_ran(in_process, tmp_path):
+    """As rosbag2 Jazzy: a recorder whose executor is busy does not delay the bag's log times."""
+    from formation_msgs.msg import LeaderState
+
+    from formation_coordinator.nodes.recorder import RecorderNode
+    from formation_ros.qos import STREAM_QOS
+    bag = tmp_path / 'bag'
+    recorder = in_process.add(RecorderNode, output_dir=str(bag), topic_regex=LEADER_TOPIC, discovery_period_s=0.1)
+    pub = in_process.probe('sender').create_publisher(LeaderState, LEADER_TOPIC, STREAM_QOS)
+    in_process.spin_until(lambda: pub.get_subscription_count() == 1, 20.0, 'the recorder to subscribe')
+    sent_ns = time.time_ns()
+    pub.publish(LeaderState())
+    busy_s = 0.5
+    time.sleep(busy_s)                                   # the executor does not run: DDS still receives
+    ran_ns = time.time_ns()
+    in_process.spin_until(lambda: recorder.counts[LEADER_TOPIC].recorded == 1, 20.0, 'the recorder to write it')
+    recorder.destroy_node()
+    (message,) = list(formation_bag.iter_raw_messages(bag))
+    assert sent_ns <= message.log_time_ns < sent_ns + 0.5 * busy_s * 1e9 < ran_ns, (message.log_time_ns - sent_ns)
+    assert sent_ns <= message.publish_time_ns <= message.log_time_ns

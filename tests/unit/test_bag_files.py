@@ -398,3 +398,25 @@ def test_analysis_and_summary_of_a_bag_continued_after_a_kill(tmp_path):
     assert summary['messages_recorded'] == len(before) + len(after)
     assert summary['final_graph_class'] == 'disconnected'          # the last status comes from bag_1
     assert 'the recorder was restarted' in format_summary(summary)
+
+
+def test_log_times_out_of_order_across_topics_are_read_back_in_log_time_order(tmp_path):
+    """The recorder logs DDS receive times (rosbag2 Jazzy), so a sample taken later may have been
+    received earlier than one on another topic: the bag reads in log-time order all the same,
+    within a chunk and across chunks, and metadata.yaml spans the earliest to the latest."""
+    bag = tmp_path / 'bag'
+    names = tuple(TOPICS)[:2]
+    order = [(names[0], 30), (names[1], 10), (names[0], 40), (names[1], 20), (names[1], 35), (names[0], 5)]
+    written = []
+    with Rosbag2McapWriter(bag) as writer:
+        add_topics(writer, names)
+        for k, (topic, t_ms) in enumerate(order):
+            data = cdr(TOPICS[topic][0], k)
+            writer.write(topic, t_ms * 1_000_000, data)
+            written.append((topic, t_ms * 1_000_000, data))
+            if k == 2:
+                writer.flush()                               # two chunks whose times overlap
+    assert [(m.topic, m.log_time_ns, m.data) for m in iter_raw_messages(bag)] == sorted(written, key=lambda m: m[1])
+    meta = metadata(bag)
+    assert meta['starting_time']['nanoseconds_since_epoch'] == 5_000_000
+    assert meta['duration']['nanoseconds'] == 35_000_000

@@ -440,8 +440,9 @@ class RobotAgentNode(Node):
         neighbour set arrives (:meth:`take_neighbours`), so the pose -> reference latency is
         transport plus compute, not up to two unsynchronised periods; it publishes its pose half a
         period after the step (:meth:`publish_due_pose`), just before the sensor's next tick, so the
-        sensor senses a pose at most about half a period old. Its timer is a watchdog: when no set
-        came for ``WATCHDOG_INTERVALS`` sensor intervals it steps the robot every period on the
+        sensor senses a pose at most about half a period old. Its timer is a watchdog: after the
+        pose it sleeps until ``WATCHDOG_INTERVALS`` sensor intervals after the step (the next set
+        resets it first), and when no set came by then it steps the robot every period on the
         latest inputs, which holds it once they are stale. Without the lever the timer steps it
         every period and the pose goes out with the status.
 

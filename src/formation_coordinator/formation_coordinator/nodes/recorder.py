@@ -2,8 +2,11 @@
 
 What ``ros2 bag record -s mcap`` would write on a full Jazzy install (there is no rosbag2_py
 here): the topics are discovered periodically, subscribed with ``raw=True`` and their CDR bytes
-written as they are, with the receive time from the node clock as log time and the publisher's
-source timestamp as publish time [ns] (as rosbag2 Jazzy's recv and send timestamps). A topic
+written as they are, with the middleware's receive timestamp as log time and the publisher's
+source timestamp as publish time [ns], as rosbag2 Jazzy's recorder writes its recv and send
+timestamps: the instant DDS received a sample, not when this node's executor got to it, so that a
+busy recorder does not delay the bag's times. Under ``use_sim_time``, or when the middleware gives
+no receive timestamp (0), the log time is the node clock's now, as in rosbag2. A topic
 whose publishers are all transient local (the graph's wall-time streams, formation_ros.qos) is
 subscribed transient local, so a writer that the recorder discovers late (a restarted robot)
 still delivers what it published before the match, up to its history depth.
@@ -206,6 +209,8 @@ class RecorderNode(Node):
         self._previous_counts = self._read_previous_counts() if cfg.append else {}
         self._ignored: set[str] = set()          # topics warned about once and skipped
         self._destroyed = False
+        # rosbag2: the node clock is the log time under simulated time, the middleware's otherwise.
+        self._node_clock_log_time = bool(self.get_parameter('use_sim_time').value)
         for report in self.bag.continued:
             self.get_logger().info(
                 f'continuing the bag: {report.path} holds {report.message_count} messages'
@@ -263,7 +268,9 @@ class RecorderNode(Node):
             self.get_logger().info(f'recording {topic} ({msgtype}, {len(offered)} publisher(s))')
 
     def _on_message(self, topic: BagTopic, counts: TopicCounts, data: bytes, info: dict, sent: int | None) -> None:
-        received = self.get_clock().now().nanoseconds
+        received = 0 if self._node_clock_log_time else info.get('received_timestamp', 0)
+        if received <= 0:
+            received = self.get_clock().now().nanoseconds
         self.bag.write(topic, received, data, publish_time_ns=sent or received)
         counts.received(info.get('publication_sequence_number'))
 
