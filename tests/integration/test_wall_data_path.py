@@ -26,6 +26,8 @@ from formation_ros import codes, names
 from formation_ros import conversions as conv
 from formation_ros.polled import LatestSample, LatestSamples
 from formation_ros.qos import LATEST_QOS, STREAM_QOS
+from formation_ros.messages import pose_stamped
+from range_sensor_sim.node import RangeSensorSimNode
 from robot_agent.node import RobotAgentNode
 
 pytestmark = pytest.mark.integration
@@ -225,3 +227,40 @@ def test_polled_statuses_hand_over_each_robots_newest_once(in_process):
         assert taken == []                                               # handed over once
     finally:
         polled.destroy()
+
+
+def test_a_wall_time_sensor_senses_each_robots_newest_pose_and_forgets_a_stale_one(in_process):
+    """range_sensor_sim on wall time with its poses polled at the tick (the polled_pose lever)."""
+    sensor = in_process.add(RangeSensorSimNode, robot_ids=[1, 2], sensing_ranges_m=[3.0, 3.0], rate_hz=RATE_HZ,
+                            dimension=2, stale_timeout_s=STALE_S, clock_mode='wall')
+    probe = in_process.probe()
+    pubs = {i: probe.create_publisher(PoseStamped, names.robot_topic(i, names.POSE), STREAM_QOS) for i in (1, 2)}
+    sets: list[NeighbourSet] = []
+    probe.create_subscription(NeighbourSet, names.robot_topic(1, names.NEIGHBOURS), sets.append, STREAM_QOS)
+    in_process.spin_until(lambda: all(p.get_subscription_count() for p in pubs.values()) and sets, DEADLINE_S,
+                          'the probe and the sensor to match')
+    # Its own node subscribes to no pose: the polled companion does.
+    assert sensor.get_subscriptions_info_by_topic(names.robot_topic(2, names.POSE))[0].node_name == \
+        'range_sensor_sim_polled'
+
+    def send(x2: float) -> None:
+        stamp = probe.get_clock().now().to_msg()
+        pubs[1].publish(pose_stamped([0.0, 0.0], stamp))
+        pubs[2].publish(pose_stamped([x2, 0.0], stamp))
+
+    def sensed_robot_2() -> list[float]:
+        return [float(m.positions[0]) for m in sets if list(m.ids) == [2]]
+
+    for x2 in (0.5, 0.8, 1.0):                             # between two ticks: the newest is sensed
+        send(x2)
+    in_process.spin_until(lambda: sensed_robot_2(), DEADLINE_S, 'robot 1 to sense robot 2')
+    assert sensed_robot_2()[0] == 1.0, sensed_robot_2()
+    # The poses stop: once older than the stale timeout (by the time DDS received them), robot 2
+    # is no longer sensed, and the ticks go on.
+    stopped = time.monotonic()
+    in_process.spin_until(lambda: sets[-1].ids.tolist() == [] and len(sensed_robot_2()) > 2, DEADLINE_S,
+                          'robot 2 to go stale')
+    assert time.monotonic() - stopped >= 0.9 * STALE_S
+    ticks = len(sets)
+    in_process.spin_for(0.5)
+    assert len(sets) - ticks >= 0.5 * RATE_HZ * 0.5                 # it keeps sensing every tick

@@ -24,6 +24,9 @@ sets it per configuration (bench/README.md, "Levers"). The value is a comma-sepa
 * ``polled_status``: on wall time the leader and the monitor take every robot's newest status at
   their own tick, from subscriptions no executor serves, instead of waking for each of the N
   statuses a tick (formation_ros.polled).
+* ``polled_pose``: on wall time range_sensor_sim takes every robot's newest pose at its tick (and,
+  while a round of poses is incomplete, every fifth of its wait), instead of waking for each of
+  the N poses a tick (formation_ros.polled, range_sensor_sim.node).
 * ``on_demand``: a robot's ``reference`` and a hosted robot's own ``neighbours`` set (duplicates
   of the status and of ``/formation/neighbour_sets``) are published only while a node other than
   the recorder subscribes (formation_ros.demand); a robot process's set always goes out.
@@ -40,7 +43,7 @@ import os
 
 ENVIRONMENT_VARIABLE = 'FORMATION_WALL_LEVERS'
 LEVERS = ('events_executor', 'latest_qos', 'event_triggered', 'lean_nodes', 'batched_host', 'on_demand',
-          'polled_leader', 'polled_status')
+          'polled_leader', 'polled_status', 'polled_pose')
 
 
 def parse(text: str | None) -> frozenset[str]:

@@ -20,7 +20,9 @@ Clocks (``clock_mode``): ``wall`` senses the latest poses on a timer at ``rate_h
 the robots, which step when their set arrives; a tick waits up to a quarter period for the poses of
 robots that have not sent one since the last sensing) and publishes every set once more in one
 ``/formation/neighbour_sets`` (formation_msgs/NeighbourSets) for ``robot_host``; poses are taken
-best effort, the latest only (formation_ros.qos, ``LATEST_QOS``);
+best effort, the latest only (formation_ros.qos, ``LATEST_QOS``), with the ``polled_pose`` lever
+at the tick from subscriptions no executor serves (formation_ros.polled: no wake per pose; a
+waiting tick looks again every fifth of its wait);
 ``lockstep`` senses tick k once it holds every robot's pose stamped t_k (robots in
 ``robot_ids`` order, the scenario's; the poses of a robot_host's robots, ``hosted_robot_ids``,
 come in its one ``/formation/robot_states`` per tick), and publishes every neighbour set, the
@@ -52,6 +54,7 @@ from formation_ros import levers, names
 from formation_ros.demand import DemandWatch
 from formation_ros.lockstep import TickInbox, Ticks
 from formation_ros.node_main import DropCounter, ParameterReader, main_for
+from formation_ros.polled import LatestSamples
 from formation_ros.qos import input_qos, stream_qos
 from formation_ros.subscriptions import robot_states_subscription
 
@@ -59,6 +62,8 @@ from .config import SensorConfig, sensor_model
 
 #: Wall time: how long a tick waits for the rest of a round of poses [control periods] (at most).
 ROUND_WAIT_PERIODS = 0.25
+#: Wall time, polled poses: how often a waiting tick looks for them again, per round wait.
+POLLS_PER_WAIT = 5
 
 
 def read_config(p: ParameterReader) -> SensorConfig:
@@ -119,8 +124,13 @@ class RangeSensorSimNode(Node):
         qos, pose_qos = stream_qos(self._clock_mode), input_qos(self._clock_mode)
         # Lock-step: a robot_host's robots' poses come in its batch (robot_agent.host), the others' on their own topics.
         hosted = set(cfg.hosted_ids) if self._clock_mode == 'lockstep' else set()
+        # Wall time (the polled_pose lever): every robot's newest pose is taken at the tick.
+        self._poses = None
+        if self._clock_mode != 'lockstep' and levers.enabled('polled_pose'):
+            self._poses = LatestSamples(self, PoseStamped, [names.robot_topic(i, names.POSE) for i in self._ids],
+                                        pose_qos)
         for k, robot_id in enumerate(self._ids):
-            if int(robot_id) not in hosted:
+            if int(robot_id) not in hosted and self._poses is None:
                 self.create_subscription(PoseStamped, names.robot_topic(robot_id, names.POSE),
                                          lambda msg, k=k: self._on_pose(k, msg), pose_qos)
             self._pubs.append(self.create_publisher(NeighbourSet, names.robot_topic(robot_id, names.NEIGHBOURS), qos))
@@ -152,16 +162,20 @@ class RangeSensorSimNode(Node):
             self._round_wait = ROUND_WAIT_PERIODS / rate if levers.enabled('event_triggered') else 0.0
             self._sensed_at = -math.inf               # receive-clock time [s] of the last sensing
             self._waiting = False
+            self._wait_until = -math.inf              # the end of a waiting tick's wait [s]
             self.create_timer(1.0 / rate, self._tick)
             if self._round_wait > 0:
-                self._wait_timer = self.create_timer(self._round_wait, self._sense_latest, autostart=False)
+                # Polled poses: look again every 1/POLLS_PER_WAIT of the wait; else once, at its end.
+                poll = self._round_wait / POLLS_PER_WAIT if self._poses is not None else self._round_wait
+                self._wait_timer = self.create_timer(poll, self._on_wait, autostart=False)
         self.get_logger().info(f'sensing {m} robots {self._ids.tolist()} with ranges {self._ranges.tolist()} m '
                                f'at {rate} Hz ({self._clock_mode}); ' + ('ideal threshold' if self._model.ideal else f'{self._model}'))
 
     def _drop(self, k: int, exc: Exception) -> None:
         self.drops(f'pose of robot {self._ids[k]}', exc)
 
-    def _on_pose(self, k: int, msg: PoseStamped) -> None:
+    def _on_pose(self, k: int, msg: PoseStamped, received_ns: int | None = None) -> None:
+        """Robot ``ids[k]``'s pose, received at ``received_ns`` [ns; the node's clock] (None: now)."""
         try:
             position = conv.pose_position(msg)
             heading = conv.yaw(msg.pose.orientation)
@@ -171,17 +185,22 @@ class RangeSensorSimNode(Node):
         if self._clock_mode == 'lockstep':
             self._on_pose_lockstep(k, msg.header.stamp, position, heading)
             return
-        now = self.get_clock().now().nanoseconds * 1e-9
+        now_ns = self.get_clock().now().nanoseconds
         try:
-            self._pose_stamps[k] = self._pose_guards[k].admit(msg.header.stamp, now)
+            self._pose_stamps[k] = self._pose_guards[k].admit(msg.header.stamp, now_ns * 1e-9)
         except conv.BadMessage as exc:
             self._drop(k, exc)
             return
         self._positions[k] = position
         self._headings[k] = heading
-        self._stamps[k] = now
-        if self._waiting and self._round_complete(self._stamps[k]):
+        self._stamps[k] = (now_ns if received_ns is None else min(received_ns, now_ns)) * 1e-9
+        if self._waiting and self._poses is None and self._round_complete(self._stamps[k]):
             self._sense_latest()
+
+    def destroy_node(self) -> None:
+        if self._poses is not None:
+            self._poses.destroy()
+        super().destroy_node()
 
     # -- lock-step ------------------------------------------------------------------------------
     def _on_pose_lockstep(self, k: int, stamp, position: np.ndarray, heading: float) -> None:
@@ -241,18 +260,33 @@ class RangeSensorSimNode(Node):
 
     def _tick(self) -> None:
         """Wall time: sense now, or once the round of poses is complete (at most ``_round_wait`` later)."""
-        if self._round_wait > 0 and not self._round_complete(self.get_clock().now().nanoseconds * 1e-9):
+        now = self.get_clock().now()                   # before the take: a pose received after it is the next round's
+        if self._poses is not None:
+            self._poses.take(self._on_pose)
+        t = now.nanoseconds * 1e-9
+        if self._round_wait > 0 and not self._round_complete(t):
             self._waiting = True
+            self._wait_until = t + self._round_wait
             self._wait_timer.reset()
             return
-        self._sense_latest()
+        self._sense_latest(now)
 
-    def _sense_latest(self) -> None:
-        """Wall time: sense the latest fresh poses and publish."""
+    def _on_wait(self) -> None:
+        """A waiting tick: polled poses are looked for again until the round is complete or the wait is over."""
+        now = self.get_clock().now()
+        if self._poses is not None:
+            self._poses.take(self._on_pose)
+            t = now.nanoseconds * 1e-9
+            if t < self._wait_until - 1e-4 and not self._round_complete(t):
+                return
+        self._sense_latest(now)
+
+    def _sense_latest(self, now=None) -> None:
+        """Wall time: sense the latest fresh poses at ``now`` (an rclpy Time; None: the clock's) and publish."""
         if self._round_wait > 0:
             self._waiting = False
             self._wait_timer.cancel()
-        now = self.get_clock().now()
+        now = self.get_clock().now() if now is None else now
         t = now.nanoseconds * 1e-9
         self._sensed_at = t
         fresh = (t - self._stamps) <= self._stale
