@@ -526,8 +526,9 @@ def print_table(results: list[dict], rate_hz: float) -> None:
           f'process also transport p99 < {TRANSPORT_TARGET_MS:g} ms and latency p99 < '
           f'{LATENCY_PERIODS * 1e3 / rate_hz:.0f} ms. CPU in % of one core (the box has {os.cpu_count() * 100} %); '
           "own Hz = the robots' own tick rate (path_advance / s_rate); rec/pub = recorded / published from the "
-          'recorder\'s count (publisher sequence numbers); trans = recorder receive - stamp of poses and neighbour '
-          'sets; CPU ms/tick = robot-process CPU per own tick; shared = recorder, leader, monitor, range_sensor_sim; '
+          'recorder\'s count (publisher sequence numbers); trans = bag log time (DDS receive in the recorder) - '
+          'stamp of poses and neighbour sets; CPU ms/tick = robot-process CPU per own tick; '
+          'shared = recorder, leader, monitor, range_sensor_sim; '
           "other load = box busy minus this run's processes and the runner; load = 1-min load average at start and "
           'end of each run (the machine is shared).')
     for hosting, levers in sorted({(r['hosting'], r['levers']) for r in results}):

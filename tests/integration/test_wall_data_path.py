@@ -3,7 +3,7 @@
 A 10-robot wall-time run, one process per robot and all in one ``robot_host``: the recorder's own
 count (the publishers' sequence numbers against what it wrote, ``summary.json``) says that every
 message of every topic reached the bag. And one robot node in this process, fed by hand: it steps
-once per neighbour set, publishes its pose half a period after the step (its timer wakes once a set),
+once per neighbour set, publishes its pose half a period after the set's stamp (its timer wakes once a set),
 and once the sets stop its timer steps it until the inputs are stale, then it holds. Its leader state is polled when it steps
 (formation_ros.polled): the newest one, once.
 """
@@ -17,6 +17,7 @@ import time
 import numpy as np
 import pytest
 import yaml
+from rclpy.duration import Duration
 from formation_msgs.msg import LeaderState, NeighbourSet, RobotStatus
 from geometry_msgs.msg import PoseStamped
 
@@ -83,6 +84,7 @@ def test_a_ten_robot_wall_time_run_loses_nothing(hosting, run_graph, tmp_path):
 ROBOT_ID = 1
 STALE_S = 0.6
 JITTER_S = 0.3 / RATE_HZ          # how late every other neighbour set is sent
+SET_DELAY_S = 0.2 / RATE_HZ       # how long before its sending a neighbour set is stamped
 
 
 def test_a_wall_time_robot_steps_once_per_neighbour_set_and_holds_when_they_stop(in_process):
@@ -108,11 +110,15 @@ def test_a_wall_time_robot_steps_once_per_neighbour_set_and_holds_when_they_stop
                                np.zeros(2), 2, [])
         leader_pub.publish(msg)
 
+    set_ns: list[int] = []
+
     def send_set():
-        now = probe.get_clock().now()
+        # Stamped SET_DELAY_S ago: the sensed instant, before the sensor's own work and the hop.
+        stamp = probe.get_clock().now() - Duration(nanoseconds=round(SET_DELAY_S * 1e9))
+        set_ns.append(stamp.nanoseconds)
         msg = NeighbourSet()
-        conv.fill_neighbour_set(msg, now.to_msg(), ROBOT_ID, 3.0, np.array([2]), np.array([[1.2, 0.0, 0.0]]),
-                                np.array([1.2]), np.array([now.nanoseconds * 1e-9]))
+        conv.fill_neighbour_set(msg, stamp.to_msg(), ROBOT_ID, 3.0, np.array([2]), np.array([[1.2, 0.0, 0.0]]),
+                                np.array([1.2]), np.array([stamp.nanoseconds * 1e-9]))
         sets_pub.publish(msg)
 
     def tracking():
@@ -148,16 +154,18 @@ def test_a_wall_time_robot_steps_once_per_neighbour_set_and_holds_when_they_stop
     for m in steps_seen:
         assert 0.0 <= m.sensed_pose_age < STALE_S, m.sensed_pose_age       # the set's own stamp, just sent
         assert m.partners_sensed == 1
-    # The pose goes out after the step, half a period later (the timer, reset by the step).
+    # The pose goes out after the step, half a period after the stamp of the set it stepped on
+    # (the phased_pose lever; the timer, reset by the step), before the next set.
     step_ns = [conv.stamp_nanoseconds(m.header.stamp) for m in steps_seen]
     pose_ns = sorted(conv.stamp_nanoseconds(p.header.stamp) for p in poses)
-    delays = []
+    after_set = []
     for t in step_ns[:-1]:
         after = [p for p in pose_ns if p > t]
         assert after, (t, 'no pose after the step')
-        delays.append((after[0] - t) * 1e-9)
-    assert min(delays) >= 0.45 / RATE_HZ, delays             # never with the status: the timer, reset
-    assert np.median(delays) < 0.9 / RATE_HZ, delays         # before the next set
+        stepped_on = max(s for s in set_ns if s <= t)
+        after_set.append((after[0] - stepped_on) * 1e-9)
+    assert min(after_set) >= 0.45 / RATE_HZ, after_set       # never with the status
+    assert np.median(after_set) < 0.6 / RATE_HZ, after_set   # half a period after the set's stamp
     # After the pose the timer sleeps until the watchdog would be due: while the sets come it
     # wakes once a set (the pose), not every half period.
     between = [t for t in wakes if sent[0] < t < sent[-1]]

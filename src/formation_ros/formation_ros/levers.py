@@ -24,6 +24,9 @@ sets it per configuration (bench/README.md, "Levers"). The value is a comma-sepa
 * ``polled_status``: on wall time the leader and the monitor take every robot's newest status at
   their own tick, from subscriptions no executor serves, instead of waking for each of the N
   statuses a tick (formation_ros.polled).
+* ``phased_pose``: an event-triggered robot process sends its pose half a period after the stamp
+  of the neighbour set it stepped on (the sensor's tick), not half a period after its step, so
+  that a late step does not make the pose miss the sensor's next tick (robot_agent.node).
 * ``polled_pose``: on wall time range_sensor_sim takes every robot's newest pose at its tick (and,
   while a round of poses is incomplete, every fifth of its wait), instead of waking for each of
   the N poses a tick (formation_ros.polled, range_sensor_sim.node).
@@ -43,7 +46,7 @@ import os
 
 ENVIRONMENT_VARIABLE = 'FORMATION_WALL_LEVERS'
 LEVERS = ('events_executor', 'latest_qos', 'event_triggered', 'lean_nodes', 'batched_host', 'on_demand',
-          'polled_leader', 'polled_status', 'polled_pose')
+          'polled_leader', 'polled_status', 'polled_pose', 'phased_pose')
 
 
 def parse(text: str | None) -> frozenset[str]:

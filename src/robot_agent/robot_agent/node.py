@@ -439,8 +439,9 @@ class RobotAgentNode(Node):
         sensor's tick drives the loop, as a real sensor driver would: the robot steps when its
         neighbour set arrives (:meth:`take_neighbours`), so the pose -> reference latency is
         transport plus compute, not up to two unsynchronised periods; it publishes its pose half a
-        period after the step (:meth:`publish_due_pose`), just before the sensor's next tick, so the
-        sensor senses a pose at most about half a period old. Its timer is a watchdog: after the
+        period after the step (:meth:`publish_due_pose`; with the ``phased_pose`` lever half a
+        period after the set's stamp, so that a late step does not delay it), just before the
+        sensor's next tick, so the sensor senses a pose at most about half a period old. Its timer is a watchdog: after the
         pose it sleeps until ``WATCHDOG_INTERVALS`` sensor intervals after the step (the next set
         resets it first), and when no set came by then it steps the robot every period on the
         latest inputs, which holds it once they are stale. Without the lever the timer steps it
@@ -451,6 +452,7 @@ class RobotAgentNode(Node):
         two periods), so the pose and the status describe the instant of their stamp.
         """
         self._event_triggered = levers.enabled('event_triggered')
+        self._phased_pose = levers.enabled('phased_pose')
         self._reference_demand = DemandWatch(self, [self._ref_pub])   # the status carries it too
         self._plant_ns: int | None = None             # the instant self._state describes [ns]
         self._plant_input = None                       # (reference (3,), velocity (3,)) [m, m/s; world] tracked since
@@ -516,11 +518,17 @@ class RobotAgentNode(Node):
             self._arm_watchdog(now.nanoseconds)
 
     def _pose_after(self, deferred: bool) -> None:
-        """After a tick: an event-triggered tick's pose goes out half a period later; a watchdog
-        tick's timer fires every half period (the timer, reset)."""
+        """After a tick: an event-triggered tick's pose goes out half a period later (with the
+        ``phased_pose`` lever half a period after its neighbour set's stamp, the sensor's tick);
+        a watchdog tick's timer fires every half period (the timer, reset)."""
         self._pose_due = deferred
-        if self._event_triggered and self._timer is not None and (
-                deferred or self._timer.timer_period_ns != self._half_period_ns):
+        if not self._event_triggered or self._timer is None:
+            return
+        if deferred and self._phased_pose and math.isfinite(self._neighbours_stamp.last):
+            # Never later than half a period after the step (a sensor clock behind this one).
+            due_ns = round(self._neighbours_stamp.last * 1e9) + self._half_period_ns
+            self._arm(min(max(due_ns - self.get_clock().now().nanoseconds, 1_000_000), self._half_period_ns))
+        elif deferred or self._timer.timer_period_ns != self._half_period_ns:
             self._arm(self._half_period_ns)
 
     def _arm_watchdog(self, now_ns: int) -> None:
