@@ -1,8 +1,9 @@
-"""Inputs read when the node needs them, not when they arrive (wall time, the ``polled_leader``
-and ``polled_status`` levers).
+"""Inputs read when the node needs them, not when they arrive (wall time, the ``polled_leader``,
+``polled_status`` and ``polled_pose`` levers).
 
 A robot on wall time steps when its neighbour set arrives and uses the newest leader state at that
-instant; the leader and the monitor use every robot's newest status at their own tick. A callback
+instant; the leader and the monitor use every robot's newest status at their own tick, and
+range_sensor_sim every robot's newest pose. A callback
 per message only caches it. Each callback costs a wake of the executor and its thread hand-offs
 (about 0.2 ms of CPU per event on the 2-core benchmark machine, with nothing in the callback:
 bench/README.md), as much as the robot's own step. :class:`LatestSample` keeps the subscription
