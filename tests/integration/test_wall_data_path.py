@@ -3,9 +3,10 @@
 A 10-robot wall-time run, one process per robot and all in one ``robot_host``: the recorder's own
 count (the publishers' sequence numbers against what it wrote, ``summary.json``) says that every
 message of every topic reached the bag. And one robot node in this process, fed by hand: it steps
-once per neighbour set, publishes its pose half a period after the set's stamp (its timer wakes once a set),
-and once the sets stop its timer steps it until the inputs are stale, then it holds. Its leader state is polled when it steps
-(formation_ros.polled): the newest one, once.
+once per neighbour set, publishes its pose half a period after the set's stamp (its timer wakes
+once a set), and once the sets stop its timer steps it until the inputs are stale, then it holds.
+Its leader state is polled when it steps (formation_ros.polled): the newest one, once. The polled
+statuses of the leader and the monitor, and a wall-time sensor's polled poses, likewise.
 """
 
 from __future__ import annotations
@@ -17,17 +18,17 @@ import time
 import numpy as np
 import pytest
 import yaml
-from rclpy.duration import Duration
 from formation_msgs.msg import LeaderState, NeighbourSet, RobotStatus
 from geometry_msgs.msg import PoseStamped
+from rclpy.duration import Duration
 
 from formation_bag import topic_counts
 from formation_core.ring import ring_scenario_data
 from formation_ros import codes, names
 from formation_ros import conversions as conv
+from formation_ros.messages import pose_stamped
 from formation_ros.polled import LatestSample, LatestSamples
 from formation_ros.qos import LATEST_QOS, STREAM_QOS
-from formation_ros.messages import pose_stamped
 from range_sensor_sim.node import RangeSensorSimNode
 from robot_agent.node import RobotAgentNode
 
