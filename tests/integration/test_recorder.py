@@ -383,3 +383,43 @@ def test_the_log_time_is_when_dds_received_the_sample_not_when_the_recorder_ran(
     (message,) = list(formation_bag.iter_raw_messages(bag))
     assert sent_ns <= message.log_time_ns < sent_ns + 0.5 * busy_s * 1e9 < ran_ns, (message.log_time_ns - sent_ns)
     assert sent_ns <= message.publish_time_ns <= message.log_time_ns
+
+
+def test_a_batched_spin_runs_what_came_meanwhile_in_one_go(in_process):
+    """formation_ros.node_main.spin_until_shutdown(batch_s=...): the recorder's drained_recorder
+    lever. Ten messages published 10 ms apart reach the callback in at most two batches (one
+    wake per batch period), all of them, in order; the loop ends when the context shuts down."""
+    import threading
+
+    import numpy as np
+    import rclpy
+    from formation_msgs.msg import LeaderState
+    from rclpy.experimental import EventsExecutor
+    from rclpy.node import Node
+
+    from formation_ros.node_main import spin_until_shutdown
+    from formation_ros.qos import STREAM_QOS
+    got: list[tuple[float, float]] = []
+    node = Node('batched', context=in_process.context)
+    node.create_subscription(LeaderState, LEADER_TOPIC, lambda m: got.append((time.monotonic(), m.s0)), STREAM_QOS)
+    pub = in_process.probe('sender').create_publisher(LeaderState, LEADER_TOPIC, STREAM_QOS)
+    executor = EventsExecutor(context=in_process.context)
+    executor.add_node(node)
+    spinner = threading.Thread(target=spin_until_shutdown, args=(executor, in_process.context, 0.25), daemon=True)
+    spinner.start()
+    try:
+        wait_for(lambda: pub.get_subscription_count() == 1, 20.0, 'the subscription to match')
+        for k in range(10):
+            msg = LeaderState()
+            msg.s0 = float(k)
+            pub.publish(msg)
+            time.sleep(0.01)
+        wait_for(lambda: len(got) == 10, 20.0, 'every message to be taken')
+    finally:
+        rclpy.shutdown(context=in_process.context)
+        spinner.join(timeout=5.0)
+        node.destroy_node()
+    assert not spinner.is_alive(), 'the batched spin did not end with the context'
+    assert [s0 for _, s0 in got] == [float(k) for k in range(10)]
+    gaps = np.diff([t for t, _ in got])
+    assert np.count_nonzero(gaps > 0.005) <= 1, gaps               # 9 gaps of 10 ms without batches

@@ -30,6 +30,9 @@ sets it per configuration (bench/README.md, "Levers"). The value is a comma-sepa
 * ``polled_pose``: on wall time range_sensor_sim takes every robot's newest pose at its tick (and,
   while a round of poses is incomplete, every fifth of its wait), instead of waking for each of
   the N poses a tick (formation_ros.polled, range_sensor_sim.node).
+* ``drained_recorder``: the recorder process sleeps 20 ms, then runs every callback that came
+  meanwhile, instead of waking for each message (formation_ros.node_main, the recorder); its log
+  times are the middleware's receive times either way.
 * ``on_demand``: a robot's ``reference`` and a hosted robot's own ``neighbours`` set (duplicates
   of the status and of ``/formation/neighbour_sets``) are published only while a node other than
   the recorder subscribes (formation_ros.demand); a robot process's set always goes out.
@@ -46,7 +49,7 @@ import os
 
 ENVIRONMENT_VARIABLE = 'FORMATION_WALL_LEVERS'
 LEVERS = ('events_executor', 'latest_qos', 'event_triggered', 'lean_nodes', 'batched_host', 'on_demand',
-          'polled_leader', 'polled_status', 'polled_pose', 'phased_pose')
+          'polled_leader', 'polled_status', 'polled_pose', 'phased_pose', 'drained_recorder')
 
 
 def parse(text: str | None) -> frozenset[str]:

@@ -47,8 +47,13 @@ def make_executor(context=None) -> Executor:
 SPIN_ONCE_TIMEOUT_S = 0.5
 
 
-def spin_until_shutdown(executor: Executor, context=None) -> None:
+def spin_until_shutdown(executor: Executor, context=None, batch_s: float = 0.0) -> None:
     """Spin ``executor`` until its context shuts down (SIGINT, SIGTERM, ``rclpy.shutdown``).
+
+    ``batch_s`` > 0 with an EventsExecutor: sleep that long, then run every event that came
+    meanwhile in one ``spin_once(timeout_sec=0)``, instead of waking for each. For a node whose
+    callbacks only store what arrives (the recorder: its log time is the middleware's receive
+    time, not its callback's), a wake per ``batch_s`` replaces a wake per message.
 
     One ``spin_once`` at a time: the pinned rclpy 7.1.6 EventsExecutor's ``spin()`` neither runs
     timers nor returns on SIGINT (measured here), its ``spin_once(timeout_sec)`` does both. An
@@ -58,9 +63,14 @@ def spin_until_shutdown(executor: Executor, context=None) -> None:
     from an event of an entity being torn down by SIGINT, about one monitor stop in seven), so an
     exception is a shutdown if the context goes down within :data:`SHUTDOWN_GRACE_S`.
     """
+    batched = batch_s > 0 and not isinstance(executor, SingleThreadedExecutor)   # it runs one callback a spin_once
     while rclpy.ok(context=context):
         try:
-            executor.spin_once(timeout_sec=SPIN_ONCE_TIMEOUT_S)
+            if batched:
+                time.sleep(batch_s)
+                executor.spin_once(timeout_sec=0.0)
+            else:
+                executor.spin_once(timeout_sec=SPIN_ONCE_TIMEOUT_S)
         except (KeyboardInterrupt, ExternalShutdownException):
             return
         except Exception:
@@ -83,8 +93,9 @@ def _shutting_down(context) -> bool:
     return True
 
 
-def spin_nodes(build: Callable[[], list[Node]], name: str, args=None) -> int:
-    """Build nodes with ``build()`` and spin them in one executor (:func:`make_executor`) until shutdown."""
+def spin_nodes(build: Callable[[], list[Node]], name: str, args=None, batch_s: float = 0.0) -> int:
+    """Build nodes with ``build()`` and spin them in one executor (:func:`make_executor`) until
+    shutdown (``batch_s``: :func:`spin_until_shutdown`)."""
     rclpy.init(args=args)
     nodes: list[Node] = []
     try:
@@ -96,7 +107,7 @@ def spin_nodes(build: Callable[[], list[Node]], name: str, args=None) -> int:
         executor = make_executor()
         for node in nodes:
             executor.add_node(node)
-        spin_until_shutdown(executor)
+        spin_until_shutdown(executor, batch_s=batch_s)
         return 0
     finally:
         for node in nodes:
@@ -104,10 +115,11 @@ def spin_nodes(build: Callable[[], list[Node]], name: str, args=None) -> int:
         rclpy.try_shutdown()
 
 
-def main_for(node_class: type[Node], name: str) -> Callable[[], None]:
-    """A console-script ``main`` that runs one ``node_class``."""
+def main_for(node_class: type[Node], name: str, batch_s: Callable[[], float] | None = None) -> Callable[[], None]:
+    """A console-script ``main`` that runs one ``node_class`` (``batch_s()``, read at the start:
+    :func:`spin_until_shutdown`'s batch period)."""
     def main(args=None) -> None:
-        sys.exit(spin_nodes(lambda: [node_class()], name, args))
+        sys.exit(spin_nodes(lambda: [node_class()], name, args, batch_s() if batch_s else 0.0))
     return main
 
 

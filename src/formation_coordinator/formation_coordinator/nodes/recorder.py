@@ -17,6 +17,10 @@ subscription time.
 
 The bag itself is written by :class:`formation_bag.Rosbag2McapWriter` (no ROS in it).
 
+Its callbacks run in batches (the ``drained_recorder`` lever, formation_ros.levers): the process
+sleeps :data:`DRAIN_PERIOD_S` and then runs every callback that came meanwhile, instead of waking
+for each message. The log times are the middleware's, so batching does not change them.
+
 Crash safety: every ``flush_period_s`` the MCAP writer flushes its open chunk to the file, so a
 SIGKILL loses at most one flush period (the file then lacks its summary and footer;
 :mod:`formation_bag` still reads it, and ``./formation repair`` rebuilds it), and ``metadata.yaml``
@@ -66,6 +70,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.subscription import Subscription
 
 from formation_bag import BagError, BagTopic, Rosbag2McapWriter, message_class, message_definition, write_atomically
+from formation_ros import levers
 from formation_ros.config import ConfigError
 from formation_ros.node_main import ParameterReader, main_for
 from formation_ros.qos import RECORDER_QOS
@@ -314,4 +319,13 @@ class RecorderNode(Node):
         super().destroy_node()
 
 
-main = main_for(RecorderNode, 'recorder')
+#: Wall time between two batches of the recorder's callbacks (the ``drained_recorder`` lever) [s].
+DRAIN_PERIOD_S = 0.02
+
+
+def drain_period() -> float:
+    """The recorder's batch period: :data:`DRAIN_PERIOD_S` with the ``drained_recorder`` lever, else 0 (a wake per message)."""
+    return DRAIN_PERIOD_S if levers.enabled('drained_recorder') else 0.0
+
+
+main = main_for(RecorderNode, 'recorder', drain_period)
