@@ -387,8 +387,9 @@ def test_the_log_time_is_when_dds_received_the_sample_not_when_the_recorder_ran(
 
 def test_a_batched_spin_runs_what_came_meanwhile_in_one_go(in_process):
     """formation_ros.node_main.spin_until_shutdown(batch_s=...): the recorder's drained_recorder
-    lever. Ten messages published 10 ms apart reach the callback in at most two batches (one
-    wake per batch period), all of them, in order; the loop ends when the context shuts down."""
+    lever. Ten messages on each of two topics, published 10 ms apart, reach their callbacks in at
+    most two batches (one wake per batch period; a batch runs both topics' messages), all of them,
+    in order; the loop ends when the context shuts down."""
     import threading
 
     import numpy as np
@@ -399,27 +400,36 @@ def test_a_batched_spin_runs_what_came_meanwhile_in_one_go(in_process):
 
     from formation_ros.node_main import spin_until_shutdown
     from formation_ros.qos import STREAM_QOS
-    got: list[tuple[float, float]] = []
+    got: dict[str, list[tuple[float, float]]] = {'a': [], 'b': []}
     node = Node('batched', context=in_process.context)
-    node.create_subscription(LeaderState, LEADER_TOPIC, lambda m: got.append((time.monotonic(), m.s0)), STREAM_QOS)
-    pub = in_process.probe('sender').create_publisher(LeaderState, LEADER_TOPIC, STREAM_QOS)
+    topics = {'a': LEADER_TOPIC, 'b': LEADER_TOPIC + '_b'}
+    for key, topic in topics.items():
+        node.create_subscription(LeaderState, topic, lambda m, key=key: got[key].append((time.monotonic(), m.s0)),
+                                 STREAM_QOS)
+    probe = in_process.probe('sender')
+    pubs = [probe.create_publisher(LeaderState, topic, STREAM_QOS) for topic in topics.values()]
     executor = EventsExecutor(context=in_process.context)
     executor.add_node(node)
-    spinner = threading.Thread(target=spin_until_shutdown, args=(executor, in_process.context, 0.25), daemon=True)
+    spinner = threading.Thread(target=spin_until_shutdown, daemon=True, args=(
+        executor, in_process.context, 0.25, lambda: len(got['a']) + len(got['b'])))
     spinner.start()
     try:
-        wait_for(lambda: pub.get_subscription_count() == 1, 20.0, 'the subscription to match')
+        wait_for(lambda: all(p.get_subscription_count() == 1 for p in pubs), 20.0, 'the subscriptions to match')
         for k in range(10):
             msg = LeaderState()
             msg.s0 = float(k)
-            pub.publish(msg)
+            for pub in pubs:
+                pub.publish(msg)
             time.sleep(0.01)
-        wait_for(lambda: len(got) == 10, 20.0, 'every message to be taken')
+        wait_for(lambda: len(got['a']) == len(got['b']) == 10, 20.0, 'every message to be taken')
     finally:
         rclpy.shutdown(context=in_process.context)
         spinner.join(timeout=5.0)
         node.destroy_node()
     assert not spinner.is_alive(), 'the batched spin did not end with the context'
-    assert [s0 for _, s0 in got] == [float(k) for k in range(10)]
-    gaps = np.diff([t for t, _ in got])
-    assert np.count_nonzero(gaps > 0.005) <= 1, gaps               # 9 gaps of 10 ms without batches
+    for key in topics:
+        assert [s0 for _, s0 in got[key]] == [float(k) for k in range(10)], key
+    gaps = np.diff(sorted(t for key in topics for t, _ in got[key]))
+    assert np.count_nonzero(gaps > 0.005) <= 1, gaps               # 19 gaps of about 5 ms without batches
+    together = np.abs(np.array([t for t, _ in got['a']]) - np.array([t for t, _ in got['b']]))
+    assert together.max() < 0.005, together                        # sent together, taken in one batch

@@ -47,13 +47,16 @@ def make_executor(context=None) -> Executor:
 SPIN_ONCE_TIMEOUT_S = 0.5
 
 
-def spin_until_shutdown(executor: Executor, context=None, batch_s: float = 0.0) -> None:
+def spin_until_shutdown(executor: Executor, context=None, batch_s: float = 0.0,
+                        progress: Callable[[], int] | None = None) -> None:
     """Spin ``executor`` until its context shuts down (SIGINT, SIGTERM, ``rclpy.shutdown``).
 
-    ``batch_s`` > 0 with an EventsExecutor: sleep that long, then run every event that came
-    meanwhile in one ``spin_once(timeout_sec=0)``, instead of waking for each. For a node whose
-    callbacks only store what arrives (the recorder: its log time is the middleware's receive
-    time, not its callback's), a wake per ``batch_s`` replaces a wake per message.
+    ``batch_s`` > 0 with an EventsExecutor and a ``progress()`` count of the callbacks run: sleep
+    that long, then run what came meanwhile, ``spin_once(timeout_sec=0)`` after
+    ``spin_once(timeout_sec=0)`` while each runs a callback (one call runs one entity's events:
+    every message queued for one subscription), instead of waking for each message. For a node
+    whose callbacks only store what arrives (the recorder: its log time is the middleware's
+    receive time, not its callback's), a wake per ``batch_s`` replaces a wake per message.
 
     One ``spin_once`` at a time: the pinned rclpy 7.1.6 EventsExecutor's ``spin()`` neither runs
     timers nor returns on SIGINT (measured here), its ``spin_once(timeout_sec)`` does both. An
@@ -63,12 +66,16 @@ def spin_until_shutdown(executor: Executor, context=None, batch_s: float = 0.0) 
     from an event of an entity being torn down by SIGINT, about one monitor stop in seven), so an
     exception is a shutdown if the context goes down within :data:`SHUTDOWN_GRACE_S`.
     """
-    batched = batch_s > 0 and not isinstance(executor, SingleThreadedExecutor)   # it runs one callback a spin_once
+    batched = batch_s > 0 and progress is not None and not isinstance(executor, SingleThreadedExecutor)
     while rclpy.ok(context=context):
         try:
             if batched:
                 time.sleep(batch_s)
-                executor.spin_once(timeout_sec=0.0)
+                while True:
+                    before = progress()
+                    executor.spin_once(timeout_sec=0.0)
+                    if progress() == before or not rclpy.ok(context=context):
+                        break
             else:
                 executor.spin_once(timeout_sec=SPIN_ONCE_TIMEOUT_S)
         except (KeyboardInterrupt, ExternalShutdownException):
@@ -95,7 +102,8 @@ def _shutting_down(context) -> bool:
 
 def spin_nodes(build: Callable[[], list[Node]], name: str, args=None, batch_s: float = 0.0) -> int:
     """Build nodes with ``build()`` and spin them in one executor (:func:`make_executor`) until
-    shutdown (``batch_s``: :func:`spin_until_shutdown`)."""
+    shutdown (``batch_s``: :func:`spin_until_shutdown`, with the nodes' ``callbacks_run`` counts
+    as its progress)."""
     rclpy.init(args=args)
     nodes: list[Node] = []
     try:
@@ -107,7 +115,8 @@ def spin_nodes(build: Callable[[], list[Node]], name: str, args=None, batch_s: f
         executor = make_executor()
         for node in nodes:
             executor.add_node(node)
-        spin_until_shutdown(executor, batch_s=batch_s)
+        spin_until_shutdown(executor, batch_s=batch_s,
+                            progress=lambda: sum(getattr(node, 'callbacks_run', 0) for node in nodes))
         return 0
     finally:
         for node in nodes:

@@ -19,7 +19,8 @@ The bag itself is written by :class:`formation_bag.Rosbag2McapWriter` (no ROS in
 
 Its callbacks run in batches (the ``drained_recorder`` lever, formation_ros.levers): the process
 sleeps :data:`DRAIN_PERIOD_S` and then runs every callback that came meanwhile, instead of waking
-for each message. The log times are the middleware's, so batching does not change them.
+for each message (:func:`formation_ros.node_main.spin_until_shutdown`; ``callbacks_run`` counts
+them). The log times are the middleware's, so batching does not change them.
 
 Crash safety: every ``flush_period_s`` the MCAP writer flushes its open chunk to the file, so a
 SIGKILL loses at most one flush period (the file then lacks its summary and footer;
@@ -214,6 +215,7 @@ class RecorderNode(Node):
         self._previous_counts = self._read_previous_counts() if cfg.append else {}
         self._ignored: set[str] = set()          # topics warned about once and skipped
         self._destroyed = False
+        self.callbacks_run = 0                   # of messages, loss events and timers (a batched spin's progress)
         # rosbag2: the node clock is the log time under simulated time, the middleware's otherwise.
         self._node_clock_log_time = bool(self.get_parameter('use_sim_time').value)
         for report in self.bag.continued:
@@ -230,6 +232,7 @@ class RecorderNode(Node):
                if self.bag.continued else ')'))
 
     def _discover(self) -> None:
+        self.callbacks_run += 1
         for topic, types in self.get_topic_names_and_types():
             if topic in self._subscribed or topic in self._ignored or not self.config.wants(topic):
                 continue
@@ -255,9 +258,11 @@ class RecorderNode(Node):
                                                                 entry.count)
 
             def on_lost(event, counts=counts) -> None:
+                self.callbacks_run += 1
                 counts.message_lost += event.total_count_change
 
             def on_message(*args, entry=entry, counts=counts, recorded_until=recorded_until) -> None:
+                self.callbacks_run += 1
                 # (data, info) from the SingleThreadedExecutor, one (data, info) tuple from the
                 # EventsExecutor of rclpy 7.1.6 (it passes the taken tuple as one argument).
                 data, info = args[0] if len(args) == 1 else args
@@ -295,6 +300,7 @@ class RecorderNode(Node):
         write_atomically(self.bag.path / COUNTS_FILE, json.dumps(self.loss_counts(), indent=2) + '\n')
 
     def _flush(self) -> None:
+        self.callbacks_run += 1
         self.bag.flush()
         self._write_counts()
 
