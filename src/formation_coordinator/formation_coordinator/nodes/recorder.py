@@ -330,7 +330,8 @@ DRAIN_PERIOD_S = 0.02
 
 
 def drain_period() -> float:
-    """The recorder's batch period: :data:`DRAIN_PERIOD_S` with the ``drained_recorder`` lever, else 0 (a wake per message)."""
+    """The recorder's batch period [s]: :data:`DRAIN_PERIOD_S` with the ``drained_recorder``
+    lever, else 0 (a wake per message)."""
     return DRAIN_PERIOD_S if levers.enabled('drained_recorder') else 0.0
 
 
