@@ -37,6 +37,12 @@ def companion_node(node: Node) -> Node:
                 parameter_overrides=[Parameter('start_type_description_service', value=False)])
 
 
+def received_time(received_ns: int | None, now_ns: int) -> int:
+    """When a sample came [ns; the node's clock]: the time DDS received it (never after ``now_ns``,
+    the receiver's clock read after the take), or ``now_ns`` for one from a callback (None)."""
+    return now_ns if received_ns is None else min(received_ns, now_ns)
+
+
 class LatestSample:
     """The newest sample of ``topic`` when asked: ``take()`` -> ``(msg, received_ns)`` or None.
 

@@ -24,13 +24,45 @@ def status_subscriptions(node: Node, robot_ids: Sequence[int], callback: Callabl
                                      lambda msg, k=k: callback(k, msg), qos)
 
 
-def polled_statuses(node: Node, robot_ids: Sequence[int], qos: QoSProfile, clock_mode: str) -> LatestSamples | None:
-    """On wall time with the ``polled_status`` lever, every robot's ``status`` as newest samples
-    that the node takes at its own tick (formation_ros.polled); otherwise None (subscribe with
-    :func:`status_subscriptions`)."""
-    if clock_mode == 'lockstep' or not levers.enabled('polled_status'):
-        return None
-    return LatestSamples(node, RobotStatus, [names.robot_topic(i, names.STATUS) for i in robot_ids], qos)
+class StatusInputs:
+    """Every robot's ``status``, validated, for a node that acts on all of them (the leader, the monitor).
+
+    A status of robot ``robot_ids[k]`` that :func:`~formation_ros.conversions.status_arrays`
+    accepts for that id goes to ``take(k, stamp, status, received_ns=...)``; one it refuses goes
+    to ``on_bad(exc)``. On wall time with the ``polled_status`` lever the node calls :meth:`poll`
+    at its tick, which hands over each robot's newest status with the time DDS received it
+    (formation_ros.polled); otherwise each status comes in its own callback (``received_ns``
+    None), from every robot not in ``hosted_ids`` (those come in
+    :func:`robot_states_subscription`). :meth:`destroy` with the node.
+    """
+
+    def __init__(self, node: Node, robot_ids: Sequence[int], take: Callable[..., None],
+                 on_bad: Callable[[Exception], None], qos: QoSProfile, clock_mode: str,
+                 hosted_ids: Sequence[int] = ()) -> None:
+        self._ids, self._take, self._on_bad = robot_ids, take, on_bad
+        self._polled: LatestSamples | None = None
+        if clock_mode != 'lockstep' and levers.enabled('polled_status'):
+            self._polled = LatestSamples(node, RobotStatus, [names.robot_topic(i, names.STATUS) for i in robot_ids],
+                                         qos)
+        else:
+            status_subscriptions(node, robot_ids, self._on_message, qos, hosted_ids)
+
+    def _on_message(self, k: int, msg: RobotStatus, received_ns: int | None = None) -> None:
+        try:
+            status = conv.status_arrays(msg, expected_id=self._ids[k])
+        except conv.BadMessage as exc:
+            self._on_bad(exc)
+            return
+        self._take(k, msg.header.stamp, status, received_ns=received_ns)
+
+    def poll(self) -> None:
+        """Polled: hand over every robot's newest status since the last poll (callbacks: nothing to do)."""
+        if self._polled is not None:
+            self._polled.take(self._on_message)
+
+    def destroy(self) -> None:
+        if self._polled is not None:
+            self._polled.destroy()
 
 
 def robot_states_subscription(node: Node, robot_ids: Sequence[int],

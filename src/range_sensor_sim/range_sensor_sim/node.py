@@ -54,7 +54,7 @@ from formation_ros import levers, names
 from formation_ros.demand import DemandWatch
 from formation_ros.lockstep import TickInbox, Ticks
 from formation_ros.node_main import DropCounter, ParameterReader, main_for
-from formation_ros.polled import LatestSamples
+from formation_ros.polled import LatestSamples, received_time
 from formation_ros.qos import input_qos, stream_qos
 from formation_ros.subscriptions import robot_states_subscription
 
@@ -193,7 +193,7 @@ class RangeSensorSimNode(Node):
             return
         self._positions[k] = position
         self._headings[k] = heading
-        self._stamps[k] = (now_ns if received_ns is None else min(received_ns, now_ns)) * 1e-9
+        self._stamps[k] = received_time(received_ns, now_ns) * 1e-9
         if self._waiting and self._poses is None and self._round_complete(self._stamps[k]):
             self._sense_latest()
 

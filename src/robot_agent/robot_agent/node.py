@@ -37,7 +37,7 @@ from formation_ros.config import ConfigError
 from formation_ros.demand import DemandWatch
 from formation_ros.messages import pose_stamped
 from formation_ros.node_main import DropCounter, ParameterReader, main_for
-from formation_ros.polled import LatestSample
+from formation_ros.polled import LatestSample, received_time
 from formation_ros.qos import COMMAND_QOS, input_qos, stream_qos
 
 from .config import RobotAgentConfig
@@ -280,7 +280,7 @@ class RobotAgentNode(Node):
         except conv.BadMessage as exc:
             self.drops('leader state', exc)
             return
-        self.take_leader(now_ns if received_ns is None else min(received_ns, now_ns), stamp, x0, v0, msg.running)
+        self.take_leader(received_time(received_ns, now_ns), stamp, x0, v0, msg.running)
 
     def _poll_leader(self) -> None:
         """Take the newest leader state from a polled subscription, if one came since the last tick."""

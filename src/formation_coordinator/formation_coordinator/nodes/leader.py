@@ -34,7 +34,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from formation_msgs.msg import LeaderState, RobotStatus
+from formation_msgs.msg import LeaderState
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Empty
 from rclpy.clock import Clock, ClockType
@@ -48,7 +48,8 @@ from formation_ros import names
 from formation_ros.lockstep import TickInbox, Ticks
 from formation_ros.node_main import DropCounter, ParameterReader, main_for
 from formation_ros.qos import LATCHED_QOS, input_qos, stream_qos
-from formation_ros.subscriptions import polled_statuses, robot_states_subscription, status_subscriptions
+from formation_ros.polled import received_time
+from formation_ros.subscriptions import StatusInputs, robot_states_subscription
 
 from .config import LeaderConfig
 
@@ -99,9 +100,8 @@ class LeaderNode(Node):
         # Lock-step: a robot_host's robots report in its batch (robot_agent.host), the others on their own topics.
         hosted = cfg.hosted_ids if self._clock_mode == 'lockstep' else ()
         # Wall time (the polled_status lever): every robot's newest status is taken at the tick.
-        self._statuses = polled_statuses(self, self._ids, input_qos(self._clock_mode), self._clock_mode)
-        if self._statuses is None:
-            status_subscriptions(self, self._ids, self._on_status, input_qos(self._clock_mode), hosted)
+        self._statuses = StatusInputs(self, self._ids, self._take_status, lambda exc: self.drops('status', exc),
+                                      input_qos(self._clock_mode), self._clock_mode, hosted)
         if hosted:
             robot_states_subscription(self, self._ids, self._take_status, lambda exc: self.drops('robot states', exc),
                                       input_qos(self._clock_mode))
@@ -123,18 +123,8 @@ class LeaderNode(Node):
         if self._clock_mode == 'lockstep':
             self._advance_lockstep()
 
-    def _on_status(self, k: int, msg: RobotStatus, received_ns: int | None = None) -> None:
-        """Robot ``ids[k]``'s status, received at ``received_ns`` [ns; the node's clock] (None: now)."""
-        try:
-            status = conv.status_arrays(msg, expected_id=self._ids[k])
-        except conv.BadMessage as exc:
-            self.drops('status', exc)
-            return
-        self._take_status(k, msg.header.stamp, status, received_ns=received_ns)
-
     def destroy_node(self) -> None:
-        if self._statuses is not None:
-            self._statuses.destroy()
+        self._statuses.destroy()
         super().destroy_node()
 
     def _take_status(self, k: int, stamp, status: conv.StatusArrays, _heading: float = 0.0,
@@ -154,7 +144,7 @@ class LeaderNode(Node):
             self.drops('status', exc)
             return
         self._rho[k] = status.tracking_error
-        self._seen[k] = (now_ns if received_ns is None else min(received_ns, now_ns)) * 1e-9
+        self._seen[k] = received_time(received_ns, now_ns) * 1e-9
 
     # -- lock-step: the run's clock -------------------------------------------------------------
     def _init_lockstep(self, duration: float) -> None:
@@ -245,8 +235,7 @@ class LeaderNode(Node):
             self._advance_lockstep(late=True)
 
     def _tick(self) -> None:
-        if self._statuses is not None:
-            self._statuses.take(self._on_status)
+        self._statuses.poll()
         now = self.get_clock().now()
         t = now.nanoseconds * 1e-9
         dt = 0.0 if self._last_ns is None else (now.nanoseconds - self._last_ns) * 1e-9

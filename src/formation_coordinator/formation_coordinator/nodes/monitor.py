@@ -16,7 +16,7 @@ state of t_k (never a mix of ticks).
 from __future__ import annotations
 
 import numpy as np
-from formation_msgs.msg import FormationStatus, LeaderState, RobotStatus, SensingGraph
+from formation_msgs.msg import FormationStatus, LeaderState, SensingGraph
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -29,7 +29,8 @@ from formation_ros import names
 from formation_ros.lockstep import TickInbox, Ticks
 from formation_ros.node_main import DropCounter, ParameterReader, main_for
 from formation_ros.qos import input_qos, stream_qos
-from formation_ros.subscriptions import polled_statuses, robot_states_subscription, status_subscriptions
+from formation_ros.polled import received_time
+from formation_ros.subscriptions import StatusInputs, robot_states_subscription
 
 from .config import MonitorConfig
 
@@ -78,9 +79,7 @@ class MonitorNode(Node):
         # Lock-step: a robot_host's robots report in its batch (robot_agent.host), the others on their own topics.
         hosted = cfg.hosted_ids if self._lockstep else ()
         # Wall time (the polled_status lever): every robot's newest status is taken at the tick.
-        self._statuses = polled_statuses(self, self._ids, qos, self._clock_mode)
-        if self._statuses is None:
-            status_subscriptions(self, self._ids, self._on_status, qos, hosted)
+        self._statuses = StatusInputs(self, self._ids, self._take_status, self._drop, qos, self._clock_mode, hosted)
         if hosted:
             robot_states_subscription(self, self._ids, self._take_status, self._drop, qos)
         self.create_subscription(SensingGraph, names.SENSING_GRAPH, self._on_graph, qos)
@@ -101,20 +100,10 @@ class MonitorNode(Node):
         except conv.BadMessage as exc:
             self._drop(exc)
             return None
-        return (now_ns if received_ns is None else min(received_ns, now_ns)) * 1e-9
-
-    def _on_status(self, k: int, msg: RobotStatus, received_ns: int | None = None) -> None:
-        """Robot ``ids[k]``'s status, received at ``received_ns`` [ns; the node's clock] (None: now)."""
-        try:
-            status = conv.status_arrays(msg, expected_id=self._ids[k])
-        except conv.BadMessage as exc:
-            self._drop(exc)
-            return
-        self._take_status(k, msg.header.stamp, status, received_ns=received_ns)
+        return received_time(received_ns, now_ns) * 1e-9
 
     def destroy_node(self) -> None:
-        if self._statuses is not None:
-            self._statuses.destroy()
+        self._statuses.destroy()
         super().destroy_node()
 
     def _take_status(self, k: int, stamp, status: conv.StatusArrays, _heading: float = 0.0,
@@ -197,8 +186,7 @@ class MonitorNode(Node):
             self._tick0 = msg
 
     def _tick(self) -> None:
-        if self._statuses is not None:
-            self._statuses.take(self._on_status)
+        self._statuses.poll()
         now = self.get_clock().now()
         if self._lockstep:
             self._pending = round(now.nanoseconds * 1e-9 * self._ticks.hz)
