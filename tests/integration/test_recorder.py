@@ -433,3 +433,49 @@ def test_a_batched_spin_runs_what_came_meanwhile_in_one_go(in_process):
     assert np.count_nonzero(gaps > 0.005) <= 1, gaps               # 19 gaps of about 5 ms without batches
     together = np.abs(np.array([t for t, _ in got['a']]) - np.array([t for t, _ in got['b']]))
     assert together.max() < 0.005, together                        # sent together, taken in one batch
+
+
+def test_a_stop_within_a_batch_still_runs_what_was_acknowledged(in_process):
+    """A batched spin stopped (``stop``, set by spin_nodes' SIGINT/SIGTERM handler) a moment after
+    a publisher's samples were acknowledged runs them all before it returns, though its batch
+    period is not over: the replay test stops the recorder right after its last acknowledged
+    pose, and a recorder that returned at the stop lost that pose (CI, 2c6f729)."""
+    import threading
+
+    import rclpy
+    from formation_msgs.msg import LeaderState
+    from rclpy.duration import Duration
+    from rclpy.experimental import EventsExecutor
+    from rclpy.node import Node
+
+    from formation_ros.node_main import spin_until_shutdown
+    from formation_ros.qos import STREAM_QOS
+    got: list[float] = []
+    node = Node('batched_stop', context=in_process.context)
+    node.create_subscription(LeaderState, LEADER_TOPIC, lambda m: got.append(m.s0), STREAM_QOS)
+    pub = in_process.probe('sender').create_publisher(LeaderState, LEADER_TOPIC, STREAM_QOS)
+    executor = EventsExecutor(context=in_process.context)
+    executor.add_node(node)
+    stop = threading.Event()
+    batch_s = 5.0                                           # longer than the test: only the stop ends it
+    spinner = threading.Thread(target=spin_until_shutdown, daemon=True, args=(
+        executor, in_process.context, batch_s, lambda: len(got), stop))
+    spinner.start()
+    try:
+        wait_for(lambda: pub.get_subscription_count() == 1, 20.0, 'the subscription to match')
+        for k in range(10):
+            msg = LeaderState()
+            msg.s0 = float(k)
+            pub.publish(msg)
+        assert pub.wait_for_all_acked(Duration(seconds=10.0)), 'the subscriber did not acknowledge'
+        assert got == [], 'the batch ran before its period was over'
+        stopped_at = time.monotonic()
+        stop.set()
+        spinner.join(timeout=2.0)
+        waited = time.monotonic() - stopped_at
+    finally:
+        rclpy.shutdown(context=in_process.context)
+        spinner.join(timeout=5.0)
+        node.destroy_node()
+    assert waited < 1.0, f'the stop waited {waited:.2f} s for the batch period'
+    assert got == [float(k) for k in range(10)]

@@ -14,7 +14,9 @@ subscriptions and timers, then one info line.
 
 from __future__ import annotations
 
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable
 
@@ -23,6 +25,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 from formation_core.scenario import ScenarioError
 
@@ -48,8 +51,9 @@ SPIN_ONCE_TIMEOUT_S = 0.5
 
 
 def spin_until_shutdown(executor: Executor, context=None, batch_s: float = 0.0,
-                        progress: Callable[[], int] | None = None) -> None:
-    """Spin ``executor`` until its context shuts down (SIGINT, SIGTERM, ``rclpy.shutdown``).
+                        progress: Callable[[], int] | None = None, stop: threading.Event | None = None) -> None:
+    """Spin ``executor`` until its context shuts down (SIGINT, SIGTERM, ``rclpy.shutdown``) or
+    ``stop`` is set.
 
     ``batch_s`` > 0 with an EventsExecutor and a ``progress()`` count of the callbacks run: sleep
     that long, then run what came meanwhile, ``spin_once(timeout_sec=0)`` after
@@ -57,6 +61,9 @@ def spin_until_shutdown(executor: Executor, context=None, batch_s: float = 0.0,
     every message queued for one subscription), instead of waking for each message. For a node
     whose callbacks only store what arrives (the recorder: its log time is the middleware's
     receive time, not its callback's), a wake per ``batch_s`` replaces a wake per message.
+    ``stop`` (set by a signal handler, :func:`spin_nodes`) ends the sleep at once, and what came
+    before it still runs: every sample the middleware acknowledged reaches its callback, though
+    the stop comes within ``batch_s`` of it (a context shut down first could not run them).
 
     One ``spin_once`` at a time: the pinned rclpy 7.1.6 EventsExecutor's ``spin()`` neither runs
     timers nor returns on SIGINT (measured here), its ``spin_once(timeout_sec)`` does both. An
@@ -70,12 +77,14 @@ def spin_until_shutdown(executor: Executor, context=None, batch_s: float = 0.0,
     while rclpy.ok(context=context):
         try:
             if batched:
-                time.sleep(batch_s)
-                while True:
-                    before = progress()
-                    executor.spin_once(timeout_sec=0.0)
-                    if progress() == before or not rclpy.ok(context=context):
-                        break
+                if stop is None:
+                    time.sleep(batch_s)
+                stopping = stop is not None and stop.wait(batch_s)
+                _run_pending(executor, progress, context)
+                if stopping:
+                    return
+            elif stop is not None and stop.is_set():
+                return
             else:
                 executor.spin_once(timeout_sec=SPIN_ONCE_TIMEOUT_S)
         except (KeyboardInterrupt, ExternalShutdownException):
@@ -84,6 +93,15 @@ def spin_until_shutdown(executor: Executor, context=None, batch_s: float = 0.0,
             if _shutting_down(context):
                 return
             raise
+
+
+def _run_pending(executor: Executor, progress: Callable[[], int], context) -> None:
+    """``spin_once(timeout_sec=0)`` while each call runs a callback (``progress()`` advances)."""
+    while True:
+        before = progress()
+        executor.spin_once(timeout_sec=0.0)
+        if progress() == before or not rclpy.ok(context=context):
+            return
 
 
 #: How long an exception in spin_once waits for the context to report a shutdown under way [s].
@@ -102,9 +120,16 @@ def _shutting_down(context) -> bool:
 
 def spin_nodes(build: Callable[[], list[Node]], name: str, args=None, batch_s: float = 0.0) -> int:
     """Build nodes with ``build()`` and spin them in one executor (:func:`make_executor`) until
-    shutdown (``batch_s``: :func:`spin_until_shutdown`, with the nodes' ``callbacks_run`` counts
-    as its progress)."""
-    rclpy.init(args=args)
+    shutdown.
+
+    ``batch_s`` > 0: :func:`spin_until_shutdown` in batches, with the nodes' ``callbacks_run``
+    counts as its progress. SIGINT and SIGTERM then set a stop event instead of rclpy's handler
+    shutting the context down, so that the last batch still runs before the nodes are destroyed:
+    a recorder stopped right after a publisher's samples were acknowledged records them all.
+    """
+    stop = threading.Event() if batch_s > 0 else None
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO if stop else SignalHandlerOptions.ALL)
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in STOP_SIGNALS} if stop else {}
     nodes: list[Node] = []
     try:
         try:
@@ -115,13 +140,19 @@ def spin_nodes(build: Callable[[], list[Node]], name: str, args=None, batch_s: f
         executor = make_executor()
         for node in nodes:
             executor.add_node(node)
-        spin_until_shutdown(executor, batch_s=batch_s,
+        spin_until_shutdown(executor, batch_s=batch_s, stop=stop,
                             progress=lambda: sum(getattr(node, 'callbacks_run', 0) for node in nodes))
         return 0
     finally:
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+#: The signals that stop a batched spin (:func:`spin_nodes`), as rclpy's own handler takes them.
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 def main_for(node_class: type[Node], name: str, batch_s: Callable[[], float] | None = None) -> Callable[[], None]:
