@@ -5,7 +5,7 @@ robot from its last reference and position (within one tick's motion, not from i
 leader from its s0, the recorder into the same bag (a new file, the gap between the files reported,
 and nothing lost: the transient-local writers deliver what was published while no recorder ran); while the sensor or the leader is down every robot holds,
 while a robot is down the others keep tracking and the leader lists it as stale. The chaos run
-kills a random node every 5 s for 60 s, each kind at least once, and the formation still converges.
+kills a random node every 5 s up to 55 s, each kind at least once, and the formation still converges.
 """
 
 from __future__ import annotations
@@ -175,14 +175,17 @@ def test_node_killed_once_and_the_graph_resumes(kind, tmp_path, background_run):
 
 
 def test_chaos_run_kills_a_random_node_every_5_s(tmp_path, background_run):
-    """60 s of hexagon_global on wall time with --respawn; every 5 s one node is SIGKILLed (each kind at
-    least once, then at random): the run completes and converges, every outage is listed, the bag
-    reads with every file, and each recorder kill lost at most one flush period."""
+    """70 s of hexagon_global on wall time with --respawn; every 5 s up to 55 s one node is SIGKILLed
+    (each kind at least once, then at random): the run completes and converges in the 15 s after the
+    last kill, every outage is listed, the bag reads with every file, and each recorder kill lost at
+    most one flush period. (In a 60 s run the leader killed at 55 s held every robot for most of
+    the last 5 s, so F at the end depended on how fast the box restarted it: 1.2 x the bound in one
+    CI run.)"""
     rng = random.Random(14)
     kinds = ['robot', 'range_sensor_sim', 'leader', 'monitor', 'markers', 'recorder']
     order = rng.sample(kinds, len(kinds)) + [rng.choice(kinds) for _ in range(5)]
     out = tmp_path / 'run'
-    options = RunOptions(out_dir=out, duration=60.0, clock='wall', respawn=True, markers=True, quiet=True,
+    options = RunOptions(out_dir=out, duration=70.0, clock='wall', respawn=True, markers=True, quiet=True,
                          max_restarts=5)
     run = background_run(SCENARIO, options)
     start = run.wait_started()
