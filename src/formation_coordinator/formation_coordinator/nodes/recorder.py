@@ -20,7 +20,9 @@ The bag itself is written by :class:`formation_bag.Rosbag2McapWriter` (no ROS in
 Its callbacks run in batches (the ``drained_recorder`` lever, formation_ros.levers): the process
 sleeps :data:`DRAIN_PERIOD_S` and then runs every callback that came meanwhile, instead of waking
 for each message (:func:`formation_ros.node_main.spin_until_shutdown`; ``callbacks_run`` counts
-them). The log times are the middleware's, so batching does not change them.
+them). The log times are the middleware's, so batching does not change them. A SIGINT or SIGTERM
+ends the sleep at once and the batch still runs before the bag closes, so every sample DDS
+acknowledged before the stop is in the bag.
 
 Crash safety: every ``flush_period_s`` the MCAP writer flushes its open chunk to the file, so a
 SIGKILL loses at most one flush period (the file then lacks its summary and footer;
