@@ -131,6 +131,8 @@ def _receiver_check(msgtype: str, topic_robot: int, ids):
         return conv.pose_position
     if msgtype == 'formation_msgs/msg/NeighbourSet':
         return lambda m: conv.neighbour_arrays(m, expected_observer=topic_robot)
+    if msgtype == 'formation_msgs/msg/NeighbourSets':
+        return conv.neighbour_sets_arrays
     if msgtype == 'formation_msgs/msg/RobotStatus':
         return lambda m: conv.status_arrays(m, expected_id=topic_robot)
     if msgtype == 'formation_msgs/msg/LeaderState':
@@ -142,6 +144,7 @@ def _receiver_check(msgtype: str, topic_robot: int, ids):
 @pytest.mark.parametrize('topic, msgtype', [
     ('/robot_1/pose', 'geometry_msgs/msg/PoseStamped'),
     ('/robot_1/neighbours', 'formation_msgs/msg/NeighbourSet'),
+    (names.NEIGHBOUR_SETS, 'formation_msgs/msg/NeighbourSets'),
     ('/robot_1/status', 'formation_msgs/msg/RobotStatus'),
     (names.LEADER_STATE, 'formation_msgs/msg/LeaderState'),
     (names.SENSING_GRAPH, 'formation_msgs/msg/SensingGraph'),

@@ -18,8 +18,11 @@ topic's normal rate of messages that each break one rule a receiver must check:
 * ``wrong_stamp``: a header stamp ~10^3-10^6 s from now (future or past), or per-id stamps as far off.
 
 Apart from the broken rule every message is poison: positions tens of metres away, tracking
-errors of 100 m, s0 of 1000, so that a receiver that accepted one would visibly go wrong. Topics
-of a type without a builder below get the three undecodable kinds only. Each message is
+errors of 100 m, s0 of 1000, so that a receiver that accepted one would visibly go wrong. A
+``NeighbourSets`` (the robot host's batched input) carries the neighbour-set kinds for one observer
+of the scenario, plus counts that do not add up and an observer named twice; an observer it does
+not host is another host's, so it has no unknown-id kinds. Topics of a type without a builder below
+(``RobotStates``, a lock-step stream) get the three undecodable kinds only. Each message is
 serialized once, up front (a pool per topic), and published as bytes (``Publisher.publish``
 takes serialized CDR); header stamps are written into the bytes at publication (the header
 stamp is the first field of every message here: bytes 4-11 after the CDR encapsulation).
@@ -39,7 +42,7 @@ import sys
 import time
 
 import numpy as np
-from formation_msgs.msg import LeaderState, NeighbourSet, RobotStatus, SensingGraph
+from formation_msgs.msg import LeaderState, NeighbourSet, NeighbourSets, RobotStatus, SensingGraph
 from geometry_msgs.msg import PoseStamped
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.clock import Clock, ClockType
@@ -166,6 +169,7 @@ class FuzzerNode(Node):
 
     def _pool(self, topic: str, msgtype: str) -> _Pool:
         builders = {'geometry_msgs/msg/PoseStamped': self._poses, 'formation_msgs/msg/NeighbourSet': self._neighbours,
+                    'formation_msgs/msg/NeighbourSets': self._neighbour_sets,
                     'formation_msgs/msg/RobotStatus': self._statuses, 'formation_msgs/msg/LeaderState': self._leaders,
                     'formation_msgs/msg/SensingGraph': self._graphs}
         entries: list[tuple[str, bytes, bool]] = []
@@ -245,6 +249,31 @@ class FuzzerNode(Node):
             out.append(('wrong_stamp' if kind == 'wrong_pose_stamps' else
                         'unknown_id' if kind in ('self_in_ids', 'duplicate_ids') else
                         'mismatched_arrays' if kind == 'mismatched_stamps' else kind, msg))
+        return out
+
+    def _neighbour_sets(self, _robot) -> list[tuple[str, NeighbourSets]]:
+        """Bad NeighbourSets (every robot's set in one message, robot_host's input): each bad set of
+        :meth:`_neighbours` of the scenario's first robot alone in one message, then counts that do
+        not add up to the entries and an observer named twice. An observer the host does not host is
+        another host's, not a bad message, so the unknown and negative observer ids are left out."""
+        robot = int(self.scenario.ids[0])
+        out = []
+        for kind, one in self._neighbours(robot):
+            if one.robot_id == robot:
+                out.append((kind, NeighbourSets(
+                    header=one.header, observer_ids=[robot], sensing_ranges=[one.sensing_range],
+                    counts=[len(one.ids)], ids=one.ids, positions=one.positions, distances=one.distances,
+                    stamps=one.stamps)))
+        others = [int(i) for i in self.scenario.ids if int(i) != robot] or [robot + 1]
+        for kind in ('mismatched_arrays', 'duplicate_ids') * 2:
+            twice = kind == 'duplicate_ids'
+            n = len(others)
+            out.append((kind, NeighbourSets(
+                header=self._header(NeighbourSets(), kind).header,
+                observer_ids=[robot] * (2 if twice else 1), sensing_ranges=[5.0] * (2 if twice else 1),
+                counts=[n, n] if twice else [n + 1], ids=others * (2 if twice else 1),
+                positions=np.concatenate([self._far() for _ in range(n * (2 if twice else 1))]).tolist(),
+                distances=[1.0] * n * (2 if twice else 1), stamps=[time.time()] * n * (2 if twice else 1))))
         return out
 
     def _statuses(self, robot) -> list[tuple[str, RobotStatus]]:
