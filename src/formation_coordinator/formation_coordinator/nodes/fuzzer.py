@@ -265,15 +265,15 @@ class FuzzerNode(Node):
                     counts=[len(one.ids)], ids=one.ids, positions=one.positions, distances=one.distances,
                     stamps=one.stamps)))
         others = [int(i) for i in self.scenario.ids if int(i) != robot] or [robot + 1]
+        n = len(others)
         for kind in ('mismatched_arrays', 'duplicate_ids') * 2:
-            twice = kind == 'duplicate_ids'
-            n = len(others)
+            copies = 2 if kind == 'duplicate_ids' else 1     # the observer's set once, or twice
+            counts = [n] * copies if copies == 2 else [n + 1]  # one count too many for the entries
             out.append((kind, NeighbourSets(
-                header=self._header(NeighbourSets(), kind).header,
-                observer_ids=[robot] * (2 if twice else 1), sensing_ranges=[5.0] * (2 if twice else 1),
-                counts=[n, n] if twice else [n + 1], ids=others * (2 if twice else 1),
-                positions=np.concatenate([self._far() for _ in range(n * (2 if twice else 1))]).tolist(),
-                distances=[1.0] * n * (2 if twice else 1), stamps=[time.time()] * n * (2 if twice else 1))))
+                header=self._header(NeighbourSets(), kind).header, observer_ids=[robot] * copies,
+                sensing_ranges=[5.0] * copies, counts=counts, ids=others * copies,
+                positions=np.concatenate([self._far() for _ in range(n * copies)]).tolist(),
+                distances=[1.0] * (n * copies), stamps=[time.time()] * (n * copies))))
         return out
 
     def _statuses(self, robot) -> list[tuple[str, RobotStatus]]:
