@@ -10,8 +10,8 @@ EventsExecutor), it takes the newest leader state from a polled subscription and
 ``RobotStatus``, and half a period after the set's stamp its timer publishes its ``PoseStamped``
 (the ``phased_pose`` lever). It computes nothing: no step, no plant, no checks. A stand-in sensor
 takes every pose at its 20 Hz tick (``formation_ros.polled.LatestSamples``) and publishes each
-robot's ``NeighbourSet`` with the robots within 3 m of a ring of side 1 m, as range_sensor_sim does;
-a stand-in leader publishes a ``LeaderState`` each tick. There is no recorder, leader, monitor or
+robot's ``NeighbourSet`` with the robots within 3 m on the benchmark ring (formation_core.ring,
+side 1 m), as range_sensor_sim does; a stand-in leader publishes a ``LeaderState`` each tick. There is no recorder, leader, monitor or
 markers work: what is left is the cost of the messages and wakes themselves.
 
 Per run it prints the robots' CPU per tick (their own ``time.process_time`` over the measured
@@ -39,19 +39,19 @@ from formation_coordinator.runner.processes import ProcessGroup, dds_environment
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 RATE_HZ = 20.0
-SIDE_M = 1.0
-RANGE_M = 3.0
+RANGE_M = 3.0                   # the ring's sensing range (formation_core.ring)
 
 # argv: role index n rate open_at window_s (open_at: the window's start, s since the epoch, the
 # same for every process). Prints one JSON line when its window is over.
 STAND_IN = r'''
-import json, math, sys, time
+import json, sys, time
 import numpy as np
 import rclpy
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from formation_msgs.msg import LeaderState, NeighbourSet, RobotStatus
 from geometry_msgs.msg import PoseStamped
+from formation_core.ring import ring_start
 from formation_ros.polled import LatestSample, LatestSamples
 from formation_ros.qos import LATEST_QOS, STREAM_QOS
 
@@ -75,9 +75,7 @@ if role == 'robot':
     pose_pub = node.create_publisher(PoseStamped, 'pose', STREAM_QOS)
     status_pub = node.create_publisher(RobotStatus, 'status', STREAM_QOS)
     leader = LatestSample(node, LeaderState, '/formation/leader', LATEST_QOS)
-    angle = 2 * math.pi * index / n
-    radius = 0.5 / math.sin(math.pi / n)
-    position = (radius * math.cos(angle), radius * math.sin(angle))
+    position = tuple(float(v) for v in ring_start(n, jitter_m=0.0)[index])
     due = [None]
 
     def on_set(msg):

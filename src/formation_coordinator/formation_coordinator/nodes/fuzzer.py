@@ -266,9 +266,9 @@ class FuzzerNode(Node):
                     stamps=one.stamps)))
         others = [int(i) for i in self.scenario.ids if int(i) != robot] or [robot + 1]
         n = len(others)
-        for kind in ('mismatched_arrays', 'duplicate_ids') * 2:
-            copies = 2 if kind == 'duplicate_ids' else 1     # the observer's set once, or twice
-            counts = [n] * copies if copies == 2 else [n + 1]  # one count too many for the entries
+        # (kind, how often the observer's set is listed, its counts): one count too many for the
+        # entries, or the observer named twice.
+        for kind, copies, counts in (('mismatched_arrays', 1, [n + 1]), ('duplicate_ids', 2, [n, n])) * 2:
             out.append((kind, NeighbourSets(
                 header=self._header(NeighbourSets(), kind).header, observer_ids=[robot] * copies,
                 sensing_ranges=[5.0] * copies, counts=counts, ids=others * copies,
