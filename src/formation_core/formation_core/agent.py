@@ -139,6 +139,11 @@ class Team:
         return grad_rows, social_rows, index, grad_slots, grad_slot_rows, _uniform(grad_slot_rows, grad_rows.size)
 
     @functools.cached_property
+    def _max_slot_id(self) -> int:
+        """The largest partner id (-1 without partners)."""
+        return int(self.slot_ids.max()) if self.slot_ids.size else -1
+
+    @functools.cached_property
     def _any_perfect(self) -> bool:
         return bool(np.any(self.perfect))
 
@@ -294,7 +299,7 @@ def agent_step(team: Team, references: np.ndarray, positions: np.ndarray, neighb
     partner_tilde = np.zeros((slots, n))
     if slots and j_max and present.any():
         # Partners by id: sort the (row, id) keys of what was sensed, look every slot up.
-        span = int(max(nid.max(), team.slot_ids.max())) + 1
+        span = max(int(nid.max()), team._max_slot_id) + 1
         keys = np.where(present, np.arange(r)[:, None] * span + nid, -1).reshape(-1)
         order = np.argsort(keys, kind='stable')              # equal ids: the first column, as listed
         sorted_keys = keys[order]
@@ -303,19 +308,18 @@ def agent_step(team: Team, references: np.ndarray, positions: np.ndarray, neighb
         sensed = sorted_keys[pos] == query
         flat = order[pos]
         partner_tilde[sensed] = tilde[flat[sensed]]
-    social_mask = present & np.asarray(team.social, dtype=bool)[:, None]
+    social_mask = present & team.social[:, None]
     social_flat = np.flatnonzero(social_mask.reshape(-1))
-    step = agent_step_edges(team, y, positions, sensed, partner_tilde, social_flat // max(j_max, 1),
-                            tilde[social_flat], x0, x0_next, dt)
-    used = social_mask.reshape(-1).copy()
-    by_gradient = sensed & ~np.asarray(team.social, dtype=bool)[team.slot_rows]
-    used[flat[by_gradient]] = True
-    return dataclasses.replace(step, neighbours_used=used.reshape(r, j_max))
+    used = social_mask.reshape(-1)                         # a new array: the mask is not kept
+    used[flat[sensed & ~team.social[team.slot_rows]]] = True
+    return agent_step_edges(team, y, positions, sensed, partner_tilde, social_flat // max(j_max, 1),
+                            tilde[social_flat], x0, x0_next, dt, neighbours_used=used.reshape(r, j_max))
 
 
 def agent_step_edges(team: Team, references: np.ndarray, positions: np.ndarray, partner_sensed: np.ndarray,
                      partner_tilde: np.ndarray, neighbour_rows: np.ndarray, neighbour_tilde: np.ndarray,
-                     x0: np.ndarray, x0_next: np.ndarray, dt: float, rho: np.ndarray | None = None) -> AgentStep:
+                     x0: np.ndarray, x0_next: np.ndarray, dt: float, rho: np.ndarray | None = None,
+                     neighbours_used: np.ndarray | None = None) -> AgentStep:
     """One tick of r robots from edge lists: implements eqs. (4)-(7) in the leader frame, then the plant input.
 
     The computation of :func:`agent_step` (which calls this), with what was sensed given per
@@ -334,6 +338,7 @@ def agent_step_edges(team: Team, references: np.ndarray, positions: np.ndarray, 
         neighbour_tilde: ``(Q, n)`` its measured position in the leader frame [m].
         x0, x0_next: ``(n,)`` x0(t_k) and x0(t_{k+1}) [m; world frame]. dt: the tick [s], > 0.
         rho: ``(r,)`` :func:`tracking_error` of these positions and references, if the caller has it.
+        neighbours_used: the result's :attr:`AgentStep.neighbours_used` (:func:`agent_step` has it).
     """
     y = np.asarray(references, dtype=float)
     x0 = np.asarray(x0, dtype=float)
@@ -352,7 +357,7 @@ def agent_step_edges(team: Team, references: np.ndarray, positions: np.ndarray, 
     if social_rows.size == 0:                              # every robot on the gradient law
         step = advance_pairs(y, _partner_terms(team, offset, team.slot_rows, team.slot_rows, partner_sensed,
                                                partner_tilde, slice(None), None, team.slot_uniform), advance)
-        return _agent_result(step, rho, rate, partners_sensed, x0, x0_next, y, dt)
+        return _agent_result(step, rho, rate, partners_sensed, x0, x0_next, y, dt, neighbours_used)
     new = np.empty_like(y)
     value, gnorm = np.zeros(r), np.zeros(r)
     limited, advanced = np.zeros(r, dtype=bool), np.zeros(r)
@@ -376,7 +381,7 @@ def agent_step_edges(team: Team, references: np.ndarray, positions: np.ndarray, 
     velocity = (np.asarray(x0_next, dtype=float) + new - ref_world) / dt
     return AgentStep(references=new, tracking_error=rho, s_rate=rate, value=value, gradient_norm=gnorm,
                      partners_sensed=partners_sensed, limited=limited, path_advance=advanced,
-                     neighbours_used=None, reference_world=ref_world, reference_velocity=velocity)
+                     neighbours_used=neighbours_used, reference_world=ref_world, reference_velocity=velocity)
 
 
 def _partner_terms(team: Team, offset, team_rows, rows, sensed, tilde, robots, slots, uniform) -> PairTerms:
@@ -388,10 +393,10 @@ def _partner_terms(team: Team, offset, team_rows, rows, sensed, tilde, robots, s
                      leader_distances=team.leader_distances[robots], uniform=uniform)
 
 
-def _agent_result(step, rho, rate, partners_sensed, x0, x0_next, y, dt) -> AgentStep:
+def _agent_result(step, rho, rate, partners_sensed, x0, x0_next, y, dt, neighbours_used) -> AgentStep:
     ref_world = x0 + y
     velocity = (np.asarray(x0_next, dtype=float) + step.references - ref_world) / dt
     return AgentStep(references=step.references, tracking_error=rho, s_rate=rate, value=step.value,
                      gradient_norm=step.gradient_norm if step.gradient_norm is not None else _row_norm(step.gradient),
                      partners_sensed=partners_sensed, limited=step.limited, path_advance=step.advanced,
-                     neighbours_used=None, reference_world=ref_world, reference_velocity=velocity)
+                     neighbours_used=neighbours_used, reference_world=ref_world, reference_velocity=velocity)

@@ -127,17 +127,21 @@ _COLUMN_SUM_MAX = 8
 
 
 def sum_rows(rows: np.ndarray, values: np.ndarray, m: int, uniform: int = 0) -> np.ndarray:
-    """``(m,)`` the sum of ``values`` ``(S,)`` per robot ``rows`` ``(S,)``, added in entry order from 0.
+    """``(m, ...)`` the sum of ``values`` ``(S,)`` or ``(S, n)`` per robot ``rows`` ``(S,)``, added in
+    entry order from 0 (each column of a 2-D ``values`` on its own).
 
     ``np.bincount``; with a uniform layout of K <= 8 entries per robot (``uniform = K``, see
-    :class:`PairTerms`) the same additions column by column, which is faster for small K.
+    :class:`PairTerms`) the same additions entry by entry, which is faster for small K.
     """
-    if 0 < uniform <= _COLUMN_SUM_MAX and values.size == m * uniform:
-        v = values.reshape(m, uniform)
+    if 0 < uniform <= _COLUMN_SUM_MAX and values.shape[0] == m * uniform:
+        v = values.reshape(m, uniform, *values.shape[1:])
         total = 0.0 + v[:, 0]
         for k in range(1, uniform):
             total = total + v[:, k]
         return total
+    if values.ndim == 2:
+        return np.column_stack([np.bincount(rows, weights=values[:, k], minlength=m)[:m]
+                                for k in range(values.shape[1])]).reshape(m, values.shape[1])
     return np.bincount(rows, weights=values, minlength=m)[:m]
 
 
@@ -172,9 +176,7 @@ class _Geometry:
         e = self.d2 - self.a2
         we = self.w * e
         value = sum_rows(self.rows, we * e, self.m, self.uniform)
-        grad = np.empty((self.m, self.n))
-        for k in range(self.n):
-            grad[:, k] = 4.0 * sum_rows(self.rows, we * self.d[:, k], self.m, self.uniform)
+        grad = 4.0 * sum_rows(self.rows, we[:, None] * self.d, self.m, self.uniform)
         if self.leader:
             e0 = self.y2 - self.a02
             value = value + self.w0 * e0 ** 2

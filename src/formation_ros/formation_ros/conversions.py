@@ -82,12 +82,21 @@ def check_finite(name: str, value: np.ndarray) -> np.ndarray:
     return value
 
 
+def finite_point(name: str, p) -> np.ndarray:
+    """``(3,)`` of a geometry_msgs/Point or Vector3 whose coordinates are finite, else :class:`BadMessage`."""
+    x, y, z = p.x, p.y, p.z
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+        raise BadMessage(f'{name} must be finite, got {[x, y, z]}')
+    return np.array([x, y, z], dtype=float)
+
+
 def pose_position(msg) -> np.ndarray:
     """Validated position ``(3,)`` [m; world] of a PoseStamped (its orientation finite too)."""
     check_frame(msg.header)
     q = msg.pose.orientation
-    check_finite('pose.orientation', np.array([q.x, q.y, q.z, q.w], dtype=float))
-    return check_finite('pose.position', from_point(msg.pose.position))
+    if not (math.isfinite(q.x) and math.isfinite(q.y) and math.isfinite(q.z) and math.isfinite(q.w)):
+        raise BadMessage(f'pose.orientation must be finite, got {[q.x, q.y, q.z, q.w]}')
+    return finite_point('pose.position', msg.pose.position)
 
 
 # --- stamps (wall time) -------------------------------------------------------------------------
@@ -127,8 +136,8 @@ class StampGuard:
 def check_sensed_stamps(stamps: np.ndarray, set_stamp_s: float) -> np.ndarray:
     """``stamps`` (K,) of sensed poses [s], or :class:`BadMessage`: each within :data:`SENSED_MAX_AGE_S`
     before the neighbour set's stamp ``set_stamp_s`` and at most :data:`STAMP_MAX_AHEAD_S` after it."""
-    if stamps.size and ((stamps > set_stamp_s + STAMP_MAX_AHEAD_S).any()
-                        or (stamps < set_stamp_s - SENSED_MAX_AGE_S).any()):
+    if stamps.size and (stamps.max() > set_stamp_s + STAMP_MAX_AHEAD_S
+                        or stamps.min() < set_stamp_s - SENSED_MAX_AGE_S):
         worst = float((stamps - set_stamp_s)[np.argmax(np.abs(stamps - set_stamp_s))])
         raise BadMessage(f'stamps must lie within {SENSED_MAX_AGE_S:g} s before and {STAMP_MAX_AHEAD_S:g} s after '
                          f'header.stamp, got {worst:+.3f} s')
@@ -141,10 +150,14 @@ SMALL_SET = 64
 
 def check_distinct_ids(ids: np.ndarray, observer: int) -> None:
     """A neighbour set's ``ids`` name distinct robots other than its ``observer``, else :class:`BadMessage`."""
-    if (ids == observer).any():
+    if ids.shape[0] <= SMALL_SET:
+        listed = ids.tolist()
+        named, distinct = observer in listed, len(set(listed)) == len(listed)
+    else:
+        named, distinct = bool((ids == observer).any()), np.unique(ids).shape[0] == ids.shape[0]
+    if named:
         raise BadMessage(f'ids must not name the observer {observer}, got {ids.tolist()[:20]}')
-    if ids.shape[0] > 1 and (len(set(ids.tolist())) if ids.shape[0] <= SMALL_SET else np.unique(ids).shape[0]) \
-            != ids.shape[0]:
+    if not distinct:
         raise BadMessage(f'ids must be distinct, got {ids.tolist()[:20]}')
 
 
@@ -316,13 +329,12 @@ def status_arrays(msg, expected_id: int | None = None, validate: bool = True) ->
         if expected_id is not None and int(msg.robot_id) != int(expected_id):
             raise BadMessage(f"robot_id {msg.robot_id} published on robot {expected_id}'s status topic")
         check_frame(msg.header)
+    point = finite_point if validate else (lambda _name, p: from_point(p))
     out = StatusArrays(int(msg.robot_id), int(msg.state), stamp_nanoseconds(msg.header.stamp),
-                       from_point(msg.position), from_point(msg.reference), from_point(msg.reference_relative),
-                       float(msg.tracking_error))
-    if validate:
-        for name in ('position', 'reference', 'reference_relative'):
-            check_finite(name, getattr(out, name))
-        check_finite('tracking_error', np.array([out.tracking_error]))
+                       point('position', msg.position), point('reference', msg.reference),
+                       point('reference_relative', msg.reference_relative), float(msg.tracking_error))
+    if validate and not math.isfinite(out.tracking_error):
+        raise BadMessage(f'tracking_error must be finite, got {[out.tracking_error]}')
     return out
 
 
@@ -377,8 +389,7 @@ def leader_arrays(msg) -> tuple[float, float, np.ndarray, np.ndarray]:
     s0, rate = msg.s0, msg.s0_rate
     if not (math.isfinite(s0) and math.isfinite(rate)):
         raise BadMessage(f's0, s0_rate must be finite, got {[s0, rate]}')
-    return (float(s0), float(rate), check_finite('position', from_point(msg.position)),
-            check_finite('velocity', from_point(msg.velocity)))
+    return float(s0), float(rate), finite_point('position', msg.position), finite_point('velocity', msg.velocity)
 
 
 def fill_leader_state(msg, stamp, s0: float, s0_rate: float, rho_a: float, running: bool, position: np.ndarray,

@@ -37,7 +37,12 @@ def set_yaw(q: Quaternion, theta: float) -> None:
 
 def pose_stamped(vector, stamp, frame_id: str = WORLD_FRAME, yaw: float = 0.0) -> PoseStamped:
     """A PoseStamped at ``vector`` [m] rotated by ``yaw`` [rad] about z (identity orientation by default)."""
-    msg = PoseStamped()
+    return fill_pose_stamped(PoseStamped(), vector, stamp, frame_id, yaw)
+
+
+def fill_pose_stamped(msg: PoseStamped, vector, stamp, frame_id: str = WORLD_FRAME, yaw: float = 0.0) -> PoseStamped:
+    """Set every field of ``msg`` as :func:`pose_stamped` would, and return it (a node that publishes
+    often reuses one object: a publish converts the message before it returns)."""
     set_header(msg.header, stamp, frame_id)
     set_xyz(msg.pose.position, vector)
     set_yaw(msg.pose.orientation, yaw)

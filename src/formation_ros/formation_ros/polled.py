@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile
+from rclpy.qos import HistoryPolicy, QoSProfile
 
 #: Suffix of the companion node's name.
 POLLED_SUFFIX = '_polled'
@@ -38,8 +38,9 @@ def companion_node(node: Node) -> Node:
 
 
 def received_time(received_ns: int | None, now_ns: int) -> int:
-    """When a sample came [ns; the node's clock]: the time DDS received it (never after ``now_ns``,
-    the receiver's clock read after the take), or ``now_ns`` for one from a callback (None)."""
+    """When a sample came [ns; the node's clock]: the time DDS received it, at most ``now_ns`` (the
+    receiver's clock at the take: a sample that came after the clock was read counts as received
+    then), or ``now_ns`` for one from a callback (None)."""
     return now_ns if received_ns is None else min(received_ns, now_ns)
 
 
@@ -56,6 +57,8 @@ class LatestSample:
         self._owns_node = companion is None
         self.node = companion_node(node) if companion is None else companion
         self._subscription = self.node.create_subscription(msg_type, resolved, lambda msg: None, qos)
+        # Keep last 1: the reader holds at most the newest sample, so one take finds it.
+        self._single = qos.history == HistoryPolicy.KEEP_LAST and qos.depth == 1
 
     def take(self):
         """The newest sample since the last take, with the time DDS received it [ns; system clock],
@@ -64,6 +67,8 @@ class LatestSample:
         with self._subscription.handle:
             while (taken := self._subscription.handle.take_message(self._msg_type, False)) is not None:
                 latest = taken
+                if self._single:
+                    break
         if latest is None:
             return None
         msg, info = latest

@@ -35,7 +35,7 @@ from formation_ros import levers, names
 from formation_ros.lockstep import Ticks
 from formation_ros.config import ConfigError
 from formation_ros.demand import DemandWatch
-from formation_ros.messages import pose_stamped
+from formation_ros.messages import fill_pose_stamped
 from formation_ros.node_main import DropCounter, ParameterReader, main_for
 from formation_ros.polled import LatestSample, received_time
 from formation_ros.qos import COMMAND_QOS, input_qos, stream_qos
@@ -71,6 +71,7 @@ class WallTick:
     """A wall-time tick that steps: what :meth:`RobotAgentNode.wall_begin` found, for :meth:`~RobotAgentNode.wall_end`."""
 
     now: object                    # rclpy Time of the tick
+    stamp: object                  # the same as a builtin_interfaces/Time
     t: float                       # the tick's time [s]
     status: RobotStatus            # filled up to the step fields
     position: np.ndarray           # (3,) x_i(t) [m; world]
@@ -131,6 +132,8 @@ class RobotAgentNode(Node):
         self._shared_inputs = shared_inputs
 
         self._pose_pub = self.create_publisher(PoseStamped, names.POSE, qos)
+        # Filled anew for each publish (publish converts it at once): one object each, not one per tick.
+        self._pose_msg, self._ref_msg = PoseStamped(), PoseStamped()
         self._ref_pub = self.create_publisher(PoseStamped, names.REFERENCE, qos)
         self._status_pub = self.create_publisher(RobotStatus, names.STATUS, qos)
         # Wall time, one robot per process (the polled_leader lever): the newest leader state is
@@ -264,8 +267,9 @@ class RobotAgentNode(Node):
         if self.take_neighbours(now.nanoseconds, ids, pos, stamps):
             self._tick(now)
 
-    def _on_leader(self, msg: LeaderState, received_ns: int | None = None) -> None:
-        """A leader state, received at ``received_ns`` [ns; the node's clock] (None: now)."""
+    def _on_leader(self, msg: LeaderState, received_ns: int | None = None, now_ns: int | None = None) -> None:
+        """A leader state, received at ``received_ns`` [ns; the node's clock] (None: now), taken at
+        ``now_ns`` (None: the clock read now)."""
         try:
             _, _, x0, v0 = conv.leader_arrays(msg)
         except conv.BadMessage as exc:
@@ -274,7 +278,7 @@ class RobotAgentNode(Node):
         if self._lockstep:
             self.take_lockstep_leader(msg.header.stamp, x0, msg.running)
             return
-        now_ns = self.get_clock().now().nanoseconds
+        now_ns = self.get_clock().now().nanoseconds if now_ns is None else now_ns
         try:
             stamp = self._leader_stamp.admit(msg.header.stamp, now_ns * 1e-9)
         except conv.BadMessage as exc:
@@ -282,10 +286,11 @@ class RobotAgentNode(Node):
             return
         self.take_leader(received_time(received_ns, now_ns), stamp, x0, v0, msg.running)
 
-    def _poll_leader(self) -> None:
-        """Take the newest leader state from a polled subscription, if one came since the last tick."""
+    def _poll_leader(self, now_ns: int) -> None:
+        """Take the newest leader state from a polled subscription, if one came since the last tick
+        (the tick at ``now_ns`` [ns; the node's clock])."""
         if self._leader_input is not None and (sample := self._leader_input.take()) is not None:
-            self._on_leader(*sample)
+            self._on_leader(*sample, now_ns)
 
     def destroy_node(self) -> None:
         if self._leader_input is not None:
@@ -357,7 +362,7 @@ class RobotAgentNode(Node):
         otherwise the tick is returned for :meth:`wall_end` with the step's inputs.
         """
         now_ns, stamp = now.nanoseconds, now.to_msg()
-        self._poll_leader()
+        self._poll_leader(now_ns)
         dt = self._period if self._last_tick_ns is None else min(2.0 * self._period, (now_ns - self._last_tick_ns) * 1e-9)
         self._last_tick_ns = now_ns
         self._move_plant_to(now_ns)
@@ -392,7 +397,7 @@ class RobotAgentNode(Node):
         if self._ref_tilde is None:
             self._ref_tilde = position - x0               # the reference starts on the robot
         ref_world = x0 + self._ref_tilde
-        rho = float(np.linalg.norm(position - ref_world))
+        rho = math.hypot(*(position - ref_world).tolist())
         status.tracking_error = rho
         if not self._leader[4]:
             status.state = RobotStatus.STATE_READY        # the leader waits for every robot
@@ -412,7 +417,7 @@ class RobotAgentNode(Node):
 
         # Neighbours in the leader frame, each with x0 at the time its pose was taken.
         _, ids, sensed, stamps = self._neighbours
-        return WallTick(now, t, status, position, heading, pose_stamp, ref_world, stamps, defer_pose,
+        return WallTick(now, stamp, t, status, position, heading, pose_stamp, ref_world, stamps, defer_pose,
                         (position, x0, self._leader_at(t + dt), ids, sensed, self._leader_at(stamps), dt))
 
     def wall_end(self, tick: WallTick, step: AgentStep) -> None:
@@ -422,7 +427,7 @@ class RobotAgentNode(Node):
         self._fill_step_status(status, step)
         used = step.neighbours_used[0]
         status.sensed_pose_age = float(tick.t - tick.stamps[used].min()) if used.any() else 0.0
-        self._publish(tick.now.to_msg(), tick.position, tick.ref_world, self._ref_tilde, status, tick.heading,
+        self._publish(tick.stamp, tick.position, tick.ref_world, self._ref_tilde, status, tick.heading,
                       tick.pose_stamp, not tick.defer_pose)
         if self.config.external:
             dt = tick.step_inputs[-1]
@@ -560,7 +565,7 @@ class RobotAgentNode(Node):
         else:
             state, heading = self._plant_at(now.nanoseconds)
             position, stamp = conv.to3(self._plant.position(state)), now.to_msg()
-        self._pose_pub.publish(pose_stamped(position, stamp, yaw=heading))
+        self._pose_pub.publish(fill_pose_stamped(self._pose_msg, position, stamp, yaw=heading))
 
     def _plant_at(self, now_ns: int) -> tuple[object, float]:
         """(state, heading [rad]) of the simulated plant at ``now_ns``: moved from the instant it
@@ -771,9 +776,10 @@ class RobotAgentNode(Node):
         conv.set_xyz(status.reference, reference)
         conv.set_xyz(status.reference_relative, reference_tilde)
         if publish_pose:
-            self._pose_pub.publish(pose_stamped(position, stamp if pose_stamp is None else pose_stamp, yaw=heading))
+            self._pose_pub.publish(fill_pose_stamped(self._pose_msg, position,
+                                                     stamp if pose_stamp is None else pose_stamp, yaw=heading))
         if self._reference_demand[0]:
-            self._ref_pub.publish(pose_stamped(reference, stamp))
+            self._ref_pub.publish(fill_pose_stamped(self._ref_msg, reference, stamp))
         self._status_pub.publish(status)
 
 
