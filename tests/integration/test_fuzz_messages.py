@@ -2,7 +2,7 @@
 
 The ``fuzzer`` node publishes, on every topic that a node of the graph subscribes to, ten times
 the topic's rate of bad messages for 10 s: random bytes, truncated CDR and huge length fields
-(the middleware cannot decode them and drops them before any callback), NaN and infinite
+(rclpy drops them before any callback; a polled input refuses and counts them), NaN and infinite
 fields, wrong frames, unknown and negative ids, neighbour sets naming their observer or a robot
 twice, arrays of mismatched and huge length, stamps 10^3-10^6 s off. Every node stays up (the
 run ends normally: the runner fails a run whose node exits), counts what it dropped, and the
@@ -11,6 +11,7 @@ formation still converges as far as without the fuzzer.
 
 from __future__ import annotations
 
+import functools
 import json
 import re
 import struct
@@ -22,7 +23,7 @@ from rclpy.serialization import deserialize_message
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from formation_bag import iter_raw_messages, message_class, message_definition
+from formation_bag import CdrDecoder, iter_raw_messages, message_class, message_definition
 from formation_core.scenario import load_scenario
 from formation_coordinator.nodes.fuzzer import FuzzerNode, stamp_parts
 from formation_coordinator.runner import RunOptions
@@ -125,6 +126,9 @@ def test_fuzzed_messages_are_dropped_and_the_formation_still_converges(tmp_path,
 
 # --- the fuzzer never sends a message a receiver should take ---------------------------------------
 
+#: What wall-time nodes take through formation_ros.polled (the leader state, statuses, poses).
+POLLED_TYPES = ('formation_msgs/msg/LeaderState', 'formation_msgs/msg/RobotStatus', 'geometry_msgs/msg/PoseStamped')
+
 def _receiver_check(msgtype: str, topic_robot: int, ids):
     """What a node of the graph checks on a message of ``msgtype`` (the same conversions it uses)."""
     if msgtype == 'geometry_msgs/msg/PoseStamped':
@@ -152,26 +156,32 @@ def _receiver_check(msgtype: str, topic_robot: int, ids):
 def test_every_fuzzed_message_breaks_a_rule_its_receiver_checks(in_process, topic, msgtype):
     """Each message of the fuzzer's pools, with its header stamp written as at publication, is
     undecodable or refused by the receiver's own checks (BadMessage): so a run that converges under
-    the fuzzer converges because the receivers drop what they must, not because nothing was bad."""
+    the fuzzer converges because the receivers drop what they must, not because nothing was bad.
+    With each decoder a receiver may use: rclpy's (a callback) and, for the types that are polled
+    on wall time, rosbags' (formation_bag.CdrDecoder)."""
     fuzzer = in_process.add(FuzzerNode, scenario_file=str(SCENARIO), seed=3)
     pool = fuzzer._pool(topic, msgtype)
     check = _receiver_check(msgtype, 1, [int(i) for i in HEX.ids])
     now = time.time()
     fresh = struct.pack('<iI', *stamp_parts(now))
-    refused: dict[str, int] = {}
-    for kind, data, patch in pool.entries:
-        if patch and len(data) >= 12:
-            data = data[:4] + fresh + data[12:]
-        guard = conv.StampGuard()
-        guard.last = now - 0.05                          # the receiver took a good message 50 ms ago
-        try:
-            msg = deserialize_message(data, message_class(msgtype))
-        except Exception:                                # noqa: BLE001 - whatever the middleware's decoder raises
-            refused['undecodable'] = refused.get('undecodable', 0) + 1
-            continue
-        with pytest.raises(conv.BadMessage):
-            check(msg)
-            guard.admit(msg.header.stamp, now)
-        refused[kind] = refused.get(kind, 0) + 1
-    assert {'nan', 'wrong_frame', 'wrong_stamp'} <= set(refused), refused
-    assert sum(refused.values()) == len(pool.entries)
+    decoders = {'rclpy': functools.partial(deserialize_message, message_type=message_class(msgtype))}
+    if msgtype in POLLED_TYPES:
+        decoders['rosbags'] = CdrDecoder(msgtype)
+    for decoder, decode in decoders.items():
+        refused: dict[str, int] = {}
+        for kind, data, patch in pool.entries:
+            if patch and len(data) >= 12:
+                data = data[:4] + fresh + data[12:]
+            guard = conv.StampGuard()
+            guard.last = now - 0.05                      # the receiver took a good message 50 ms ago
+            try:
+                msg = decode(data)
+            except Exception:                            # noqa: BLE001 - whatever the decoder raises
+                refused['undecodable'] = refused.get('undecodable', 0) + 1
+                continue
+            with pytest.raises(conv.BadMessage):
+                check(msg)
+                guard.admit(msg.header.stamp, now)
+            refused[kind] = refused.get(kind, 0) + 1
+        assert {'nan', 'wrong_frame', 'wrong_stamp'} <= set(refused), (decoder, refused)
+        assert sum(refused.values()) == len(pool.entries), decoder

@@ -21,6 +21,7 @@ import yaml
 from formation_msgs.msg import LeaderState, NeighbourSet, RobotStatus
 from geometry_msgs.msg import PoseStamped
 from rclpy.duration import Duration
+from rclpy.serialization import serialize_message
 
 from formation_bag import topic_counts
 from formation_core.ring import ring_scenario_data
@@ -207,11 +208,43 @@ def test_a_polled_leader_state_is_handed_over_newest_first_and_once(in_process):
         polled.destroy()
 
 
+def test_a_polled_sample_that_does_not_decode_is_refused_and_the_next_one_taken(in_process):
+    """Polled inputs are taken serialized and decoded by rosbags (the rosbags_decode lever): bytes
+    that are not a LeaderState are a BadMessage naming the type, where rclpy's take drops them silently."""
+    owner = in_process.probe('owner')
+    polled = LatestSample(owner, LeaderState, names.LEADER_STATE, LATEST_QOS)
+    try:
+        sender = in_process.probe('sender')
+        pub = sender.create_publisher(LeaderState, names.LEADER_STATE, STREAM_QOS)
+        in_process.spin_until(lambda: pub.get_subscription_count() == 1, DEADLINE_S, 'the polled reader to match')
+        msg = LeaderState()
+        conv.fill_leader_state(msg, sender.get_clock().now().to_msg(), 4.0, 0.5, 0.0, True, np.zeros(2),
+                               np.zeros(2), 1, [7])
+        good = serialize_message(msg)
+        for bad in (good[:30], b'\x00\x01\x00\x00' + bytes(range(200, 240))):
+            pub.publish(bad)
+            time.sleep(0.5)
+            with pytest.raises(conv.BadMessage, match='not a serialized formation_msgs/msg/LeaderState'):
+                polled.take()
+            assert polled.take() is None                                 # refused once, then gone
+        pub.publish(good)
+        time.sleep(0.5)
+        taken, _ = polled.take()
+        assert (taken.s0, taken.s0_rate, bool(taken.running), list(taken.stale_robot_ids)) == (4.0, 0.5, True, [7])
+        assert conv.leader_arrays(taken)[0] == 4.0                        # the node's checks read it alike
+    finally:
+        polled.destroy()
+
+
 def test_polled_statuses_hand_over_each_robots_newest_once(in_process):
     """formation_ros.polled.LatestSamples: what the leader and the monitor read the statuses through."""
     owner = in_process.probe('owner')
     topics = [names.robot_topic(i, names.STATUS) for i in (3, 4, 5)]
     polled = LatestSamples(owner, RobotStatus, topics, LATEST_QOS)
+
+    def refuse(k, exc):
+        raise AssertionError(f'status {k} refused: {exc}')
+
     try:
         assert polled.node.get_name() == 'owner_polled'
         sender = in_process.probe('sender')
@@ -219,7 +252,7 @@ def test_polled_statuses_hand_over_each_robots_newest_once(in_process):
         in_process.spin_until(lambda: all(p.get_subscription_count() == 1 for p in pubs), DEADLINE_S,
                               'the polled readers to match')
         taken: list[tuple[int, int, float, int]] = []
-        polled.take(lambda k, msg, received_ns: taken.append((k, msg.robot_id, msg.tracking_error, received_ns)))
+        polled.take(lambda k, msg, received_ns: taken.append((k, msg.robot_id, msg.tracking_error, received_ns)), refuse)
         assert taken == []
         sent_ns = time.time_ns()
         for rho in (0.1, 0.2):                                           # robots 3 and 5, not 4
@@ -228,11 +261,11 @@ def test_polled_statuses_hand_over_each_robots_newest_once(in_process):
                 msg.robot_id, msg.tracking_error = 3 + k, rho
                 pubs[k].publish(msg)
         time.sleep(1.0)
-        polled.take(lambda k, msg, received_ns: taken.append((k, msg.robot_id, msg.tracking_error, received_ns)))
+        polled.take(lambda k, msg, received_ns: taken.append((k, msg.robot_id, msg.tracking_error, received_ns)), refuse)
         assert [(k, i, rho) for k, i, rho, _ in taken] == [(0, 3, 0.2), (2, 5, 0.2)]   # in topic order, newest
         assert all(sent_ns <= t <= time.time_ns() for *_, t in taken)
         taken.clear()
-        polled.take(lambda *sample: taken.append(sample))
+        polled.take(lambda *sample: taken.append(sample), refuse)
         assert taken == []                                               # handed over once
     finally:
         polled.destroy()
@@ -262,11 +295,11 @@ def test_a_wall_time_sensor_senses_each_robots_newest_pose_and_forgets_a_stale_o
 
     for x2 in (0.5, 0.8, 1.0):                             # between two ticks: the newest is sensed
         send(x2)
+    stopped = time.monotonic()                             # the last pose was sent; DDS receives it after
     in_process.spin_until(lambda: sensed_robot_2(), DEADLINE_S, 'robot 1 to sense robot 2')
     assert sensed_robot_2()[0] == 1.0, sensed_robot_2()
     # The poses stop: once older than the stale timeout (by the time DDS received them), robot 2
     # is no longer sensed, and the ticks go on.
-    stopped = time.monotonic()
     in_process.spin_until(lambda: sets[-1].ids.tolist() == [] and len(sensed_robot_2()) > 2, DEADLINE_S,
                           'robot 2 to go stale')
     assert time.monotonic() - stopped >= 0.9 * STALE_S

@@ -352,6 +352,37 @@ def test_message_definition_of_an_installed_type_decodes_like_the_typestore():
                           'geometry_msgs/msg/Pose', 'geometry_msgs/msg/Point', 'geometry_msgs/msg/Quaternion'}
 
 
+def test_cdr_decoder_reads_what_rclpy_serializes_and_refuses_what_is_not_a_message():
+    """CdrDecoder (what polled inputs decode with): the fields of rclpy's CDR, by name; bytes that
+    are no such message are a ValueError naming the type."""
+    import numpy as np
+    from formation_msgs.msg import NeighbourSet, RobotStatus
+    from rclpy.serialization import serialize_message
+
+    status = RobotStatus()
+    status.header.frame_id, status.header.stamp.sec, status.header.stamp.nanosec = 'world', 12, 345
+    status.robot_id, status.state, status.tracking_error = 7, 2, 0.25
+    status.position.x, status.reference_relative.z, status.step_limited = 1.5, -2.0, True
+    decoded = formation_bag.CdrDecoder('formation_msgs/msg/RobotStatus')(serialize_message(status))
+    assert (decoded.header.frame_id, decoded.header.stamp.sec, decoded.header.stamp.nanosec) == ('world', 12, 345)
+    assert (decoded.robot_id, decoded.state, decoded.tracking_error) == (7, 2, 0.25)
+    assert (decoded.position.x, decoded.reference_relative.z, decoded.step_limited) == (1.5, -2.0, True)
+
+    sets = NeighbourSet()
+    sets.header.frame_id, sets.robot_id, sets.ids, sets.positions = 'world', 3, [1, 4], [0.5] * 6
+    sets.distances, sets.stamps = [1.0, 2.0], [10.0, 10.5]
+    decode = formation_bag.CdrDecoder('formation_msgs/msg/NeighbourSet')
+    data = serialize_message(sets)
+    decoded = decode(data)
+    assert decoded.ids.tolist() == [1, 4] and np.array_equal(decoded.positions, [0.5] * 6)
+    at = data.index(b''.join(v.to_bytes(4, 'little') for v in (2, 1, 4)))    # ids: length 2, then 1 and 4
+    huge = bytearray(data)
+    huge[at:at + 4] = (10 ** 6).to_bytes(4, 'little')
+    for bad in (data[:30], bytes(huge), b'\x00\x01\x00\x00' + bytes(range(200, 240))):
+        with pytest.raises(ValueError, match=r'not a serialized formation_msgs/msg/NeighbourSet \(\d+ bytes\)'):
+            decode(bad)
+
+
 # --- what the analysis and the run summary make of a continued bag ----------------------------------------
 
 def test_analysis_and_summary_of_a_bag_continued_after_a_kill(tmp_path):

@@ -5,6 +5,7 @@ an MCAP file (the recorder uses it; so can a live viewer that announces schemas)
 ``<prefix>/share/<pkg>/msg/<Type>.msg`` files under ``AMENT_PREFIX_PATH`` and imports nothing
 from ROS. :func:`message_class` resolves ``pkg/msg/Type`` to the installed generated class by
 importing ``pkg.msg`` (only that needs the message package installed; never rclpy).
+:class:`CdrDecoder` decodes a type's serialized CDR with rosbags, from that same definition.
 """
 
 from __future__ import annotations
@@ -13,6 +14,10 @@ import importlib
 import os
 import pathlib
 import re
+import struct
+
+from rosbags.serde import SerdeError
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 _DEPENDENCY_SEPARATOR = '\n' + '=' * 80 + '\n'
 _PRIMITIVES = frozenset({
@@ -101,3 +106,35 @@ def message_class(msgtype: str):
         return getattr(importlib.import_module(f'{package}.{subfolder}'), name)
     except (ImportError, AttributeError) as exc:
         raise LookupError(f'message type {msgtype!r} is not installed: {exc}') from None
+
+
+class CdrDecoder:
+    """Serialized CDR of ``msgtype`` (``pkg/msg/Type``) -> rosbags' dataclass of the message.
+
+    The dataclass has the fields of the generated class by name (primitive arrays as numpy
+    arrays), so what reads fields by name (formation_ros.conversions) reads it alike. rosbags
+    decodes a small message several times faster than rclpy builds its generated objects
+    (bench/README.md, stop 21): a node that takes many samples a tick takes them serialized
+    (formation_ros.polled) and decodes them here. The definition comes from
+    :func:`message_definition` (``LookupError`` if a .msg file is missing).
+
+    rosbags refuses a payload with 4 or more bytes after the last field: rclpy leaves 4 bytes of
+    alignment after an empty ``float64[]`` that ends a message (a ``NeighbourSet`` that senses
+    nobody). The types taken this way (``PoseStamped``, ``RobotStatus``, ``LeaderState``) do not
+    end in one.
+    """
+
+    def __init__(self, msgtype: str, prefixes: list[str] | None = None) -> None:
+        self.msgtype = msgtype
+        self._store = get_typestore(Stores.EMPTY)
+        self._store.register(get_types_from_msg(message_definition(msgtype, prefixes), msgtype))
+        self._store.get_msgdef(msgtype)               # rosbags generates the decoder now, not at the first message
+
+    def __call__(self, data: bytes):
+        """The message, or ``ValueError`` naming the type and the size when ``data`` is not one
+        (random bytes, a truncated message, a length beyond the payload)."""
+        try:
+            return self._store.deserialize_cdr(data, self.msgtype)
+        except (SerdeError, ValueError, IndexError, KeyError, TypeError, OverflowError, struct.error) as exc:
+            raise ValueError(f'not a serialized {self.msgtype} ({len(data)} bytes): {type(exc).__name__}: {exc}') \
+                from None

@@ -16,13 +16,26 @@ The subscriptions live on a companion node ``<node>_polled`` in the same namespa
 serves every subscription of the nodes it spins, and this one is never added to one. It has no
 parameter services, no /rosout and no type description service, and takes the topic names as its
 owner resolves them (the owner's remaps apply).
+
+With the ``rosbags_decode`` lever (on by default) a sample is taken serialized and decoded by
+:class:`formation_bag.CdrDecoder`: a rosbags dataclass with the generated class's fields, which
+:mod:`formation_ros.conversions` reads alike, built in a third of the time rclpy takes to build its
+generated objects (bench/README.md, stop 21). A sample that does not decode (the fuzzer's random
+bytes, a truncated message) is then refused with :class:`~formation_ros.conversions.BadMessage`,
+and the node counts it; rclpy's own take drops such a sample silently.
 """
 
 from __future__ import annotations
 
+import functools
+
+from formation_bag import CdrDecoder
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile
+
+from . import levers
+from .conversions import BadMessage
 
 #: Suffix of the companion node's name.
 POLLED_SUFFIX = '_polled'
@@ -44,6 +57,21 @@ def received_time(received_ns: int | None, now_ns: int) -> int:
     return now_ns if received_ns is None else min(received_ns, now_ns)
 
 
+@functools.cache
+def _decoder(msgtype: str) -> CdrDecoder | None:
+    """The decoder of ``msgtype``, or None when its .msg definition is not installed (then the
+    samples come as the generated class)."""
+    try:
+        return CdrDecoder(msgtype)
+    except LookupError:
+        return None
+
+
+def type_name(msg_type) -> str:
+    """``pkg/msg/Type`` of a generated message class."""
+    return f"{msg_type.__module__.split('.')[0]}/msg/{msg_type.__name__}"
+
+
 class LatestSample:
     """The newest sample of ``topic`` when asked: ``take()`` -> ``(msg, received_ns)`` or None.
 
@@ -59,19 +87,31 @@ class LatestSample:
         self._subscription = self.node.create_subscription(msg_type, resolved, lambda msg: None, qos)
         # Keep last 1: the reader holds at most the newest sample, so one take finds it.
         self._single = qos.history == HistoryPolicy.KEEP_LAST and qos.depth == 1
+        self._decode = _decoder(type_name(msg_type)) if levers.enabled('rosbags_decode') else None
 
     def take(self):
         """The newest sample since the last take, with the time DDS received it [ns; system clock],
-        as ``(msg, received_ns)``; None when none came."""
+        as ``(msg, received_ns)``; None when none came.
+
+        Raises:
+            BadMessage: the newest sample does not decode as the topic's type (the next take
+                goes on with the samples after it).
+        """
         latest = None
+        serialized = self._decode is not None
         with self._subscription.handle:
-            while (taken := self._subscription.handle.take_message(self._msg_type, False)) is not None:
+            while (taken := self._subscription.handle.take_message(self._msg_type, serialized)) is not None:
                 latest = taken
                 if self._single:
                     break
         if latest is None:
             return None
         msg, info = latest
+        if serialized:
+            try:
+                msg = self._decode(msg)
+            except ValueError as exc:
+                raise BadMessage(str(exc)) from None
         return msg, int(info['received_timestamp'])
 
     def destroy(self) -> None:
@@ -83,15 +123,21 @@ class LatestSample:
 
 class LatestSamples:
     """The newest sample of each of several topics of one type, on one companion node:
-    ``take(callback)`` calls ``callback(k, msg, received_ns)`` for each topic ``k`` that has one."""
+    ``take(callback, on_bad)`` calls ``callback(k, msg, received_ns)`` for each topic ``k`` that
+    has one, and ``on_bad(k, exc)`` (a :class:`BadMessage`) for one that does not decode."""
 
     def __init__(self, node: Node, msg_type, topics: list[str], qos: QoSProfile) -> None:
         self.node = companion_node(node)
         self._samples = [LatestSample(node, msg_type, topic, qos, self.node) for topic in topics]
 
-    def take(self, callback) -> None:
+    def take(self, callback, on_bad) -> None:
         for k, sample in enumerate(self._samples):
-            if (taken := sample.take()) is not None:
+            try:
+                taken = sample.take()
+            except BadMessage as exc:
+                on_bad(k, exc)
+                continue
+            if taken is not None:
                 callback(k, *taken)
 
     def destroy(self) -> None:

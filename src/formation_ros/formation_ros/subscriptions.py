@@ -58,7 +58,7 @@ class StatusInputs:
     def poll(self) -> None:
         """Polled: hand over every robot's newest status since the last poll (callbacks: nothing to do)."""
         if self._polled is not None:
-            self._polled.take(self._on_message)
+            self._polled.take(self._on_message, lambda _k, exc: self._on_bad(exc))
 
     def destroy(self) -> None:
         if self._polled is not None:

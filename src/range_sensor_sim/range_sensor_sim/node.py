@@ -262,7 +262,7 @@ class RangeSensorSimNode(Node):
         """Wall time: sense now, or once the round of poses is complete (at most ``_round_wait`` later)."""
         now = self.get_clock().now()                   # before the take: a pose received after it is the next round's
         if self._poses is not None:
-            self._poses.take(self._on_pose)
+            self._poses.take(self._on_pose, self._drop)
         t = now.nanoseconds * 1e-9
         if self._round_wait > 0 and not self._round_complete(t):
             self._waiting = True
@@ -275,7 +275,7 @@ class RangeSensorSimNode(Node):
         """A waiting tick: polled poses are looked for again until the round is complete or the wait is over."""
         now = self.get_clock().now()
         if self._poses is not None:
-            self._poses.take(self._on_pose)
+            self._poses.take(self._on_pose, self._drop)
             t = now.nanoseconds * 1e-9
             if t < self._wait_until - 1e-4 and not self._round_complete(t):
                 return
@@ -305,21 +305,22 @@ class RangeSensorSimNode(Node):
         if n < 3:
             sensed = np.concatenate([sensed, np.zeros(sensed.shape[:2] + (3 - n,))], axis=2)
         sent = []
-        for k, pub in enumerate(self._pubs):
+        for k, pub in enumerate(self._pubs):           # each robot's set as soon as it is built: the robots wait
             if not self._demand[k]:
                 continue
             cols = np.flatnonzero(adj[k])
             msg = NeighbourSet()
             conv.fill_neighbour_set(msg, stamp, self._ids[k], self._ranges[k], self._ids[cols], sensed[k, cols],
                                     dist[k, cols], pose_stamps[cols])
+            pub.publish(msg)
             sent.append((pub, msg))
         sets = NeighbourSets()
         conv.fill_neighbour_sets(sets, stamp, self._ids, self._ranges, adj, sensed, dist, pose_stamps)
         graph = SensingGraph()
         conv.fill_sensing_graph(graph, stamp, self._ids, self._ranges, known, adj)
-        sent += [(self._sets_pub, sets), (self._graph_pub, graph)]
-        for pub, msg in sent:
+        for pub, msg in ((self._sets_pub, sets), (self._graph_pub, graph)):
             pub.publish(msg)
+            sent.append((pub, msg))
         return sent
 
 

@@ -289,7 +289,14 @@ class RobotAgentNode(Node):
     def _poll_leader(self, now_ns: int) -> None:
         """Take the newest leader state from a polled subscription, if one came since the last tick
         (the tick at ``now_ns`` [ns; the node's clock])."""
-        if self._leader_input is not None and (sample := self._leader_input.take()) is not None:
+        if self._leader_input is None:
+            return
+        try:
+            sample = self._leader_input.take()
+        except conv.BadMessage as exc:
+            self.drops('leader state', exc)
+            return
+        if sample is not None:
             self._on_leader(*sample, now_ns)
 
     def destroy_node(self) -> None:

@@ -5,8 +5,9 @@ the graph; the recorder, the live view and the runner do not count), ``rate_fact
 topic's normal rate of messages that each break one rule a receiver must check:
 
 * ``random_bytes``: random bytes as raw CDR; ``truncated``: a valid message cut short;
-  ``huge_length``: a sequence (or string) length field far beyond the payload. The middleware
-  cannot decode these and drops them before any callback; the recorder records them as they are.
+  ``huge_length``: a sequence (or string) length field far beyond the payload. rclpy cannot decode
+  these and drops them before any callback; a polled input (formation_ros.polled) decodes them
+  itself, refuses them and counts them; the recorder records them as they are.
 * ``nan``, ``inf``: a field the receivers use is NaN or infinite.
 * ``wrong_frame``: ``header.frame_id`` other than ``world``.
 * ``unknown_id``, ``negative_id``: the robot id of a status or neighbour set (the observer), or a
