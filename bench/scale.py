@@ -104,7 +104,6 @@ class ProcTrace:
     pid: int
     role: str                  # robot_agent, robot_host, recorder, leader, monitor, range_sensor_sim
     samples: list[ProcSample] = field(default_factory=list)
-    nice: int | None = None    # its niceness when first seen
 
 
 def _read_stat(pid: int) -> tuple[int, float] | None:
@@ -115,15 +114,6 @@ def _read_stat(pid: int) -> tuple[int, float] | None:
         return None
     fields = text[text.rindex(')') + 2:].split()       # after "pid (comm) "
     return int(fields[1]), (int(fields[11]) + int(fields[12])) * CLOCK_TICK_S
-
-
-def _read_nice(pid: int) -> int | None:
-    """The niceness of ``pid`` (``/proc/<pid>/stat``), or None if it is gone."""
-    try:
-        text = pathlib.Path(f'/proc/{pid}/stat').read_text()
-    except OSError:
-        return None
-    return int(text[text.rindex(')') + 2:].split()[16])
 
 
 def _read_pss_kb(pid: int) -> int | None:
@@ -200,7 +190,7 @@ class ProcSampler(threading.Thread):
                 role = _role(pid)
                 if role is None:
                     continue                                 # not (yet) exec'ed, or not a node
-                trace = self.traces[pid] = ProcTrace(pid, role, nice=_read_nice(pid))
+                trace = self.traces[pid] = ProcTrace(pid, role)
             stat = _read_stat(pid)
             if stat is None:
                 continue
@@ -416,8 +406,6 @@ def run_metrics(ticks: dict[int, dict[str, np.ndarray]], sampler: ProcSampler, d
         'holding_statuses': int(states[1]),
         'recorder_lag_p99_ms': 1e3 * float(np.percentile(all_lags, 99)) if all_lags.size else None,
         'robot_processes': sum(1 for t in sampler.traces.values() if t.role in ROBOT_EXECUTABLES),
-        'robot_niceness': sorted({t.nice for t in sampler.traces.values()
-                                  if t.role in ROBOT_EXECUTABLES and t.nice is not None}),
         'cpu_per_robot_pct': None if robot_cpu_pct is None else robot_cpu_pct / n,
         'cpu_robots_total_pct': robot_cpu_pct,
         'cpu_ms_per_robot_tick': _per_tick_ms(robot_cpu_s, robot_wall_s, self_rates, tracking_ticks, t1 - t0),
@@ -474,7 +462,7 @@ def median_metrics(repeats: list[dict]) -> dict:
     for key, value in good[0].items():
         if key == 'exit_codes_abnormal':
             out[key] = {k: v for r in good for k, v in r[key].items()}
-        elif key in ('topics_with_loss', 'robot_niceness'):
+        elif key == 'topics_with_loss':
             out[key] = sorted({t for r in good for t in r.get(key, [])})
         elif key == 'load_avg_1min':
             out[key] = [v for r in good for v in r.get(key, [])]

@@ -4,9 +4,6 @@ subscriptions make an on-demand topic go out."""
 
 from __future__ import annotations
 
-import os
-import sys
-
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
@@ -84,23 +81,6 @@ def test_an_unknown_lever_is_refused_naming_it_and_the_known_ones():
         levers.parse('events_executor,fast')
     with pytest.raises(ValueError, match='unknown lever'):
         levers.enabled('fast')
-
-
-def test_niced_robots_run_under_nice_and_keep_their_own_argv():
-    import shutil
-    import subprocess
-
-    from formation_coordinator.runner.runner import ROBOT_NICENESS, niced
-
-    def argv(n):
-        return ['exe', '--ros-args', f'-p restart:={n}']
-    assert niced(argv, False)(2) == argv(2)
-    wrapped = niced(argv, True)(3)
-    assert wrapped == [shutil.which('nice'), '-n', str(ROBOT_NICENESS), *argv(3)]
-    # What nice(1) starts runs at that niceness (read back from the kernel, not assumed).
-    out = subprocess.run(niced(lambda _n: [sys.executable, '-c', 'import os; print(os.nice(0))'], True)(0),
-                         capture_output=True, text=True, check=True).stdout
-    assert int(out) == min(19, os.nice(0) + ROBOT_NICENESS)
 
 
 # --- formation_msgs/NeighbourSets --------------------------------------------------------------

@@ -36,10 +36,6 @@ sets it per configuration (bench/README.md, "Levers"). The value is a comma-sepa
 * ``rosbags_decode``: polled inputs (``polled_leader``, ``polled_status``, ``polled_pose``) are
   taken serialized and decoded by rosbags (formation_bag.CdrDecoder) instead of as rclpy's
   generated objects (formation_ros.polled).
-* ``niced_robots``: on wall time the runner starts the robot processes (and a robot host) at
-  niceness 5 (nice(1)), below the shared nodes: the sensor's burst of neighbour sets, the leader,
-  the monitor and the recorder are not queued behind the robots they wake
-  (formation_coordinator.runner).
 * ``on_demand``: a robot's ``reference`` and a hosted robot's own ``neighbours`` set (duplicates
   of the status and of ``/formation/neighbour_sets``) are published only while a node other than
   the recorder subscribes (formation_ros.demand); a robot process's set always goes out.
@@ -56,8 +52,7 @@ import os
 
 ENVIRONMENT_VARIABLE = 'FORMATION_WALL_LEVERS'
 LEVERS = ('events_executor', 'latest_qos', 'event_triggered', 'lean_nodes', 'batched_host', 'on_demand',
-          'polled_leader', 'polled_status', 'polled_pose', 'phased_pose', 'drained_recorder', 'rosbags_decode',
-          'niced_robots')
+          'polled_leader', 'polled_status', 'polled_pose', 'phased_pose', 'drained_recorder', 'rosbags_decode')
 
 
 def parse(text: str | None) -> frozenset[str]:

@@ -60,18 +60,6 @@ def _log(options: RunOptions, text: str) -> None:
 #: What a restarted process is called in the group (and its log ``<name>.restart<n>.log``).
 RESTART_SUFFIX = '.restart'
 
-#: Wall time, the ``niced_robots`` lever: the niceness of the robot processes the runner starts
-#: (nice(1)), so that the shared nodes they wait for are not queued behind them on a busy host.
-ROBOT_NICENESS = 5
-
-
-def niced(argv_of: Callable[[int], list[str]], on: bool) -> Callable[[int], list[str]]:
-    """``argv_of`` run under ``nice -n ROBOT_NICENESS`` when ``on`` (and nice(1) is installed)."""
-    nice = shutil.which('nice') if on else None
-    if nice is None:
-        return argv_of
-    return lambda n: [nice, '-n', str(ROBOT_NICENESS), *argv_of(n)]
-
 
 def node_name(process_name: str) -> str:
     """The node a process of the group runs (``robot_3.restart2`` -> ``robot_3``)."""
@@ -311,15 +299,14 @@ def _run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domai
         def robots_heard(robot_ids: list[int]) -> Callable[[float], bool]:
             return lambda since: all(watcher.heard_since(names.robot_topic(i, names.STATUS), since) for i in robot_ids)
 
-        below_shared = not lockstep and levers.enabled_in(os.environ, 'niced_robots')
         if options.hosting == 'process':
             exe = str(find_executable('robot_agent', 'robot_agent'))
             for robot_id in local_ids:
                 params = robot_params_file(scenario, robot_id, params_dir / f'robot_{robot_id}.yaml', options.clock)
                 name = f'robot_{robot_id}'
-                launch(name, niced(lambda n, robot_id=robot_id, name=name, params=params: [
+                launch(name, lambda n, robot_id=robot_id, name=name, params=params: [
                     exe, '--ros-args', '-r', f'__ns:={names.robot_namespace(robot_id)}', '--params-file', str(params),
-                    *robot_resume_file(name, n, [robot_id]), *options.extra_robot_args], below_shared))
+                    *robot_resume_file(name, n, [robot_id]), *options.extra_robot_args])
                 back[name] = robots_heard([robot_id])
         elif local_ids:
             path = write_params_file(params_dir / 'robot_host.yaml', '/**', {
@@ -327,9 +314,8 @@ def _run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domai
             exe = str(find_executable('robot_agent', 'robot_host'))
             # A host's robots are nodes /robot_<id>/robot_agent of one process: a params file naming each
             # of them gives it its resume parameters (the host's own overrides do not name them).
-            launch('robot_host', niced(lambda n: [exe, '--ros-args', '--params-file', str(path),
-                                                  *robot_resume_file('robot_host', n, local_ids),
-                                                  *options.extra_robot_args], below_shared))
+            launch('robot_host', lambda n: [exe, '--ros-args', '--params-file', str(path),
+                                            *robot_resume_file('robot_host', n, local_ids), *options.extra_robot_args])
             back['robot_host'] = robots_heard(local_ids)
 
         watcher = GraphWatcher(lease.domain_id, options.discovery_range, ids, keep_state=options.respawn,
