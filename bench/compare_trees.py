@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import os
 import pathlib
 import statistics
 import subprocess
@@ -40,13 +41,28 @@ def _tree(text: str) -> tuple[str, pathlib.Path]:
     return name, root
 
 
+#: What a checkout's ``formation shell-env`` sets: a tree runs without the caller's values, so that
+#: it never loads another tree's libraries (an older shell-env appended to what it inherited).
+TREE_VARIABLES = ('VIRTUAL_ENV', 'AMENT_PREFIX_PATH', 'PYTHONPATH', 'LD_LIBRARY_PATH', 'CMAKE_PREFIX_PATH',
+                  'COLCON_PREFIX_PATH', 'ROS_PACKAGE_PATH')
+
+
+def tree_environment(environ: dict[str, str]) -> dict[str, str]:
+    """``environ`` without :data:`TREE_VARIABLES` and without virtual environments on ``PATH``."""
+    env = {k: v for k, v in environ.items() if k not in TREE_VARIABLES}
+    env['PATH'] = os.pathsep.join(p for p in environ.get('PATH', '').split(os.pathsep)
+                                  if p and not p.endswith(os.path.join('.venv', 'bin')))
+    return env
+
+
 def _run(root: pathlib.Path, n: int, duration: float, out: pathlib.Path) -> dict | None:
     """One ``bench/scale.py`` run of the tree at ``root`` with N = ``n``; its result row, or None if it failed."""
     log = out.with_suffix('.log')
     command = (f'eval "$(./formation shell-env 2>/dev/null)" && python bench/scale.py --hosting process '
                f'--sizes {n} --no-extend --repeats 1 --duration {duration:g} --output {out}')
     with open(log, 'w') as f:
-        code = subprocess.run(['bash', '-c', command], cwd=root, stdout=f, stderr=subprocess.STDOUT).returncode
+        code = subprocess.run(['bash', '-c', command], cwd=root, stdout=f, stderr=subprocess.STDOUT,
+                              env=tree_environment(dict(os.environ))).returncode
     if code != 0 or not out.is_file():
         print(f'  run failed (exit {code}), see {log}', file=sys.stderr)
         return None

@@ -1,4 +1,5 @@
-"""bench/compare_trees.py without graphs: its argument rule and the medians and ratios of --summarize."""
+"""bench/compare_trees.py without graphs: its argument rule, the environment a tree runs in, and the
+medians and ratios of --summarize."""
 
 from __future__ import annotations
 
@@ -42,3 +43,13 @@ def test_summarize_gives_each_trees_medians_and_its_ratio_to_the_first(tmp_path,
     assert rows['now']['latency_p99_ms'] == 42.0 and rows['now']['runs'] == 3
     out = capsys.readouterr().out
     assert 'CPU / old' in out and '0.50' in out
+
+
+def test_a_tree_runs_without_the_callers_workspace():
+    """A checkout's run does not inherit another checkout's library paths or virtual environment
+    (an older ``formation shell-env`` appended to them, and its nodes then loaded the caller's messages)."""
+    caller = {'PATH': '/work/other/.venv/bin:/usr/local/bin:/usr/bin', 'VIRTUAL_ENV': '/work/other/.venv',
+              'LD_LIBRARY_PATH': '/work/other/install/formation_msgs/lib', 'PYTHONPATH': '/work/other/install/x',
+              'AMENT_PREFIX_PATH': '/work/other/install/formation_msgs', 'HOME': '/root', 'ROS_DOMAIN_ID': '7'}
+    env = compare_trees.tree_environment(caller)
+    assert env == {'PATH': '/usr/local/bin:/usr/bin', 'HOME': '/root', 'ROS_DOMAIN_ID': '7'}

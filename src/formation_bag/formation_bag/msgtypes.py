@@ -112,10 +112,10 @@ class CdrDecoder:
     """Serialized CDR of ``msgtype`` (``pkg/msg/Type``) -> rosbags' dataclass of the message.
 
     The dataclass has the fields of the generated class by name (primitive arrays as numpy
-    arrays), so what reads fields by name (formation_ros.conversions) reads it alike. rosbags
-    decodes a small message several times faster than rclpy builds its generated objects
-    (bench/README.md, stop 21): a node that takes many samples a tick takes them serialized
-    (formation_ros.polled) and decodes them here. The definition comes from
+    arrays), so what reads fields by name (formation_ros.conversions) reads it alike. A
+    serialized take and this decoding cost about half of rclpy's take of its generated objects
+    (bench/tick_costs.py; bench/README.md, stop 21): a node that takes many samples a tick takes
+    them serialized (formation_ros.polled) and decodes them here. The definition comes from
     :func:`message_definition` (``LookupError`` if a .msg file is missing).
 
     rosbags refuses a payload with 4 or more bytes after the last field: rclpy leaves 4 bytes of
