@@ -305,7 +305,7 @@ class RangeSensorSimNode(Node):
         if n < 3:
             sensed = np.concatenate([sensed, np.zeros(sensed.shape[:2] + (3 - n,))], axis=2)
         sent = []
-        for k, pub in enumerate(self._pubs):           # each robot's set as soon as it is built: the robots wait
+        for k, pub in enumerate(self._pubs):           # each set goes out once built (its robot waits for it)
             if not self._demand[k]:
                 continue
             cols = np.flatnonzero(adj[k])
