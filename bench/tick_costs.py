@@ -41,6 +41,11 @@ TICKS = 200          # robot ticks per round (after WARM_TICKS)
 WARM_TICKS = 20
 
 
+def _sensed_by_robot_0(start: np.ndarray) -> np.ndarray:
+    """Ids of the ring's robots within its 3 m range of robot 0, at their start positions ``(N, 2)``."""
+    return np.array([j for j in range(1, RING_N) if np.linalg.norm(start[j] - start[0]) <= 3.0])
+
+
 def _setup():
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     import rclpy
@@ -111,7 +116,7 @@ def _ring_robot(context):
 
     scenario = scenario_from_dict(ring_scenario_data(RING_N, 60.0), 'ring')
     start = np.array([robot.initial_position for robot in scenario.robots], dtype=float)
-    ids = np.array([j for j in range(1, RING_N) if np.linalg.norm(start[j] - start[0]) <= 3.0])
+    ids = _sensed_by_robot_0(start)
     params = [Parameter(k, value=v) for k, v in robot_parameters(scenario, 0, 'wall').items()]
     robot = RobotAgentNode(namespace='/robot_0', context=context, parameter_overrides=params)
     source = Node('tick_costs_leader', context=context)
@@ -129,7 +134,7 @@ def agent_step_cost(rounds: int) -> list[float]:
     start = ring_start(RING_N)
     team = make_team([0], 0.1, [1.0], [(np.array([1, RING_N - 1]), np.ones(2), np.ones(2))], [0.0], [0.0],
                      ['gradient'], [None], [3.0], [False])
-    ids = np.array([j for j in range(1, RING_N) if np.linalg.norm(start[j] - start[0]) <= 3.0])
+    ids = _sensed_by_robot_0(start)
     sensed = np.column_stack([start[ids], np.zeros(ids.size)])[None]
     ref = np.array([[start[0][0], start[0][1], 0.0]])
     args = (team, ref, ref + 0.01, ids[None], sensed, np.zeros(3), np.full(3, 0.005), TICK_S)

@@ -20,10 +20,8 @@ import time
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message
-from rosbags.serde import SerdeError
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from formation_bag import CdrDecoder, iter_raw_messages, message_class, message_definition
+from formation_bag import CdrDecoder, iter_raw_messages, message_class
 from formation_core.scenario import load_scenario
 from formation_coordinator.nodes.fuzzer import FuzzerNode, stamp_parts
 from formation_coordinator.runner import RunOptions
@@ -51,15 +49,13 @@ def _genuine_statuses(bag, robot_id: int) -> list[tuple[conv.StatusArrays, int]]
     """Robot ``robot_id``'s own statuses in the bag, with their ``dropped_messages``: decodable,
     valid for its topic, stamped within a second of their log time (the fuzzer's are not: that is
     what makes each of them bad)."""
-    name = 'formation_msgs/msg/RobotStatus'
-    store = get_typestore(Stores.EMPTY)
-    store.register(get_types_from_msg(message_definition(name), name))
+    decode = CdrDecoder('formation_msgs/msg/RobotStatus')
     out = []
     for raw in iter_raw_messages(bag, topics=[names.robot_topic(robot_id, names.STATUS)]):
         try:
-            msg = store.deserialize_cdr(raw.data, name)
+            msg = decode(raw.data)
             status = conv.status_arrays(msg, expected_id=robot_id)
-        except (SerdeError, conv.BadMessage):
+        except ValueError:                               # undecodable, or conv.BadMessage (a ValueError)
             continue
         if abs(status.stamp_ns - raw.log_time_ns) < 1e9:
             out.append((raw.log_time_ns, status, int(msg.dropped_messages)))
@@ -128,6 +124,7 @@ def test_fuzzed_messages_are_dropped_and_the_formation_still_converges(tmp_path,
 
 #: What wall-time nodes take through formation_ros.polled (the leader state, statuses, poses).
 POLLED_TYPES = ('formation_msgs/msg/LeaderState', 'formation_msgs/msg/RobotStatus', 'geometry_msgs/msg/PoseStamped')
+
 
 def _receiver_check(msgtype: str, topic_robot: int, ids):
     """What a node of the graph checks on a message of ``msgtype`` (the same conversions it uses)."""

@@ -141,7 +141,7 @@ def sum_rows(rows: np.ndarray, values: np.ndarray, m: int, uniform: int = 0) -> 
         return total
     if values.ndim == 2:
         return np.column_stack([np.bincount(rows, weights=values[:, k], minlength=m)[:m]
-                                for k in range(values.shape[1])]).reshape(m, values.shape[1])
+                                for k in range(values.shape[1])])
     return np.bincount(rows, weights=values, minlength=m)[:m]
 
 
