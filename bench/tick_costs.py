@@ -7,13 +7,15 @@ One process, one DDS participant on a domain of its own, nothing else running (b
 
 * **take**: one sample of ``LeaderState``, ``RobotStatus`` and ``PoseStamped`` published and taken
   from a keep-last-1 reader, as rclpy's generated object (``take_message(..., raw=False)``) and
-  serialized then decoded by rosbags (``formation_bag.CdrDecoder``, the ``rosbags_decode`` lever
+  serialized then decoded by rosbags (``formation_bag.CdrCodec``, the ``rosbags_decode`` lever
   of formation_ros.polled): the median time of the take (and decode), per type.
 * **agent_step**: ``formation_core.agent.agent_step`` for one robot of the benchmark ring
   (N = 25, side 1 m, range 3 m: 2 partners, 6 sensed), as a robot node calls it.
 * **robot tick**: a ``RobotAgentNode`` of that ring on wall time, fed a leader state and its
   neighbour set every 50 ms: the thread CPU of the neighbour-set callback (which steps the robot:
-  leader poll, checks, plant, step, status) and of the pose timer, per tick.
+  leader poll, checks, plant, step, status), with rclpy's conversion of the set to its generated
+  object before it unless the subscription is raw (the ``rosbags_wire`` lever), and of the pose
+  timer, per tick. ``FORMATION_WALL_LEVERS`` (formation_ros.levers) sets the levers, as in a run.
 
 Each figure is the median over ``--rounds`` rounds (in each round every piece runs once, so that
 a load that comes and goes falls on all of them). Prints a table; ``--output`` writes the JSON.
@@ -64,9 +66,8 @@ def take_costs(context) -> dict[str, float]:
     from rclpy.node import Node
     from rclpy.serialization import serialize_message
 
-    from formation_bag import CdrDecoder
-    from formation_ros.polled import type_name
     from formation_ros.qos import LATEST_QOS, STREAM_QOS
+    from formation_ros.wire import codec, type_name
 
     node = Node('tick_costs_take', context=context)
     out = {}
@@ -79,7 +80,7 @@ def take_costs(context) -> dict[str, float]:
             while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
                 time.sleep(0.05)
             data = serialize_message(msg_type())
-            decode = CdrDecoder(type_name(msg_type))
+            decode = codec(type_name(msg_type)).decode
             for mode in ('typed', 'rosbags'):
                 times = []
                 for _ in range(TAKES):
@@ -146,9 +147,14 @@ def robot_tick_cost(robot, leader, ids, start) -> tuple[float, float]:
     """(neighbour-set callback, pose timer) thread CPU per tick [us], over TICKS ticks 50 ms apart."""
     import rclpy
     from formation_msgs.msg import LeaderState, NeighbourSet
+    from rclpy.serialization import deserialize_message, serialize_message
 
     from formation_ros import conversions as conv
 
+    # What the executor does when the set arrives: rclpy's conversion of the CDR to its generated
+    # object and the callback, or for a raw subscription (the rosbags_wire lever) the callback
+    # with the bytes.
+    sets_subscription = next(sub for sub in robot.subscriptions if sub.topic_name.endswith('/neighbours'))
     own = np.array([start[0][0], start[0][1], 0.0])
     step_s = pose_s = 0.0
     for k in range(WARM_TICKS + TICKS):
@@ -163,9 +169,10 @@ def robot_tick_cost(robot, leader, ids, start) -> tuple[float, float]:
         sets = NeighbourSet()
         conv.fill_neighbour_set(sets, stamp, 0, 3.0, ids, positions, np.linalg.norm(positions - own, axis=1),
                                 np.full(ids.size, t - 0.02))
+        serialized = serialize_message(sets)
         time.sleep(TICK_S - 0.005)
         c0 = time.thread_time()
-        robot._on_neighbours(sets)                 # what the executor calls when the set arrives
+        sets_subscription.callback(serialized if sets_subscription.raw else deserialize_message(serialized, NeighbourSet))
         c1 = time.thread_time()
         robot._on_timer()                          # the pose, half a period later in a run
         c2 = time.thread_time()

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message
 
-from formation_bag import CdrDecoder, iter_raw_messages, message_class
+from formation_bag import CdrCodec, iter_raw_messages, message_class
 from formation_core.scenario import load_scenario
 from formation_coordinator.nodes.fuzzer import FuzzerNode, stamp_parts
 from formation_coordinator.runner import RunOptions
@@ -49,7 +49,7 @@ def _genuine_statuses(bag, robot_id: int) -> list[tuple[conv.StatusArrays, int]]
     """Robot ``robot_id``'s own statuses in the bag, with their ``dropped_messages``: decodable,
     valid for its topic, stamped within a second of their log time (the fuzzer's are not: that is
     what makes each of them bad)."""
-    decode = CdrDecoder('formation_msgs/msg/RobotStatus')
+    decode = CdrCodec('formation_msgs/msg/RobotStatus').decode
     out = []
     for raw in iter_raw_messages(bag, topics=[names.robot_topic(robot_id, names.STATUS)]):
         try:
@@ -122,8 +122,10 @@ def test_fuzzed_messages_are_dropped_and_the_formation_still_converges(tmp_path,
 
 # --- the fuzzer never sends a message a receiver should take ---------------------------------------
 
-#: What wall-time nodes take through formation_ros.polled (the leader state, statuses, poses).
-POLLED_TYPES = ('formation_msgs/msg/LeaderState', 'formation_msgs/msg/RobotStatus', 'geometry_msgs/msg/PoseStamped')
+#: What wall-time nodes decode with rosbags: through formation_ros.polled (the leader state, statuses,
+#: poses) and formation_ros.wire (a robot's neighbour set).
+ROSBAGS_TYPES = ('formation_msgs/msg/LeaderState', 'formation_msgs/msg/RobotStatus', 'geometry_msgs/msg/PoseStamped',
+                 'formation_msgs/msg/NeighbourSet')
 
 
 def _receiver_check(msgtype: str, topic_robot: int, ids):
@@ -154,16 +156,16 @@ def test_every_fuzzed_message_breaks_a_rule_its_receiver_checks(in_process, topi
     """Each message of the fuzzer's pools, with its header stamp written as at publication, is
     undecodable or refused by the receiver's own checks (BadMessage): so a run that converges under
     the fuzzer converges because the receivers drop what they must, not because nothing was bad.
-    With each decoder a receiver may use: rclpy's (a callback) and, for the types that are polled
-    on wall time, rosbags' (formation_bag.CdrDecoder)."""
+    With each decoder a receiver may use: rclpy's (a callback) and, for the types that are taken
+    serialized on wall time, rosbags' (formation_bag.CdrCodec)."""
     fuzzer = in_process.add(FuzzerNode, scenario_file=str(SCENARIO), seed=3)
     pool = fuzzer._pool(topic, msgtype)
     check = _receiver_check(msgtype, 1, [int(i) for i in HEX.ids])
     now = time.time()
     fresh = struct.pack('<iI', *stamp_parts(now))
     decoders = {'rclpy': functools.partial(deserialize_message, message_type=message_class(msgtype))}
-    if msgtype in POLLED_TYPES:
-        decoders['rosbags'] = CdrDecoder(msgtype)
+    if msgtype in ROSBAGS_TYPES:
+        decoders['rosbags'] = CdrCodec(msgtype).decode
     for decoder, decode in decoders.items():
         refused: dict[str, int] = {}
         for kind, data, patch in pool.entries:

@@ -352,18 +352,19 @@ def test_message_definition_of_an_installed_type_decodes_like_the_typestore():
                           'geometry_msgs/msg/Pose', 'geometry_msgs/msg/Point', 'geometry_msgs/msg/Quaternion'}
 
 
-def test_cdr_decoder_reads_what_rclpy_serializes_and_refuses_what_is_not_a_message():
-    """CdrDecoder (what polled inputs decode with): the fields of rclpy's CDR, by name; bytes that
-    are no such message are a ValueError naming the type."""
+def test_cdr_codec_reads_what_rclpy_serializes_and_refuses_what_is_not_a_message():
+    """CdrCodec.decode (what polled inputs and a robot's neighbour sets decode with): the fields of
+    rclpy's CDR, by name, an empty set's trailing padding and bytes after the last field ignored as
+    rclpy ignores them; bytes that are no such message are a ValueError naming the type."""
     import numpy as np
     from formation_msgs.msg import NeighbourSet, RobotStatus
-    from rclpy.serialization import serialize_message
+    from rclpy.serialization import deserialize_message, serialize_message
 
     status = RobotStatus()
     status.header.frame_id, status.header.stamp.sec, status.header.stamp.nanosec = 'world', 12, 345
     status.robot_id, status.state, status.tracking_error = 7, 2, 0.25
     status.position.x, status.reference_relative.z, status.step_limited = 1.5, -2.0, True
-    decoded = formation_bag.CdrDecoder('formation_msgs/msg/RobotStatus')(serialize_message(status))
+    decoded = formation_bag.CdrCodec('formation_msgs/msg/RobotStatus').decode(serialize_message(status))
     assert (decoded.header.frame_id, decoded.header.stamp.sec, decoded.header.stamp.nanosec) == ('world', 12, 345)
     assert (decoded.robot_id, decoded.state, decoded.tracking_error) == (7, 2, 0.25)
     assert (decoded.position.x, decoded.reference_relative.z, decoded.step_limited) == (1.5, -2.0, True)
@@ -371,16 +372,53 @@ def test_cdr_decoder_reads_what_rclpy_serializes_and_refuses_what_is_not_a_messa
     sets = NeighbourSet()
     sets.header.frame_id, sets.robot_id, sets.ids, sets.positions = 'world', 3, [1, 4], [0.5] * 6
     sets.distances, sets.stamps = [1.0, 2.0], [10.0, 10.5]
-    decode = formation_bag.CdrDecoder('formation_msgs/msg/NeighbourSet')
+    decode = formation_bag.CdrCodec('formation_msgs/msg/NeighbourSet').decode
     data = serialize_message(sets)
-    decoded = decode(data)
-    assert decoded.ids.tolist() == [1, 4] and np.array_equal(decoded.positions, [0.5] * 6)
+    for tail in (b'', b'\x07' * 9):
+        decoded = decode(data + tail)
+        assert decoded.ids.tolist() == [1, 4] and np.array_equal(decoded.positions, [0.5] * 6), tail
+        assert deserialize_message(data + tail, NeighbourSet).ids.tolist() == [1, 4]    # rclpy alike
+    empty = NeighbourSet()
+    empty.header.frame_id = 'world'
+    empty_data = serialize_message(empty)
+    assert decode(empty_data).ids.size == 0 and decode(empty_data).stamps.size == 0
     at = data.index(b''.join(v.to_bytes(4, 'little') for v in (2, 1, 4)))    # ids: length 2, then 1 and 4
     huge = bytearray(data)
     huge[at:at + 4] = (10 ** 6).to_bytes(4, 'little')
-    for bad in (data[:30], bytes(huge), b'\x00\x01\x00\x00' + bytes(range(200, 240))):
+    for bad in (data[:30], bytes(huge), b'\x00\x01\x00\x00' + bytes(range(200, 240)), b'\x01\x07' + data[2:], b'\x00'):
         with pytest.raises(ValueError, match=r'not a serialized formation_msgs/msg/NeighbourSet \(\d+ bytes\)'):
             decode(bad)
+
+
+def test_cdr_codec_encodes_what_rclpy_reads_back_field_for_field():
+    """CdrCodec.encode (what the rosbags_wire lever publishes): rclpy deserializes every field as
+    set, numpy arrays included; the bytes equal rclpy's own serialization but for the padding."""
+    import numpy as np
+    from formation_msgs.msg import NeighbourSet, RobotStatus
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    codec = formation_bag.CdrCodec('formation_msgs/msg/RobotStatus')
+    status = codec.decode(serialize_message(RobotStatus()))
+    status.header.stamp.sec, status.header.stamp.nanosec, status.header.frame_id = 5, 7, 'world'
+    status.robot_id, status.state, status.tracking_error, status.step_limited = 3, 2, 0.125, True
+    status.position.x, status.reference.y, status.dropped_messages = -1.5, 2.25, 2 ** 40
+    data = codec.encode(status)
+    back = deserialize_message(data, RobotStatus)
+    assert isinstance(data, bytes) and len(data) == len(serialize_message(back))
+    assert (back.header.stamp.sec, back.header.stamp.nanosec, back.header.frame_id) == (5, 7, 'world')
+    assert (back.robot_id, back.state, back.tracking_error, back.step_limited) == (3, 2, 0.125, True)
+    assert (back.position.x, back.reference.y, back.dropped_messages) == (-1.5, 2.25, 2 ** 40)
+
+    sets = formation_bag.CdrCodec('formation_msgs/msg/NeighbourSet')
+    header = sets.type('std_msgs/msg/Header')(stamp=sets.type('builtin_interfaces/msg/Time')(sec=9, nanosec=1),
+                                               frame_id='world')
+    for k in (0, 1, 4):
+        msg = sets.type()(header=header, robot_id=2, sensing_range=3.0, ids=np.arange(1, k + 1, dtype=np.uint32),
+                          positions=np.arange(3.0 * k), distances=np.full(k, 0.5), stamps=np.full(k, 8.75))
+        back = deserialize_message(sets.encode(msg), NeighbourSet)
+        assert (back.header.stamp.sec, back.robot_id, back.sensing_range) == (9, 2, 3.0)
+        assert list(back.ids) == list(range(1, k + 1)) and list(back.positions) == [float(v) for v in range(3 * k)]
+        assert list(back.distances) == [0.5] * k and list(back.stamps) == [8.75] * k
 
 
 # --- what the analysis and the run summary make of a continued bag ----------------------------------------

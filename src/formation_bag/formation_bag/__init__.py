@@ -11,7 +11,7 @@ Modules, each with one job:
   the time gaps between a bag's files.
 * :mod:`.repair`: what a damaged bag lost, and a complete copy of what it still holds.
 * :mod:`.msgtypes`: a type's ``ros2msg`` definition from the ament index, its Python class, and
-  a decoder of its serialized CDR.
+  a codec of its serialized CDR.
 
 Imports mcap, rosbags and yaml; never rclpy. The names below are importable from here, each
 module loaded when one of its names is first used (``__getattr__``): a node that only decodes
@@ -28,7 +28,7 @@ _MODULES = {
     'mcap_walk': ('FileReport', 'LostChunk', 'McapWalk', 'RawMessage', 'RawTopic', 'is_whole_mcap'),
     'metadata': ('METADATA_FILE', 'ROSBAG2_VERSION', 'TopicMetadata', 'looks_like_bag', 'metadata_topics',
                  'normalize_qos', 'read_metadata', 'split_index', 'storage_files', 'write_atomically'),
-    'msgtypes': ('CdrDecoder', 'message_class', 'message_definition', 'split_type'),
+    'msgtypes': ('CdrCodec', 'message_class', 'message_definition', 'split_type'),
     'reader': ('BagMessage', 'FileGap', 'FileSpan', 'bag_complete', 'file_gaps', 'file_spans', 'iter_raw_messages',
                'read_bag', 'topic_counts'),
     'repair': ('BagReport', 'TopicReport', 'format_report', 'inspect_bag', 'open_raw', 'repair_bag'),

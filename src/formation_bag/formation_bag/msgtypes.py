@@ -5,7 +5,7 @@ an MCAP file (the recorder uses it; so can a live viewer that announces schemas)
 ``<prefix>/share/<pkg>/msg/<Type>.msg`` files under ``AMENT_PREFIX_PATH`` and imports nothing
 from ROS. :func:`message_class` resolves ``pkg/msg/Type`` to the installed generated class by
 importing ``pkg.msg`` (only that needs the message package installed; never rclpy).
-:class:`CdrDecoder` decodes a type's serialized CDR with rosbags, from that same definition.
+:class:`CdrCodec` decodes and encodes a type's serialized CDR with rosbags, from that same definition.
 """
 
 from __future__ import annotations
@@ -108,33 +108,46 @@ def message_class(msgtype: str):
         raise LookupError(f'message type {msgtype!r} is not installed: {exc}') from None
 
 
-class CdrDecoder:
-    """Serialized CDR of ``msgtype`` (``pkg/msg/Type``) -> rosbags' dataclass of the message.
+class CdrCodec:
+    """rosbags' CDR of ``msgtype`` (``pkg/msg/Type``): serialized bytes <-> rosbags' dataclasses.
 
-    The dataclass has the fields of the generated class by name (primitive arrays as numpy
-    arrays), so what reads fields by name (formation_ros.conversions) reads it alike. A
-    serialized take and this decoding cost about half of rclpy's take of its generated objects
-    (bench/tick_costs.py; bench/README.md, stop 21): a node that takes many samples a tick takes
-    them serialized (formation_ros.polled) and decodes them here. The definition comes from
+    The dataclasses have the fields of the generated classes by name (primitive arrays as numpy
+    arrays), so what reads or fills fields by name (formation_ros.conversions) works on them
+    alike. A serialized take and this decoding cost about half of rclpy's take of its generated
+    objects, and encoding here then publishing the bytes less than rclpy's publish of its object
+    (bench/tick_costs.py; bench/README.md, stops 21 and 22): a node's hot paths take and send
+    serialized messages (formation_ros.polled, formation_ros.wire). The definitions come from
     :func:`message_definition` (``LookupError`` if a .msg file is missing).
 
-    rosbags refuses a payload with 4 or more bytes after the last field: rclpy leaves 4 bytes of
-    alignment after an empty ``float64[]`` that ends a message (a ``NeighbourSet`` that senses
-    nobody). The types taken this way (``PoseStamped``, ``RobotStatus``, ``LeaderState``) do not
-    end in one.
+    The bytes equal rclpy's but for padding: rosbags writes zeros where Fast CDR leaves the
+    alignment bytes as they were. Bytes after the last field are ignored, as rclpy's deserializer
+    ignores them: Fast CDR aligns even an empty ``float64[]``, so a ``NeighbourSet`` that senses
+    nobody ends in padding that rosbags' own ``deserialize_cdr`` would refuse.
     """
 
     def __init__(self, msgtype: str, prefixes: list[str] | None = None) -> None:
         self.msgtype = msgtype
         self._store = get_typestore(Stores.EMPTY)
         self._store.register(get_types_from_msg(message_definition(msgtype, prefixes), msgtype))
-        self._store.get_msgdef(msgtype)               # rosbags generates the decoder now, not at the first message
+        self._msgdef = self._store.get_msgdef(msgtype)   # rosbags generates the code now, not at the first message
 
-    def __call__(self, data: bytes):
+    def decode(self, data: bytes):
         """The message, or ``ValueError`` naming the type and the size when ``data`` is not one
         (random bytes, a truncated message, a length beyond the payload)."""
         try:
-            return self._store.deserialize_cdr(data, self.msgtype)
+            if len(data) < 4 or data[0] != 0 or data[1] not in (0, 1):
+                raise SerdeError('invalid or unsupported CDR encapsulation')
+            msgdef = self._msgdef
+            decode = msgdef.deserialize_cdr_le if data[1] else msgdef.deserialize_cdr_be
+            return decode(memoryview(data)[4:], 0, msgdef.cls, self._store)[0]
         except (SerdeError, ValueError, IndexError, KeyError, TypeError, OverflowError, struct.error) as exc:
             raise ValueError(f'not a serialized {self.msgtype} ({len(data)} bytes): {type(exc).__name__}: {exc}') \
                 from None
+
+    def encode(self, msg) -> bytes:
+        """The little-endian CDR of ``msg`` (a dataclass of :meth:`type`, or any object with its fields)."""
+        return bytes(self._store.serialize_cdr(msg, self.msgtype))
+
+    def type(self, msgtype: str | None = None):
+        """The dataclass of ``msgtype`` (``pkg/msg/Type``; None: this codec's type) or of a type it uses."""
+        return self._store.types[msgtype or self.msgtype]

@@ -34,8 +34,12 @@ sets it per configuration (bench/README.md, "Levers"). The value is a comma-sepa
   meanwhile, instead of waking for each message (formation_ros.node_main, the recorder); its log
   times are the middleware's receive times either way.
 * ``rosbags_decode``: polled inputs (``polled_leader``, ``polled_status``, ``polled_pose``) are
-  taken serialized and decoded by rosbags (formation_bag.CdrDecoder) instead of as rclpy's
+  taken serialized and decoded by rosbags (formation_bag.CdrCodec) instead of as rclpy's
   generated objects (formation_ros.polled).
+* ``rosbags_wire``: a robot takes its neighbour set serialized and decodes it with rosbags, and
+  publishes its status, pose and reference, and range_sensor_sim each robot's set, as rosbags'
+  CDR of one dataclass filled anew each time instead of rclpy's generated objects
+  (formation_ros.wire).
 * ``on_demand``: a robot's ``reference`` and a hosted robot's own ``neighbours`` set (duplicates
   of the status and of ``/formation/neighbour_sets``) are published only while a node other than
   the recorder subscribes (formation_ros.demand); a robot process's set always goes out.
@@ -52,7 +56,8 @@ import os
 
 ENVIRONMENT_VARIABLE = 'FORMATION_WALL_LEVERS'
 LEVERS = ('events_executor', 'latest_qos', 'event_triggered', 'lean_nodes', 'batched_host', 'on_demand',
-          'polled_leader', 'polled_status', 'polled_pose', 'phased_pose', 'drained_recorder', 'rosbags_decode')
+          'polled_leader', 'polled_status', 'polled_pose', 'phased_pose', 'drained_recorder', 'rosbags_decode',
+          'rosbags_wire')
 
 
 def parse(text: str | None) -> frozenset[str]:

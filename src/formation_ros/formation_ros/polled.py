@@ -18,7 +18,7 @@ parameter services, no /rosout and no type description service, and takes the to
 owner resolves them (the owner's remaps apply).
 
 With the ``rosbags_decode`` lever (on by default) a sample is taken serialized and decoded by
-:class:`formation_bag.CdrDecoder`: a rosbags dataclass with the generated class's fields, which
+:class:`formation_bag.CdrCodec`: a rosbags dataclass with the generated class's fields, which
 :mod:`formation_ros.conversions` reads alike; the take and the decoding cost 0.47-0.66 x rclpy's
 take of its generated objects (bench/tick_costs.py, bench/README.md, stop 21). A sample that does not decode (the fuzzer's random
 bytes, a truncated message) is then refused with :class:`~formation_ros.conversions.BadMessage`,
@@ -27,15 +27,13 @@ and the node counts it; rclpy's own take drops such a sample silently.
 
 from __future__ import annotations
 
-import functools
-
-from formation_bag import CdrDecoder
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile
 
 from . import levers
 from .conversions import BadMessage
+from .wire import codec, type_name
 
 #: Suffix of the companion node's name.
 POLLED_SUFFIX = '_polled'
@@ -57,21 +55,6 @@ def received_time(received_ns: int | None, now_ns: int) -> int:
     return now_ns if received_ns is None else min(received_ns, now_ns)
 
 
-@functools.cache
-def _decoder(msgtype: str) -> CdrDecoder | None:
-    """The decoder of ``msgtype``, or None when its .msg definition is not installed (then the
-    samples come as the generated class)."""
-    try:
-        return CdrDecoder(msgtype)
-    except LookupError:
-        return None
-
-
-def type_name(msg_type) -> str:
-    """``pkg/msg/Type`` of a generated message class."""
-    return f"{msg_type.__module__.split('.')[0]}/msg/{msg_type.__name__}"
-
-
 class LatestSample:
     """The newest sample of ``topic`` when asked: ``take()`` -> ``(msg, received_ns)`` or None.
 
@@ -87,7 +70,7 @@ class LatestSample:
         self._subscription = self.node.create_subscription(msg_type, resolved, lambda msg: None, qos)
         # Keep last 1: the reader holds at most the newest sample, so one take finds it.
         self._single = qos.history == HistoryPolicy.KEEP_LAST and qos.depth == 1
-        self._decode = _decoder(type_name(msg_type)) if levers.enabled('rosbags_decode') else None
+        self._codec = codec(type_name(msg_type)) if levers.enabled('rosbags_decode') else None
 
     def take(self):
         """The newest sample since the last take, with the time DDS received it [ns; system clock],
@@ -98,7 +81,7 @@ class LatestSample:
                 goes on with the samples after it).
         """
         latest = None
-        serialized = self._decode is not None
+        serialized = self._codec is not None
         with self._subscription.handle:
             while (taken := self._subscription.handle.take_message(self._msg_type, serialized)) is not None:
                 latest = taken
@@ -109,7 +92,7 @@ class LatestSample:
         msg, info = latest
         if serialized:
             try:
-                msg = self._decode(msg)
+                msg = self._codec.decode(msg)
             except ValueError as exc:
                 raise BadMessage(str(exc)) from None
         return msg, int(info['received_timestamp'])

@@ -57,6 +57,7 @@ from formation_ros.node_main import DropCounter, ParameterReader, main_for
 from formation_ros.polled import LatestSamples, received_time
 from formation_ros.qos import input_qos, stream_qos
 from formation_ros.subscriptions import robot_states_subscription
+from formation_ros.wire import wire_codec
 
 from .config import SensorConfig, sensor_model
 
@@ -135,6 +136,11 @@ class RangeSensorSimNode(Node):
                                          lambda msg, k=k: self._on_pose(k, msg), pose_qos)
             self._pubs.append(self.create_publisher(NeighbourSet, names.robot_topic(robot_id, names.NEIGHBOURS), qos))
         self._graph_pub = self.create_publisher(SensingGraph, names.SENSING_GRAPH, qos)
+        # The rosbags_wire lever (wall time): each set is sent as rosbags' CDR (formation_ros.wire).
+        self._set_codec = wire_codec(NeighbourSet, self._clock_mode)
+        if self._set_codec is not None:
+            self._wire_set, self._wire_header = self._set_codec.type(), self._set_codec.type('std_msgs/msg/Header')
+            self._ids_u32 = np.ascontiguousarray(self._ids, dtype=np.uint32)
         if hosted:
             robot_states_subscription(
                 self, self._ids,
@@ -309,9 +315,15 @@ class RangeSensorSimNode(Node):
             if not self._demand[k]:
                 continue
             cols = np.flatnonzero(adj[k])
-            msg = NeighbourSet()
-            conv.fill_neighbour_set(msg, stamp, self._ids[k], self._ranges[k], self._ids[cols], sensed[k, cols],
-                                    dist[k, cols], pose_stamps[cols])
+            if self._set_codec is None:
+                msg = NeighbourSet()
+                conv.fill_neighbour_set(msg, stamp, self._ids[k], self._ranges[k], self._ids[cols], sensed[k, cols],
+                                        dist[k, cols], pose_stamps[cols])
+            else:                                      # rosbags_wire: the CDR of a dataclass of numpy arrays
+                msg = self._set_codec.encode(self._wire_set(
+                    header=self._wire_header(stamp=stamp, frame_id=names.WORLD_FRAME), robot_id=int(self._ids[k]),
+                    sensing_range=float(self._ranges[k]), ids=self._ids_u32[cols], positions=sensed[k, cols].reshape(-1),
+                    distances=dist[k, cols], stamps=pose_stamps[cols]))
             pub.publish(msg)
             sent.append((pub, msg))
         sets = NeighbourSets()

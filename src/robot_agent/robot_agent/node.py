@@ -39,6 +39,7 @@ from formation_ros.messages import fill_pose_stamped
 from formation_ros.node_main import DropCounter, ParameterReader, main_for
 from formation_ros.polled import LatestSample, received_time
 from formation_ros.qos import COMMAND_QOS, input_qos, stream_qos
+from formation_ros.wire import Outgoing, wire_codec
 
 from .config import RobotAgentConfig
 
@@ -53,6 +54,9 @@ EXTERNAL_POSE_QOS = qos_profile_sensor_data
 #: WATCHDOG_INTERVALS sensor intervals, then every period until a set comes.
 MIN_STEP_PERIODS = 0.5
 WATCHDOG_INTERVALS = 1.5
+#: Event-triggered, one robot per process: the timer is moved to the next pose's instant only when
+#: it would fire more than this many periods away from it.
+PHASE_TOLERANCE_PERIODS = 0.1
 
 
 def team_of(configs: list[RobotAgentConfig], potentials: list) -> Team:
@@ -131,16 +135,24 @@ class RobotAgentNode(Node):
         qos, inputs = stream_qos(cfg.clock_mode), input_qos(cfg.clock_mode)
         self._shared_inputs = shared_inputs
 
-        self._pose_pub = self.create_publisher(PoseStamped, names.POSE, qos)
-        # Filled anew for each publish (publish converts it at once): one object each, not one per tick.
-        self._pose_msg, self._ref_msg = PoseStamped(), PoseStamped()
+        # One message each, filled anew for each publish; with the rosbags_wire lever (wall time)
+        # rosbags' dataclasses, sent as their CDR (formation_ros.wire).
+        pose_codec, set_codec = wire_codec(PoseStamped, cfg.clock_mode), wire_codec(NeighbourSet, cfg.clock_mode)
         self._ref_pub = self.create_publisher(PoseStamped, names.REFERENCE, qos)
-        self._status_pub = self.create_publisher(RobotStatus, names.STATUS, qos)
+        self._pose_out = Outgoing(self.create_publisher(PoseStamped, names.POSE, qos), PoseStamped, pose_codec)
+        self._ref_out = Outgoing(self._ref_pub, PoseStamped, pose_codec)
+        self._status_out = Outgoing(self.create_publisher(RobotStatus, names.STATUS, qos), RobotStatus,
+                                    wire_codec(RobotStatus, cfg.clock_mode))
         # Wall time, one robot per process (the polled_leader lever): the newest leader state is
         # taken when the robot steps instead of waking the executor for each (formation_ros.polled).
         self._leader_input = None
         if not shared_inputs:
-            self.create_subscription(NeighbourSet, names.NEIGHBOURS, self._on_neighbours, inputs)
+            if set_codec is None:
+                self.create_subscription(NeighbourSet, names.NEIGHBOURS, self._on_neighbours, inputs)
+            else:
+                self._set_codec = set_codec
+                self.create_subscription(NeighbourSet, names.NEIGHBOURS, self._on_serialized_neighbours, inputs,
+                                         raw=True)
             if not self._lockstep and levers.enabled('polled_leader'):
                 self._leader_input = LatestSample(self, LeaderState, names.LEADER_STATE, inputs)
             else:
@@ -267,6 +279,15 @@ class RobotAgentNode(Node):
         if self.take_neighbours(now.nanoseconds, ids, pos, stamps):
             self._tick(now)
 
+    def _on_serialized_neighbours(self, data: bytes) -> None:
+        """A neighbour set as CDR bytes (the rosbags_wire lever), decoded by rosbags."""
+        try:
+            msg = self._set_codec.decode(data)
+        except ValueError as exc:
+            self.drops('neighbour set', conv.BadMessage(str(exc)))
+            return
+        self._on_neighbours(msg)
+
     def _on_leader(self, msg: LeaderState, received_ns: int | None = None, now_ns: int | None = None) -> None:
         """A leader state, received at ``received_ns`` [ns; the node's clock] (None: now), taken at
         ``now_ns`` (None: the clock read now)."""
@@ -375,10 +396,7 @@ class RobotAgentNode(Node):
         self._move_plant_to(now_ns)
         defer_pose = self._event_triggered and not self._watchdog
         cfg = self.config
-        status = RobotStatus()
-        status.robot_id = cfg.robot_id
-        status.partners_total = len(cfg.partner_ids)
-        status.dropped_messages = self.drops.count
+        status = self._new_status()
         pose = self._current_pose(now_ns)
         if pose is None:                                  # an external base without a fresh pose
             self._hold_base()
@@ -453,11 +471,15 @@ class RobotAgentNode(Node):
         transport plus compute, not up to two unsynchronised periods; it publishes its pose half a
         period after the step (:meth:`publish_due_pose`; with the ``phased_pose`` lever half a
         period after the set's stamp, so that a late step does not delay it), just before the
-        sensor's next tick, so the sensor senses a pose at most about half a period old. Its timer is a watchdog: after the
-        pose it sleeps until ``WATCHDOG_INTERVALS`` sensor intervals after the step (the next set
-        resets it first), and when no set came by then it steps the robot every period on the
-        latest inputs, which holds it once they are stale. Without the lever the timer steps it
-        every period and the pose goes out with the status.
+        sensor's next tick, so the sensor senses a pose at most about half a period old.
+
+        The timer fires every period at that phase (:meth:`_pose_after`): a call sends the due
+        pose, and one with no pose due is the watchdog, which steps the robot when no set came for
+        ``WATCHDOG_INTERVALS`` sensor intervals (:meth:`watchdog_due`), on the latest inputs, so it
+        holds once they are stale. While the sets come on time the timer is never reset: the robot
+        wakes twice a period, for its set and for its pose; sets off its phase move it (two resets
+        a set). Without the lever the timer steps it every period and the pose goes out with the
+        status.
 
         A simulated plant moves along the input of its last step until the instant it is read
         (:meth:`_move_plant_to`: a tick, or the pose), with the time that really passed (at most
@@ -472,11 +494,12 @@ class RobotAgentNode(Node):
         self._last_set_ns: int | None = None
         self._pose_due = False                         # event-triggered: the pose of the last step is still to go out
         self._watchdog = True                          # no neighbour set lately: the timer steps the robot
+        self._on_phase = True                          # the last pose's instant was the timer's next call
         self._timer = None
         if own_timer:
-            self._timer = self.create_timer(self._period / 2 if self._event_triggered else self._period,
-                                            self._on_timer)
-            self._half_period_ns = self._timer.timer_period_ns
+            self._timer = self.create_timer(self._period, self._on_timer)
+            self._period_ns = self._timer.timer_period_ns
+            self._half_period_ns = self._period_ns // 2
 
     def take_neighbours(self, now_ns: int, ids: np.ndarray, positions: np.ndarray, stamps: np.ndarray) -> bool:
         """Wall time: cache a validated neighbour set received at ``now_ns``; True if it should step
@@ -519,36 +542,45 @@ class RobotAgentNode(Node):
 
     def _on_timer(self) -> None:
         now = self.get_clock().now()
+        if self._timer.timer_period_ns != self._period_ns:
+            self._arm(self._period_ns)                 # moved to a pose's instant: every period from it
         if not self._event_triggered:
             self._tick(now)
         elif self._pose_due:
             self.publish_due_pose(now)
-            self._arm_watchdog(now.nanoseconds)
+            if not self._on_phase:
+                self._arm_watchdog(now.nanoseconds)
         elif self.watchdog_due(now.nanoseconds):
             self._tick(now)
-        elif not self._watchdog:
-            self._arm_watchdog(now.nanoseconds)
 
     def _pose_after(self, deferred: bool) -> None:
         """After a tick: an event-triggered tick's pose goes out half a period later (with the
-        ``phased_pose`` lever half a period after its neighbour set's stamp, the sensor's tick);
-        a watchdog tick's timer fires every half period (the timer, reset)."""
+        ``phased_pose`` lever half a period after its neighbour set's stamp, the sensor's tick).
+        The timer, which fires every period, is moved to that instant only when its next call is
+        more than ``PHASE_TOLERANCE_PERIODS`` away from it (a set late or early, the first set
+        after the watchdog); then, after the pose, it sleeps until the watchdog would be due
+        (:meth:`_arm_watchdog`), so that sets off the timer's phase do not add a wake between them.
+        A watchdog tick keeps the timer as it is."""
         self._pose_due = deferred
-        if not self._event_triggered or self._timer is None:
+        if not (deferred and self._event_triggered and self._timer is not None):
             return
-        if deferred and self._phased_pose and math.isfinite(self._neighbours_stamp.last):
+        now_ns = self.get_clock().now().nanoseconds
+        due_ns = now_ns + self._half_period_ns
+        if self._phased_pose and math.isfinite(self._neighbours_stamp.last):
             # Never later than half a period after the step (a sensor clock behind this one).
-            due_ns = round(self._neighbours_stamp.last * 1e9) + self._half_period_ns
-            self._arm(min(max(due_ns - self.get_clock().now().nanoseconds, 1_000_000), self._half_period_ns))
-        elif deferred or self._timer.timer_period_ns != self._half_period_ns:
-            self._arm(self._half_period_ns)
+            due_ns = min(max(round(self._neighbours_stamp.last * 1e9) + self._half_period_ns, now_ns + 1_000_000),
+                         due_ns)
+        next_ns = self._timer.time_until_next_call()
+        if (next_ns is None or self._timer.timer_period_ns != self._period_ns
+                or abs(now_ns + next_ns - due_ns) > PHASE_TOLERANCE_PERIODS * self._period_ns):
+            self._on_phase = False
+            self._arm(due_ns - now_ns)
+        else:
+            self._on_phase = True
 
     def _arm_watchdog(self, now_ns: int) -> None:
-        """Event-triggered, the pose out: the timer sleeps until the watchdog would be due
-        (:meth:`watchdog_due`), not every half period. A neighbour set comes about half a period
-        later and resets it, so an event-triggered robot wakes twice a tick, not three times."""
-        if self._timer is None or self._last_tick_ns is None:
-            return
+        """The timer's next call when the watchdog would be due (:meth:`watchdog_due`), not a period
+        after the pose: the next set, if it comes, resets it first."""
         due_ns = self._last_tick_ns + round(WATCHDOG_INTERVALS * max(self._period, self._set_interval) * 1e9)
         self._arm(max(due_ns - now_ns, 1_000_000))
 
@@ -572,7 +604,8 @@ class RobotAgentNode(Node):
         else:
             state, heading = self._plant_at(now.nanoseconds)
             position, stamp = conv.to3(self._plant.position(state)), now.to_msg()
-        self._pose_pub.publish(fill_pose_stamped(self._pose_msg, position, stamp, yaw=heading))
+        fill_pose_stamped(self._pose_out.msg, position, stamp, yaw=heading)
+        self._pose_out.send()
 
     def _plant_at(self, now_ns: int) -> tuple[object, float]:
         """(state, heading [rad]) of the simulated plant at ``now_ns``: moved from the instant it
@@ -722,10 +755,7 @@ class RobotAgentNode(Node):
         ``reported`` then holds what they said, ``(tick, state, position (3,), heading, x_id (3,), x~_id
         (3,), rho_i)``, for a host's batch (robot_agent.host)."""
         cfg, k = self.config, self._k
-        status = RobotStatus()
-        status.robot_id = cfg.robot_id
-        status.partners_total = len(cfg.partner_ids)
-        status.dropped_messages = self.drops.count
+        status = self._new_status()
         status.state = state
         if self._last_step is not None:
             step, age = self._last_step
@@ -774,20 +804,34 @@ class RobotAgentNode(Node):
         else:
             self._plant_input = None
 
+    def _new_status(self) -> RobotStatus:
+        """The status message (:class:`Outgoing`: one object, or rosbags' dataclass of its fields),
+        every field but the header and the vectors set anew: this robot's, the rest at zero."""
+        status = self._status_out.msg
+        status.robot_id = self.config.robot_id
+        status.partners_total = len(self.config.partner_ids)
+        status.dropped_messages = self.drops.count
+        status.state = status.partners_sensed = 0
+        status.tracking_error = status.s_rate = status.gradient_norm = status.local_formation_value = 0.0
+        status.path_advance = status.sensed_pose_age = 0.0
+        status.step_limited = False
+        return status
+
     def _publish(self, stamp, position, reference, reference_tilde, status: RobotStatus, heading: float = 0.0,
                  pose_stamp=None, publish_pose: bool = True) -> None:
-        """Send the status (stamped ``stamp``, a builtin_interfaces/Time) with its vectors [m], the
-        pose (stamped ``pose_stamp``, else ``stamp``) and, on demand, the reference."""
+        """Send the status (:meth:`_new_status`, stamped ``stamp``, a builtin_interfaces/Time) with its
+        vectors [m], the pose (stamped ``pose_stamp``, else ``stamp``) and, on demand, the reference."""
         conv.set_header(status.header, stamp)
         conv.set_xyz(status.position, position)
         conv.set_xyz(status.reference, reference)
         conv.set_xyz(status.reference_relative, reference_tilde)
         if publish_pose:
-            self._pose_pub.publish(fill_pose_stamped(self._pose_msg, position,
-                                                     stamp if pose_stamp is None else pose_stamp, yaw=heading))
+            fill_pose_stamped(self._pose_out.msg, position, stamp if pose_stamp is None else pose_stamp, yaw=heading)
+            self._pose_out.send()
         if self._reference_demand[0]:
-            self._ref_pub.publish(fill_pose_stamped(self._ref_msg, reference, stamp))
-        self._status_pub.publish(status)
+            fill_pose_stamped(self._ref_out.msg, reference, stamp)
+            self._ref_out.send()
+        self._status_out.send()
 
 
 main = main_for(RobotAgentNode, 'robot_agent')
