@@ -42,9 +42,11 @@ def _tree(text: str) -> tuple[str, pathlib.Path]:
 
 
 #: What a checkout's ``formation shell-env`` sets: a tree runs without the caller's values, so that
-#: it never loads another tree's libraries (an older shell-env appended to what it inherited).
+#: it never loads another tree's libraries (an older shell-env appended to what it inherited). The
+#: ROS wheels' bootstrapper (a .pth of the venv) sets LD_LIBRARY_PATH and re-executes Python once,
+#: marking it done: a caller started from a venv's python would pass the mark on without the path.
 TREE_VARIABLES = ('VIRTUAL_ENV', 'AMENT_PREFIX_PATH', 'PYTHONPATH', 'LD_LIBRARY_PATH', 'CMAKE_PREFIX_PATH',
-                  'COLCON_PREFIX_PATH', 'ROS_PACKAGE_PATH')
+                  'COLCON_PREFIX_PATH', 'ROS_PACKAGE_PATH', '_ROS_WHEELS_BOOTSTRAP_COMPLETE')
 
 
 def tree_environment(environ: dict[str, str]) -> dict[str, str]:
@@ -120,7 +122,8 @@ def main(argv: list[str] | None = None) -> int:
     if len(args.tree) < 2:
         p.error('give at least two --tree NAME=PATH')
     sizes = [int(s) for s in args.sizes.split(',') if s]
-    out = args.output or pathlib.Path(__file__).resolve().parent / 'results' / f'trees-{datetime.date.today()}'
+    # Absolute: each tree's scale.py runs in its own checkout.
+    out = (args.output or pathlib.Path(__file__).resolve().parent / 'results' / f'trees-{datetime.date.today()}').resolve()
     out.mkdir(parents=True, exist_ok=True)
     trees = dict(args.tree)
     meta = {'benchmark': 'bench/compare_trees.py', 'date': datetime.datetime.now().isoformat(timespec='seconds'),

@@ -47,9 +47,11 @@ def test_summarize_gives_each_trees_medians_and_its_ratio_to_the_first(tmp_path,
 
 def test_a_tree_runs_without_the_callers_workspace():
     """A checkout's run does not inherit another checkout's library paths or virtual environment
-    (an older ``formation shell-env`` appended to them, and its nodes then loaded the caller's messages)."""
+    (an older ``formation shell-env`` appended to them, and its nodes then loaded the caller's messages),
+    nor the ROS wheels' mark that their library path is set (its Python would then not set it)."""
     caller = {'PATH': '/work/other/.venv/bin:/usr/local/bin:/usr/bin', 'VIRTUAL_ENV': '/work/other/.venv',
               'LD_LIBRARY_PATH': '/work/other/install/formation_msgs/lib', 'PYTHONPATH': '/work/other/install/x',
-              'AMENT_PREFIX_PATH': '/work/other/install/formation_msgs', 'HOME': '/root', 'ROS_DOMAIN_ID': '7'}
+              'AMENT_PREFIX_PATH': '/work/other/install/formation_msgs', 'HOME': '/root', 'ROS_DOMAIN_ID': '7',
+              '_ROS_WHEELS_BOOTSTRAP_COMPLETE': '1'}
     env = compare_trees.tree_environment(caller)
     assert env == {'PATH': '/usr/local/bin:/usr/bin', 'HOME': '/root', 'ROS_DOMAIN_ID': '7'}

@@ -54,9 +54,6 @@ EXTERNAL_POSE_QOS = qos_profile_sensor_data
 #: WATCHDOG_INTERVALS sensor intervals, then every period until a set comes.
 MIN_STEP_PERIODS = 0.5
 WATCHDOG_INTERVALS = 1.5
-#: Event-triggered, one robot per process: the timer is moved to the next pose's instant only when
-#: it would fire more than this many periods away from it.
-PHASE_TOLERANCE_PERIODS = 0.1
 
 
 def team_of(configs: list[RobotAgentConfig], potentials: list) -> Team:
@@ -471,15 +468,11 @@ class RobotAgentNode(Node):
         transport plus compute, not up to two unsynchronised periods; it publishes its pose half a
         period after the step (:meth:`publish_due_pose`; with the ``phased_pose`` lever half a
         period after the set's stamp, so that a late step does not delay it), just before the
-        sensor's next tick, so the sensor senses a pose at most about half a period old.
-
-        The timer fires every period at that phase (:meth:`_pose_after`): a call sends the due
-        pose, and one with no pose due is the watchdog, which steps the robot when no set came for
-        ``WATCHDOG_INTERVALS`` sensor intervals (:meth:`watchdog_due`), on the latest inputs, so it
-        holds once they are stale. While the sets come on time the timer is never reset: the robot
-        wakes twice a period, for its set and for its pose; sets off its phase move it (two resets
-        a set). Without the lever the timer steps it every period and the pose goes out with the
-        status.
+        sensor's next tick, so the sensor senses a pose at most about half a period old. Its timer is a watchdog: after the
+        pose it sleeps until ``WATCHDOG_INTERVALS`` sensor intervals after the step (the next set
+        resets it first), and when no set came by then it steps the robot every period on the
+        latest inputs, which holds it once they are stale. Without the lever the timer steps it
+        every period and the pose goes out with the status.
 
         A simulated plant moves along the input of its last step until the instant it is read
         (:meth:`_move_plant_to`: a tick, or the pose), with the time that really passed (at most
@@ -494,12 +487,11 @@ class RobotAgentNode(Node):
         self._last_set_ns: int | None = None
         self._pose_due = False                         # event-triggered: the pose of the last step is still to go out
         self._watchdog = True                          # no neighbour set lately: the timer steps the robot
-        self._on_phase = True                          # the last pose's instant was the timer's next call
         self._timer = None
         if own_timer:
-            self._timer = self.create_timer(self._period, self._on_timer)
-            self._period_ns = self._timer.timer_period_ns
-            self._half_period_ns = self._period_ns // 2
+            self._timer = self.create_timer(self._period / 2 if self._event_triggered else self._period,
+                                            self._on_timer)
+            self._half_period_ns = self._timer.timer_period_ns
 
     def take_neighbours(self, now_ns: int, ids: np.ndarray, positions: np.ndarray, stamps: np.ndarray) -> bool:
         """Wall time: cache a validated neighbour set received at ``now_ns``; True if it should step
@@ -542,45 +534,36 @@ class RobotAgentNode(Node):
 
     def _on_timer(self) -> None:
         now = self.get_clock().now()
-        if self._timer.timer_period_ns != self._period_ns:
-            self._arm(self._period_ns)                 # moved to a pose's instant: every period from it
         if not self._event_triggered:
             self._tick(now)
         elif self._pose_due:
             self.publish_due_pose(now)
-            if not self._on_phase:
-                self._arm_watchdog(now.nanoseconds)
+            self._arm_watchdog(now.nanoseconds)
         elif self.watchdog_due(now.nanoseconds):
             self._tick(now)
+        elif not self._watchdog:
+            self._arm_watchdog(now.nanoseconds)
 
     def _pose_after(self, deferred: bool) -> None:
         """After a tick: an event-triggered tick's pose goes out half a period later (with the
-        ``phased_pose`` lever half a period after its neighbour set's stamp, the sensor's tick).
-        The timer, which fires every period, is moved to that instant only when its next call is
-        more than ``PHASE_TOLERANCE_PERIODS`` away from it (a set late or early, the first set
-        after the watchdog); then, after the pose, it sleeps until the watchdog would be due
-        (:meth:`_arm_watchdog`), so that sets off the timer's phase do not add a wake between them.
-        A watchdog tick keeps the timer as it is."""
+        ``phased_pose`` lever half a period after its neighbour set's stamp, the sensor's tick);
+        a watchdog tick's timer fires every half period (the timer, reset)."""
         self._pose_due = deferred
-        if not (deferred and self._event_triggered and self._timer is not None):
+        if not self._event_triggered or self._timer is None:
             return
-        now_ns = self.get_clock().now().nanoseconds
-        due_ns = now_ns + self._half_period_ns
-        if self._phased_pose and math.isfinite(self._neighbours_stamp.last):
+        if deferred and self._phased_pose and math.isfinite(self._neighbours_stamp.last):
             # Never later than half a period after the step (a sensor clock behind this one).
-            due_ns = min(max(round(self._neighbours_stamp.last * 1e9) + self._half_period_ns, now_ns + 1_000_000),
-                         due_ns)
-        next_ns = self._timer.time_until_next_call()
-        if (next_ns is None or self._timer.timer_period_ns != self._period_ns
-                or abs(now_ns + next_ns - due_ns) > PHASE_TOLERANCE_PERIODS * self._period_ns):
-            self._on_phase = False
-            self._arm(due_ns - now_ns)
-        else:
-            self._on_phase = True
+            due_ns = round(self._neighbours_stamp.last * 1e9) + self._half_period_ns
+            self._arm(min(max(due_ns - self.get_clock().now().nanoseconds, 1_000_000), self._half_period_ns))
+        elif deferred or self._timer.timer_period_ns != self._half_period_ns:
+            self._arm(self._half_period_ns)
 
     def _arm_watchdog(self, now_ns: int) -> None:
-        """The timer's next call when the watchdog would be due (:meth:`watchdog_due`), not a period
-        after the pose: the next set, if it comes, resets it first."""
+        """Event-triggered, the pose out: the timer sleeps until the watchdog would be due
+        (:meth:`watchdog_due`), not every half period. A neighbour set comes about half a period
+        later and resets it, so an event-triggered robot wakes twice a tick, not three times."""
+        if self._timer is None or self._last_tick_ns is None:
+            return
         due_ns = self._last_tick_ns + round(WATCHDOG_INTERVALS * max(self._period, self._set_interval) * 1e9)
         self._arm(max(due_ns - now_ns, 1_000_000))
 
