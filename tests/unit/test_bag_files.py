@@ -392,7 +392,7 @@ def test_cdr_codec_reads_what_rclpy_serializes_and_refuses_what_is_not_a_message
 
 def test_cdr_codec_encodes_what_rclpy_reads_back_field_for_field():
     """CdrCodec.encode (what the rosbags_wire lever publishes): rclpy deserializes every field as
-    set, numpy arrays included; the bytes equal rclpy's own serialization but for the padding."""
+    set, numpy arrays and empty ones included (a status's bytes as long as rclpy's own)."""
     import numpy as np
     from formation_msgs.msg import NeighbourSet, RobotStatus
     from rclpy.serialization import deserialize_message, serialize_message
