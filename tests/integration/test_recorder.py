@@ -385,6 +385,40 @@ def test_the_log_time_is_when_dds_received_the_sample_not_when_the_recorder_ran(
     assert sent_ns <= message.publish_time_ns <= message.log_time_ns
 
 
+def test_a_stopped_recorder_that_hangs_closes_its_bag_from_the_watchdog(in_process, tmp_path):
+    """A recorder whose process does not get to destroy_node after the stop (Fast DDS hanging on the
+    way out) closes the bag from its watchdog: complete, with what it received; a later message is
+    not written to the closed bag, and destroying the node after that is harmless."""
+    import threading
+
+    from formation_msgs.msg import LeaderState
+
+    from formation_coordinator.nodes.recorder import RecorderNode
+    from formation_ros.qos import STREAM_QOS
+    bag = tmp_path / 'bag'
+    recorder = in_process.add(RecorderNode, output_dir=str(bag), topic_regex=LEADER_TOPIC, discovery_period_s=0.1)
+    stop = threading.Event()
+    recorder.close_when_stalled(stop, deadline_s=0.3)
+    pub = in_process.probe('sender').create_publisher(LeaderState, LEADER_TOPIC, STREAM_QOS)
+    in_process.spin_until(lambda: pub.get_subscription_count() == 1, 20.0, 'the recorder to subscribe')
+    for _ in range(3):
+        pub.publish(LeaderState())
+    in_process.spin_until(lambda: recorder.counts[LEADER_TOPIC].recorded == 3, 20.0, 'the recorder to write them')
+    stop.set()                                           # the stop: the node itself never closes the bag
+    in_process.spin_for(0.1)
+    assert not formation_bag.bag_complete(bag)           # before the deadline the node may still close it
+    deadline = time.monotonic() + 10.0
+    while not formation_bag.bag_complete(bag) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert formation_bag.bag_complete(bag), 'the watchdog did not close the bag'
+    assert len(list(formation_bag.iter_raw_messages(bag))) == 3
+    pub.publish(LeaderState())                           # after the close: dropped, not written
+    in_process.spin_for(0.3)
+    assert recorder.counts[LEADER_TOPIC].recorded == 3
+    recorder.destroy_node()                              # the node's own close is then a no-op
+    assert formation_bag.bag_complete(bag) and len(list(formation_bag.iter_raw_messages(bag))) == 3
+
+
 def test_a_batched_spin_runs_what_came_meanwhile_in_one_go(in_process):
     """formation_ros.node_main.spin_until_shutdown(batch_s=...): the recorder's drained_recorder
     lever. Ten messages on each of two topics, published 10 ms apart, reach their callbacks in at

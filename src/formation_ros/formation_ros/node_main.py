@@ -118,7 +118,8 @@ def _shutting_down(context) -> bool:
     return True
 
 
-def spin_nodes(build: Callable[[], list[Node]], name: str, args=None, batch_s: float = 0.0) -> int:
+def spin_nodes(build: Callable[[], list[Node]], name: str, args=None, batch_s: float = 0.0,
+               stop: threading.Event | None = None) -> int:
     """Build nodes with ``build()`` and spin them in one executor (:func:`make_executor`) until
     shutdown.
 
@@ -126,8 +127,11 @@ def spin_nodes(build: Callable[[], list[Node]], name: str, args=None, batch_s: f
     counts as its progress. SIGINT and SIGTERM then set a stop event instead of rclpy's handler
     shutting the context down, so that the last batch still runs before the nodes are destroyed:
     a recorder stopped right after a publisher's samples were acknowledged records them all.
+    ``stop``: that event, the caller's (its nodes may watch it: the recorder's close watchdog),
+    also without batches.
     """
-    stop = threading.Event() if batch_s > 0 else None
+    if stop is None and batch_s > 0:
+        stop = threading.Event()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO if stop else SignalHandlerOptions.ALL)
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in STOP_SIGNALS} if stop else {}
     nodes: list[Node] = []

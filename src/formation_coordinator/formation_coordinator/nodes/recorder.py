@@ -30,7 +30,9 @@ SIGKILL loses at most one flush period (the file then lacks its summary and foot
 is rewritten atomically, as often as that takes at most 5 % of the time (a bag of thousands of
 topics: less often than every flush). On SIGINT/SIGTERM the
 node's ``destroy_node`` closes the MCAP file (summary, footer), writes the final
-``metadata.yaml`` and ``recorder_counts.json`` and logs one line per topic.
+``metadata.yaml`` and ``recorder_counts.json`` and logs one line per topic; if the process has
+not done so :data:`STOP_CLOSE_DEADLINE_S` after the signal (Fast DDS can hang a process on its way
+out), a watchdog thread closes the bag, so that a kill after it loses nothing received.
 
 Loss, counted (``recorder_counts.json``, also rewritten every flush; the runner copies it into
 ``summary.json``): per topic ``published``, the messages its publisher wrote while the recorder
@@ -63,6 +65,9 @@ clocks synchronised (chrony) for this. Without
 from __future__ import annotations
 
 import json
+import sys
+import threading
+import time
 from dataclasses import dataclass
 
 import rclpy.logging
@@ -75,10 +80,14 @@ from rclpy.subscription import Subscription
 from formation_bag import BagError, BagTopic, Rosbag2McapWriter, message_class, message_definition, write_atomically
 from formation_ros import levers
 from formation_ros.config import ConfigError
-from formation_ros.node_main import ParameterReader, main_for
+from formation_ros.node_main import ParameterReader, spin_nodes
 from formation_ros.qos import RECORDER_QOS
 
 from .config import RecorderConfig
+
+#: A stopped recorder that has not closed its bag after this long closes it from a watchdog thread
+#: [s] (:meth:`RecorderNode.close_when_stalled`): less than the runner's SIGINT grace (5 s).
+STOP_CLOSE_DEADLINE_S = 3.0
 
 COUNTS_FILE = 'recorder_counts.json'
 
@@ -216,7 +225,8 @@ class RecorderNode(Node):
         self.counts: dict[str, TopicCounts] = {}  # per subscribed topic
         self._previous_counts = self._read_previous_counts() if cfg.append else {}
         self._ignored: set[str] = set()          # topics warned about once and skipped
-        self._destroyed = False
+        self._bag_lock = threading.Lock()             # the bag is written here and, once, by the stop watchdog
+        self._bag_closed = False
         self.callbacks_run = 0                   # of messages, loss events and timers (a batched spin's progress)
         # rosbag2: the node clock is the log time under simulated time, the middleware's otherwise.
         self._node_clock_log_time = bool(self.get_parameter('use_sim_time').value)
@@ -235,6 +245,8 @@ class RecorderNode(Node):
 
     def _discover(self) -> None:
         self.callbacks_run += 1
+        if self._bag_closed:
+            return                                     # the stop watchdog closed the bag
         for topic, types in self.get_topic_names_and_types():
             if topic in self._subscribed or topic in self._ignored or not self.config.wants(topic):
                 continue
@@ -283,8 +295,11 @@ class RecorderNode(Node):
         received = 0 if self._node_clock_log_time else info.get('received_timestamp', 0)
         if received <= 0:
             received = self.get_clock().now().nanoseconds
-        self.bag.write(topic, received, data, publish_time_ns=sent or received)
-        counts.received(info.get('publication_sequence_number'))
+        with self._bag_lock:
+            if self._bag_closed:
+                return                                 # after the stop watchdog closed the bag
+            self.bag.write(topic, received, data, publish_time_ns=sent or received)
+            counts.received(info.get('publication_sequence_number'))
 
     def loss_counts(self) -> dict[str, dict]:
         """``{topic: {published, recorded, gaps, message_lost, lost, in_bag}}`` of every subscribed topic."""
@@ -303,13 +318,17 @@ class RecorderNode(Node):
 
     def _flush(self) -> None:
         self.callbacks_run += 1
-        self.bag.flush()
-        self._write_counts()
+        with self._bag_lock:
+            if not self._bag_closed:
+                self.bag.flush()
+                self._write_counts()
 
-    def destroy_node(self) -> None:
-        """Close the bag (MCAP footer, final metadata.yaml, counts file) once, then destroy the node."""
-        if not self._destroyed:
-            self._destroyed = True
+    def close_bag(self) -> None:
+        """Close the bag (MCAP footer, final metadata.yaml, counts file) once, from any thread."""
+        with self._bag_lock:
+            if self._bag_closed:
+                return
+            self._bag_closed = True
             # After SIGINT the context is already shut down and the node logger's /rosout
             # publisher is gone (each line would add a 'Failed to publish' error): log locally.
             log = (self.get_logger() if self.context.ok()
@@ -324,6 +343,29 @@ class RecorderNode(Node):
                          f'{len(self.bag.topics)} topics, {len(self.bag.files)} file(s)')
             except Exception as exc:  # noqa: BLE001 - report, and still destroy the node
                 log.error(f'closing the bag {self.bag.path} failed: {exc}')
+
+    def close_when_stalled(self, stop: threading.Event, deadline_s: float = STOP_CLOSE_DEADLINE_S) -> None:
+        """Once ``stop`` is set (SIGINT, SIGTERM: formation_ros.node_main.spin_nodes), close the bag
+        from a watchdog thread if this node has not closed it within ``deadline_s``.
+
+        The node's own stop runs the last batch of callbacks and then closes the bag in
+        :meth:`destroy_node`. Fast DDS can hang a process on its way out (ENVIRONMENT.md; one CI run
+        of the replay test: the recorder never logged its close, was killed, and the last flush
+        period of the bag was gone). The watchdog writes what was received by then, so that a
+        recorder killed afterwards has lost nothing it had.
+        """
+        def watch() -> None:
+            stop.wait()
+            time.sleep(deadline_s)
+            if not self._bag_closed:
+                rclpy.logging.get_logger(f'{self.get_logger().name}.bag').warn(
+                    f'still running {deadline_s:g} s after the stop: closing the bag from the watchdog')
+                self.close_bag()
+        threading.Thread(target=watch, name='recorder-close-watchdog', daemon=True).start()
+
+    def destroy_node(self) -> None:
+        """Close the bag (:meth:`close_bag`), then destroy the node."""
+        self.close_bag()
         super().destroy_node()
 
 
@@ -337,4 +379,11 @@ def drain_period() -> float:
     return DRAIN_PERIOD_S if levers.enabled('drained_recorder') else 0.0
 
 
-main = main_for(RecorderNode, 'recorder', drain_period)
+def main(args=None) -> None:
+    stop = threading.Event()
+
+    def build() -> list[RecorderNode]:
+        node = RecorderNode()
+        node.close_when_stalled(stop)
+        return [node]
+    sys.exit(spin_nodes(build, 'recorder', args, drain_period(), stop=stop))
