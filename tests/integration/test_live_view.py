@@ -84,8 +84,10 @@ def test_live_view_serves_the_graph_to_a_foxglove_client(tmp_path):
     client = threading.Thread(target=lambda: asyncio.run(watch(port, done, seen)), daemon=True)
     client.start()
     try:
+        # 8 s of wall time (real time): the viewer subscribes to a topic within a discovery period or
+        # two of its advertisement, and a 4 s run (2 x real time) once forwarded no pose at all in CI.
         run_scenario(CONFIG / 'triangle.yaml', RunOptions(out_dir=out, duration=8.0, quiet=True, live_port=port,
-                                                          real_time_factor=2.0))
+                                                          real_time_factor=1.0))
     finally:
         done.set()
         client.join(timeout=10)
