@@ -16,8 +16,6 @@ One process, one DDS participant on a domain of its own, nothing else running (b
   leader poll, checks, plant, step, status), with rclpy's conversion of the set to its generated
   object before it unless the subscription is raw (the ``rosbags_wire`` lever), and of the pose
   timer, per tick. ``FORMATION_WALL_LEVERS`` (formation_ros.levers) sets the levers, as in a run.
-  ``--idle-ms`` is how long the process sleeps before each set (45 ms, as in a 20 Hz run): a tick
-  after a short sleep (0.5) shows what the same code costs with its caches still warm.
 
 Each figure is the median over ``--rounds`` rounds (in each round every piece runs once, so that
 a load that comes and goes falls on all of them). Prints a table; ``--output`` writes the JSON.
@@ -145,9 +143,8 @@ def agent_step_cost(rounds: int) -> list[float]:
             for _ in range(rounds)]
 
 
-def robot_tick_cost(robot, leader, ids, start, idle_s: float = TICK_S - 0.005) -> tuple[float, float]:
-    """(neighbour-set callback, pose timer) thread CPU per tick [us], over TICKS ticks, the process
-    asleep ``idle_s`` before each set (in a run about a period less its work)."""
+def robot_tick_cost(robot, leader, ids, start) -> tuple[float, float]:
+    """(neighbour-set callback, pose timer) thread CPU per tick [us], over TICKS ticks 50 ms apart."""
     import rclpy
     from formation_msgs.msg import LeaderState, NeighbourSet
     from rclpy.serialization import deserialize_message, serialize_message
@@ -173,7 +170,7 @@ def robot_tick_cost(robot, leader, ids, start, idle_s: float = TICK_S - 0.005) -
         conv.fill_neighbour_set(sets, stamp, 0, 3.0, ids, positions, np.linalg.norm(positions - own, axis=1),
                                 np.full(ids.size, t - 0.02))
         serialized = serialize_message(sets)
-        time.sleep(idle_s)
+        time.sleep(TICK_S - 0.005)
         c0 = time.thread_time()
         sets_subscription.callback(serialized if sets_subscription.raw else deserialize_message(serialized, NeighbourSet))
         c1 = time.thread_time()
@@ -189,12 +186,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     p.add_argument('--rounds', type=int, default=5, help='rounds; every figure is the median over them')
     p.add_argument('--output', type=pathlib.Path, default=None, help='write the JSON here')
-    p.add_argument('--idle-ms', type=float, default=1e3 * (TICK_S - 0.005),
-                   help='how long the process sleeps before each set of the robot tick (default: as in a '
-                        '20 Hz run); 0.5 gives a tick whose caches are still warm')
     args = p.parse_args(argv)
-    if args.idle_ms < 0:
-        p.error(f'--idle-ms must be >= 0, got {args.idle_ms}')
     import rclpy
 
     lease, context = _setup()
@@ -208,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
             figures = take_costs(context)
             figures['agent_step'] = steps[r]
             figures['robot tick: set callback'], figures['robot tick: pose timer'] = robot_tick_cost(
-                robot, leader, ids, start, 1e-3 * args.idle_ms)
+                robot, leader, ids, start)
             rounds.append(figures)
             print(f'round {r + 1}: ' + ', '.join(f'{k} {v:.1f}' for k, v in figures.items()), flush=True)
     finally:
@@ -226,7 +218,7 @@ def main(argv: list[str] | None = None) -> int:
             'benchmark': 'bench/tick_costs.py', 'date': datetime.datetime.now().isoformat(timespec='seconds'),
             'machine': {'cpus': os.cpu_count(), 'python': sys.version.split()[0],
                         'load_avg_at_end': list(os.getloadavg())},
-            'idle_ms': args.idle_ms, 'rounds': rounds, 'median_us': medians}, indent=1))
+            'rounds': rounds, 'median_us': medians}, indent=1))
         print(f'wrote {args.output}')
     return 0
 
