@@ -739,7 +739,6 @@ class RobotAgentNode(Node):
         (3,), rho_i)``, for a host's batch (robot_agent.host)."""
         cfg, k = self.config, self._k
         status = self._new_status()
-        status.state = state
         if self._last_step is not None:
             step, age = self._last_step
             self._fill_step_status(status, step)
