@@ -3,6 +3,7 @@
 of code that the levers cannot switch off (an older commit's data path, a refactor).
 
     python bench/compare_trees.py --tree old=/tmp/old/main --tree now=. --sizes 10,25 --rounds 3
+    python bench/compare_trees.py --tree on=. --tree off=. --tree-levers off=no-rosbags_wire --sizes 25
 
 Each ``--tree NAME=PATH`` is a set-up checkout of this repository (``./formation setup`` there). In
 every round, for every size, each tree runs its own ``bench/scale.py --hosting process --repeats 1``
@@ -22,12 +23,21 @@ import json
 import os
 import pathlib
 import statistics
+import shlex
 import subprocess
 import sys
 
 FIELDS = (('cpu_ms_per_robot_tick', 'CPU ms/tick', '{:.2f}'), ('rate_median_hz', 'rate med Hz', '{:.2f}'),
           ('rate_min_hz', 'rate min Hz', '{:.2f}'), ('latency_p50_ms', 'lat p50 ms', '{:.1f}'),
-          ('latency_p99_ms', 'lat p99 ms', '{:.1f}'), ('recorded_fraction', 'recorded', '{:.2f}'))
+          ('latency_p99_ms', 'lat p99 ms', '{:.1f}'), ('transport_all_p99_ms', 'trans p99 ms', '{:.1f}'),
+          ('recorded_fraction', 'recorded', '{:.2f}'), ('cpu_steal_pct', 'steal %', '{:.1f}'))
+
+
+def _tree_levers(text: str) -> tuple[str, str]:
+    name, sep, value = text.partition('=')
+    if not sep or not name or not value:
+        raise argparse.ArgumentTypeError(f'--tree-levers must be NAME=LEVERS, got {text!r}')
+    return name, value
 
 
 def _tree(text: str) -> tuple[str, pathlib.Path]:
@@ -57,11 +67,13 @@ def tree_environment(environ: dict[str, str]) -> dict[str, str]:
     return env
 
 
-def _run(root: pathlib.Path, n: int, duration: float, out: pathlib.Path) -> dict | None:
-    """One ``bench/scale.py`` run of the tree at ``root`` with N = ``n``; its result row, or None if it failed."""
+def _run(root: pathlib.Path, n: int, duration: float, out: pathlib.Path, levers: str | None = None) -> dict | None:
+    """One ``bench/scale.py`` run of the tree at ``root`` with N = ``n`` (and ``--levers levers``,
+    if given); its result row, or None if it failed."""
     log = out.with_suffix('.log')
     command = (f'eval "$(./formation shell-env 2>/dev/null)" && python bench/scale.py --hosting process '
-               f'--sizes {n} --no-extend --repeats 1 --duration {duration:g} --output {out}')
+               f'--sizes {n} --no-extend --repeats 1 --duration {duration:g} --output {out}'
+               + ('' if levers is None else f' --levers {shlex.quote(levers)}'))
     with open(log, 'w') as f:
         code = subprocess.run(['bash', '-c', command], cwd=root, stdout=f, stderr=subprocess.STDOUT,
                               env=tree_environment(dict(os.environ))).returncode
@@ -102,6 +114,9 @@ def _print(rows: list[dict]) -> None:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument('--tree', type=_tree, action='append', default=[], help='NAME=PATH of a set-up checkout')
+    p.add_argument('--tree-levers', type=_tree_levers, action='append', default=[],
+                   help='NAME=LEVERS: tree NAME runs with scale.py --levers LEVERS (a FORMATION_WALL_LEVERS '
+                        'value); the same checkout may be given twice under two names')
     p.add_argument('--sizes', default='10,25', help='robot counts, one process each (default 10,25)')
     p.add_argument('--rounds', type=int, default=3, help='runs per tree and size, alternated (default 3)')
     p.add_argument('--duration', type=float, default=20.0, help='run length after every robot tracks [s]')
@@ -121,21 +136,26 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if len(args.tree) < 2:
         p.error('give at least two --tree NAME=PATH')
+    trees = dict(args.tree)
+    tree_levers = dict(args.tree_levers)
+    unknown = sorted(set(tree_levers) - set(trees))
+    if unknown:
+        p.error(f'--tree-levers names no --tree: {", ".join(unknown)}')
     sizes = [int(s) for s in args.sizes.split(',') if s]
     # Absolute: each tree's scale.py runs in its own checkout.
     out = (args.output or pathlib.Path(__file__).resolve().parent / 'results' / f'trees-{datetime.date.today()}').resolve()
     out.mkdir(parents=True, exist_ok=True)
-    trees = dict(args.tree)
     meta = {'benchmark': 'bench/compare_trees.py', 'date': datetime.datetime.now().isoformat(timespec='seconds'),
             'trees': {name: {'path': str(root), 'commit': subprocess.run(
                 ['git', 'rev-parse', '--short', 'HEAD'], cwd=root, capture_output=True, text=True).stdout.strip()}
+                | ({'levers': tree_levers[name]} if name in tree_levers else {})
                 for name, root in trees.items()},
             'sizes': sizes, 'rounds': args.rounds, 'duration_s': args.duration}
     runs: dict[str, dict[int, list[dict]]] = {name: {} for name in trees}
     for r in range(1, args.rounds + 1):
         for n in sizes:
             for name, root in trees.items():
-                result = _run(root, n, args.duration, out / f'{name}-n{n}-r{r}.json')
+                result = _run(root, n, args.duration, out / f'{name}-n{n}-r{r}.json', tree_levers.get(name))
                 if result is not None:
                     runs[name].setdefault(n, []).append(result)
                     print(f'round {r} N={n} {name}: CPU {result["cpu_ms_per_robot_tick"]:.2f} ms/tick, rate '

@@ -139,12 +139,13 @@ def _role(pid: int) -> str | None:
     return None
 
 
-def _box_busy_s() -> tuple[float, float]:
-    """(busy, total) CPU time of the whole machine so far [s, summed over cores]."""
+def _box_busy_s() -> tuple[float, float, float]:
+    """(busy, total, steal) CPU time of the whole machine so far [s, summed over cores]; steal is
+    the time the hypervisor ran something else on this VM's cores, and counts as busy."""
     fields = [int(v) for v in pathlib.Path('/proc/stat').read_text().split('\n', 1)[0].split()[1:]]
     idle = fields[3] + fields[4]                          # idle + iowait
     total = sum(fields[:8])                               # without guest (already in user)
-    return (total - idle) * CLOCK_TICK_S, total * CLOCK_TICK_S
+    return (total - idle) * CLOCK_TICK_S, total * CLOCK_TICK_S, fields[7] * CLOCK_TICK_S
 
 
 class ProcSampler(threading.Thread):
@@ -156,7 +157,7 @@ class ProcSampler(threading.Thread):
         self.period_s = period_s
         self.pss_period_s = pss_period_s
         self.traces: dict[int, ProcTrace] = {}
-        self.box: list[tuple[float, float, float]] = []   # (wall t, busy s, total s)
+        self.box: list[tuple[float, float, float, float]] = []   # (wall t, busy s, total s, steal s)
         self.me = ProcTrace(os.getpid(), 'runner')           # this process: the runner's watcher + this sampler
         self._stop_event = threading.Event()
         self._me = os.getpid()
@@ -210,6 +211,25 @@ class ProcSampler(threading.Thread):
         self.join()
 
 
+def machine_speed_us(calls: int = 400, batches: int = 5) -> float:
+    """A calibration figure of the machine's speed right now: the median time [us] of one robot's
+    :func:`formation_core.agent.agent_step` (2 partners, 2 sensed, 3-D) in this process, over
+    ``batches`` of ``calls``. The box's speed changes by the hour (bench/README.md), so rows
+    measured at different times compare only with this figure beside them."""
+    from formation_core.agent import agent_step, make_team
+    team = make_team([0], 0.5, [1.0], [(np.array([1, 2]), np.array([1.0, 1.0]), np.array([1.0, 1.0]))],
+                     [0.0], [0.0], ['gradient'], [None], [3.0], [False])
+    args = (np.zeros((1, 3)), np.zeros((1, 3)), np.array([[1, 2]]), np.array([[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]]),
+            np.zeros(3), np.array([0.025, 0.0, 0.0]), 0.05)
+    times = []
+    for _ in range(batches):
+        start = time.perf_counter()
+        for _ in range(calls):
+            agent_step(team, *args)
+        times.append((time.perf_counter() - start) / calls * 1e6)
+    return float(np.median(times))
+
+
 def startup_timeout_s(n: int) -> float:
     """Deadline for the graph to come up [s]: generous for many processes on a loaded box."""
     return 30.0 + 1.5 * n
@@ -227,6 +247,7 @@ def run_once(hosting: str, n: int, rate_hz: float, duration_s: float, work_dir: 
     scenario_path.write_text(yaml.safe_dump(ring_scenario(n, rate_hz, duration_s), sort_keys=False))
     options = RunOptions(out_dir=run_dir / 'run', duration=duration_s, hosting=hosting, quiet=True,
                          startup_timeout=startup_timeout_s(n), clock='wall')
+    speed_us = machine_speed_us()
     sampler = ProcSampler()
     sampler.start()
     started = time.monotonic()
@@ -244,6 +265,7 @@ def run_once(hosting: str, n: int, rate_hz: float, duration_s: float, work_dir: 
         metrics.update(transport_metrics(hops, ticks, duration_s, warmup_s))
         metrics.update(loss_metrics(options.out_dir / 'bag' / 'recorder_counts.json'))
         metrics['load_avg_1min'] = [round(load_before, 2), round(os.getloadavg()[0], 2)]
+        metrics['machine_speed_us'] = speed_us
         metrics['messages_recorded'] = summary.get('messages_recorded')
         metrics['exit_codes_abnormal'] = {k: v for k, v in summary.get('exit_codes', {}).items()
                                           if v not in (0, -2, -15)}
@@ -386,7 +408,9 @@ def run_metrics(ticks: dict[int, dict[str, np.ndarray]], sampler: ProcSampler, d
             shared_cpu[trace.role] = None if cpu is None else round(100.0 * cpu[0] / cpu[1], 1)
             shared_pss[trace.role] = None if pss is None else round(pss, 1)
     box = [b for b in sampler.box if t0 <= b[0] <= t1]
-    box_busy = (100.0 * (box[-1][1] - box[0][1]) / (box[-1][0] - box[0][0])) if len(box) >= 2 else None
+    span = box[-1][0] - box[0][0] if len(box) >= 2 else 0.0
+    box_busy = 100.0 * (box[-1][1] - box[0][1]) / span if span > 0 else None
+    steal = 100.0 * (box[-1][3] - box[0][3]) / span if span > 0 else None
     robot_cpu_pct = 100.0 * robot_cpu_s / robot_wall_s if robot_wall_s > 0 else None
     runner = _cpu_in_window(sampler.me, t0, t1)
     runner_pct = 100.0 * runner[0] / runner[1] if runner else None
@@ -414,6 +438,7 @@ def run_metrics(ticks: dict[int, dict[str, np.ndarray]], sampler: ProcSampler, d
         'cpu_runner_pct': runner_pct,
         'box_busy_pct': box_busy,
         'cpu_other_load_pct': None if box_busy is None else box_busy - sum(ours),
+        'cpu_steal_pct': steal,
         'pss_per_robot_mb': sum(robot_pss) / n if robot_pss else None,
         'pss_shared_mb': shared_pss,
         'pss_shared_total_mb': sum(v for v in shared_pss.values() if v is not None),
@@ -491,7 +516,8 @@ COLUMNS = (
     ('CPU/robot %', 'cpu_per_robot_pct', '{:.2f}'), ('CPU ms/tick', 'cpu_ms_per_robot_tick', '{:.2f}'),
     ('shared CPU %', 'cpu_shared_total_pct', '{:.0f}'),
     ('PSS/robot MB', 'pss_per_robot_mb', '{:.1f}'),
-    ('other load %', 'cpu_other_load_pct', '{:.0f}'), ('load', 'load', '{}'), ('keeps', 'keeps', '{}'),
+    ('other load %', 'cpu_other_load_pct', '{:.0f}'), ('steal %', 'cpu_steal_pct', '{:.1f}'),
+    ('speed us', 'machine_speed_us', '{:.0f}'), ('load', 'load', '{}'), ('keeps', 'keeps', '{}'),
 )
 
 
@@ -529,8 +555,10 @@ def print_table(results: list[dict], rate_hz: float) -> None:
           'recorder\'s count (publisher sequence numbers); trans = bag log time (DDS receive in the recorder) - '
           'stamp of poses and neighbour sets; CPU ms/tick = robot-process CPU per own tick; '
           'shared = recorder, leader, monitor, range_sensor_sim; '
-          "other load = box busy minus this run's processes and the runner; load = 1-min load average at start and "
-          'end of each run (the machine is shared).')
+          "other load = box busy minus this run's processes and the runner, steal (the hypervisor's) included; "
+          "steal = CPU time the hypervisor gave to others, in % as the rest; speed = the machine's speed before "
+          "the run, one robot's agent_step in us (machine_speed_us: lower is faster); load = 1-min load average at "
+          'start and end of each run (the machine is shared).')
     for hosting, levers in sorted({(r['hosting'], r['levers']) for r in results}):
         held = [r['n'] for r in results if (r['hosting'], r['levers']) == (hosting, levers) and r['keeps_rate']]
         print(f'largest N that meets the targets, {hosting}, levers {levers}: {max(held) if held else "none"}')
@@ -725,7 +753,8 @@ class Sweep:
             f"rec/pub {_fmt(m.get('recorded_over_published'), '{:.4f}')} (lost {m.get('lost')}), latency p50/p99 "
             f"{_fmt(m['latency_p50_ms'])}/{_fmt(m['latency_p99_ms'])} ms, transport p99 "
             f"{_fmt(m.get('transport_all_p99_ms'))} ms, CPU {_fmt(m.get('cpu_ms_per_robot_tick'), '{:.2f}')} ms/tick, "
-            f"other load {_fmt(m['cpu_other_load_pct'], '{:.0f}')} %, load {m.get('load_avg_1min')}")
+            f"other load {_fmt(m['cpu_other_load_pct'], '{:.0f}')} % (steal {_fmt(m.get('cpu_steal_pct'))} %), speed {_fmt(m.get('machine_speed_us'), '{:.0f}')} us, "
+            f"load {m.get('load_avg_1min')}")
         print(f'[{time.monotonic() - self.t_start:6.0f} s] {hosting} {levers} N={n} run {len(runs)}: {line} '
               f'({m["wall_s"]} s)', flush=True)
 

@@ -31,6 +31,15 @@ def test_a_tree_must_be_name_equals_a_checkout(tmp_path):
     assert (name, root) == ('now', ROOT)
 
 
+def test_tree_levers_must_be_name_equals_levers_and_name_a_tree(capsys):
+    with pytest.raises(argparse.ArgumentTypeError, match='NAME=LEVERS'):
+        compare_trees._tree_levers('no-rosbags_wire')
+    assert compare_trees._tree_levers('off=no-rosbags_wire,-on_demand') == ('off', 'no-rosbags_wire,-on_demand')
+    with pytest.raises(SystemExit):
+        compare_trees.main(['--tree', f'a={ROOT}', '--tree', f'b={ROOT}', '--tree-levers', 'c=none'])
+    assert '--tree-levers names no --tree: c' in capsys.readouterr().err
+
+
 def test_summarize_gives_each_trees_medians_and_its_ratio_to_the_first(tmp_path, capsys):
     (tmp_path / 'trees.json').write_text(json.dumps({'trees': {'old': {}, 'now': {}}}))
     for r, (old, now) in enumerate([(3.0, 1.0), (2.0, 2.0), (4.0, 1.5)], start=1):

@@ -311,7 +311,9 @@ class RangeSensorSimNode(Node):
         if n < 3:
             sensed = np.concatenate([sensed, np.zeros(sensed.shape[:2] + (3 - n,))], axis=2)
         sent = []
-        for k, pub in enumerate(self._pubs):           # each set goes out once built (its robot waits for it)
+        # Every set is built before the first goes out: a robot woken by its set then cannot hold up
+        # the building of the sets after it, only their publishing.
+        for k, pub in enumerate(self._pubs):
             if not self._demand[k]:
                 continue
             cols = np.flatnonzero(adj[k])
@@ -324,8 +326,9 @@ class RangeSensorSimNode(Node):
                     header=self._wire_header(stamp=stamp, frame_id=names.WORLD_FRAME), robot_id=int(self._ids[k]),
                     sensing_range=float(self._ranges[k]), ids=self._ids_u32[cols], positions=sensed[k, cols].reshape(-1),
                     distances=dist[k, cols], stamps=pose_stamps[cols]))
-            pub.publish(msg)
             sent.append((pub, msg))
+        for pub, msg in sent:
+            pub.publish(msg)
         sets = NeighbourSets()
         conv.fill_neighbour_sets(sets, stamp, self._ids, self._ranges, adj, sensed, dist, pose_stamps)
         graph = SensingGraph()
