@@ -242,6 +242,29 @@ def test_a_batch_step_computes_what_each_robot_computes_alone():
             np.testing.assert_allclose(getattr(got, name), getattr(own, name), rtol=0, atol=1e-12, err_msg=name)
 
 
+@pytest.mark.parametrize('law', ['gradient', 'social_potential'])
+def test_one_robot_finds_its_partners_by_id_as_a_batch_does(law):
+    """A one-robot step looks its partners up in a dict, a batch by sorting: the same partner for
+    padding (-1), an id sensed twice (its first column), a partner not sensed and ids above every
+    partner's."""
+    configs = [_config(0, [3, 5, 7], law), _config(1, [0, 2])]
+    ids = np.array([[5, -1, 9, 5, 3], [2, 0, 0, -1, -1]])
+    tilde = np.random.default_rng(3).normal(size=(2, 5, 3))
+    refs, positions = np.array([[0.2, 0.1, 0.0], [1.0, 0.0, 0.0]]), np.array([[0.1, 0.0, 0.0], [0.9, 0.2, 0.0]])
+    x0, x0_next = np.zeros(3), np.array([0.01, 0.0, 0.0])
+    both = agent_step(team_of(configs, [c.potential() if c.coordination_law == 'social_potential' else None
+                                        for c in configs]), refs, positions, ids, tilde, x0, x0_next, 0.05)
+    for k, cfg in enumerate(configs):
+        alone = agent_step(team_of([cfg], [cfg.potential() if cfg.coordination_law == 'social_potential' else None]),
+                           refs[k:k + 1], positions[k:k + 1], ids[k:k + 1], tilde[k:k + 1], x0, x0_next, 0.05)
+        row = step_row(both, k, ids.shape[1])
+        for name in ('references', 'value', 'gradient_norm', 'partners_sensed', 'neighbours_used'):
+            np.testing.assert_allclose(getattr(alone, name), getattr(row, name), rtol=0, atol=1e-12, err_msg=name)
+    assert both.partners_sensed.tolist() == [2, 2]         # 3 and 5 of [3, 5, 7]; 2 and 0 of [0, 2]
+    if law == 'gradient':                                  # the first 5 (column 0) is the one used
+        assert both.neighbours_used[0].tolist() == [True, False, False, False, True]
+
+
 def test_step_row_cuts_a_row_to_its_own_width():
     configs = [_config(0, [1]), _config(1, [0])]
     team = team_of(configs, [None, None])

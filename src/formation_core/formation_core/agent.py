@@ -144,6 +144,11 @@ class Team:
         return int(self.slot_ids.max()) if self.slot_ids.size else -1
 
     @functools.cached_property
+    def _slot_id_list(self) -> list[int]:
+        """``slot_ids`` as Python ints (a one-robot step looks its partners up in a dict)."""
+        return self.slot_ids.tolist()
+
+    @functools.cached_property
     def _any_perfect(self) -> bool:
         return bool(np.any(self.perfect))
 
@@ -298,15 +303,7 @@ def agent_step(team: Team, references: np.ndarray, positions: np.ndarray, neighb
     flat = np.zeros(slots, dtype=np.intp)
     partner_tilde = np.zeros((slots, n))
     if slots and j_max and present.any():
-        # Partners by id: sort the (row, id) keys of what was sensed, look every slot up.
-        span = max(int(nid.max()), team._max_slot_id) + 1
-        keys = np.where(present, np.arange(r)[:, None] * span + nid, -1).reshape(-1)
-        order = np.argsort(keys, kind='stable')              # equal ids: the first column, as listed
-        sorted_keys = keys[order]
-        query = team.slot_rows * span + team.slot_ids
-        pos = np.minimum(np.searchsorted(sorted_keys, query), sorted_keys.size - 1)
-        sensed = sorted_keys[pos] == query
-        flat = order[pos]
+        sensed, flat = _find_partners(team, nid, present)
         partner_tilde[sensed] = tilde[flat[sensed]]
     social_mask = present & team.social[:, None]
     social_flat = np.flatnonzero(social_mask.reshape(-1))
@@ -314,6 +311,29 @@ def agent_step(team: Team, references: np.ndarray, positions: np.ndarray, neighb
     used[flat[sensed & ~team.social[team.slot_rows]]] = True
     return agent_step_edges(team, y, positions, sensed, partner_tilde, social_flat // max(j_max, 1),
                             tilde[social_flat], x0, x0_next, dt, neighbours_used=used.reshape(r, j_max))
+
+
+def _find_partners(team: Team, nid: np.ndarray, present: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Every partner slot's sensed neighbour by id: ``(sensed (S,) bool, flat (S,))``, ``flat`` the
+    index into the ``(r * J)`` sensed entries of ``nid`` ``(r, J)`` (meaningful where sensed). An id
+    sensed twice by a robot: its first column, as listed."""
+    r = nid.shape[0]
+    if r == 1:
+        # One robot (a node's own step): a dict of its few sensed ids costs a tenth of the sort.
+        first: dict[int, int] = {}
+        for col, j in enumerate(nid[0].tolist()):
+            if j >= 0:
+                first.setdefault(j, col)
+        flat = np.array([first.get(j, -1) for j in team._slot_id_list], dtype=np.intp)
+        return flat >= 0, flat
+    # Sort the (row, id) keys of what was sensed, look every slot up.
+    span = max(int(nid.max()), team._max_slot_id) + 1
+    keys = np.where(present, np.arange(r)[:, None] * span + nid, -1).reshape(-1)
+    order = np.argsort(keys, kind='stable')                  # equal ids: the first column, as listed
+    sorted_keys = keys[order]
+    query = team.slot_rows * span + team.slot_ids
+    pos = np.minimum(np.searchsorted(sorted_keys, query), sorted_keys.size - 1)
+    return sorted_keys[pos] == query, order[pos]
 
 
 def agent_step_edges(team: Team, references: np.ndarray, positions: np.ndarray, partner_sensed: np.ndarray,
