@@ -267,6 +267,15 @@ def test_polled_statuses_hand_over_each_robots_newest_once(in_process):
         taken.clear()
         polled.take(lambda *sample: taken.append(sample), refuse)
         assert taken == []                                               # handed over once
+        for k in (0, 1):
+            msg = RobotStatus()
+            msg.robot_id = 3 + k
+            pubs[k].publish(msg)
+        time.sleep(1.0)
+        polled.take(lambda k, msg, received_ns: taken.append((k, msg.robot_id)), refuse, only=[1])
+        assert taken == [(1, 4)]                                         # only the topics asked for
+        polled.take(lambda k, msg, received_ns: taken.append((k, msg.robot_id)), refuse)
+        assert taken == [(1, 4), (0, 3)]                                 # the other one was left for later
     finally:
         polled.destroy()
 

@@ -113,8 +113,10 @@ class LatestSamples:
         self.node = companion_node(node)
         self._samples = [LatestSample(node, msg_type, topic, qos, self.node) for topic in topics]
 
-    def take(self, callback, on_bad) -> None:
-        for k, sample in enumerate(self._samples):
+    def take(self, callback, on_bad, only=None) -> None:
+        """Take every topic's newest sample, or only those of the topics ``only`` (indices)."""
+        for k in range(len(self._samples)) if only is None else only:
+            sample = self._samples[k]
             try:
                 taken = sample.take()
             except BadMessage as exc:

@@ -22,7 +22,7 @@ robots that have not sent one since the last sensing) and publishes every set on
 ``/formation/neighbour_sets`` (formation_msgs/NeighbourSets) for ``robot_host``; poses are taken
 best effort, the latest only (formation_ros.qos, ``LATEST_QOS``), with the ``polled_pose`` lever
 at the tick from subscriptions no executor serves (formation_ros.polled: no wake per pose; a
-waiting tick looks again every fifth of its wait);
+waiting tick looks again every fifth of its wait, at the robots the round still misses);
 ``lockstep`` senses tick k once it holds every robot's pose stamped t_k (robots in
 ``robot_ids`` order, the scenario's; the poses of a robot_host's robots, ``hosted_robot_ids``,
 come in its one ``/formation/robot_states`` per tick), and publishes every neighbour set, the
@@ -259,10 +259,13 @@ class RangeSensorSimNode(Node):
         self._k = tick + 1
         self._waiting_since = self._wall.now().nanoseconds * 1e-9 if self._inbox.get(self._k) else None
 
+    def _round_missing(self, t: float) -> np.ndarray:
+        """Wall time: the robots (indices) with a fresh pose that have sent none since the last sensing."""
+        return np.flatnonzero(((t - self._stamps) <= self._stale) & (self._stamps <= self._sensed_at))
+
     def _round_complete(self, t: float) -> bool:
         """Wall time: every robot with a fresh pose has sent one since the last sensing."""
-        fresh = (t - self._stamps) <= self._stale
-        return bool(np.all(self._stamps[fresh] > self._sensed_at))
+        return self._round_missing(t).size == 0
 
     def _tick(self) -> None:
         """Wall time: sense now, or once the round of poses is complete (at most ``_round_wait`` later)."""
@@ -278,11 +281,12 @@ class RangeSensorSimNode(Node):
         self._sense_latest(now)
 
     def _on_wait(self) -> None:
-        """A waiting tick: polled poses are looked for again until the round is complete or the wait is over."""
+        """A waiting tick: polled poses are looked for again until the round is complete or the wait
+        is over; only those of the robots the round still misses (the others sent theirs)."""
         now = self.get_clock().now()
         if self._poses is not None:
-            self._poses.take(self._on_pose, self._drop)
             t = now.nanoseconds * 1e-9
+            self._poses.take(self._on_pose, self._drop, only=self._round_missing(t).tolist())
             if t < self._wait_until - 1e-4 and not self._round_complete(t):
                 return
         self._sense_latest(now)
