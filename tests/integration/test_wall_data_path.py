@@ -168,6 +168,8 @@ def test_a_wall_time_robot_steps_once_per_neighbour_set_and_holds_when_they_stop
         after_set.append((after[0] - stepped_on) * 1e-9)
     assert min(after_set) >= 0.45 / RATE_HZ, after_set       # never with the status
     assert np.median(after_set) < 0.6 / RATE_HZ, after_set   # half a period after the set's stamp
+    # Built at the step for that instant and stamped with it (the timer's wake only sends it).
+    assert np.median(np.abs(np.array(after_set) - 0.5 / RATE_HZ)) < 1e-6, after_set
     # After the pose the timer sleeps until the watchdog would be due: while the sets come it
     # wakes once a set (the pose), not every half period.
     between = [t for t in wakes if sent[0] < t < sent[-1]]

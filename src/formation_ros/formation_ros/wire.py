@@ -65,4 +65,12 @@ class Outgoing:
         self.msg = msg_type() if codec is None else codec.decode(serialize_message(msg_type()))
 
     def send(self) -> None:
-        self.publisher.publish(self.msg if self._encode is None else self._encode(self.msg))
+        self.publisher.publish(self.prepare())
+
+    def prepare(self):
+        """What :meth:`send` would publish now (the object, or its CDR bytes), for a later
+        :meth:`send_prepared`; the object must not be filled again before that."""
+        return self.msg if self._encode is None else self._encode(self.msg)
+
+    def send_prepared(self, payload) -> None:
+        self.publisher.publish(payload)

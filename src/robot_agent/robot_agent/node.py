@@ -25,6 +25,7 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.clock import Clock, ClockType
+from rclpy.time import Time
 from rclpy.qos import qos_profile_sensor_data
 
 from formation_core.agent import AgentStep, Team, agent_step, make_team, motion_heading, tracking_error
@@ -486,6 +487,7 @@ class RobotAgentNode(Node):
         self._set_interval = self._period              # interval between neighbour sets [s], smoothed
         self._last_set_ns: int | None = None
         self._pose_due = False                         # event-triggered: the pose of the last step is still to go out
+        self._prepared_pose = None                     # that pose, built for the instant it is due (_prepare_pose)
         self._watchdog = True                          # no neighbour set lately: the timer steps the robot
         self._timer = None
         if own_timer:
@@ -549,14 +551,32 @@ class RobotAgentNode(Node):
         ``phased_pose`` lever half a period after its neighbour set's stamp, the sensor's tick);
         a watchdog tick's timer fires every half period (the timer, reset)."""
         self._pose_due = deferred
+        self._prepared_pose = None
         if not self._event_triggered or self._timer is None:
             return
-        if deferred and self._phased_pose and math.isfinite(self._neighbours_stamp.last):
-            # Never later than half a period after the step (a sensor clock behind this one).
-            due_ns = round(self._neighbours_stamp.last * 1e9) + self._half_period_ns
-            self._arm(min(max(due_ns - self.get_clock().now().nanoseconds, 1_000_000), self._half_period_ns))
-        elif deferred or self._timer.timer_period_ns != self._half_period_ns:
+        if deferred:
+            now_ns = self.get_clock().now().nanoseconds
+            delay_ns = self._half_period_ns
+            if self._phased_pose and math.isfinite(self._neighbours_stamp.last):
+                # Never later than half a period after the step (a sensor clock behind this one).
+                due_ns = round(self._neighbours_stamp.last * 1e9) + self._half_period_ns
+                delay_ns = min(max(due_ns - now_ns, 1_000_000), self._half_period_ns)
+            self._arm(delay_ns)
+            self._prepare_pose(now_ns + delay_ns)
+        elif self._timer.timer_period_ns != self._half_period_ns:
             self._arm(self._half_period_ns)
+
+    def _prepare_pose(self, due_ns: int) -> None:
+        """A simulated plant's pose at ``due_ns``, the instant the timer is armed for, built now
+        and stamped with that instant: the plant follows its input until then whatever happens, so
+        the timer's wake only sends it (a wake costs several times the warm cost of the same work:
+        bench/wake_cost.py). An external base's pose is read when the timer fires."""
+        if self.config.external:
+            return
+        state, heading = self._plant_at(due_ns)
+        fill_pose_stamped(self._pose_out.msg, conv.to3(self._plant.position(state)),
+                          Time(nanoseconds=due_ns).to_msg(), yaw=heading)
+        self._prepared_pose = self._pose_out.prepare()
 
     def _arm_watchdog(self, now_ns: int) -> None:
         """Event-triggered, the pose out: the timer sleeps until the watchdog would be due
@@ -575,10 +595,15 @@ class RobotAgentNode(Node):
 
     def publish_due_pose(self, now) -> None:
         """The pose at ``now`` (the simulated plant moved along its input; an external base's latest
-        fresh pose with its own stamp), if a tick left one due."""
+        fresh pose with its own stamp), if a tick left one due; a robot process's simulated plant
+        sends the pose :meth:`_prepare_pose` built for the instant its timer was armed for."""
         if not self._pose_due:
             return
         self._pose_due = False
+        if self._prepared_pose is not None:
+            self._pose_out.send_prepared(self._prepared_pose)
+            self._prepared_pose = None
+            return
         if self.config.external:
             if self._external_pose is None or (now.nanoseconds - self._external_pose[0]) * 1e-9 > self.config.stale_timeout:
                 return
