@@ -22,8 +22,8 @@ import datetime
 import json
 import os
 import pathlib
-import statistics
 import shlex
+import statistics
 import subprocess
 import sys
 

@@ -12,7 +12,7 @@ from formation_msgs.msg import NeighbourSet, NeighbourSets
 from formation_coordinator.nodes.recorder import TopicCounts
 from formation_core.agent import agent_step
 from formation_ros import conversions as conv
-from formation_ros import levers
+from formation_ros import levers, node_main
 from formation_ros.demand import UNKNOWN_NODE, DemandWatch
 from robot_agent.config import RobotAgentConfig
 from robot_agent.host import BatchStep, step_row
@@ -81,6 +81,47 @@ def test_an_unknown_lever_is_refused_naming_it_and_the_known_ones():
         levers.parse('events_executor,fast')
     with pytest.raises(ValueError, match='unknown lever'):
         levers.enabled('fast')
+
+
+# --- warnings a node would repeat every tick ---------------------------------------------------
+
+class _Clock:
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_a_log_throttle_lets_one_line_per_period_through_per_key(monkeypatch):
+    clock = _Clock()
+    monkeypatch.setattr(node_main.time, 'monotonic', clock)
+    throttle = node_main.LogThrottle(5.0)
+    assert throttle.due('hold') and not throttle.due('hold')
+    assert throttle.due('drop')                            # each key on its own
+    clock.t += 4.9
+    assert not throttle.due('hold')
+    clock.t += 0.2
+    assert throttle.due('hold') and not throttle.due('hold')
+
+
+def test_a_drop_counter_counts_every_drop_and_logs_one_per_period(monkeypatch):
+    clock = _Clock()
+    monkeypatch.setattr(node_main.time, 'monotonic', clock)
+    lines = []
+
+    class _Logger:
+        def warn(self, text, **kwargs):
+            assert not kwargs                              # no rclpy throttle: its stack walk is the cost
+            lines.append(text)
+
+    drops = node_main.DropCounter(type('Node', (), {'get_logger': lambda self: _Logger()})())
+    for k in range(50):
+        drops('neighbour set', ValueError(f'bad {k}'))
+    clock.t += node_main.WARN_PERIOD_S
+    drops('leader state', ValueError('late'))
+    assert drops.count == 51
+    assert lines == ['dropped neighbour set (1 so far): bad 0', 'dropped leader state (51 so far): late']
 
 
 # --- formation_msgs/NeighbourSets --------------------------------------------------------------

@@ -319,7 +319,8 @@ def _find_partners(team: Team, nid: np.ndarray, present: np.ndarray) -> tuple[np
     sensed twice by a robot: its first column, as listed."""
     r = nid.shape[0]
     if r == 1:
-        # One robot (a node's own step): a dict of its few sensed ids costs a tenth of the sort.
+        # One robot (a node's own step): a dict of its few sensed ids is cheaper than the sort
+        # (agent_step 169 against 256 us on the benchmark's robot; bench/README.md, stop 23).
         first: dict[int, int] = {}
         for col, j in enumerate(nid[0].tolist()):
             if j >= 0:

@@ -167,18 +167,47 @@ def main_for(node_class: type[Node], name: str, batch_s: Callable[[], float] | N
     return main
 
 
+#: A warning a node would repeat every tick or every message goes out at most this often [s].
+WARN_PERIOD_S = 5.0
+
+
+class LogThrottle:
+    """At most one log line per ``period_s`` [s; steady clock] for each ``key``: ``if
+    throttle.due('hold'): logger.warn(...)``.
+
+    rclpy's own ``throttle_duration_sec`` finds its caller on the stack with ``inspect`` (the
+    source file, its real path) on every call, before the throttle says no: about 0.7 ms a call
+    that logs nothing (bench/README.md, stop 23), on a tick that costs about as much. So a node
+    checks here first, and the message is not even formatted when it is not due.
+    """
+
+    def __init__(self, period_s: float = WARN_PERIOD_S) -> None:
+        self.period_s = period_s
+        self._last: dict[str, float] = {}
+
+    def due(self, key: str) -> bool:
+        now = time.monotonic()
+        last = self._last.get(key)
+        if last is not None and now - last < self.period_s:
+            return False
+        self._last[key] = now
+        return True
+
+
 class DropCounter:
     """The bad inputs a node dropped: ``drops(what, exc)`` counts one and logs ``dropped WHAT (N so
-    far): REASON`` at most every 5 s (a flood of bad messages must not flood the log); ``count`` is
-    the total (a robot reports it in its status)."""
+    far): REASON`` at most every 5 s (a flood of bad messages must not flood the log, nor cost a
+    stack walk each: :class:`LogThrottle`); ``count`` is the total (a robot reports it in its status)."""
 
     def __init__(self, node: Node) -> None:
         self._logger = node.get_logger()
+        self._throttle = LogThrottle()
         self.count = 0
 
     def __call__(self, what: str, exc: Exception) -> None:
         self.count += 1
-        self._logger.warn(f'dropped {what} ({self.count} so far): {exc}', throttle_duration_sec=5.0)
+        if self._throttle.due('drop'):
+            self._logger.warn(f'dropped {what} ({self.count} so far): {exc}')
 
 
 class ParameterReader:

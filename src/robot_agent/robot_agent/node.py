@@ -37,7 +37,7 @@ from formation_ros.lockstep import Ticks
 from formation_ros.config import ConfigError
 from formation_ros.demand import DemandWatch
 from formation_ros.messages import fill_pose_stamped
-from formation_ros.node_main import DropCounter, ParameterReader, main_for
+from formation_ros.node_main import DropCounter, LogThrottle, ParameterReader, main_for
 from formation_ros.polled import LatestSample, received_time
 from formation_ros.qos import COMMAND_QOS, input_qos, stream_qos
 from formation_ros.wire import Outgoing, wire_codec
@@ -122,6 +122,7 @@ class RobotAgentNode(Node):
         self._neighbours = None                        # (receive_ns, ids, positions, stamps_s)
         self._last_tick_ns: int | None = None
         self.drops = DropCounter(self)                 # invalid inputs, reported in every status
+        self._warn = LogThrottle()                     # warnings a held tick would repeat
         self._neighbours_stamp, self._leader_stamp = conv.StampGuard(), conv.StampGuard()   # wall time
         self._period = 1.0 / cfg.control_rate_hz
         self._potential = cfg.potential() if cfg.coordination_law == 'social_potential' else None
@@ -363,13 +364,15 @@ class RobotAgentNode(Node):
         if not self.config.external:
             return conv.to3(self._plant.position(self._state)), self._heading, None
         if self._external_pose is None:
-            self.get_logger().warn(f'waiting for the first pose on {self._pose_topic}', throttle_duration_sec=5.0)
+            if self._warn.due('first pose'):
+                self.get_logger().warn(f'waiting for the first pose on {self._pose_topic}')
             return None
         received, stamp, position, heading = self._external_pose
         age = (now_ns - received) * 1e-9
         if age > self.config.stale_timeout:
-            self.get_logger().warn(f'holding still: the pose on {self._pose_topic} is {age:.2f} s old (stale after '
-                                   f'{self.config.stale_timeout} s)', throttle_duration_sec=5.0)
+            if self._warn.due('stale pose'):
+                self.get_logger().warn(f'holding still: the pose on {self._pose_topic} is {age:.2f} s old (stale '
+                                       f'after {self.config.stale_timeout} s)')
             return None
         return position, heading, stamp
 
@@ -430,9 +433,10 @@ class RobotAgentNode(Node):
             return None
         if leader_age > cfg.stale_timeout or neigh_age > cfg.stale_timeout or dt <= 0.0:
             status.state = RobotStatus.STATE_HOLDING
-            self.get_logger().warn(
-                f'holding still: leader data {leader_age:.2f} s old, neighbour data {neigh_age:.2f} s old '
-                f'(stale after {cfg.stale_timeout} s)', throttle_duration_sec=5.0)
+            if self._warn.due('stale inputs'):
+                self.get_logger().warn(
+                    f'holding still: leader data {leader_age:.2f} s old, neighbour data {neigh_age:.2f} s old '
+                    f'(stale after {cfg.stale_timeout} s)')
             self._hold_base()
             self._publish(stamp, position, ref_world, self._ref_tilde, status, heading, pose_stamp, not defer_pose)
             self._pose_after(defer_pose)

@@ -46,7 +46,7 @@ from formation_core.paths import advance_leader, leader_rate, leader_velocity
 from formation_ros import conversions as conv
 from formation_ros import names
 from formation_ros.lockstep import TickInbox, Ticks
-from formation_ros.node_main import DropCounter, ParameterReader, main_for
+from formation_ros.node_main import DropCounter, LogThrottle, ParameterReader, main_for
 from formation_ros.qos import LATCHED_QOS, input_qos, stream_qos
 from formation_ros.polled import received_time
 from formation_ros.subscriptions import StatusInputs, robot_states_subscription
@@ -91,6 +91,7 @@ class LeaderNode(Node):
         self._rho = np.full(sc.size, np.nan)          # last rho_i per robot [m]
         self._seen = np.full(sc.size, -np.inf)        # receive time [s]
         self.drops = DropCounter(self)
+        self._warn = LogThrottle()                     # the stale-robot warning, every tick it holds
         self._status_stamps = [conv.StampGuard() for _ in range(sc.size)]   # wall time: per robot
         self._s0 = cfg.start_s0                        # s0_initial, or where a restarted leader was
         self._last_ns: int | None = None
@@ -248,9 +249,8 @@ class LeaderNode(Node):
         if all_reported and dt > 0.0:
             self._s0 = advance_leader(lead.path, self._s0, rho_a, lead.c0, lead.alpha0, min(dt, 2.0 * self._period))
             rate = leader_rate(lead.path, self._s0, rho_a, lead.c0, lead.alpha0)
-        if np.any(stale & np.isfinite(self._rho)):
-            self.get_logger().warn(f'stale robots {self._ids[stale].tolist()}: using their last rho_i',
-                                   throttle_duration_sec=5.0)
+        if np.any(stale & np.isfinite(self._rho)) and self._warn.due('stale'):
+            self.get_logger().warn(f'stale robots {self._ids[stale].tolist()}: using their last rho_i')
         msg = LeaderState()
         conv.fill_leader_state(msg, now.to_msg(), self._s0, rate, rho_a, all_reported, lead.path.position(self._s0),
                                leader_velocity(lead.path, self._s0, rate), int(np.sum(~stale)), self._ids[stale])
