@@ -577,10 +577,13 @@ class RobotAgentNode(Node):
         bench/wake_cost.py). An external base's pose is read when the timer fires."""
         if self.config.external:
             return
-        state, heading = self._plant_at(due_ns)
-        fill_pose_stamped(self._pose_out.msg, conv.to3(self._plant.position(state)),
-                          Time(nanoseconds=due_ns).to_msg(), yaw=heading)
+        self._fill_plant_pose(due_ns, Time(nanoseconds=due_ns).to_msg())
         self._prepared_pose = self._pose_out.prepare()
+
+    def _fill_plant_pose(self, at_ns: int, stamp) -> None:
+        """The pose message: the simulated plant at ``at_ns`` (:meth:`_plant_at`), stamped ``stamp``."""
+        state, heading = self._plant_at(at_ns)
+        fill_pose_stamped(self._pose_out.msg, conv.to3(self._plant.position(state)), stamp, yaw=heading)
 
     def _arm_watchdog(self, now_ns: int) -> None:
         """Event-triggered, the pose out: the timer sleeps until the watchdog would be due
@@ -612,11 +615,9 @@ class RobotAgentNode(Node):
             if self._external_pose is None or (now.nanoseconds - self._external_pose[0]) * 1e-9 > self.config.stale_timeout:
                 return
             _, stamp, position, heading = self._external_pose
-            stamp = now.to_msg() if stamp is None else stamp
+            fill_pose_stamped(self._pose_out.msg, position, now.to_msg() if stamp is None else stamp, yaw=heading)
         else:
-            state, heading = self._plant_at(now.nanoseconds)
-            position, stamp = conv.to3(self._plant.position(state)), now.to_msg()
-        fill_pose_stamped(self._pose_out.msg, position, stamp, yaw=heading)
+            self._fill_plant_pose(now.nanoseconds, now.to_msg())
         self._pose_out.send()
 
     def _plant_at(self, now_ns: int) -> tuple[object, float]:
