@@ -385,6 +385,46 @@ def test_the_log_time_is_when_dds_received_the_sample_not_when_the_recorder_ran(
     assert sent_ns <= message.publish_time_ns <= message.log_time_ns
 
 
+def test_a_silent_subscription_is_made_again_and_gets_the_writers_history(in_process, tmp_path, monkeypatch):
+    """A transient-local subscription that matched its publisher and receives nothing (a Fast DDS
+    reader matched late that never gets its samples, eProsima/Fast-DDS#3822: seen as a restarted
+    recorder that recorded none of a topic for 25 s) is made again after RESUBSCRIBE_AFTER_S. The
+    new reader gets the writer's history, so nothing is lost, and nothing is written twice."""
+    from formation_msgs.msg import LeaderState
+
+    from formation_coordinator.nodes import recorder as recorder_module
+    from formation_coordinator.nodes.recorder import RecorderNode
+    from formation_ros.qos import STREAM_QOS
+    monkeypatch.setattr(recorder_module, 'RESUBSCRIBE_AFTER_S', 1.0)
+    bag = tmp_path / 'bag'
+    pub = in_process.probe('sender').create_publisher(LeaderState, LEADER_TOPIC, STREAM_QOS)
+    for k in range(5):
+        pub.publish(LeaderState(s0=float(k)))            # before the recorder: the writer's history
+    deaf = [True]
+    subscribe = RecorderNode.create_subscription
+
+    def create_subscription(node, msg_type, topic, callback, *args, **kwargs):
+        if topic == LEADER_TOPIC and deaf:
+            deaf.clear()
+            callback = lambda *_: None                   # noqa: E731 - matched, and never gets a sample
+        return subscribe(node, msg_type, topic, callback, *args, **kwargs)
+    monkeypatch.setattr(RecorderNode, 'create_subscription', create_subscription)
+    recorder = in_process.add(RecorderNode, output_dir=str(bag), topic_regex=LEADER_TOPIC, discovery_period_s=0.1)
+    in_process.spin_until(lambda: LEADER_TOPIC in recorder.counts and recorder.counts[LEADER_TOPIC].recorded == 5,
+                          20.0, 'the recorder to subscribe again and write the history')
+    for k in range(5, 8):
+        pub.publish(LeaderState(s0=float(k)))
+    in_process.spin_until(lambda: recorder.counts[LEADER_TOPIC].recorded == 8, 20.0, 'the recorder to write them')
+    # The publisher stops, matched: its topic is silent again and subscribed again after 1 s, and the
+    # history the new reader gets is in the bag already, so it is dropped, not written twice.
+    in_process.spin_until(lambda: recorder.counts[LEADER_TOPIC].already_recorded >= 8, 20.0,
+                          'the silent stream to be subscribed again')
+    counts = recorder.loss_counts()[LEADER_TOPIC]
+    recorder.destroy_node()
+    assert counts['resubscribed'] >= 2 and (counts['recorded'], counts['lost']) == (8, 0), counts
+    assert [m.msg.s0 for m in formation_bag.read_bag(bag)] == [float(k) for k in range(8)]
+
+
 def test_a_stopped_recorder_that_hangs_closes_its_bag_from_the_watchdog(in_process, tmp_path):
     """A recorder whose process does not get to destroy_node after the stop (Fast DDS hanging on the
     way out) closes the bag from its watchdog: complete, with what it received; a later message is

@@ -9,7 +9,8 @@ import pytest
 from builtin_interfaces.msg import Time
 from formation_msgs.msg import NeighbourSet, NeighbourSets
 
-from formation_coordinator.nodes.recorder import TopicCounts
+from formation_coordinator.nodes.recorder import (RESUBSCRIBE_AFTER_S, RESUBSCRIBE_ATTEMPTS, SILENT_INTERVALS, SilenceWatch,
+                                                  TopicCounts)
 from formation_core.agent import agent_step
 from formation_ros import conversions as conv
 from formation_ros import levers, node_main
@@ -227,6 +228,38 @@ def test_an_appended_recorder_continues_the_count_and_the_outage_is_lost():
     assert (c['published'], c['recorded'], c['lost']) == (200, 170, 30)
     assert TopicCounts.continued(None, False).as_dict(0)['published'] == 0
 
+
+
+def test_a_silent_matched_subscription_is_made_again_after_a_doubling_wait():
+    watch, t, made = SilenceWatch(since=0.0), 0.0, []
+    while t < 1000.0:
+        if watch.due(t, matched=True):
+            made.append(t)
+            watch.renewed(t)
+        t += 0.5
+    waits = np.diff([0.0, *made])
+    assert len(made) == RESUBSCRIBE_ATTEMPTS                      # then it gives up (a topic never published on)
+    assert waits.tolist() == [RESUBSCRIBE_AFTER_S * 2 ** k for k in range(RESUBSCRIBE_ATTEMPTS)]
+
+
+def test_a_subscription_without_a_matched_publisher_is_idle_not_silent():
+    watch = SilenceWatch(since=0.0)
+    assert not watch.due(100.0, matched=False)                    # its publisher is down: the clock restarts
+    assert not watch.due(100.0 + RESUBSCRIBE_AFTER_S - 0.5, matched=True)
+    assert watch.due(100.0 + RESUBSCRIBE_AFTER_S, matched=True)
+
+
+def test_a_stream_is_silent_after_its_own_intervals_and_a_one_shot_message_never():
+    one_shot = SilenceWatch(since=0.0)
+    assert not one_shot.heard(1.0)                                # no attempt was needed
+    assert not one_shot.due(1000.0, matched=True)                 # /formation/start: one message, then nothing
+    slow = SilenceWatch(since=0.0)
+    slow.heard(1.0)
+    slow.heard(3.0)                                               # a 0.5 Hz stream
+    assert not slow.due(3.0 + SILENT_INTERVALS * 2.0 - 0.5, matched=True)
+    assert slow.due(3.0 + SILENT_INTERVALS * 2.0, matched=True)
+    slow.renewed(23.0)
+    assert slow.heard(24.0) and slow.attempts == 0                # it receives again: a new silence starts afresh
 
 # --- a host's batch step == each robot's own step ----------------------------------------------------
 

@@ -60,6 +60,18 @@ others, including what was published while no recorder ran, are recorded: a rest
 that the writers still hold (1000 samples). A topic with publishers on several hosts needs their
 clocks synchronised (chrony) for this. Without
 ``append`` a non-empty ``output_dir`` is refused (exit code 2).
+
+Silent subscriptions: a Fast DDS reader that matches a reliable, transient-local writer late
+(a restarted recorder) does not always get that writer's samples (eProsima/Fast-DDS#3822, open).
+In the chaos run of tests/integration/test_respawn.py, 1 run in about 5 had a restarted recorder
+that recorded nothing of some topics for the rest of the run (25 s) while their publishers ran,
+and its counts could not show it (no sequence number came). So a transient-local subscription
+that has a matched publisher and receives nothing (none since it was made, or a stream none for
+:data:`RESUBSCRIBE_AFTER_S` and :data:`SILENT_INTERVALS` of its own interval) is destroyed and made
+again, after a wait that doubles with each attempt (:class:`SilenceWatch`). The new reader gets the
+writers' history; what the bag holds already is dropped by its source timestamp, as after a
+restart. ``resubscribed`` in recorder_counts.json counts it per topic. A topic with publishers
+on several hosts then also needs their clocks synchronised.
 """
 
 from __future__ import annotations
@@ -142,6 +154,7 @@ class TopicCounts:
     message_lost: int = 0           # total_count_change of the message_lost events
     no_sequence: int = 0            # samples without a publication sequence number (an RMW without them)
     already_recorded: int = 0       # history samples a restarted recorder dropped (in the bag already)
+    resubscribed: int = 0           # times the subscription was made again, silent (RecorderNode._resubscribe_silent)
 
     def received(self, seq: int | None) -> None:
         self.recorded += 1
@@ -165,6 +178,7 @@ class TopicCounts:
         gaps = None if published is None else published - self.recorded
         return {'published': published, 'recorded': self.recorded, 'gaps': gaps, 'message_lost': self.message_lost,
                 'lost': max(gaps or 0, self.message_lost), 'in_bag': in_bag, 'already_recorded': self.already_recorded,
+                'resubscribed': self.resubscribed,
                 'sequence': {'first': self.first, 'last': self.last, 'published_before': self.published_before,
                              'without': self.no_sequence, 'several_publishers': self.several_publishers}}
 
@@ -190,6 +204,76 @@ class TopicCounts:
         counts.no_sequence = int(seq.get('without', 0))
         counts.several_publishers = several_publishers or bool(seq.get('several_publishers'))
         return counts
+
+
+# --- silent subscriptions -------------------------------------------------------------------------
+
+#: A transient-local subscription matched to a publisher that has received nothing for this long
+#: [s] is made again (:meth:`RecorderNode._resubscribe_silent`); each further attempt waits twice
+#: as long. More than Fast DDS's heartbeat period (3 s), after which a reliable writer announces
+#: again what it holds, so that a slow match is not taken for a failed one.
+RESUBSCRIBE_AFTER_S = 4.0
+#: A stream is silent after this many of its own last intervals, if that is longer.
+SILENT_INTERVALS = 10
+#: Attempts in a row (4 + 8 + 16 + 32 + 64 s): a topic that is matched but never published on
+#: (``reference``, sent on demand: formation_ros.demand) stops being tried.
+RESUBSCRIBE_ATTEMPTS = 5
+
+
+@dataclass
+class SilenceWatch:
+    """How long a subscription has been matched and silent, and when to make it again.
+
+    Silent is: matched to a publisher and no message since the subscription was made, or, once
+    two messages came (a stream; a one-shot message such as ``/formation/start`` is not one), no
+    message for :data:`RESUBSCRIBE_AFTER_S` and :data:`SILENT_INTERVALS` of the last interval.
+    A subscription with no matched publisher is idle, not silent (its publisher is down).
+    """
+
+    since: float                     # start of the silence [s; monotonic]
+    attempts: int = 0                # subscriptions made again in this silence
+    messages: int = 0
+    last: float | None = None        # the last message [s; monotonic]
+    interval: float = 0.0            # between the last two messages [s]
+
+    def heard(self, now: float) -> bool:
+        """A message came at ``now``; True if it ends a silence that was tried."""
+        tried = self.attempts > 0
+        if self.last is not None:
+            self.interval = now - self.last
+        self.since = self.last = now
+        self.messages += 1
+        if self.messages >= 2:
+            self.attempts = 0
+        return tried
+
+    def due(self, now: float, matched: bool) -> bool:
+        """Whether to subscribe again at ``now``; ``matched``: the subscription has a publisher."""
+        if not matched:
+            self.since = now
+            return False
+        if self.messages == 1 or self.attempts >= RESUBSCRIBE_ATTEMPTS:
+            return False
+        wait = max(RESUBSCRIBE_AFTER_S * 2 ** self.attempts, SILENT_INTERVALS * self.interval)
+        return now - self.since >= wait
+
+    def renewed(self, now: float) -> None:
+        """The subscription was made again at ``now``."""
+        self.since = now
+        self.attempts += 1
+
+
+@dataclass
+class _Recording:
+    """One recorded topic: its bag entry, counts, subscription and silence watch."""
+
+    entry: BagTopic
+    counts: TopicCounts
+    msg_class: type
+    qos: QoSProfile
+    recorded_until: int | None       # append: the publish time of the topic's last message in the bag [ns]
+    silence: SilenceWatch | None     # None: not watched (a volatile subscription gets no history)
+    subscription: Subscription | None = None
 
 
 # --- the node ------------------------------------------------------------------------------------
@@ -222,6 +306,7 @@ class RecorderNode(Node):
         except BagError as exc:
             raise ConfigError(f'output_dir: {exc}') from None
         self._subscribed: set[str] = set()       # topics this process subscribes to (the bag may hold more)
+        self._recordings: dict[str, _Recording] = {}   # per subscribed topic
         self.counts: dict[str, TopicCounts] = {}  # per subscribed topic
         self._previous_counts = self._read_previous_counts() if cfg.append else {}
         self._ignored: set[str] = set()          # topics warned about once and skipped
@@ -247,6 +332,7 @@ class RecorderNode(Node):
         self.callbacks_run += 1
         if self._bag_closed:
             return                                     # the stop watchdog closed the bag
+        self._resubscribe_silent(time.monotonic())
         for topic, types in self.get_topic_names_and_types():
             if topic in self._subscribed or topic in self._ignored or not self.config.wants(topic):
                 continue
@@ -267,29 +353,66 @@ class RecorderNode(Node):
                 self.get_logger().warn(f'not recording {topic}: {exc}')
                 continue
             self._subscribed.add(topic)
-            recorded_until = entry.last_publish_ns if self.config.append else None
             counts = self.counts[topic] = TopicCounts.continued(self._previous_counts.get(topic), len(offered) > 1,
                                                                 entry.count)
-
-            def on_lost(event, counts=counts) -> None:
-                self.callbacks_run += 1
-                counts.message_lost += event.total_count_change
-
-            def on_message(*args, entry=entry, counts=counts, recorded_until=recorded_until) -> None:
-                self.callbacks_run += 1
-                # (data, info) from the SingleThreadedExecutor, one (data, info) tuple from the
-                # EventsExecutor of rclpy 7.1.6 (it passes the taken tuple as one argument).
-                data, info = args[0] if len(args) == 1 else args
-                sent = info.get('source_timestamp') or None
-                if recorded_until is not None and sent is not None and sent <= recorded_until:
-                    counts.already_recorded += 1           # history the killed recorder wrote
-                    return
-                self._on_message(entry, counts, data, info, sent)
-            sub = self.create_subscription(msg_class, topic, on_message, subscription_qos(offered), raw=True,
-                                           event_callbacks=SubscriptionEventCallbacks(message_lost=on_lost))
-            # rclpy picks "with message info" from the callback's signature; *args reads as message only.
-            sub._callback_type = Subscription.CallbackType.WithMessageInfo
+            qos = subscription_qos(offered)
+            # Only a transient-local subscription is made again when silent: its new reader gets what
+            # the writers hold, while a volatile one would lose what came between the two.
+            watch = SilenceWatch(time.monotonic()) if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL else None
+            recording = _Recording(entry, counts, msg_class, qos, entry.last_publish_ns if self.config.append else None,
+                                   watch)
+            self._recordings[topic] = recording
+            self._subscribe(recording)
             self.get_logger().info(f'recording {topic} ({msgtype}, {len(offered)} publisher(s))')
+
+    def _subscribe(self, rec: _Recording) -> None:
+        """Subscribe to ``rec``'s topic (again, after :meth:`_resubscribe_silent`)."""
+        def on_lost(event) -> None:
+            self.callbacks_run += 1
+            rec.counts.message_lost += event.total_count_change
+
+        def on_message(*args) -> None:
+            self.callbacks_run += 1
+            if rec.silence is not None:
+                now, silent_since, attempts = time.monotonic(), rec.silence.since, rec.silence.attempts
+                if rec.silence.heard(now):
+                    self.get_logger().info(f'{rec.entry.name}: a message again, {now - silent_since:.1f} s after '
+                                           f'subscribing again ({attempts} time(s))')
+            # (data, info) from the SingleThreadedExecutor, one (data, info) tuple from the
+            # EventsExecutor of rclpy 7.1.6 (it passes the taken tuple as one argument).
+            data, info = args[0] if len(args) == 1 else args
+            sent = info.get('source_timestamp') or None
+            if rec.recorded_until is not None and sent is not None and sent <= rec.recorded_until:
+                rec.counts.already_recorded += 1          # history the killed recorder wrote
+                return
+            self._on_message(rec.entry, rec.counts, data, info, sent)
+        rec.subscription = self.create_subscription(
+            rec.msg_class, rec.entry.name, on_message, rec.qos, raw=True,
+            event_callbacks=SubscriptionEventCallbacks(message_lost=on_lost))
+        # rclpy picks "with message info" from the callback's signature; *args reads as message only.
+        rec.subscription._callback_type = Subscription.CallbackType.WithMessageInfo
+
+    def _resubscribe_silent(self, now: float) -> None:
+        """Subscribe again to each topic whose subscription has matched a publisher and received
+        nothing for a while (:class:`SilenceWatch`): a Fast DDS reader that matched a writer
+        late does not always get its samples (a restarted recorder, eProsima/Fast-DDS#3822);
+        a new reader is matched anew and, transient local, gets the writer's history."""
+        for rec in self._recordings.values():
+            if rec.silence is None or now - rec.silence.since < RESUBSCRIBE_AFTER_S:
+                continue                               # (the cheap test first: N robots' topics, every period)
+            if not rec.silence.due(now, rec.subscription.get_publisher_count() > 0):
+                continue
+            silent_s = now - rec.silence.since
+            self.destroy_subscription(rec.subscription)
+            rec.silence.renewed(now)
+            rec.counts.resubscribed += 1
+            # A history the bag holds already is dropped by its source timestamp, as after a restart.
+            if rec.entry.last_publish_ns is not None:
+                rec.recorded_until = rec.entry.last_publish_ns
+            self._subscribe(rec)
+            # Debug level: a topic sent only on demand (``reference``) is matched and silent by design.
+            self.get_logger().debug(f'{rec.entry.name}: no message {silent_s:.1f} s after matching its publisher(s): '
+                                    f'subscribing again (attempt {rec.silence.attempts} of {RESUBSCRIBE_ATTEMPTS})')
 
     def _on_message(self, topic: BagTopic, counts: TopicCounts, data: bytes, info: dict, sent: int | None) -> None:
         received = 0 if self._node_clock_log_time else info.get('received_timestamp', 0)
