@@ -17,7 +17,7 @@ import time
 import numpy as np
 import pytest
 
-from formation_bag import file_spans, read_bag, topic_counts
+from formation_bag import file_spans, iter_raw_messages, read_bag, topic_counts
 from formation_core.scenario import load_scenario
 from formation_coordinator.runner import RunOptions
 from formation_ros import conversions as conv
@@ -82,6 +82,17 @@ def _check_robot_resumed(bag, robot_id: int, kill_epoch: float) -> dict:
     assert pos_jump <= tick_pos + 1e-9, f'robot {robot_id}: position jumped {pos_jump} m at the restart (one tick: {tick_pos} m)'
     assert from_start > 10 * max(ref_jump, 1e-4), f'robot {robot_id}: resumed {from_start} m from its start reference'
     return {'ref_jump': ref_jump, 'tick_ref': tick_ref, 'pos_jump': pos_jump, 'from_start': from_start}
+
+
+#: The largest hole the bag may have in the sensing graph (20 Hz) around a recorder kill [s]: a few
+#: of the sensor's periods on a loaded machine, far less than a recorder's outage (1.4-3.6 s).
+SENSING_GAP_S = 0.6
+
+
+def _largest_gap(times: np.ndarray, start: float, end: float) -> float:
+    """The longest time in [start, end] without a message, ``times`` sorted [s]."""
+    inside = times[(times > start) & (times < end)]
+    return float(np.max(np.diff(np.concatenate([[start], inside, [end]]))))
 
 
 def _recorder_file(log_dir, life: int) -> tuple[str, float] | None:
@@ -178,7 +189,8 @@ def test_chaos_run_kills_a_random_node_every_5_s(tmp_path, background_run):
     """70 s of hexagon_global on wall time with --respawn; every 5 s up to 55 s one node is SIGKILLed
     (each kind at least once, then at random): the run completes and converges in the 15 s after the
     last kill, every outage is listed, the bag reads with every file, and each recorder kill lost at
-    most one flush period. (In a 60 s run the leader killed at 55 s held every robot for most of
+    most one flush period, or nothing the writers still held (a restarted recorder still working
+    through their history when it is killed again). (In a 60 s run the leader killed at 55 s held every robot for most of
     the last 5 s, so F at the end depended on how fast the box restarted it: 1.2 x the bound in one
     CI run.)"""
     rng = random.Random(14)
@@ -211,6 +223,8 @@ def test_chaos_run_kills_a_random_node_every_5_s(tmp_path, background_run):
     assert sorted(spans) == sorted(summary['bag_files']) and len(spans) <= 1 + len(run.kills)
     assert sum(1 for _ in read_bag(bag)) == sum(topic_counts(bag).values()) == summary['messages_recorded']
     losses = []
+    assert all(k.node != 'range_sensor_sim' or not 25.0 < k.epoch - start < 50.0 for k in run.kills)  # the seed's order
+    graph_sent = np.array(sorted(m.publish_time_ns for m in iter_raw_messages(bag, [names.SENSING_GRAPH]))) * 1e-9
     for life, k in enumerate(k for k in run.kills if k.node == 'recorder'):
         opened = _recorder_file(out / 'logs', life)
         if opened is None:
@@ -219,16 +233,24 @@ def test_chaos_run_kills_a_random_node_every_5_s(tmp_path, background_run):
         name, opened_at = opened
         span = spans[name]
         if span.message_count:
+            # Its file ends at most a flush period before the kill; or later, if it was still working
+            # through the writers' history after its own restart (4.1 s before the kill in one run),
+            # and then what it had not written came again from the transient-local writers to the next
+            # recorder: the bag has no gap around the kill in the sensing graph (its sensor runs
+            # through every recorder kill).
             lost = k.epoch - span.end_ns * 1e-9
-            assert lost <= FLUSH_PERIOD_S + FLUSH_SLACK_S, f'recorder killed at {k.epoch}: lost its last {lost:.3f} s'
+            gap = _largest_gap(graph_sent, k.epoch - 2.0, k.epoch + 3.0)
+            assert lost <= FLUSH_PERIOD_S + FLUSH_SLACK_S or gap <= SENSING_GAP_S, \
+                f'recorder killed at {k.epoch}: lost its last {lost:.3f} s, and the bag misses {gap:.2f} s ' \
+                f'of {names.SENSING_GRAPH} around the kill'
         else:
             # Killed before its first message was flushed: it must have been killed within its first
             # seconds (discovering and matching the topics), not after running unflushed.
             lost = k.epoch - opened_at
             assert lost <= 2.0, f'recorder life {life} ran {lost:.2f} s and left no message in {name}'
-        losses.append((name, round(lost, 3)))
+        losses.append((name, round(lost, 3), round(gap, 2) if span.message_count else None))
     print(f'chaos: {len(killed)} kills survived ({", ".join(killed)}), {sum(summary["restarts"].values())} restarts, '
-          f'recorder lost its last {losses} s at its kills, '
+          f'recorder (file, its last message before the kill [s], the largest gap of the sensing graph in the bag around it [s]) {losses}, '
           f'bag files {summary["bag_files"]}, gaps {summary["bag_file_gaps_s"]} s, F {summary["formation_value_start"]:.3g}'
           f' -> {summary["formation_value_end"]:.3g} m^4, outages '
           f'{[(o["node"], o["down_to_s"] and round(o["down_to_s"] - o["down_from_s"], 2)) for o in summary["outages"]]}')
