@@ -190,9 +190,9 @@ def test_chaos_run_kills_a_random_node_every_5_s(tmp_path, background_run):
     (each kind at least once, then at random): the run completes and converges in the 15 s after the
     last kill, every outage is listed, the bag reads with every file, and each recorder kill lost at
     most one flush period, or nothing the writers still held (a restarted recorder still working
-    through their history when it is killed again). (In a 60 s run the leader killed at 55 s held every robot for most of
-    the last 5 s, so F at the end depended on how fast the box restarted it: 1.2 x the bound in one
-    CI run.)"""
+    through their history when it is killed again). (In a 60 s run the leader killed at 55 s held
+    every robot for most of the last 5 s, so F at the end depended on how fast the box restarted it:
+    1.2 x the bound in one CI run.)"""
     rng = random.Random(14)
     kinds = ['robot', 'range_sensor_sim', 'leader', 'monitor', 'markers', 'recorder']
     order = rng.sample(kinds, len(kinds)) + [rng.choice(kinds) for _ in range(5)]
@@ -250,7 +250,8 @@ def test_chaos_run_kills_a_random_node_every_5_s(tmp_path, background_run):
             assert lost <= 2.0, f'recorder life {life} ran {lost:.2f} s and left no message in {name}'
         losses.append((name, round(lost, 3), round(gap, 2) if span.message_count else None))
     print(f'chaos: {len(killed)} kills survived ({", ".join(killed)}), {sum(summary["restarts"].values())} restarts, '
-          f'recorder (file, its last message before the kill [s], the largest gap of the sensing graph in the bag around it [s]) {losses}, '
+          f'recorder (file, its last message before the kill [s], the largest gap of the sensing graph '
+          f'in the bag around it [s]) {losses}, '
           f'bag files {summary["bag_files"]}, gaps {summary["bag_file_gaps_s"]} s, F {summary["formation_value_start"]:.3g}'
           f' -> {summary["formation_value_end"]:.3g} m^4, outages '
           f'{[(o["node"], o["down_to_s"] and round(o["down_to_s"] - o["down_from_s"], 2)) for o in summary["outages"]]}')
