@@ -84,11 +84,6 @@ def _check_robot_resumed(bag, robot_id: int, kill_epoch: float) -> dict:
     return {'ref_jump': ref_jump, 'tick_ref': tick_ref, 'pos_jump': pos_jump, 'from_start': from_start}
 
 
-#: The largest hole the bag may have in the sensing graph (20 Hz) around a recorder kill [s]: a few
-#: of the sensor's periods on a loaded machine, far less than a recorder's outage (1.4-3.6 s).
-SENSING_GAP_S = 0.6
-
-
 def _largest_gap(times: np.ndarray, start: float, end: float) -> float:
     """The longest time in [start, end] without a message, ``times`` sorted [s]."""
     inside = times[(times > start) & (times < end)]
@@ -225,6 +220,7 @@ def test_chaos_run_kills_a_random_node_every_5_s(tmp_path, background_run):
     losses = []
     assert all(k.node != 'range_sensor_sim' or not 25.0 < k.epoch - start < 50.0 for k in run.kills)  # the seed's order
     graph_sent = np.array(sorted(m.publish_time_ns for m in iter_raw_messages(bag, [names.SENSING_GRAPH]))) * 1e-9
+    graph_counts = summary['recorder_counts'][names.SENSING_GRAPH]
     for life, k in enumerate(k for k in run.kills if k.node == 'recorder'):
         opened = _recorder_file(out / 'logs', life)
         if opened is None:
@@ -236,13 +232,14 @@ def test_chaos_run_kills_a_random_node_every_5_s(tmp_path, background_run):
             # Its file ends at most a flush period before the kill; or later, if it was still working
             # through the writers' history after its own restart (4.1 s before the kill in one run),
             # and then what it had not written came again from the transient-local writers to the next
-            # recorder: the bag has no gap around the kill in the sensing graph (its sensor runs
-            # through every recorder kill).
+            # recorder: no sensing graph is missing by its sequence numbers (its sensor runs through
+            # every recorder kill). The largest hole in its stamps around the kill is reported: the
+            # sensor itself stalled for 2.0 s after a recorder's restart in one run, none lost.
             lost = k.epoch - span.end_ns * 1e-9
             gap = _largest_gap(graph_sent, k.epoch - 2.0, k.epoch + 3.0)
-            assert lost <= FLUSH_PERIOD_S + FLUSH_SLACK_S or gap <= SENSING_GAP_S, \
-                f'recorder killed at {k.epoch}: lost its last {lost:.3f} s, and the bag misses {gap:.2f} s ' \
-                f'of {names.SENSING_GRAPH} around the kill'
+            assert lost <= FLUSH_PERIOD_S + FLUSH_SLACK_S or graph_counts['lost'] == 0, \
+                f'recorder killed at {k.epoch}: lost its last {lost:.3f} s, and {graph_counts["lost"]} of ' \
+                f'{names.SENSING_GRAPH} are missing (largest hole around the kill {gap:.2f} s)'
         else:
             # Killed before its first message was flushed: it must have been killed within its first
             # seconds (discovering and matching the topics), not after running unflushed.
@@ -250,8 +247,8 @@ def test_chaos_run_kills_a_random_node_every_5_s(tmp_path, background_run):
             assert lost <= 2.0, f'recorder life {life} ran {lost:.2f} s and left no message in {name}'
         losses.append((name, round(lost, 3), round(gap, 2) if span.message_count else None))
     print(f'chaos: {len(killed)} kills survived ({", ".join(killed)}), {sum(summary["restarts"].values())} restarts, '
-          f'recorder (file, its last message before the kill [s], the largest gap of the sensing graph '
-          f'in the bag around it [s]) {losses}, '
+          f'recorder (file, its last message before the kill [s], the largest hole of the sensing graph '
+          f'in the bag around it [s]) {losses}, sensing graphs lost {graph_counts["lost"]}, '
           f'bag files {summary["bag_files"]}, gaps {summary["bag_file_gaps_s"]} s, F {summary["formation_value_start"]:.3g}'
           f' -> {summary["formation_value_end"]:.3g} m^4, outages '
           f'{[(o["node"], o["down_to_s"] and round(o["down_to_s"] - o["down_from_s"], 2)) for o in summary["outages"]]}')

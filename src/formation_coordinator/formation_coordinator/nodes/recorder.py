@@ -63,8 +63,8 @@ clocks synchronised (chrony) for this. Without
 
 Silent subscriptions: a Fast DDS reader that matches a reliable, transient-local writer late
 (a restarted recorder) does not always get that writer's samples (eProsima/Fast-DDS#3822, open).
-In the chaos run of tests/integration/test_respawn.py, 1 run in about 5 had a restarted recorder
-that recorded nothing of some topics for the rest of the run (25 s) while their publishers ran,
+In the chaos run of tests/integration/test_respawn.py, 4 of 26 runs had a restarted recorder
+that recorded nothing of some topics for the rest of its life (8-25 s) while their publishers ran,
 and its counts could not show it (no sequence number came). So a transient-local subscription
 that has a matched publisher and receives nothing (none since it was made, or a stream none for
 :data:`RESUBSCRIBE_AFTER_S` and :data:`SILENT_INTERVALS` of its own interval) is destroyed and made
