@@ -66,9 +66,9 @@ Silent subscriptions: a Fast DDS reader that matches a reliable, transient-local
 In the chaos run of tests/integration/test_respawn.py, 4 of 26 runs had a restarted recorder
 that recorded nothing of some topics for the rest of its life (8-25 s) while their publishers ran,
 and its counts could not show it (no sequence number came). So a transient-local subscription
-that has a matched publisher and receives nothing (none since it was made, or a stream none for
-:data:`RESUBSCRIBE_AFTER_S` and :data:`SILENT_INTERVALS` of its own interval) is destroyed and made
-again, after a wait that doubles with each attempt (:class:`SilenceWatch`). The new reader gets the
+that has a matched publisher and receives nothing (none since it was made, or, for a stream, none
+for :data:`RESUBSCRIBE_AFTER_S` or :data:`SILENT_INTERVALS` of its own interval, whichever is
+longer) is destroyed and made again, after a wait that doubles with each attempt (:class:`SilenceWatch`). The new reader gets the
 writers' history; what the bag holds already is dropped by its source timestamp, as after a
 restart. ``resubscribed`` in recorder_counts.json counts it per topic. A topic with publishers
 on several hosts then also needs their clocks synchronised.
@@ -226,7 +226,8 @@ class SilenceWatch:
 
     Silent is: matched to a publisher and no message since the subscription was made, or, once
     two messages came (a stream; a one-shot message such as ``/formation/start`` is not one), no
-    message for :data:`RESUBSCRIBE_AFTER_S` and :data:`SILENT_INTERVALS` of the last interval.
+    message for :data:`RESUBSCRIBE_AFTER_S` or :data:`SILENT_INTERVALS` of the last interval,
+    whichever is longer.
     A subscription with no matched publisher is idle, not silent (its publisher is down).
     """
 
