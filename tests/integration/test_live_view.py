@@ -30,6 +30,8 @@ pytestmark = pytest.mark.integration
 
 SUBPROTOCOLS = ['foxglove.websocket.v1', 'foxglove.sdk.v1']
 WATCHED = ['/formation/status', '/robot_1/pose']
+#: A subscription that brought no message for this long is sent again [s] (see watch()).
+RESUBSCRIBE_S = 2.0
 
 
 def free_port() -> int:
@@ -49,9 +51,27 @@ async def watch(port: int, done: threading.Event, seen: dict) -> None:
                 return
             await asyncio.sleep(0.2)
     seen['subprotocol'] = ws.subprotocol
-    channels, subscribed = {}, {}
+    channels, subscribed = {}, {}                       # channel id -> channel; subscription id -> channel id
+    asked: dict[int, float] = {}                        # channel id -> when last subscribed [s; loop time]
+    heard: set[int] = set()                             # channel ids a message came on
+    loop = asyncio.get_running_loop()
+
+    async def subscribe(chs) -> None:
+        subs = [{'id': len(subscribed) + k + 1, 'channelId': ch['id']} for k, ch in enumerate(chs)]
+        for sub, ch in zip(subs, chs):
+            subscribed[sub['id']] = ch['id']
+            asked[ch['id']] = loop.time()
+        await ws.send(json.dumps({'op': 'subscribe', 'subscriptions': subs}))
+
     async with ws:
         while not done.is_set():
+            # A subscription that brought nothing for RESUBSCRIBE_S is sent again: foxglove-sdk 0.30.3
+            # answered one made right after the channel's advertisement with "attempted to subscribe to
+            # unknown channel" (its log) and sent nothing on it, as a viewer's user would then retry.
+            late = [channels[cid] for cid, at in asked.items() if cid not in heard and loop.time() - at > RESUBSCRIBE_S]
+            if late:
+                seen['resubscribed'] = seen.get('resubscribed', 0) + len(late)
+                await subscribe(late)
             try:
                 frame = await asyncio.wait_for(ws.recv(), timeout=0.5)
             except asyncio.TimeoutError:
@@ -64,15 +84,13 @@ async def watch(port: int, done: threading.Event, seen: dict) -> None:
                     for ch in op['channels']:
                         channels[ch['id']] = ch
                         seen['advertised'][ch['topic']] = ch
-                want = [ch for ch in channels.values() if ch['topic'] in WATCHED and ch['id'] not in subscribed.values()]
+                want = [ch for ch in channels.values() if ch['topic'] in WATCHED and ch['id'] not in asked]
                 if want:
-                    subs = [{'id': len(subscribed) + k + 1, 'channelId': ch['id']} for k, ch in enumerate(want)]
-                    for sub, ch in zip(subs, want):
-                        subscribed[sub['id']] = ch['id']
-                    await ws.send(json.dumps({'op': 'subscribe', 'subscriptions': subs}))
+                    await subscribe(want)
             elif frame[0] == 0x01:                       # message data: op, subscription id, log time, payload
                 _, sub_id, _ = struct.unpack_from('<BIQ', frame)
                 ch = channels[subscribed[sub_id]]
+                heard.add(ch['id'])
                 seen['messages'].append((ch['topic'], ch['schemaName'], ch['schema'], bytes(frame[13:])))
 
 
