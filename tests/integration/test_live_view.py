@@ -70,7 +70,6 @@ async def watch(port: int, done: threading.Event, seen: dict) -> None:
             # unknown channel" (its log) and sent nothing on it, as a viewer's user would then retry.
             late = [channels[cid] for cid, at in asked.items() if cid not in heard and loop.time() - at > RESUBSCRIBE_S]
             if late:
-                seen['resubscribed'] = seen.get('resubscribed', 0) + len(late)
                 await subscribe(late)
             try:
                 frame = await asyncio.wait_for(ws.recv(), timeout=0.5)

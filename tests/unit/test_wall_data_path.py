@@ -229,7 +229,6 @@ def test_an_appended_recorder_continues_the_count_and_the_outage_is_lost():
     assert TopicCounts.continued(None, False).as_dict(0)['published'] == 0
 
 
-
 def test_a_silent_matched_subscription_is_made_again_after_a_doubling_wait():
     watch, t, made = SilenceWatch(since=0.0), 0.0, []
     while t < 1000.0:
@@ -260,6 +259,7 @@ def test_a_stream_is_silent_after_its_own_intervals_and_a_one_shot_message_never
     assert slow.due(3.0 + SILENT_INTERVALS * 2.0, matched=True)
     slow.renewed(23.0)
     assert slow.heard(24.0) and slow.attempts == 0                # it receives again: a new silence starts afresh
+
 
 # --- a host's batch step == each robot's own step ----------------------------------------------------
 

@@ -68,9 +68,9 @@ that recorded nothing of some topics for the rest of its life (8-25 s) while the
 and its counts could not show it (no sequence number came). So a transient-local subscription
 that has a matched publisher and receives nothing (none since it was made, or, for a stream, none
 for :data:`RESUBSCRIBE_AFTER_S` or :data:`SILENT_INTERVALS` of its own interval, whichever is
-longer) is destroyed and made again, after a wait that doubles with each attempt (:class:`SilenceWatch`). The new reader gets the
-writers' history; what the bag holds already is dropped by its source timestamp, as after a
-restart. ``resubscribed`` in recorder_counts.json counts it per topic. A topic with publishers
+longer) is destroyed and made again, after a wait that doubles with each attempt
+(:class:`SilenceWatch`). The new reader gets the writers' history; what the bag holds already is
+dropped by its source timestamp, as after a restart. ``resubscribed`` in recorder_counts.json counts it per topic. A topic with publishers
 on several hosts then also needs their clocks synchronised.
 """
 
@@ -306,8 +306,7 @@ class RecorderNode(Node):
             self.bag = Rosbag2McapWriter(cfg.output_dir, library='formation_coordinator recorder', append=cfg.append)
         except BagError as exc:
             raise ConfigError(f'output_dir: {exc}') from None
-        self._subscribed: set[str] = set()       # topics this process subscribes to (the bag may hold more)
-        self._recordings: dict[str, _Recording] = {}   # per subscribed topic
+        self._recordings: dict[str, _Recording] = {}   # per topic this process subscribes to (the bag may hold more)
         self.counts: dict[str, TopicCounts] = {}  # per subscribed topic
         self._previous_counts = self._read_previous_counts() if cfg.append else {}
         self._ignored: set[str] = set()          # topics warned about once and skipped
@@ -335,7 +334,7 @@ class RecorderNode(Node):
             return                                     # the stop watchdog closed the bag
         self._resubscribe_silent(time.monotonic())
         for topic, types in self.get_topic_names_and_types():
-            if topic in self._subscribed or topic in self._ignored or not self.config.wants(topic):
+            if topic in self._recordings or topic in self._ignored or not self.config.wants(topic):
                 continue
             publishers = self.get_publishers_info_by_topic(topic)
             if not publishers:
@@ -353,7 +352,6 @@ class RecorderNode(Node):
                 self._ignored.add(topic)
                 self.get_logger().warn(f'not recording {topic}: {exc}')
                 continue
-            self._subscribed.add(topic)
             counts = self.counts[topic] = TopicCounts.continued(self._previous_counts.get(topic), len(offered) > 1,
                                                                 entry.count)
             qos = subscription_qos(offered)
