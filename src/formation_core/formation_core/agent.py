@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -296,6 +297,9 @@ def agent_step(team: Team, references: np.ndarray, positions: np.ndarray, neighb
     r, n = y.shape
     nid = np.asarray(neighbour_ids, dtype=np.int64).reshape(r, -1)
     j_max = nid.shape[1]
+    if r == 1 and not team.social[0]:
+        return _one_gradient_robot(team, y, positions, nid, np.asarray(neighbour_tilde, dtype=float).reshape(j_max, n),
+                                   x0, x0_next, dt)
     tilde = np.asarray(neighbour_tilde, dtype=float).reshape(r * j_max, n)
     present = nid >= 0
     slots = team.slot_rows.size
@@ -311,6 +315,94 @@ def agent_step(team: Team, references: np.ndarray, positions: np.ndarray, neighb
     used[flat[sensed & ~team.social[team.slot_rows]]] = True
     return agent_step_edges(team, y, positions, sensed, partner_tilde, social_flat // max(j_max, 1),
                             tilde[social_flat], x0, x0_next, dt, neighbours_used=used.reshape(r, j_max))
+
+
+def _sq(v: list[float]) -> float:
+    """``|v|^2``, one coordinate at a time (the order of reference._sq and :func:`_row_norm`)."""
+    s = v[0] * v[0]
+    for x in v[1:]:
+        s = s + x * x
+    return s
+
+
+def _one_gradient_robot(team: Team, y: np.ndarray, positions, nid: np.ndarray, tilde: np.ndarray, x0, x0_next,
+                        dt: float) -> AgentStep:
+    """:func:`agent_step` of one robot on the gradient law (a robot node's own step), in Python floats.
+
+    The operations of :func:`agent_step_edges` (``reference.bounded_step`` on ``_Geometry``) in
+    the same order, unsensed partner slots included with weight 0, and the rate by the same numpy
+    call, so the numbers are equal bit for bit (tests/unit/test_agent_single.py). It saves some 80
+    numpy calls on arrays of 1 to 3 elements, which cost more than their arithmetic (bench/README.md,
+    stop 25). ``nid`` ``(1, J)``, ``tilde`` ``(J, n)``.
+    """
+    yl = y[0].tolist()
+    x0l = np.asarray(x0, dtype=float).tolist()
+    pos = np.asarray(positions, dtype=float).reshape(-1).tolist()
+    ref_world = [a + b for a, b in zip(x0l, yl)]
+    rho = math.sqrt(_sq([p - q for p, q in zip(pos, ref_world)]))
+    rate = path_rate(team.c, team.alpha, np.array([rho]))
+    want = float(rate[0]) * dt
+    own = yl if team.perfect[0] else [p - q for p, q in zip(pos, x0l)]
+    offset = [a - b for a, b in zip(yl, own)]
+
+    first: dict[int, int] = {}
+    for col, j in enumerate(nid[0].tolist()):
+        if j >= 0:
+            first.setdefault(j, col)
+    rows = tilde.tolist()
+    zero = [0.0] * len(yl)
+    used = [False] * nid.shape[1]
+    sensed = 0
+    slots = []                                             # (w, d, d2, 4 a^2) per partner slot
+    value, grad = 0.0, [0.0] * len(yl)
+    for j, w, a in zip(team._slot_id_list, team.slot_weights.tolist(), team.slot_distances.tolist()):
+        col = first.get(j, -1)
+        if col >= 0:
+            used[col] = True
+            sensed += 1
+        else:
+            w = 0.0
+        d = [yk - (t + o) for yk, t, o in zip(yl, rows[col] if col >= 0 else zero, offset)]
+        d2 = _sq(d)
+        a2 = a * a
+        e = d2 - a2
+        we = w * e
+        value = value + we * e
+        grad = [g + we * dk for g, dk in zip(grad, d)]
+        slots.append((w, d2, 4.0 * a2))
+    grad = [4.0 * g for g in grad]
+    w0, a0 = float(team.leader_weights[0]), float(team.leader_distances[0])
+    leader = w0 != 0.0
+    if leader:
+        y2 = _sq(yl)
+        a02 = a0 * a0
+        e0 = y2 - a02
+        value = value + w0 * (e0 * e0)
+        grad = [g + 4.0 * (w0 * e0) * yk for g, yk in zip(grad, yl)]
+    gnorm = math.sqrt(_sq(grad))
+
+    def curvature(reach: float | None) -> float:
+        total = 0.0
+        for w, d2, four_a2 in slots:
+            r = math.sqrt(d2) if reach is None else math.sqrt(d2) + reach
+            total = total + w * max(12.0 * (r * r) - four_a2, four_a2)
+        total = 2.0 * total
+        if leader:
+            r0 = math.sqrt(y2) if reach is None else math.sqrt(y2) + reach
+            total = total + w0 * max(12.0 * (r0 * r0) - 4.0 * a02, 4.0 * a02)
+        return total
+
+    bound = curvature(None)
+    h0 = min(want, 1.0 / bound if bound else math.inf)
+    bound = curvature(2.0 * h0 * gnorm)
+    h = min(want, 1.0 / bound if bound else math.inf)
+    new = [yk - h * g for yk, g in zip(yl, grad)]
+    velocity = [(a + b - c) / dt for a, b, c in zip(np.asarray(x0_next, dtype=float).tolist(), new, ref_world)]
+    return AgentStep(references=np.array([new]), tracking_error=np.array([rho]), s_rate=rate,
+                     value=np.array([value]), gradient_norm=np.array([gnorm]),
+                     partners_sensed=np.array([sensed], dtype=np.int64), limited=np.array([h < want]),
+                     path_advance=np.array([h]), neighbours_used=np.array([used], dtype=bool),
+                     reference_world=np.array([ref_world]), reference_velocity=np.array([velocity]))
 
 
 def _find_partners(team: Team, nid: np.ndarray, present: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -139,6 +139,8 @@ def sum_rows(rows: np.ndarray, values: np.ndarray, m: int, uniform: int = 0) -> 
         for k in range(1, uniform):
             total = total + v[:, k]
         return total
+    if values.shape[0] == 0:                               # np.bincount of nothing is int64
+        return np.zeros((m, *values.shape[1:]))
     if values.ndim == 2:
         return np.column_stack([np.bincount(rows, weights=values[:, k], minlength=m)[:m]
                                 for k in range(values.shape[1])])
