@@ -8,7 +8,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from formation_core.agent import AgentStep, agent_step, make_team
+from formation_core.agent import AgentStep, agent_step, make_team, motion_heading
 
 FIELDS = [f.name for f in dataclasses.fields(AgentStep)]
 
@@ -68,3 +68,18 @@ def test_a_robot_that_senses_nothing_holds_its_reference_on_the_leader_terms_alo
     np.testing.assert_array_equal(step.references, ref)        # no partner, no leader weight: no gradient
     assert step.partners_sensed.tolist() == [0] and step.neighbours_used.shape == (1, 0)
     assert step.neighbours_used.dtype == bool
+
+
+def test_one_robots_heading_is_the_batch_rule():
+    """motion_heading of one robot (a scalar heading, in Python floats) against the same robots as
+    an array: its direction of motion, or its last heading below the minimum speed."""
+    rng = np.random.default_rng(7)
+    previous = rng.normal(size=(400, 3))
+    current = previous + rng.normal(scale=1e-4, size=(400, 3)) * rng.choice([1.0, 1e3], size=(400, 1))
+    heading = rng.uniform(-np.pi, np.pi, 400)
+    batch = motion_heading(previous, current, heading, 0.05)
+    alone = np.array([motion_heading(previous[k], current[k], float(heading[k]), 0.05) for k in range(400)])
+    assert all(isinstance(motion_heading(previous[k], current[k], float(heading[k]), 0.05), float) for k in range(3))
+    np.testing.assert_allclose(alone, batch, rtol=0, atol=1e-15)
+    kept = batch == heading
+    assert 0 < kept.sum() < kept.size                      # some robots moved, some kept their heading

@@ -51,7 +51,14 @@ def motion_heading(previous: np.ndarray, current: np.ndarray, heading: np.ndarra
         previous, current: ``(..., n)`` positions one tick apart [m; world frame].
         heading: ``(...)`` the last heading [rad], kept where the xy speed is below ``min_speed`` [m/s].
         dt: the tick [s], > 0.
+
+    One robot (``heading`` a scalar) is computed in Python floats, a float out: the same rule
+    without numpy's per-call cost on 2-element arrays (a robot node calls it twice a tick).
     """
+    if np.ndim(heading) == 0:
+        (px, py), (cx, cy) = np.asarray(previous, dtype=float)[:2].tolist(), np.asarray(current, dtype=float)[:2].tolist()
+        dx, dy = cx - px, cy - py
+        return math.atan2(dy, dx) if math.sqrt(dx * dx + dy * dy) > min_speed * dt else float(heading)
     d = np.asarray(current, dtype=float)[..., :2] - np.asarray(previous, dtype=float)[..., :2]
     moving = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]) > min_speed * dt
     return np.where(moving, np.arctan2(d[..., 1], d[..., 0]), heading)

@@ -631,7 +631,7 @@ class RobotAgentNode(Node):
         if isinstance(self._plant, Unicycle):
             return state, float(self._plant.heading(state))
         before, after = conv.to3(self._plant.position(self._state)), conv.to3(self._plant.position(state))
-        return state, float(motion_heading(before, after, np.array(self._heading), elapsed))
+        return state, motion_heading(before, after, self._heading, elapsed)
 
     def _move_plant_to(self, now_ns: int) -> None:
         """Wall time, simulated plant: its state becomes the one at ``now_ns`` (:meth:`_plant_at`)."""
@@ -675,7 +675,7 @@ class RobotAgentNode(Node):
         if isinstance(self._plant, Unicycle):
             self._heading = float(self._plant.heading(self._state))
         else:
-            self._heading = float(motion_heading(position, new_position, np.array(self._heading), dt))
+            self._heading = motion_heading(position, new_position, self._heading, dt)
 
     # -- lock-step ----------------------------------------------------------------------------
     def _init_lockstep(self) -> None:
