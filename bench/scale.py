@@ -212,15 +212,19 @@ class ProcSampler(threading.Thread):
 
 
 def machine_speed_us(calls: int = 400, batches: int = 5) -> float:
-    """A calibration figure of the machine's speed right now: the median time [us] of one robot's
-    :func:`formation_core.agent.agent_step` (2 partners, 2 sensed, 3-D) in this process, over
-    ``batches`` of ``calls``. The box's speed changes by the hour (bench/README.md), so rows
-    measured at different times compare only with this figure beside them."""
+    """A calibration figure of the machine's speed right now: the median time [us] of
+    :func:`formation_core.agent.agent_step` (numpy's batch path) for two copies of one robot (2
+    partners, 2 sensed, 3-D) in this process, over ``batches`` of ``calls``. The box's speed
+    changes by the hour (bench/README.md), so rows measured at different times compare only with
+    this figure beside them. Until 2026-12-22 (stop 24) it was one robot's step, which then was
+    numpy's path too; one robot now steps in Python floats (bench/README.md, stop 25)."""
     from formation_core.agent import agent_step, make_team
-    team = make_team([0], 0.5, [1.0], [(np.array([1, 2]), np.array([1.0, 1.0]), np.array([1.0, 1.0]))],
-                     [0.0], [0.0], ['gradient'], [None], [3.0], [False])
-    args = (np.zeros((1, 3)), np.zeros((1, 3)), np.array([[1, 2]]), np.array([[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]]),
-            np.zeros(3), np.array([0.025, 0.0, 0.0]), 0.05)
+    partners = (np.array([1, 2]), np.array([1.0, 1.0]), np.array([1.0, 1.0]))
+    team = make_team([0, 3], 0.5, [1.0, 1.0], [partners, partners], [0.0, 0.0], [0.0, 0.0], ['gradient'] * 2,
+                     [None, None], [3.0, 3.0], [False, False])
+    sensed = np.array([[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]] * 2)
+    args = (np.zeros((2, 3)), np.zeros((2, 3)), np.array([[1, 2], [1, 2]]), sensed, np.zeros(3),
+            np.array([0.025, 0.0, 0.0]), 0.05)
     times = []
     for _ in range(batches):
         start = time.perf_counter()
@@ -557,7 +561,7 @@ def print_table(results: list[dict], rate_hz: float) -> None:
           'shared = recorder, leader, monitor, range_sensor_sim; '
           "other load = box busy minus this run's processes and the runner, steal (the hypervisor's) included; "
           "steal = CPU time the hypervisor gave to others, in % as the rest; speed = the machine's speed before "
-          "the run, one robot's agent_step in us (machine_speed_us: lower is faster); load = 1-min load average at "
+          "the run, agent_step of 2 robots (numpy) in us (machine_speed_us: lower is faster); load = 1-min load average at "
           'start and end of each run (the machine is shared).')
     for hosting, levers in sorted({(r['hosting'], r['levers']) for r in results}):
         held = [r['n'] for r in results if (r['hosting'], r['levers']) == (hosting, levers) and r['keeps_rate']]
