@@ -626,7 +626,9 @@ def write_plots(results: list[dict], path: pathlib.Path, rate_hz: float) -> path
             rows = sorted((r for r in results if (r['hosting'], r['levers']) == (hosting, levers)
                            and 'error' not in r['median']), key=lambda r: r['n'])
             for k, (key, style) in enumerate(series):
-                pts = [(r['n'], r['median'].get(key)) for r in rows if r['median'].get(key) is not None]
+                # On a log axis a value <= 0 is no data (no tracking status in the window), not a point.
+                pts = [(r['n'], r['median'][key]) for r in rows
+                       if r['median'].get(key) is not None and (not log or r['median'][key] > 0)]
                 if pts:
                     ax.plot(*zip(*pts), style, marker='o' if hosting == 'process' else 's', ms=4,
                             color=colours[c % len(colours)], label=f'{hosting}, {levers}' if k == 0 else None)

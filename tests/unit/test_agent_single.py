@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from formation_core.agent import AgentStep, agent_step, make_team, motion_heading
-from formation_core.plants import SingleIntegrator
 
 FIELDS = [f.name for f in dataclasses.fields(AgentStep)]
 
@@ -85,18 +84,3 @@ def test_one_robots_heading_is_the_batch_rule():
     kept = batch == heading
     assert 0 < kept.sum() < kept.size                      # some robots moved, some kept their heading
 
-
-@pytest.mark.parametrize('n', [2, 3])
-def test_one_single_integrator_steps_as_in_a_batch_bit_for_bit(n):
-    """A robot node's plant (state ``(n,)``, Python floats) against the same robots as a batch
-    ``(m, n)``: the same numbers, saturated or not."""
-    rng = np.random.default_rng(11 + n)
-    plant = SingleIntegrator(gain=2.0, max_speed=0.5)
-    state = rng.normal(size=(300, n))
-    reference = state + rng.normal(scale=0.2, size=(300, n)) * rng.choice([0.1, 10.0], size=(300, 1))
-    velocity = rng.normal(scale=0.1, size=(300, n))
-    batch = plant.step(state, reference, velocity, 0.05)
-    alone = np.array([plant.step(state[k], reference[k], velocity[k], 0.05) for k in range(300)])
-    np.testing.assert_array_equal(alone, batch)
-    speed = np.linalg.norm(plant.command(state, reference, velocity), axis=1)
-    assert 0 < np.sum(speed >= 0.5 - 1e-12) < 300            # some saturated, some not

@@ -14,7 +14,6 @@ command exactly keeps a zero tracking error.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -61,23 +60,7 @@ class SingleIntegrator:
         return _saturate(u, self.max_speed)
 
     def step(self, state, reference, reference_velocity, dt):
-        if np.ndim(state) == 1:
-            return self._step_one(state, reference, reference_velocity, dt)
         return state + dt * self.command(state, reference, reference_velocity)
-
-    def _step_one(self, state: np.ndarray, reference, reference_velocity, dt: float) -> np.ndarray:
-        """:meth:`step` of one robot (``state`` ``(n,)``, a robot node's plant) in Python floats: the
-        operations of :meth:`command` and :func:`_saturate` in the same order, so the same numbers
-        bit for bit, without numpy's per-call cost on 3-element arrays."""
-        x = state.tolist()
-        r = np.asarray(reference, dtype=float).reshape(-1).tolist()
-        v = np.asarray(reference_velocity, dtype=float).reshape(-1).tolist()
-        u = [vk + self.gain * (rk - xk) for vk, rk, xk in zip(v, r, x)]
-        s = u[0] * u[0]
-        for uk in u[1:]:
-            s = s + uk * uk
-        scale = min(1.0, self.max_speed / max(math.sqrt(s), 1e-300))
-        return np.array([xk + dt * (uk * scale) for xk, uk in zip(x, u)])
 
     def position(self, state) -> np.ndarray:
         return state
