@@ -22,6 +22,9 @@ sorted-key lookup, ``O((rJ + S) log rJ)``) and hands over to :func:`agent_step_e
 the sensed partners per formation slot and the social law's neighbours as flat edge lists: the
 batch simulator calls it with all m robots and memory that grows with the edges. Padding and
 unsensed partners contribute exact zeros, so one robot computes the same numbers alone as in a batch.
+One robot on the gradient law (a robot node's own step) is computed in Python floats by the same
+operations in the same order (:func:`_one_gradient_robot`): numpy's cost per call on arrays of 1-3
+elements was most of its time, and the numbers stay the batch's bit for bit.
 """
 
 from __future__ import annotations
@@ -56,7 +59,8 @@ def motion_heading(previous: np.ndarray, current: np.ndarray, heading: np.ndarra
     without numpy's per-call cost on 2-element arrays (a robot node calls it twice a tick).
     """
     if np.ndim(heading) == 0:
-        (px, py), (cx, cy) = np.asarray(previous, dtype=float)[:2].tolist(), np.asarray(current, dtype=float)[:2].tolist()
+        px, py = np.asarray(previous, dtype=float).reshape(-1)[:2].tolist()
+        cx, cy = np.asarray(current, dtype=float).reshape(-1)[:2].tolist()
         dx, dy = cx - px, cy - py
         return math.atan2(dy, dx) if math.sqrt(dx * dx + dy * dy) > min_speed * dt else float(heading)
     d = np.asarray(current, dtype=float)[..., :2] - np.asarray(previous, dtype=float)[..., :2]
@@ -360,7 +364,7 @@ def _one_gradient_robot(team: Team, y: np.ndarray, positions, nid: np.ndarray, t
     zero = [0.0] * len(yl)
     used = [False] * nid.shape[1]
     sensed = 0
-    slots = []                                             # (w, d, d2, 4 a^2) per partner slot
+    slots = []                                             # (w, |d|^2, 4 a^2) per partner slot
     value, grad = 0.0, [0.0] * len(yl)
     for j, w, a in zip(team._slot_id_list, team.slot_weights.tolist(), team.slot_distances.tolist()):
         col = first.get(j, -1)
@@ -418,8 +422,9 @@ def _find_partners(team: Team, nid: np.ndarray, present: np.ndarray) -> tuple[np
     sensed twice by a robot: its first column, as listed."""
     r = nid.shape[0]
     if r == 1:
-        # One robot (a node's own step): a dict of its few sensed ids is cheaper than the sort
-        # (agent_step 169 against 256 us on the benchmark's robot; bench/README.md, stop 23).
+        # One robot (a social-potential node's own step; the gradient law's goes by
+        # _one_gradient_robot): a dict of its few sensed ids is cheaper than the sort (agent_step
+        # 169 against 256 us on the benchmark's robot; bench/README.md, stop 23).
         first: dict[int, int] = {}
         for col, j in enumerate(nid[0].tolist()):
             if j >= 0:
