@@ -52,14 +52,17 @@ def test_a_ten_robot_wall_time_run_loses_nothing(hosting, run_graph, tmp_path):
     out, summary = run_graph(scenario, clock='wall', hosting=hosting, startup_timeout=90.0)
 
     counts = summary['recorder_counts']
-    streams = {names.LEADER_STATE, names.SENSING_GRAPH, names.FORMATION_STATUS, names.NEIGHBOUR_SETS,
+    streams = {names.LEADER_STATE, names.SENSING_GRAPH, names.FORMATION_STATUS,
                *(names.robot_topic(i, t) for i in range(n) for t in (names.POSE, names.STATUS))}
+    # Published on demand (formation_ros.demand): only the recorder listens, and the status, the
+    # batched sets or the per-robot sets hold the same, so none is sent; the recorder subscribes
+    # all the same.
+    on_demand = {names.robot_topic(i, names.REFERENCE) for i in range(n)}
     if hosting == 'process':                      # each robot process subscribes to its own set
         streams |= {names.robot_topic(i, names.NEIGHBOURS) for i in range(n)}
-    # Published on demand (formation_ros.demand): only the recorder listens, the status and the
-    # batched sets hold the same, so none is sent; the recorder subscribes all the same.
-    on_demand = {names.robot_topic(i, names.REFERENCE) for i in range(n)}
-    if hosting == 'shared':
+        on_demand.add(names.NEIGHBOUR_SETS)       # no robot_host: the batch repeats those sets
+    else:                                         # the host steps its robots from the batch
+        streams.add(names.NEIGHBOUR_SETS)
         on_demand |= {names.robot_topic(i, names.NEIGHBOURS) for i in range(n)}
     assert streams | on_demand <= set(counts), sorted((streams | on_demand) - set(counts))
     for topic in streams:

@@ -1,8 +1,9 @@
 """Topics published on demand: only while a node other than the recorder subscribes.
 
-Two streams duplicate another one: a robot's ``reference`` is also in its ``status``, and a
+Three streams duplicate another one: a robot's ``reference`` is also in its ``status``, a
 hosted robot's own ``neighbours`` set is in ``/formation/neighbour_sets`` (range_sensor_sim sends
-every other robot's set always). They stay the interface of ``ros2 run`` (a user or a visualiser
+every other robot's set always), and with no hosted robot that batch repeats the per-robot sets
+(range_sensor_sim sends it always when robots are hosted, and on lock-step). They stay the interface of ``ros2 run`` (a user or a visualiser
 subscribes to a reference or a set), but when only the recorder listens, publishing them costs the
 publisher and the recorder a message each for nothing the bag does not already hold. With the
 ``on_demand`` lever (formation_ros.levers) a :class:`DemandWatch` looks at the graph every

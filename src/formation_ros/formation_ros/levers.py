@@ -41,8 +41,10 @@ sets it per configuration (bench/README.md, "Levers"). The value is a comma-sepa
   CDR of one dataclass filled anew each time instead of rclpy's generated objects
   (formation_ros.wire).
 * ``on_demand``: a robot's ``reference`` and a hosted robot's own ``neighbours`` set (duplicates
-  of the status and of ``/formation/neighbour_sets``) are published only while a node other than
-  the recorder subscribes (formation_ros.demand); a robot process's set always goes out.
+  of the status and of ``/formation/neighbour_sets``), and on wall time with no hosted robot
+  ``/formation/neighbour_sets`` (a duplicate of the per-robot sets), are published only while a
+  node other than the recorder subscribes (formation_ros.demand); a robot process's set always
+  goes out.
 
 None of them changes what a lock-step run computes: lock-step streams keep ``LOCKSTEP_QOS``, and
 its robots, sensor and leader act on ticks whatever the executor. ``batched_host`` steps a

@@ -19,7 +19,9 @@ world is sensed as it was that long ago). The published sensing graph is what wa
 Clocks (``clock_mode``): ``wall`` senses the latest poses on a timer at ``rate_hz`` (its tick drives
 the robots, which step when their set arrives; a tick waits up to a quarter period for the poses of
 robots that have not sent one since the last sensing) and publishes every set once more in one
-``/formation/neighbour_sets`` (formation_msgs/NeighbourSets) for ``robot_host``; poses are taken
+``/formation/neighbour_sets`` (formation_msgs/NeighbourSets) for ``robot_host`` (with the
+``on_demand`` lever only when robots are hosted, ``hosted_robot_ids``, or a node other than the
+recorder subscribes: the batch repeats the per-robot sets); poses are taken
 best effort, the latest only (formation_ros.qos, ``LATEST_QOS``), with the ``polled_pose`` lever
 at the tick from subscriptions no executor serves (formation_ros.polled: no wake per pose; a
 waiting tick looks again every fifth of its wait, at the robots the round still misses);
@@ -149,9 +151,15 @@ class RangeSensorSimNode(Node):
         # Every set once more in one message, for robot_host (one subscription per process).
         self._sets_pub = self.create_publisher(NeighbourSets, names.NEIGHBOUR_SETS, qos)
         # A hosted robot's own set only while someone but the recorder listens (the batch has it);
-        # a robot process's always.
-        self._demand = DemandWatch(self, self._pubs,
-                                   always=~np.isin(self._ids, np.asarray(cfg.hosted_ids, dtype=np.int64)))
+        # a robot process's always. The batch always when robots are hosted or on lock-step (the
+        # runner waits for it in the bag); else, on wall time, only while someone but the recorder
+        # listens (a robot_host started by hand): it repeats the per-robot sets, and it is the last
+        # and largest message of a tick.
+        hosted_ids = np.asarray(cfg.hosted_ids, dtype=np.int64)
+        self._demand = DemandWatch(self, [*self._pubs, self._sets_pub],
+                                   always=[*~np.isin(self._ids, hosted_ids),
+                                           self._clock_mode == 'lockstep' or hosted_ids.size > 0])
+        self._batch = len(self._pubs)                 # the batch's index in self._demand
         if self._clock_mode == 'lockstep':
             self._ticks = Ticks(rate)
             self._k = 0                                # the next tick to sense
@@ -333,13 +341,15 @@ class RangeSensorSimNode(Node):
             sent.append((pub, msg))
         for pub, msg in sent:
             pub.publish(msg)
-        sets = NeighbourSets()
-        conv.fill_neighbour_sets(sets, stamp, self._ids, self._ranges, adj, sensed, dist, pose_stamps)
+        if self._demand[self._batch]:
+            sets = NeighbourSets()
+            conv.fill_neighbour_sets(sets, stamp, self._ids, self._ranges, adj, sensed, dist, pose_stamps)
+            self._sets_pub.publish(sets)
+            sent.append((self._sets_pub, sets))
         graph = SensingGraph()
         conv.fill_sensing_graph(graph, stamp, self._ids, self._ranges, known, adj)
-        for pub, msg in ((self._sets_pub, sets), (self._graph_pub, graph)):
-            pub.publish(msg)
-            sent.append((pub, msg))
+        self._graph_pub.publish(graph)
+        sent.append((self._graph_pub, graph))
         return sent
 
 
