@@ -286,27 +286,29 @@ class RangeSensorSimNode(Node):
             self._wait_until = t + self._round_wait
             self._wait_timer.reset()
             return
-        self._sense_latest(now)
+        self._sense_latest(t)
 
     def _on_wait(self) -> None:
         """A waiting tick: polled poses are looked for again until the round is complete or the wait
         is over; only those of the robots the round still misses (the others sent theirs)."""
-        now = self.get_clock().now()
+        t = self.get_clock().now().nanoseconds * 1e-9
         if self._poses is not None:
-            t = now.nanoseconds * 1e-9
             self._poses.take(self._on_pose, self._drop, only=self._round_missing(t).tolist())
             if t < self._wait_until - 1e-4 and not self._round_complete(t):
                 return
-        self._sense_latest(now)
+        self._sense_latest(t)
 
-    def _sense_latest(self, now=None) -> None:
-        """Wall time: sense the latest fresh poses at ``now`` (an rclpy Time; None: the clock's) and publish."""
+    def _sense_latest(self, round_s: float | None = None) -> None:
+        """Wall time: sense the latest fresh poses and publish. The sets are stamped, and the world
+        sensed, at the end of the take (the snapshot: every pose in it was received by then, and
+        the take's time is not counted as the sets' transport); the round of poses closes at
+        ``round_s`` [s; the node's clock], read before the take (None: now)."""
         if self._round_wait > 0:
             self._waiting = False
             self._wait_timer.cancel()
-        now = self.get_clock().now() if now is None else now
+        now = self.get_clock().now()
         t = now.nanoseconds * 1e-9
-        self._sensed_at = t
+        self._sensed_at = t if round_s is None else round_s
         fresh = (t - self._stamps) <= self._stale
         self._publish(now.to_msg(), t, np.where(fresh[:, None], self._positions, np.nan), self._headings,
                       self._pose_stamps, fresh)
