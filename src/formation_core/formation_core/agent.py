@@ -364,7 +364,7 @@ def _one_gradient_robot(team: Team, y: np.ndarray, positions, nid: np.ndarray, t
     zero = [0.0] * len(yl)
     used = [False] * nid.shape[1]
     sensed = 0
-    slots = []                                             # (w, |d|^2, 4 a^2) per partner slot
+    slots = []                                             # (w, |d|, 4 a^2) per partner slot
     value, grad = 0.0, [0.0] * len(yl)
     for j, w, a in zip(team._slot_id_list, team.slot_weights.tolist(), team.slot_distances.tolist()):
         col = first.get(j, -1)
@@ -380,30 +380,32 @@ def _one_gradient_robot(team: Team, y: np.ndarray, positions, nid: np.ndarray, t
         we = w * e
         value = value + we * e
         grad = [g + we * dk for g, dk in zip(grad, d)]
-        slots.append((w, d2, 4.0 * a2))
+        slots.append((w, math.sqrt(d2), 4.0 * a2))
     grad = [4.0 * g for g in grad]
     w0, a0 = float(team.leader_weights[0]), float(team.leader_distances[0])
     leader = w0 != 0.0
     if leader:
         y2 = _sq(yl)
+        y_norm = math.sqrt(y2)
         a02 = a0 * a0
         e0 = y2 - a02
         value = value + w0 * (e0 * e0)
         grad = [g + 4.0 * (w0 * e0) * yk for g, yk in zip(grad, yl)]
     gnorm = math.sqrt(_sq(grad))
 
-    def curvature(reach: float | None) -> float:
+    def curvature(reach: float) -> float:
+        """R_i over ``reach`` [m] of y (0: at y; r + 0.0 is r, so the same numbers as ``reach=None``)."""
         total = 0.0
-        for w, d2, four_a2 in slots:
-            r = math.sqrt(d2) if reach is None else math.sqrt(d2) + reach
+        for w, dist, four_a2 in slots:
+            r = dist + reach
             total = total + w * max(12.0 * (r * r) - four_a2, four_a2)
         total = 2.0 * total
         if leader:
-            r0 = math.sqrt(y2) if reach is None else math.sqrt(y2) + reach
+            r0 = y_norm + reach
             total = total + w0 * max(12.0 * (r0 * r0) - 4.0 * a02, 4.0 * a02)
         return total
 
-    bound = curvature(None)
+    bound = curvature(0.0)
     h0 = min(want, 1.0 / bound if bound else math.inf)
     bound = curvature(2.0 * h0 * gnorm)
     h = min(want, 1.0 / bound if bound else math.inf)

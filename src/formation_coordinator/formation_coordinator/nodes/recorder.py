@@ -70,8 +70,9 @@ that has a matched publisher and receives nothing (none since it was made, or, f
 for :data:`RESUBSCRIBE_AFTER_S` or :data:`SILENT_INTERVALS` of its own interval, whichever is
 longer) is destroyed and made again, after a wait that doubles with each attempt
 (:class:`SilenceWatch`). The new reader gets the writers' history; what the bag holds already is
-dropped by its source timestamp, as after a restart. ``resubscribed`` in recorder_counts.json counts it per topic. A topic with publishers
-on several hosts then also needs their clocks synchronised.
+dropped by its source timestamp, as after a restart. ``resubscribed`` in recorder_counts.json
+counts it per topic. A topic with publishers on several hosts then also needs their clocks
+synchronised.
 """
 
 from __future__ import annotations
