@@ -35,6 +35,15 @@ formation_hash_tree() {
 }
 
 formation_setup() {
+  # One set-up at a time per checkout: two commands started together (a run and the tests, say)
+  # would otherwise build into the same build/ and install/ at once. The lock ends with the subshell.
+  (
+    flock 9
+    formation_setup_locked
+  ) 9>"$ROOT/.setup.lock"
+}
+
+formation_setup_locked() {
   local venv="$ROOT/.venv" py lock_hash src_hash
   if [ ! -x "$venv/bin/python" ]; then
     py=$(formation_find_python) || return 1

@@ -373,7 +373,7 @@ def test_load_run_reads_a_bag_onto_the_grid(tmp_path, lockstep_leader):
     assert s['formation_value_reference_start'] == pytest.approx(0.0, abs=1e-20)
     assert s['final_formation_error_m'] == pytest.approx(0.0, abs=1e-12)
     assert s['weak_component_count_max'] == 2 and s['weak_component_count_final'] == 2
-    assert s['final_graph_class'] == 'disconnected' and s['final_graph_class_from_sensing_graph'] == 'disconnected'
+    assert s['final_graph_class'] == 'disconnected' and s['final_graph_class_monitor'] == 'disconnected'
     assert [seg[2] for seg in s['class_timeline']] == ['unknown', 'global', 'disconnected']
     assert s['certificate']['holds'] and s['certificate']['came_true'] is False
     assert s['max_tracking_error_m'] == {'1': 0.01, '2': 0.02, '3': 0.03}

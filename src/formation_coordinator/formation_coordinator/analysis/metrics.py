@@ -296,7 +296,10 @@ def compute_metrics(arrays: RunArrays, threshold: float = 1e-3, tracking_bound: 
     classes_run = arrays.graph_class[first:last]
     segments = class_segments(np.maximum(arrays.status_time[first:last], 0.0), classes_run, end=t_end)
     known_run = classes_run[classes_run != CLASS_UNKNOWN]
-    final_class = class_label(known_run[-1]) if known_run.size else None
+    monitor_final = class_label(known_run[-1]) if known_run.size else None
+    # The class of the run's last tick: the sensing digraph held at t_end, classified as the monitor
+    # does (the monitor's own last sample may be up to one monitor period earlier).
+    final_class = class_label(recomputed[use_graph][-1]) if np.any(use_graph) else monitor_final
 
     cert = cert_obs = None
     outcome = None
@@ -360,7 +363,7 @@ def compute_metrics(arrays: RunArrays, threshold: float = 1e-3, tracking_bound: 
         'min_inter_robot_distance_time_s': None if min_d is None else min_d[1],
         'min_inter_robot_distance_pair': None if min_d is None else [ids[min_d[2][0]], ids[min_d[2][1]]],
         'final_graph_class': final_class,
-        'final_graph_class_from_sensing_graph': class_label(recomputed[use_graph][-1]) if np.any(use_graph) else None,
+        'final_graph_class_monitor': monitor_final,
         'graph_classes_seen': sorted({class_label(c) for c in known_run}),
         'class_timeline': [[round(a, 3), round(b, 3), label] for a, b, label in segments],
         'class_durations_s': {k: round(v, 3) for k, v in class_durations(segments).items()},

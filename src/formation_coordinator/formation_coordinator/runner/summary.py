@@ -13,25 +13,29 @@ from formation_ros import names
 from formation_ros.codes import CLASS_UNKNOWN, class_label
 from formation_ros.conversions import FORMATION_STATUS_FIELDS, formation_status_row
 
+from ..analysis.arrays import AnalysisError, load_run
+from ..analysis.metrics import compute_metrics
+
 #: Written by the recorder next to metadata.yaml (nodes/recorder.py), read here without rclpy.
 COUNTS_FILE = 'recorder_counts.json'
 
 
 def formation_status_arrays(bag_dir) -> dict[str, np.ndarray]:
-    """``/formation/status`` of a bag as arrays over its messages (receive time order)."""
-    rows = [(t, *formation_status_row(msg)[1:]) for _, _, t, msg in read_bag(bag_dir, topics=[names.FORMATION_STATUS])]
-    keys = ('time_ns', *FORMATION_STATUS_FIELDS)
+    """``/formation/status`` of a bag as arrays over its messages (receive order): ``stamp_ns`` (the
+    header stamp, the graph's clock), ``time_ns`` (the recorder's receive time) and the fields."""
+    rows = [(t, *formation_status_row(msg)) for _, _, t, msg in read_bag(bag_dir, topics=[names.FORMATION_STATUS])]
+    keys = ('time_ns', 'stamp_ns', *FORMATION_STATUS_FIELDS)
     arr = np.array(rows, dtype=float).reshape(-1, len(keys))
     return {k: arr[:, i] for i, k in enumerate(keys)}
 
 
-def class_timeline(times: np.ndarray, classes: np.ndarray) -> list[tuple[float, str]]:
-    """``[(t [s from first], label), ...]`` at every change of class."""
+def class_switches(segments) -> list[tuple[float, str]]:
+    """``[(t [s], label), ...]`` at every change of known class, from the analysis's class segments
+    ``[(t_from, t_to, label), ...]`` (unknown stretches are left out; the class around them joined)."""
     out: list[tuple[float, str]] = []
-    for t, c in zip(times, classes):
-        label = class_label(c)
-        if not out or out[-1][1] != label:
-            out.append((round(float(t - times[0]), 3), label))
+    for t_from, _, label in segments:
+        if label != class_label(CLASS_UNKNOWN) and (not out or out[-1][1] != label):
+            out.append((round(float(t_from), 6), label))
     return out
 
 
@@ -50,12 +54,17 @@ def recorder_loss(bag_dir) -> dict:
 
 
 def summarize_run(bag_dir, scenario: Scenario, duration: float) -> dict:
-    """The run summary: F at start and end (of the references), classes, s0, message counts, and
-    the bag's files with the gaps between them (a recorder restarted during the run)."""
+    """The run summary, on the run's own clock: the analysis's metrics of the bag
+    (:func:`formation_coordinator.analysis.metrics.compute_metrics`, so summary.json and
+    ``formation analyze`` agree), with message counts and the bag's files and the gaps between them
+    (a recorder restarted during the run).
+
+    Times are header stamps from the leader's start (sim time in lock-step). F of the references and
+    of the true positions, s0 and the class at the end are those of the run's last tick; the class
+    timeline is the monitor's, at its own stamps.
+    """
     counts = topic_counts(bag_dir)
     spans = file_spans(bag_dir)
-    st = formation_status_arrays(bag_dir)
-    valid = st['graph_class'] != CLASS_UNKNOWN
     summary = {
         'scenario': scenario.name,
         'robots': scenario.size,
@@ -66,22 +75,23 @@ def summarize_run(bag_dir, scenario: Scenario, duration: float) -> dict:
         'bag_file_gaps_s': [round(gap.gap_s, 3) for gap in file_gaps(bag_dir, spans)],
     }
     summary.update(recorder_loss(bag_dir))
-    if not np.any(valid):
+    try:
+        scalars = compute_metrics(load_run(bag_dir, scenario=scenario)).scalars
+    except AnalysisError as exc:                       # no robot status recorded: nothing to summarise
         summary.update(formation_value_start=None, formation_value_end=None, final_graph_class=None,
-                       class_timeline=[], s0_start=None, s0_end=None)
+                       class_timeline=[], s0_start=None, s0_end=None, not_analysed=str(exc))
         return summary
-    idx = np.flatnonzero(valid)
-    first, last = idx[0], idx[-1]
-    t = st['time_ns'] * 1e-9
     summary.update(
-        formation_value_start=float(st['formation_value_reference'][first]),
-        formation_value_end=float(st['formation_value_reference'][last]),
-        formation_value_true_end=float(st['formation_value_true'][last]),
-        final_graph_class=class_label(st['graph_class'][last]),
-        class_timeline=class_timeline(t[valid], st['graph_class'][valid]),
-        s0_start=float(st['s0'][first]),
-        s0_end=float(st['s0'][last]),
-        s0_travelled=float(st['s0'][last] - st['s0'][first]),
+        end_time_s=scalars['duration_s'],
+        formation_value_start=scalars['formation_value_reference_start'],
+        formation_value_end=scalars['formation_value_reference_end'],
+        formation_value_true_start=scalars['formation_value_true_start'],
+        formation_value_true_end=scalars['formation_value_true_end'],
+        final_graph_class=scalars['final_graph_class'],
+        class_timeline=class_switches(scalars['class_timeline']),
+        s0_start=scalars['s0_start'],
+        s0_end=scalars['s0_end'],
+        s0_travelled=scalars['s0_travelled'],
     )
     return summary
 
@@ -93,11 +103,14 @@ def format_summary(summary: dict) -> str:
         lines.append('no formation status was recorded')
     else:
         f0, f1 = summary['formation_value_start'], summary['formation_value_end']
-        ratio = f1 / f0 if f0 > 0 else float('nan')
-        lines.append(f'F(references): {f0:.4g} -> {f1:.4g} m^4 (ratio {ratio:.2e})')
+        end = f'{f1:.4g}' if f1 is not None else 'unknown'
+        ratio = f' (ratio {f1 / f0:.2e})' if f1 is not None and f0 > 0 else ''
+        lines.append(f'F(references): {f0:.4g} -> {end} m^4{ratio}, at t = 0 and t = {summary["end_time_s"]:g} s')
         lines.append('graph class over time: ' + ', '.join(f'{c} from {t:g} s' for t, c in summary['class_timeline']))
         lines.append(f"final class: {summary['final_graph_class']}")
-        lines.append(f"s0: {summary['s0_start']:.3f} -> {summary['s0_end']:.3f} (travelled {summary['s0_travelled']:.3f})")
+        if summary['s0_start'] is not None:
+            lines.append(f"s0: {summary['s0_start']:.3f} -> {summary['s0_end']:.3f} "
+                         f"(travelled {summary['s0_travelled']:.3f})")
     lines.append(f"messages recorded: {summary['messages_recorded']} on {len(summary['message_counts'])} topics")
     if summary.get('bag_file_gaps_s'):
         lines.append(f"bag: {len(summary['bag_files'])} files (the recorder was restarted); not recorded between "
