@@ -1,4 +1,4 @@
-"""Batch simulator at swarm scale (issue 13): robot-steps/s and peak memory against m, before and after.
+"""Batch simulator at swarm scale: robot-steps/s and peak memory against m, before and after.
 
 What it runs, each measurement in a fresh child process (one core: OpenBLAS/OMP threads 1):
 
@@ -16,11 +16,11 @@ What it runs, each measurement in a fresh child process (one core: OpenBLAS/OMP 
    same case code for both trees; only the simulator differs): cases per second.
 3. **CLI**: the 1,000-robot ring for 50 s written as YAML and run through ``formation_coordinator.cli
    batch`` with the working tree's core (the command ``./formation batch`` executes), whole process;
-   and the same work with the CLI edits proposed in issue 13's report (no analysis/bag imports for
-   ``batch``, the loader on libyaml, only ``tracking_error`` recorded): :func:`child_lean_cli`.
+   and the same work with a leaner CLI (no analysis/bag imports for ``batch``, the loader on
+   libyaml, only ``tracking_error`` recorded): :func:`child_lean_cli`.
 
-Trees: **before** = ``git archive a646e1c src/formation_core`` (the simulator of issue 13's
-measurements, dense m x m per tick); **after** = a snapshot of the working tree's
+Trees: **before** = ``git archive a646e1c src/formation_core`` (the dense simulator, m x m
+per tick, that the sparse one replaced); **after** = a snapshot of the working tree's
 ``src/formation_core/formation_core`` taken at start (plus a646e1c's ``sweep.py``, which moved).
 The *before* split is taken by wrapping its ``SensingStage.sense`` (sensing), ``classify_all``
 (classification) and everything after its last tick (recording: arrays, F, closest approach);

@@ -13,9 +13,9 @@ graph with :func:`formation_coordinator.runner.run_scenario` on wall time, and r
   every ``STATE_TRACKING`` status in the steady window;
 - transport [ms]: one DDS hop of a pose or a neighbour set, the bag's log time minus the message's
   header stamp, p50 and p99. The log time is the instant DDS received the sample in the recorder's
-  process (rosbag2 Jazzy's recv timestamp; since 2026-12-21, before that the recorder's callback
-  time, which added its executor's queueing); it includes the publisher's time from the stamp to
-  the publish (the sensor stamps a tick's sets before computing them);
+  process (rosbag2 Jazzy's recv timestamp, not the recorder's callback time); it includes the
+  publisher's time from the stamp to the publish (the sensor stamps a tick's sets when it holds
+  its snapshot of the poses, before computing them);
 - recorded / published: from the recorder's own loss count (``recorder_counts.json``: the
   publishers' sequence numbers against what it wrote), summed over the topics, and the messages lost;
 - CPU [% of one core]: utime + stime of the robot processes over the steady window, divided by N,
@@ -23,7 +23,7 @@ graph with :func:`formation_coordinator.runner.run_scenario` on wall time, and r
   as well (this machine is shared: the rest is other people's load);
 - memory [MB]: PSS (``/proc/<pid>/smaps_rollup``) of the robot processes divided by N, and of the
   shared nodes;
-- the targets (issue 10): median and minimum rate >= 0.95 x requested, recorded / published = 1,
+- the targets: median and minimum rate >= 0.95 x requested, recorded / published = 1,
   and, one process per robot, transport p99 < 20 ms and latency p99 < one control period.
 
 Writes the JSON and a PNG (rate, latency p50/p99, CPU per robot-tick and recorded fraction
@@ -216,8 +216,8 @@ def machine_speed_us(calls: int = 400, batches: int = 5) -> float:
     :func:`formation_core.agent.agent_step` (numpy's batch path) for two copies of one robot (2
     partners, 2 sensed, 3-D) in this process, over ``batches`` of ``calls``. The box's speed
     changes by the hour (bench/README.md), so rows measured at different times compare only with
-    this figure beside them. Until 2026-12-22 (stop 24) it was one robot's step, which then was
-    numpy's path too; one robot now steps in Python floats (bench/README.md, stop 25)."""
+    this figure beside them. It times numpy's batch path; a robot node's own step runs in Python
+    floats instead (``formation_core.agent._one_gradient_robot``)."""
     from formation_core.agent import agent_step, make_team
     partners = (np.array([1, 2]), np.array([1.0, 1.0]), np.array([1.0, 1.0]))
     team = make_team([0, 3], 0.5, [1.0, 1.0], [partners, partners], [0.0, 0.0], [0.0, 0.0], ['gradient'] * 2,
@@ -462,7 +462,7 @@ def _per_tick_ms(cpu_s: float, wall_s: float, self_rates: list[float], recorded_
 
 
 def targets(metrics: dict, rate_hz: float, hosting: str) -> dict[str, bool]:
-    """Issue 10's targets, each: the rate (median and minimum >= 95 % of the requested one), nothing
+    """The benchmark's targets, each: the rate (median and minimum >= 95 % of the requested one), nothing
     lost (recorded / published = 1), and one process per robot also transport p99 < 20 ms and
     pose -> reference p99 < one control period."""
     if 'error' in metrics:

@@ -115,7 +115,7 @@ class CdrCodec:
     arrays), so what reads or fills fields by name (formation_ros.conversions) works on them
     alike. A serialized take and this decoding cost about half of rclpy's take of its generated
     objects, and encoding here then publishing the bytes less than rclpy's publish of its object
-    (bench/tick_costs.py; bench/README.md, stops 21 and 22): a node's hot paths take and send
+    (bench/tick_costs.py): a node's hot paths take and send
     serialized messages (formation_ros.polled, formation_ros.wire). The definitions come from
     :func:`message_definition` (``LookupError`` if a .msg file is missing).
 

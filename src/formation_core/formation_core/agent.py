@@ -343,8 +343,8 @@ def _one_gradient_robot(team: Team, y: np.ndarray, positions, nid: np.ndarray, t
     The operations of :func:`agent_step_edges` (``reference.bounded_step`` on ``_Geometry``) in
     the same order, unsensed partner slots included with weight 0, and the rate by the same numpy
     call, so the numbers are equal bit for bit (tests/unit/test_agent_single.py). It saves some 80
-    numpy calls on arrays of 1 to 3 elements, which cost more than their arithmetic (bench/README.md,
-    stop 25). ``nid`` ``(1, J)``, ``tilde`` ``(J, n)``.
+    numpy calls on arrays of 1 to 3 elements, which cost more than their arithmetic
+    (bench/tick_costs.py). ``nid`` ``(1, J)``, ``tilde`` ``(J, n)``.
     """
     yl = y[0].tolist()
     x0l = np.asarray(x0, dtype=float).tolist()
@@ -426,7 +426,7 @@ def _find_partners(team: Team, nid: np.ndarray, present: np.ndarray) -> tuple[np
     if r == 1:
         # One robot (a social-potential node's own step; the gradient law's goes by
         # _one_gradient_robot): a dict of its few sensed ids is cheaper than the sort (agent_step
-        # 169 against 256 us on the benchmark's robot; bench/README.md, stop 23).
+        # 169 against 256 us on the benchmark ring's robot).
         first: dict[int, int] = {}
         for col, j in enumerate(nid[0].tolist()):
             if j >= 0:

@@ -24,7 +24,7 @@ numbers are the same; the order is the graph's, so a lock-step run equals this s
 Headings (for a field of view): a unicycle's own heading; any other robot faces its direction of
 motion (:func:`formation_core.agent.motion_heading`), starting from ``Scenario.initial_headings``.
 
-Scale (issue 13): nothing in a tick is m x m or loops over robots or pairs in Python. The sensor
+Scale: nothing in a tick is m x m or loops over robots or pairs in Python. The sensor
 tests candidate pairs from :class:`formation_core.sensing.NeighbourSearch` (all pairs for small
 teams, a cKDTree Verlet list for swarms; ``neighbour_search``); each robot's formation partners
 are looked up among them once per rebuild of that list; the law runs on partner slots and edge

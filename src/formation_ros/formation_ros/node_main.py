@@ -177,7 +177,7 @@ class LogThrottle:
 
     rclpy's own ``throttle_duration_sec`` finds its caller on the stack with ``inspect`` (the
     source file, its real path) on every call, before the throttle says no: about 0.7 ms a call
-    that logs nothing (bench/README.md, stop 23), on a tick that costs about as much. So a node
+    that logs nothing on this project's 2-core machines, on a tick that costs about as much. So a node
     checks here first, and the message is not even formatted when it is not due.
     """
 

@@ -20,7 +20,7 @@ owner resolves them (the owner's remaps apply).
 With the ``rosbags_decode`` lever (on by default) a sample is taken serialized and decoded by
 :class:`formation_bag.CdrCodec`: a rosbags dataclass with the generated class's fields, which
 :mod:`formation_ros.conversions` reads alike; the take and the decoding cost 0.47-0.66 x rclpy's
-take of its generated objects (bench/tick_costs.py, bench/README.md, stop 21). A sample that does not decode (the fuzzer's random
+take of its generated objects (bench/tick_costs.py). A sample that does not decode (the fuzzer's random
 bytes, a truncated message) is then refused with :class:`~formation_ros.conversions.BadMessage`,
 and the node counts it; rclpy's own take drops such a sample silently.
 """

@@ -58,7 +58,7 @@ LOCKSTEP_QOS = _keep_last(STREAM_DEPTH, ReliabilityPolicy.RELIABLE)
 
 RECORDER_QOS = LOCKSTEP_QOS
 
-#: The wall-time profile of both sides before issue 10 (reliable, keep last 10), used only when the
+#: The untuned wall-time profile of both sides (reliable, keep last 10), used only when the
 #: ``latest_qos`` lever is off (formation_ros.levers), so that a benchmark can measure the change.
 UNTUNED_STREAM_QOS = _keep_last(10, ReliabilityPolicy.RELIABLE)
 

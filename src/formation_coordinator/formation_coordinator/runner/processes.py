@@ -147,7 +147,7 @@ class ProcessGroup:
 
         A file is in use when a process maps it or holds it open (Fast DDS keeps its ``*_el``
         lock files open, not mapped); a segment and its ``_el`` lock file go together: if either
-        is in use, both stay. Other sessions' live participants are never disturbed.
+        is in use, both stay. Live participants of other runs are never disturbed.
         """
         new = _shm_files() - self._shm_before
         if not new:
