@@ -6,6 +6,7 @@ import os
 import pathlib
 
 import numpy as np
+import pytest
 
 from formation_bag import read_bag
 from formation_core.simulate import classify_all
@@ -83,3 +84,101 @@ def lockstep_arrays(bag_dir: pathlib.Path, scenario) -> dict[str, np.ndarray]:
         'adjacency': adjacency,
         'graph_class': classify_all(adjacency, scenario.formation),
     }
+
+
+def monitor_statuses_by_tick(bag_dir: pathlib.Path, control_hz: float) -> dict[str, np.ndarray]:
+    """``/formation/status`` of a lock-step run, one row per tick the monitor published, by header stamp.
+
+    Returns ``tick (S,)`` and the fields of :data:`formation_ros.conversions.FORMATION_STATUS_FIELDS`
+    ``(S,)``; a stamp published twice (tick 0 is re-announced until the clock runs) must carry the
+    same values each time.
+    """
+    rows: dict[int, tuple] = {}
+    for _, _, _, msg in read_bag(bag_dir, topics=[names.FORMATION_STATUS]):
+        stamp_ns, *fields = conv.formation_status_row(msg)
+        tick = stamp_ns * control_hz * 1e-9
+        assert abs(tick - round(tick)) < 1e-6, f'a monitor status stamped off the ticks: {stamp_ns} ns'
+        if round(tick) in rows:
+            np.testing.assert_array_equal(rows[round(tick)], fields, err_msg=f'tick {round(tick)} published twice')
+        rows[round(tick)] = tuple(fields)
+    ticks = sorted(rows)
+    table = np.array([rows[k] for k in ticks], dtype=float).reshape(-1, len(conv.FORMATION_STATUS_FIELDS))
+    return {'tick': np.array(ticks, dtype=np.int64),
+            **{name: table[:, j] for j, name in enumerate(conv.FORMATION_STATUS_FIELDS)}}
+
+
+def class_switches(times: np.ndarray, classes: np.ndarray) -> list[tuple[float, str]]:
+    """``[(t, label), ...]`` at the first sample and every change of class over samples ``(S,)``."""
+    out: list[tuple[float, str]] = []
+    for t, c in zip(times, classes):
+        if not out or out[-1][1] != codes.class_label(c):
+            out.append((float(t), codes.class_label(c)))
+    return out
+
+
+def assert_lockstep_run_equals_batch(scenario, run_dir: pathlib.Path, duration: float, summary: dict,
+                                     batch=None, tolerance: float = 1e-9) -> dict[str, np.ndarray]:
+    """Everything a lock-step run promises, against ``simulate(scenario, duration)`` (or ``batch``):
+
+    * the run is exact: ``not_lockstep_ticks == []``, every tick 0..N in the bag;
+    * per tick: positions, references, s0, sensing digraph and its class equal the batch's;
+    * the monitor's ``/formation/status`` as published: at every tick it published, class, F of the
+      references and of the true positions and s0 equal the batch's at that tick;
+    * summary.json: the end values (F of references and of true positions, s0, class) are the batch's
+      at the last tick, the start values its tick 0; the class timeline is the batch's sampled at the
+      monitor's instants (exactly), so each switch is within one monitor period of the batch's;
+    * summary.json agrees with the analysis of the same bag (``formation analyze``'s metrics).
+
+    Returns the per-tick arrays of :func:`lockstep_arrays`.
+    """
+    from formation_core.simulate import simulate
+    from formation_coordinator.analysis import compute_metrics, load_run
+
+    assert summary['clock'] == 'lockstep', summary['clock']
+    assert summary['not_lockstep_ticks'] == [], summary['not_lockstep_ticks']
+    batch = simulate(scenario, duration=duration) if batch is None else batch
+    hz = scenario.rates.control_hz
+    ticks = int(round(duration * hz))
+    graph = lockstep_arrays(run_dir / 'bag', scenario)
+    np.testing.assert_array_equal(graph['tick'], np.arange(ticks + 1))
+    for key in ('positions', 'references', 's0'):
+        np.testing.assert_allclose(graph[key], getattr(batch, key), rtol=0, atol=tolerance, err_msg=key)
+    np.testing.assert_array_equal(graph['adjacency'], batch.adjacency)
+    np.testing.assert_array_equal(graph['graph_class'], batch.graph_class)
+
+    status = monitor_statuses_by_tick(run_dir / 'bag', hz)
+    k = status['tick']
+    period_ticks = hz / scenario.rates.monitor_hz
+    assert len(k) >= int(duration * scenario.rates.monitor_hz), (len(k), duration)   # it kept its rate
+    assert k[-1] <= ticks and np.all(np.diff(k) > 0)
+    np.testing.assert_array_equal(status['graph_class'], batch.graph_class[k], err_msg='monitor class')
+    for field, batch_values in (('formation_value_reference', batch.formation_value_reference),
+                                ('formation_value_true', batch.formation_value_true), ('s0', batch.s0)):
+        np.testing.assert_allclose(status[field], batch_values[k], rtol=1e-9, atol=tolerance,
+                                   err_msg=f'monitor {field}')
+
+    end = {'formation_value_start': batch.formation_value_reference[0],
+           'formation_value_true_start': batch.formation_value_true[0],
+           'formation_value_end': batch.formation_value_reference[-1],
+           'formation_value_true_end': batch.formation_value_true[-1],
+           's0_start': batch.s0[0], 's0_end': batch.s0[-1]}
+    for key, value in end.items():
+        assert abs(summary[key] - value) <= tolerance + 1e-9 * abs(value), (key, summary[key], value)
+    assert summary['end_time_s'] == pytest.approx(ticks / hz, abs=1e-9)
+    assert summary['final_graph_class'] == batch.final_class.label
+    sampled = class_switches(k / hz, status['graph_class'])
+    assert [label for _, label in summary['class_timeline']] == [label for _, label in sampled], summary
+    np.testing.assert_allclose([t for t, _ in summary['class_timeline']], [t for t, _ in sampled], atol=1e-6)
+    full = class_switches(batch.time, batch.graph_class)
+    if [label for _, label in full] == [label for _, label in sampled]:
+        gaps = np.abs(np.subtract([t for t, _ in full], [t for t, _ in sampled]))
+        assert np.all(gaps <= period_ticks / hz + 1e-9), (full, sampled)
+
+    scalars = compute_metrics(load_run(run_dir)).scalars
+    for key, metric in (('formation_value_start', 'formation_value_reference_start'),
+                        ('formation_value_end', 'formation_value_reference_end'),
+                        ('formation_value_true_end', 'formation_value_true_end'),
+                        ('s0_end', 's0_end'), ('final_graph_class', 'final_graph_class'),
+                        ('end_time_s', 'duration_s')):
+        assert summary[key] == scalars[metric], (key, summary[key], scalars[metric])
+    return graph

@@ -1,13 +1,16 @@
 """Integration: lock-step graph runs compute exactly what the batch simulator computes.
 
 Every scenario runs as a real node graph (one process per robot, own DDS domain) on the
-lock-step clock; the bag's per-tick positions, references, s0 and sensing classes must equal
-``simulate()`` of the same scenario, at any load.
+lock-step clock; the bag's per-tick positions, references, s0, sensing digraphs and classes, the
+monitor's published statuses and summary.json's values must equal ``simulate()`` of the same
+scenario to 1e-9, at any load (graph_helpers.assert_lockstep_run_equals_batch).
 """
 
 from __future__ import annotations
 
+import json
 import os
+import pathlib
 import signal
 import subprocess
 import sys
@@ -19,39 +22,28 @@ import yaml
 
 from formation_core.formation import formation_value
 from formation_core.scenario import load_scenario
-from formation_core.simulate import simulate
 from formation_coordinator.runner import RunOptions, run_scenario
 from formation_ros import names
 
-from .graph_helpers import CONFIG, lockstep_arrays, processes_mentioning
+from .graph_helpers import CONFIG, assert_lockstep_run_equals_batch, monitor_statuses_by_tick, processes_mentioning
 
 pytestmark = pytest.mark.integration
 
-POSITION_TOLERANCE_M = 1e-9
-S0_TOLERANCE = 1e-9
 EQUALITY_DURATION_S = 8.0
 
 SCENARIOS = ['triangle', 'hexagon_global', 'hexagon_weak', 'hexagon_disconnected', 'hexagon_local',
-             'triangle_unicycle', 'hexagon_mixed', 'triangle_noisy']
+             'triangle_local', 'triangle_unicycle', 'hexagon_mixed', 'triangle_noisy']
 
 
 def run_lockstep(path, out, duration, **options):
     return run_scenario(path, RunOptions(out_dir=out, duration=duration, quiet=True, **options))
 
 
-def assert_equals_batch(path, out, duration):
+def assert_equals_batch(path, out, duration, summary):
+    """The run in ``out`` keeps every promise of lock-step against the batch simulator
+    (:func:`graph_helpers.assert_lockstep_run_equals_batch`); returns ``(scenario, graph arrays)``."""
     scenario = load_scenario(path)
-    graph = lockstep_arrays(out / 'bag', scenario)
-    batch = simulate(scenario, duration=duration)
-    ticks = int(round(duration * scenario.rates.control_hz))
-    # Every tick of the run is in the bag: 0..N.
-    np.testing.assert_array_equal(graph['tick'], np.arange(ticks + 1))
-    np.testing.assert_allclose(graph['positions'], batch.positions, rtol=0, atol=POSITION_TOLERANCE_M)
-    np.testing.assert_allclose(graph['references'], batch.references, rtol=0, atol=POSITION_TOLERANCE_M)
-    np.testing.assert_allclose(graph['s0'], batch.s0, rtol=0, atol=S0_TOLERANCE)
-    np.testing.assert_array_equal(graph['graph_class'], batch.graph_class)
-    np.testing.assert_array_equal(graph['adjacency'], batch.adjacency)
-    return scenario, graph, batch
+    return scenario, assert_lockstep_run_equals_batch(scenario, out, duration, summary)
 
 
 @pytest.mark.parametrize('name', SCENARIOS)
@@ -59,10 +51,36 @@ def test_lockstep_run_equals_batch(name, tmp_path):
     out = tmp_path / 'run'
     summary = run_lockstep(CONFIG / f'{name}.yaml', out, EQUALITY_DURATION_S)
     assert processes_mentioning(str(out)) == []
-    assert summary['clock'] == 'lockstep'
-    assert summary['not_lockstep_ticks'] == [], summary['not_lockstep_ticks']
     assert summary['real_time_factor'] > 0
-    assert_equals_batch(CONFIG / f'{name}.yaml', out, EQUALITY_DURATION_S)
+    assert json.loads((out / 'summary.json').read_text()) == summary
+    assert_equals_batch(CONFIG / f'{name}.yaml', out, EQUALITY_DURATION_S, summary)
+
+
+def three_d_variant(tmp_path) -> pathlib.Path:
+    """The triangle in 3-D (a tilted start, the path in z = 0), at a 25 Hz control rate with a 12.5 Hz
+    monitor, for a duration the monitor period does not divide (7 s = 175 ticks = 87.5 periods): the
+    monitor's last status is half a period before the run's last tick."""
+    data = yaml.safe_load((CONFIG / 'triangle.yaml').read_text())
+    data['name'] = 'triangle_3d_25hz'
+    data['dimension'] = 3
+    for robot, z in zip(data['robots'], (0.3, -0.2, 0.1)):
+        robot['initial_position'] = [*robot['initial_position'], z]
+    data['leader']['path']['origin'] = [0.0, 0.0, 0.0]
+    data['rates'] = {'control_hz': 25.0, 'leader_hz': 25.0, 'sensor_hz': 25.0, 'monitor_hz': 12.5}
+    path = tmp_path / 'triangle_3d_25hz.yaml'
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_a_3d_run_at_25_hz_ends_on_its_last_tick(tmp_path):
+    """summary.json's end values are the last tick's, not the monitor's last sample (7.04 s vs 7.0 s)."""
+    path = three_d_variant(tmp_path)
+    out = tmp_path / 'run'
+    summary = run_lockstep(path, out, 7.0)
+    scenario, _ = assert_equals_batch(path, out, 7.0, summary)
+    assert scenario.dimension == 3 and scenario.rates.control_hz == 25.0
+    last_status_tick = monitor_statuses_by_tick(out / 'bag', 25.0)['tick'][-1]
+    assert last_status_tick < 175, last_status_tick          # the monitor's last sample is not the end
 
 
 @pytest.mark.parametrize('name', ['hexagon_mixed', 'hexagon_local', 'triangle_noisy'])
@@ -72,9 +90,8 @@ def test_a_batched_robot_host_equals_batch(name, tmp_path):
     out = tmp_path / 'run'
     summary = run_lockstep(CONFIG / f'{name}.yaml', out, EQUALITY_DURATION_S, hosting='shared')
     assert processes_mentioning(str(out)) == []
-    assert summary['not_lockstep_ticks'] == [], summary['not_lockstep_ticks']
     assert 'stepped in one batch' in (out / 'logs' / 'robot_host.log').read_text()
-    scenario, _, _ = assert_equals_batch(CONFIG / f'{name}.yaml', out, EQUALITY_DURATION_S)
+    scenario, _ = assert_equals_batch(CONFIG / f'{name}.yaml', out, EQUALITY_DURATION_S, summary)
     # Only the recorder listened to the robots' own sets and references (formation_ros.demand): none was
     # sent; the batch of sets and every status were, all recorded.
     counts = summary['recorder_counts']
@@ -108,8 +125,8 @@ def test_theorem_2_1_holds_in_graph_runs(name, tmp_path):
     path = perfect_variant(name, tmp_path)
     scenario = load_scenario(path)
     out = tmp_path / 'perfect'
-    run_lockstep(path, out, scenario.duration)
-    _, graph, _ = assert_equals_batch(path, out, scenario.duration)
+    summary = run_lockstep(path, out, scenario.duration)
+    _, graph = assert_equals_batch(path, out, scenario.duration, summary)
     leader = np.array([scenario.leader.path.position(s) for s in graph['s0']])
     f = formation_value(graph['references'] - leader[:, None, :], scenario.formation)
     assert np.all(np.diff(f) <= 1e-12 * f[0]), np.max(np.diff(f))
@@ -117,8 +134,8 @@ def test_theorem_2_1_holds_in_graph_runs(name, tmp_path):
 
     real = tmp_path / 'real'
     own = load_scenario(CONFIG / f'{name}.yaml')
-    run_lockstep(CONFIG / f'{name}.yaml', real, own.duration)
-    _, graph, _ = assert_equals_batch(CONFIG / f'{name}.yaml', real, own.duration)
+    summary = run_lockstep(CONFIG / f'{name}.yaml', real, own.duration)
+    _, graph = assert_equals_batch(CONFIG / f'{name}.yaml', real, own.duration, summary)
     leader = np.array([own.leader.path.position(s) for s in graph['s0']])
     f = formation_value(graph['references'] - leader[:, None, :], own.formation)
     assert f[-1] < 1e-6 * f[0], (f[0], f[-1])
@@ -134,8 +151,7 @@ def test_lockstep_equality_holds_under_load(tmp_path):
         for hog in hogs:
             os.killpg(hog.pid, signal.SIGKILL)
             hog.wait()
-    assert summary['not_lockstep_ticks'] == []
-    assert_equals_batch(CONFIG / 'hexagon_weak.yaml', out, EQUALITY_DURATION_S)
+    assert_equals_batch(CONFIG / 'hexagon_weak.yaml', out, EQUALITY_DURATION_S, summary)
 
 
 def test_killed_robot_fails_the_run_naming_it_and_the_tick(tmp_path):

@@ -7,10 +7,11 @@ simulator has seen every robot once, the class is ``CLASS_UNKNOWN``; afterwards 
 pose goes stale is unsensed, hence isolated in the digraph. Messages with unknown robot ids or non-finite values are dropped
 and counted.
 
-Lock-step (``clock_mode:=lockstep``): the timer runs on the run's clock (``use_sim_time``) and
-each status describes one tick: at sim time t the monitor publishes the state of the tick t_k
-= t, stamped t_k, as soon as it holds every robot's status, the sensing graph and the leader
-state of t_k (never a mix of ticks).
+Lock-step (``clock_mode:=lockstep``): each status describes one tick. The monitor's instants are
+the ticks k_j = round(j control_hz / monitor_hz), j = 0, 1, ...; it publishes the state of tick k_j,
+stamped t_k, as soon as it holds every robot's status, the sensing graph and the leader state of
+that tick (never a mix of ticks), every instant in order: a busy monitor is late, never missing
+a sample (a timer on the sim clock would fire once for several skipped periods).
 """
 
 from __future__ import annotations
@@ -71,7 +72,7 @@ class MonitorNode(Node):
             self._inbox = TickInbox(m)                 # tick -> robot -> (x~_id, x~_i)
             self._graphs: dict[int, np.ndarray] = {}   # tick -> adjacency
             self._leaders: dict[int, tuple] = {}       # tick -> (s0, x0)
-            self._pending: int | None = 0              # the tick to publish once complete (t_0 first)
+            self._instant = 0                          # j of the next monitor instant to publish
             self._tick0: FormationStatus | None = None # re-announced until the clock runs (late joiners)
             self._hello = self.create_timer(0.5, self._announce, clock=Clock(clock_type=ClockType.STEADY_TIME))
         qos = input_qos(self._clock_mode)
@@ -84,7 +85,8 @@ class MonitorNode(Node):
             robot_states_subscription(self, self._ids, self._take_status, self._drop, qos)
         self.create_subscription(SensingGraph, names.SENSING_GRAPH, self._on_graph, qos)
         self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader, qos)
-        self.create_timer(1.0 / sc.rates.monitor_hz, self._tick)
+        if not self._lockstep:
+            self.create_timer(1.0 / sc.rates.monitor_hz, self._tick)
         self.get_logger().info(f'monitoring {m} robots, {len(sc.formation.active_pairs())} formation pairs, '
                                f'{sc.rates.monitor_hz} Hz, ' + ('lock-step ticks' if self._lockstep else 'wall time'))
 
@@ -152,10 +154,11 @@ class MonitorNode(Node):
         self._s0, self._x0 = s0, x0
 
     def _by_tick(self, stamp, put) -> None:
-        """Lock-step: ``put(tick)`` an input whose stamp is a tick (others are not of this run), then
-        publish the awaited tick if it is complete."""
+        """Lock-step: ``put(tick)`` an input whose stamp is a tick (others are not of this run) from the
+        awaited instant's on (an earlier one, e.g. tick 0 announced again, is already published),
+        then publish what is complete."""
         tick = self._ticks.index(stamp)
-        if tick is not None:
+        if tick is not None and tick >= self._instant_tick(self._instant):
             put(tick)
             self._publish_pending()
 
@@ -165,33 +168,35 @@ class MonitorNode(Node):
         elif self._tick0 is not None:
             self._pub.publish(self._tick0)
 
+    def _instant_tick(self, j: int) -> int:
+        """Lock-step: the tick of monitor instant j (the tick nearest to j / monitor_hz)."""
+        return round(j * self._ticks.hz / self.scenario.rates.monitor_hz)
+
     def _publish_pending(self) -> None:
-        """Lock-step: publish the awaited tick once every input of it is in."""
-        k = self._pending
-        if k is None or not (self._inbox.complete(k) and k in self._graphs and k in self._leaders):
-            return
-        rows = self._inbox.get(k)
-        for j, (ref, pos) in rows.items():
-            self._ref_tilde[j], self._position[j] = ref, pos
-        self._adjacency = self._graphs[k]
-        self._s0, self._x0 = self._leaders[k]
-        self._seen[:] = self._ticks.time(k)
-        self._pending = None
-        self._inbox.drop_before(k + 1)
-        for store in (self._graphs, self._leaders):
-            for old in [j for j in store if j < k]:
-                del store[old]
-        msg = self._evaluate(self._ticks.stamp(k), self._ticks.time(k))
-        if k == 0:
-            self._tick0 = msg
+        """Lock-step: publish every awaited instant, in order, whose tick has all its inputs in."""
+        while True:
+            k = self._instant_tick(self._instant)
+            if not (self._inbox.complete(k) and k in self._graphs and k in self._leaders):
+                return
+            for j, (ref, pos) in self._inbox.get(k).items():
+                self._ref_tilde[j], self._position[j] = ref, pos
+            self._adjacency = self._graphs[k]
+            self._s0, self._x0 = self._leaders[k]
+            self._seen[:] = self._ticks.time(k)
+            self._instant += 1
+            after = self._instant_tick(self._instant)
+            self._inbox.drop_before(after)
+            for store in (self._graphs, self._leaders):
+                for old in [j for j in store if j < after]:
+                    del store[old]
+            msg = self._evaluate(self._ticks.stamp(k), self._ticks.time(k))
+            if k == 0:
+                self._tick0 = msg
 
     def _tick(self) -> None:
+        """Wall time: the latest inputs, at the monitor's rate."""
         self._statuses.poll()
         now = self.get_clock().now()
-        if self._lockstep:
-            self._pending = round(now.nanoseconds * 1e-9 * self._ticks.hz)
-            self._publish_pending()
-            return
         self._evaluate(now.to_msg(), now.nanoseconds * 1e-9)
 
     def _evaluate(self, stamp, t: float) -> FormationStatus:

@@ -449,7 +449,7 @@ def _bar_postfix(watcher: GraphWatcher, wall_start: float | None) -> dict:
 def _lockstep_progress(watcher: GraphWatcher, wall_start: float, duration: float, robots: int) -> str:
     t = (watcher.clock_ns or 0) * 1e-9
     wall = max(time.monotonic() - wall_start, 1e-9)
-    return f't = {t:.2f} / {duration:g} s, real-time factor {t / wall:.2f}; ' + watcher.progress_line()
+    return f't = {t:.2f} / {duration:g} s, real-time factor {t / wall:.2f}; status ' + watcher.progress_line(0)
 
 
 def _wait_for_recorder(bag: pathlib.Path, ids: list[int], expected: int, group: ProcessGroup,

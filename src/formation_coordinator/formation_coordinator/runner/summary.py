@@ -29,13 +29,13 @@ def formation_status_arrays(bag_dir) -> dict[str, np.ndarray]:
     return {k: arr[:, i] for i, k in enumerate(keys)}
 
 
-def class_switches(segments) -> list[tuple[float, str]]:
-    """``[(t [s], label), ...]`` at every change of known class, from the analysis's class segments
+def class_switches(segments) -> list[list]:
+    """``[[t [s], label], ...]`` (lists, as summary.json reads back) at every change of known class, from the analysis's class segments
     ``[(t_from, t_to, label), ...]`` (unknown stretches are left out; the class around them joined)."""
-    out: list[tuple[float, str]] = []
+    out: list[list] = []
     for t_from, _, label in segments:
         if label != class_label(CLASS_UNKNOWN) and (not out or out[-1][1] != label):
-            out.append((round(float(t_from), 6), label))
+            out.append([round(float(t_from), 6), label])
     return out
 
 

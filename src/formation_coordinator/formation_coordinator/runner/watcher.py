@@ -59,8 +59,9 @@ class GraphWatcher:
                 self._subscribe(PoseStamped, names.robot_topic(robot_id, names.POSE),
                                                lambda msg, i=robot_id: self._on_pose(i, msg), WATCH_QOS)
         self._subscribe(FormationStatus, names.FORMATION_STATUS, self._on_formation_status, WATCH_QOS)
+        self._subscribe(LeaderState, names.LEADER_STATE, self._on_leader, WATCH_QOS)
+        self.leader_start_ns: int | None = None       # header stamp of the leader's first running state
         if keep_state:
-            self._subscribe(LeaderState, names.LEADER_STATE, self._on_leader, WATCH_QOS)
             self._subscribe(SensingGraph, names.SENSING_GRAPH, lambda _msg: self._hear(names.SENSING_GRAPH), WATCH_QOS)
         if keep_state and markers:
             from visualization_msgs.msg import MarkerArray
@@ -119,6 +120,8 @@ class GraphWatcher:
         except conv.BadMessage:
             return
         self._hear(names.LEADER_STATE)
+        if msg.running and self.leader_start_ns is None:
+            self.leader_start_ns = conv.stamp_nanoseconds(msg.header.stamp)
         if msg.running and self._admit(self._leader_stamp, msg):
             self._leader = (s0, rate, time.monotonic())
 
@@ -205,12 +208,16 @@ class GraphWatcher:
     def all_tracking(self) -> bool:
         return not self.not_tracking()
 
-    def progress_line(self) -> str:
+    def progress_line(self, origin_ns: int | None = None) -> str:
+        """The latest formation status in one line, on the graph's clock: its header stamp from
+        ``origin_ns`` (lock-step: 0, sim time; default: the leader's first running state)."""
         st = self.latest_status
         if st is None:
             return 'no formation status yet'
         cls = codes.class_label(st.graph_class)
-        return (f's0={st.s0:.2f}  F(ref)={st.formation_value_reference:.3g} m^4  F(true)={st.formation_value_true:.3g} m^4  '
+        origin = self.leader_start_ns if origin_ns is None else origin_ns
+        at = '' if origin is None else f'at t = {(conv.stamp_nanoseconds(st.header.stamp) - origin) * 1e-9:.2f} s: '
+        return (f'{at}s0={st.s0:.2f}  F(ref)={st.formation_value_reference:.3g} m^4  F(true)={st.formation_value_true:.3g} m^4  '
                 f'class={cls}  pairs sensed {st.formation_pairs_sensed}/{st.formation_pairs}')
 
     def close(self) -> None:
