@@ -1,7 +1,9 @@
-"""Integration: record the paper's scenarios as graph runs, analyse their bags, compare with the batch simulator.
+"""Integration: record the paper's scenarios as lock-step graph runs, analyse their bags, compare with the batch simulator.
 
-Each of the four scenarios runs once (module fixture, 15 s each); the tests read the class and
-the convergence from the analysis of the bags, not from the runner's summary.
+Each of the four scenarios runs once (module fixture, 25 s each). A lock-step run equals the batch
+simulator to 1e-9 (graph_helpers.assert_lockstep_run_equals_batch), so its analysis must equal the
+analysis of the batch's arrays to rounding; the tests read the class and the convergence from the
+analysis of the bags, and check that summary.json and analysis.json agree.
 """
 
 from __future__ import annotations
@@ -23,81 +25,81 @@ from formation_coordinator.analysis.figures import FIGURE_NAMES
 from formation_coordinator.analysis.metrics import compute_metrics
 from formation_coordinator.runner import RunOptions, run_scenario
 
-from .graph_helpers import CONFIG, processes_mentioning
+from .graph_helpers import CONFIG, assert_lockstep_run_equals_batch, processes_mentioning
 
 pytestmark = pytest.mark.integration
 
-DURATION_S = 25.0   # long enough for the triangle to pass 1e-3 of F(0) on a loaded 2-core machine
+DURATION_S = 25.0   # the triangle passes 1e-3 of F(0) after about 20 s
 THRESHOLD = 1e-3
-# The graph runs on wall time with asynchronous nodes, the batch simulator in lock-step: final
-# pair distances agree to within this [m].
-SHAPE_TOLERANCE_M = 0.02
+EXACT = 1e-9        # lock-step == batch [m, m^4]
 
 
 @pytest.fixture(scope='module')
 def paper_runs(tmp_path_factory):
-    """``{name: (run_dir, arrays, metrics)}`` of the four paper scenarios, each run once."""
+    """``{name: (run_dir, arrays, metrics, summary)}`` of the four paper scenarios, each run once."""
     root = tmp_path_factory.mktemp('paper')
     runs = {}
     for ps in PAPER_SCENARIOS:
         name = ps.file.removesuffix('.yaml')
         run = root / name
-        run_scenario(CONFIG / ps.file, RunOptions(out_dir=run, duration=DURATION_S, quiet=True))
+        summary = run_scenario(CONFIG / ps.file, RunOptions(out_dir=run, duration=DURATION_S, quiet=True))
         assert processes_mentioning(str(run)) == []
         arrays = load_run(run)
-        runs[name] = (run, arrays, compute_metrics(arrays, threshold=THRESHOLD))
+        runs[name] = (run, arrays, compute_metrics(arrays, threshold=THRESHOLD), summary)
     return runs
 
 
 @pytest.mark.parametrize('ps', PAPER_SCENARIOS, ids=lambda ps: ps.file.removesuffix('.yaml'))
 def test_paper_scenarios_show_their_class_and_convergence(paper_runs, ps):
-    _, arrays, metrics = paper_runs[ps.file.removesuffix('.yaml')]
+    run, arrays, metrics, summary = paper_runs[ps.file.removesuffix('.yaml')]
+    scenario = load_scenario(run / 'scenario.yaml')
+    assert_lockstep_run_equals_batch(scenario, run, DURATION_S, summary)
     s = metrics.scalars
     assert arrays.completeness.complete, arrays.completeness
-    assert s['duration_s'] > DURATION_S - 1.0, s['duration_s']
-    assert s['final_graph_class'] == ps.expected_class, s['class_timeline']
+    assert s['duration_s'] == pytest.approx(DURATION_S, abs=EXACT), s['duration_s']
+    assert s['final_graph_class'] == s['final_graph_class_monitor'] == ps.expected_class, s['class_timeline']
     assert s['graph_classes_seen'] == [ps.expected_class], s['class_timeline']
-    assert s['final_graph_class_from_sensing_graph'] == ps.expected_class
     if ps.converges:
-        # F at the end: the median over the last 2 s (a node late by a tick or two makes the
-        # asynchronous graph's F spike for a moment; the last sample may be such a spike).
-        assert s['formation_value_reference_ratio_median'] < THRESHOLD, s
-        assert s['formation_value_true_ratio_median'] < THRESHOLD, s
+        assert s['formation_value_reference_ratio'] < THRESHOLD, s
+        assert s['formation_value_true_ratio'] < THRESHOLD, s
         assert s['certificate']['holds'] and s['certificate']['came_true'], s['certificate']
-        assert s['final_formation_error_m'] < SHAPE_TOLERANCE_M
     else:
         # The limited sensing keeps F well above zero (hexagon_weak: about half of F(0)).
-        assert not s['converged'] and s['formation_value_reference_ratio_median'] > 0.1, s
+        assert not s['converged'] and s['formation_value_reference_ratio'] > 0.1, s
         assert not s['certificate']['holds']
     expected_components = 2 if ps.expected_class == 'disconnected' else 1
     assert s['weak_component_count_final'] == expected_components
-    # The monitor's recorded F is F of the recorded references (typically; where the bag lost
-    # statuses the monitor had, the recomputation holds older ones).
-    assert s['recorded_formation_value_reference_agreement']['median_error_over_scale'] < 1e-2
+    # The monitor's published F is F of the recorded references at each of its instants, exactly.
+    for key in ('recorded_formation_value_reference_agreement', 'recorded_formation_value_true_agreement'):
+        agreement = s[key]
+        assert agreement['samples'] >= DURATION_S * scenario.rates.monitor_hz, agreement
+        assert agreement['max_abs_error'] <= EXACT, (key, agreement)
 
 
-def test_triangle_round_trip_matches_the_batch_simulator(paper_runs):
-    run, arrays, metrics = paper_runs['triangle']
+@pytest.mark.parametrize('ps', PAPER_SCENARIOS, ids=lambda ps: ps.file.removesuffix('.yaml'))
+def test_analysis_of_the_bag_equals_the_analysis_of_the_batch(paper_runs, ps):
+    """Stage 1 (bag -> arrays) and stage 2 (metrics) give the batch simulator's numbers."""
+    run, arrays, metrics, _ = paper_runs[ps.file.removesuffix('.yaml')]
     scenario = load_scenario(run / 'scenario.yaml')
-    batch = simulate(scenario, duration=float(arrays.time[-1]))
-    batch_metrics = compute_metrics(from_simulation(scenario, batch), threshold=THRESHOLD)
-    s, b = metrics.scalars, batch_metrics.scalars
-    # Both start on the scenario's initial positions (the robots wait for the leader).
-    np.testing.assert_allclose(arrays.positions[0], scenario.initial_positions, atol=1e-9)
-    assert s['formation_value_reference_start'] == pytest.approx(b['formation_value_reference_start'], rel=1e-9)
-    graph_final = np.array(list(s['final_pair_distances_m'].values()))
-    np.testing.assert_allclose(graph_final, pair_distances(batch.positions[-1], scenario.formation),
-                               atol=SHAPE_TOLERANCE_M)
-    for metric in (s, b):
-        assert metric['formation_value_reference_ratio_median'] < THRESHOLD
-        assert metric['formation_value_true_ratio_median'] < THRESHOLD
-    assert b['formation_value_reference_ratio'] < THRESHOLD and b['converged']
-    assert s['final_graph_class'] == b['final_graph_class'] == batch.final_class.label == 'global'
-    assert s['min_inter_robot_distance_m'] > 0.5
+    batch = simulate(scenario, duration=DURATION_S)
+    expected = from_simulation(scenario, batch)
+    np.testing.assert_array_equal(arrays.time, expected.time)
+    for key in ('positions', 'references', 'positions_tilde', 'references_tilde', 's0'):
+        np.testing.assert_allclose(getattr(arrays, key), getattr(expected, key), rtol=0, atol=EXACT, err_msg=key)
+    s, b = metrics.scalars, compute_metrics(expected, threshold=THRESHOLD).scalars
+    for key in ('formation_value_reference_start', 'formation_value_reference_end', 'formation_value_true_end',
+                's0_end', 'final_formation_error_m', 'min_inter_robot_distance_m'):
+        assert s[key] == pytest.approx(b[key], rel=1e-9, abs=EXACT), (key, s[key], b[key])
+    np.testing.assert_allclose(list(s['final_pair_distances_m'].values()),
+                               pair_distances(batch.positions[-1], scenario.formation), atol=EXACT)
+    assert s['final_graph_class'] == b['final_graph_class'] == batch.final_class.label
+    assert s['converged'] == b['converged'] == ps.converges
+    if ps.converges:
+        assert s['time_to_threshold_s'] == pytest.approx(b['time_to_threshold_s'], abs=EXACT)
 
 
 def test_analyze_command_writes_figures_and_reports_a_truncated_bag(paper_runs, tmp_path, capsys):
-    run, arrays, metrics = paper_runs['triangle']
+    run, arrays, metrics, summary = paper_runs['triangle']
     parser = argparse.ArgumentParser()
     add_analyze_parser(parser.add_subparsers(dest='command'))
 
@@ -107,8 +109,17 @@ def test_analyze_command_writes_figures_and_reports_a_truncated_bag(paper_runs, 
         assert (out / f'{name}.png').stat().st_size > 10_000 and (out / f'{name}.svg').stat().st_size > 10_000
     report = json.loads((out / 'analysis.json').read_text())
     assert report['metrics']['final_graph_class'] == 'global'
-    assert report['metrics']['formation_value_reference_end'] == pytest.approx(
-        metrics.scalars['formation_value_reference_end'])
+    assert report['metrics']['formation_value_reference_end'] == metrics.scalars['formation_value_reference_end']
+    # summary.json (the runner) and analysis.json (`formation analyze`) report one run alike.
+    on_disk = json.loads((run / 'summary.json').read_text())
+    assert on_disk == summary
+    m = report['metrics']
+    for key, metric in (('formation_value_start', 'formation_value_reference_start'),
+                        ('formation_value_end', 'formation_value_reference_end'),
+                        ('formation_value_true_end', 'formation_value_true_end'), ('s0_end', 's0_end'),
+                        ('final_graph_class', 'final_graph_class'), ('end_time_s', 'duration_s')):
+        assert on_disk[key] == m[metric], (key, on_disk[key], m[metric])
+    assert on_disk['class_timeline'] == [[a, label] for a, _, label in m['class_timeline'] if label != 'unknown']
     assert '(trajectories.png)' in (out / 'summary.md').read_text()
     assert 'final class: global' in capsys.readouterr().out
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import threading
 
-import numpy as np
 import pytest
 import yaml
 
@@ -16,13 +15,9 @@ from formation_coordinator.runner.processes import ProcessGroup, dds_environment
 from formation_coordinator.runner import RunFailed, RunOptions, run_scenario
 from robot_agent.config import robot_parameters
 
-from .graph_helpers import CONFIG, final_positions, processes_mentioning
+from .graph_helpers import CONFIG, assert_lockstep_run_equals_batch, processes_mentioning
 
 pytestmark = pytest.mark.integration
-
-# A lock-step run (the default) computes what the batch simulator computes: final positions [m].
-LOCKSTEP_TOLERANCE_M = 1e-9
-
 
 TRIANGLE_DURATION_S = 20.0
 
@@ -50,9 +45,7 @@ def test_triangle_converges_and_matches_batch(triangle_run):
     assert on_disk['ticks'] == round(duration * scenario.rates.control_hz) and on_disk['not_lockstep_ticks'] == []
 
     batch = simulate(scenario, duration=duration)
-    graph_final = final_positions(out / 'bag', scenario.ids)[:, :2]
-    np.testing.assert_allclose(graph_final, batch.positions[-1], rtol=0, atol=LOCKSTEP_TOLERANCE_M)
-    assert summary['formation_value_start'] == pytest.approx(batch.formation_value_reference[0], rel=1e-9)
+    assert_lockstep_run_equals_batch(scenario, out, duration, summary, batch=batch)
     assert summary['s0_start'] == batch.s0[0] == scenario.leader.s0_initial
 
 

@@ -1,8 +1,8 @@
 """Integration: robot models, an external base (cmd_vel / odom) and an imperfect sensor in node graphs.
 
-Issue 6: each model converges in a graph run as in the batch simulator; a robot driven through
-the external-plant mode by a stand-in base joins the graph; with noise and dropout the graph
-still runs and its metrics are finite.
+Each model's lock-step graph run equals the batch simulator tick by tick; a robot driven through
+the external-plant mode by a stand-in base joins a wall-time graph; with noise and dropout the
+lock-step graph draws the batch's numbers.
 """
 
 from __future__ import annotations
@@ -27,19 +27,19 @@ from formation_ros.lockstep import Ticks
 from formation_ros.messages import pose_stamped, quaternion_from_yaw
 from robot_agent.config import robot_parameters
 
-from .graph_helpers import CONFIG, final_positions, processes_mentioning
+from .graph_helpers import CONFIG, assert_lockstep_run_equals_batch, processes_mentioning
 
 pytestmark = pytest.mark.integration
 
 DURATION_S = 20.0
-# The batch simulator reaches F = 4.7e-10 m^4 (from 0.694) on triangle_unicycle.yaml in 20 s. The
-# graph levels off higher: a sensed pose is one sensor tick plus transport old (50-100 ms), and
-# the bodies, trailing their references by the look-ahead around the sinusoid's bends, move in the
-# leader frame meanwhile; observed F(end) / F(0) = 1.7e-4 to 4.5e-4 (pair distances within 0.7 %).
-# 2e-3 (about 1.5 %) leaves a factor 4 for a loaded machine and is still 500 times below F(0).
-F_RATIO = 2e-3
-# A lock-step run (the default) computes what the batch simulator computes: final positions [m].
-LOCKSTEP_TOLERANCE_M = 1e-9
+# Lock-step runs equal the batch simulator, which brings F below 1e-6 F(0) in 20 s on these models
+# (triangle_unicycle.yaml: 4.7e-10 m^4 from 0.694).
+F_RATIO_LOCKSTEP = 1e-6
+# On wall time (the external base) a sensed pose is one sensor tick plus transport old (50-100 ms),
+# and the bodies, trailing their references by the look-ahead around the sinusoid's bends, move in
+# the leader frame meanwhile; observed F(end) / F(0) = 1.7e-4 to 4.5e-4 (pair distances within
+# 0.7 %). 2e-3 (about 1.5 %) leaves a factor 4 for a loaded machine and is still 500 times below F(0).
+F_RATIO_WALL = 2e-3
 
 
 def _ros_args(params: dict) -> list[str]:
@@ -60,12 +60,11 @@ def test_double_integrator_triangle_graph_converges_and_matches_batch(tmp_path):
     out = tmp_path / 'run'
     summary = run_scenario(path, RunOptions(out_dir=out, duration=DURATION_S, quiet=True))
     assert processes_mentioning(str(out)) == []
-    assert summary['formation_value_end'] < F_RATIO * summary['formation_value_start'], summary
-    assert summary['final_graph_class'] == 'global'
     batch = simulate(scenario, duration=DURATION_S)
+    assert_lockstep_run_equals_batch(scenario, out, DURATION_S, summary, batch=batch)
+    assert summary['formation_value_end'] < F_RATIO_LOCKSTEP * summary['formation_value_start'], summary
+    assert summary['final_graph_class'] == 'global'
     assert batch.tracking_error.max() < 0.5                       # bounded (Corollary 2.1)
-    graph_final = final_positions(out / 'bag', scenario.ids)[:, :2]
-    np.testing.assert_allclose(graph_final, batch.positions[-1], rtol=0, atol=LOCKSTEP_TOLERANCE_M)
 
 
 def test_unicycle_triangle_graph_converges_and_matches_batch(tmp_path):
@@ -74,7 +73,8 @@ def test_unicycle_triangle_graph_converges_and_matches_batch(tmp_path):
     out = tmp_path / 'run'
     summary = run_scenario(path, RunOptions(out_dir=out, duration=DURATION_S, quiet=True))
     assert processes_mentioning(str(out)) == []
-    assert summary['formation_value_end'] < F_RATIO * summary['formation_value_start'], summary
+    assert_lockstep_run_equals_batch(scenario, out, DURATION_S, summary)
+    assert summary['formation_value_end'] < F_RATIO_LOCKSTEP * summary['formation_value_start'], summary
     assert summary['final_graph_class'] == 'global'
 
     # Every robot ran the unicycle plant with the scenario's limits.
@@ -82,10 +82,6 @@ def test_unicycle_triangle_graph_converges_and_matches_batch(tmp_path):
         params = yaml.safe_load((out / 'params' / f'robot_{robot.id}.yaml').read_text())
         p = params[f'{names.robot_namespace(robot.id)}/robot_agent']['ros__parameters']
         assert p['plant_model'] == 'unicycle' and p['look_ahead_m'] == 0.2 and p['max_turn_rate_radps'] == 2.0
-
-    batch = simulate(scenario, duration=DURATION_S)
-    graph_final = final_positions(out / 'bag', scenario.ids)[:, :2]
-    np.testing.assert_allclose(graph_final, batch.positions[-1], rtol=0, atol=LOCKSTEP_TOLERANCE_M)
 
     # Tracking error: the look-ahead, as in the batch simulator (0.2 m); the pose's orientation is
     # the unicycle's heading (it turns along the sinusoid, so it is not the identity throughout).
@@ -153,7 +149,7 @@ def test_external_base_driven_over_cmd_vel_joins_the_graph(tmp_path, domain_leas
     cmd_topic, odom_topic = f'{ns}/cmd_vel', f'{ns}/wheel_odom'
     assert counts.get(cmd_topic, 0) > 100 and counts.get(odom_topic, 0) > 100, counts
     assert counts.get(names.robot_topic(robot_id, names.POSE), 0) > 100
-    assert summary['formation_value_end'] < F_RATIO * summary['formation_value_start'], summary
+    assert summary['formation_value_end'] < F_RATIO_WALL * summary['formation_value_start'], summary
     assert summary['final_graph_class'] == 'global'
 
     speeds, turns, frames = [], [], set()
@@ -181,19 +177,12 @@ def test_noisy_sensor_graph_runs_with_finite_metrics(tmp_path):
     out = tmp_path / 'run'
     summary = run_scenario(path, RunOptions(out_dir=out, duration=15.0, quiet=True))
     assert processes_mentioning(str(out)) == []
-    # Lock-step: the sensor draws the batch simulator's numbers, so the summary's F, s0 and class are
-    # the batch run's at the ticks of the first and last recorded formation status.
+    # Lock-step: the sensor draws the batch simulator's numbers, so the run equals the batch's.
     batch = simulate(scenario, duration=15.0)
+    assert_lockstep_run_equals_batch(scenario, out, 15.0, summary, batch=batch)
     ticks = Ticks(scenario.rates.control_hz)
     known = [msg for _, _, _, msg in read_bag(out / 'bag', topics=[names.FORMATION_STATUS])
              if msg.graph_class != CLASS_UNKNOWN]
-    first, last = ticks.index(known[0].header.stamp), ticks.index(known[-1].header.stamp)
-    assert first == 0 and last > 0.9 * 15.0 * ticks.hz, (first, last)
-    np.testing.assert_allclose([summary['formation_value_start'], summary['formation_value_end'],
-                                summary['formation_value_true_end'], summary['s0_travelled']],
-                               [batch.formation_value_reference[first], batch.formation_value_reference[last],
-                                batch.formation_value_true[last], batch.s0[last] - batch.s0[first]], rtol=1e-9)
-    assert summary['final_graph_class'] == class_label(batch.graph_class[last])
     # The batch simulator's noise floor on this file is 3e-3 to 1.1e-2 m^4 (0.5-1.6 % of F(0)).
     assert summary['formation_value_end'] < 0.1 * summary['formation_value_start'], summary
     assert summary['s0_travelled'] > 0.5
