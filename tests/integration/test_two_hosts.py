@@ -1,4 +1,4 @@
-"""Integration: the graph across two hosts (issue 14, item 4), and its link cut for 3 s mid-run.
+"""Integration: the graph across two hosts, and its link cut for 3 s mid-run.
 
 Two Linux network namespaces joined by a veth pair stand for two machines (netns_helpers.py).
 Host A runs ``formation run config/hexagon_global.yaml --clock wall --external-robots 0,...,5

@@ -1,4 +1,4 @@
-"""Bad files and arguments (issue 14, item 7): every subcommand answers with one line and status 2.
+"""Bad files and arguments: every subcommand answers with one line and status 2.
 
 Each case runs ``python -m formation_coordinator.cli ...`` in a subprocess with the workspace's
 environment, on a missing path, a directory instead of a file, an empty file, binary garbage, a

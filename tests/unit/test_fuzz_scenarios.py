@@ -1,4 +1,4 @@
-"""Fuzzed scenarios (issue 14, item 5): the loader names every bad field, and what it accepts runs.
+"""Fuzzed scenarios: the loader names every bad field, and what it accepts runs.
 
 Hypothesis mutates each shipped scenario (config/*.yaml, not the sweep specs): wrong types,
 missing and unknown keys, NaN, infinities, huge, tiny and negative numbers, empty containers,

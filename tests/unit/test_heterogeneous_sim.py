@@ -1,6 +1,6 @@
 """The batch simulator with every robot model, heterogeneous teams and imperfect, seeded sensing.
 
-Issue 6: each model tracks with a bounded error and the formation converges with it
+Each model tracks with a bounded error and the formation converges with it
 (Corollary 2.1); with noise and dropout the metrics stay finite and the same seed gives the same
 sensing events.
 """

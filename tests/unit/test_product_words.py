@@ -38,13 +38,7 @@ PATTERNS: tuple[tuple[str, re.Pattern[str]], ...] = tuple(
 #: nothing else through).
 NOT_YET_REWORDED: dict[str, frozenset[str]] = {
     'tests/integration/test_fuzz_messages.py': frozenset({'issue 14'}),
-    'tests/integration/test_robot_models_graph.py': frozenset({'issue 6'}),
-    'tests/integration/test_two_hosts.py': frozenset({'issue 14'}),
     'tests/unit/test_batch_scale.py': frozenset({'issue 13'}),
-    'tests/unit/test_cli_bad_inputs.py': frozenset({'issue 14'}),
-    'tests/unit/test_fuzz_scenarios.py': frozenset({'issue 14'}),
-    'tests/unit/test_heterogeneous_sim.py': frozenset({'issue 6'}),
-    'tests/unit/test_scenario.py': frozenset({'issue 6', 'issue 14', 'issue_6'}),
 }
 
 

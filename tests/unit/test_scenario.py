@@ -367,7 +367,7 @@ def test_triangle_converges_globally():
     assert np.all(np.diff(f) <= 1e-12 * f[0])  # eq. (11): F non-increasing in discrete time
 
 
-# ------------------------------------------------------ robot models, headings and sensing (issue 6)
+# ------------------------------------------------------ robot models, headings and sensing
 
 UNICYCLE = {'type': 'unicycle', 'tracking_gain': 1.0, 'max_speed': 0.5}
 DOUBLE = {'type': 'double_integrator', 'tracking_gain': 2.0, 'max_speed': 1.0}
@@ -435,7 +435,7 @@ def _model(d, robot, model):
     return d
 
 
-INVALID_ISSUE_6 = [
+INVALID_MODELS_AND_SENSING = [
     # robot models
     ('unicycle_in_3d', lambda d: with_(three_d(d), 'robot_model', dict(UNICYCLE)), 'robot_model.type'),
     ('robot_unicycle_in_3d', lambda d: _model(three_d(d), 2, dict(UNICYCLE)), 'robots[2].robot_model.type'),
@@ -482,7 +482,7 @@ INVALID_ISSUE_6 = [
 ]
 
 
-@pytest.mark.parametrize('mutate, field', [pytest.param(m, f, id=i) for i, m, f in INVALID_ISSUE_6])
+@pytest.mark.parametrize('mutate, field', [pytest.param(m, f, id=i) for i, m, f in INVALID_MODELS_AND_SENSING])
 def test_invalid_model_heading_or_sensing_field_names_the_field(mutate, field):
     with pytest.raises(ScenarioError) as info:
         scenario_from_dict(mutate(valid()), 'test.yaml')
@@ -501,7 +501,7 @@ def test_model_and_sensing_messages_carry_the_rule_and_value():
 
 
 @pytest.mark.parametrize('name', ['triangle_unicycle', 'hexagon_mixed', 'triangle_noisy'])
-def test_issue_6_configs_load_with_their_models_and_sensing(name):
+def test_model_and_sensing_configs_load_with_their_models_and_sensing(name):
     sc = load_scenario(CONFIG / f'{name}.yaml')
     types = [model.type for model in sc.robot_models]
     if name == 'triangle_unicycle':
@@ -513,7 +513,7 @@ def test_issue_6_configs_load_with_their_models_and_sensing(name):
         assert types == ['single_integrator'] * 3 and not sc.sensing.model.ideal and sc.sensing.seed == 7
 
 
-# --------------------------------------------------------------- bounds on what is meaningful (issue 14)
+# --------------------------------------------------------------- bounds on what is meaningful
 
 SOCIAL = {'type': 'social_potential', 'spacing': 1.0}
 
