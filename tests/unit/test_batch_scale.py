@@ -115,24 +115,32 @@ def assert_same_run(a, b, atol: float = 1e-12) -> None:
 
 # ------------------------------------------------------------------- sparse == dense (the search)
 
-@pytest.mark.parametrize('law, model, m, seed', [
-    ('gradient', 'single_integrator', 200, 1),
-    ('gradient', 'double_integrator', 120, 2),
-    ('gradient', 'unicycle', 97, 3),
-    ('gradient', 'perfect', 150, 4),
-    ('social', 'single_integrator', 130, 5),
-    ('social', 'unicycle', 60, 6),
-    ('mixed', 'mixed', 200, 7),
-    ('mixed', 'perfect', 40, 8),
+G, W, D = GraphClass.GLOBAL, GraphClass.WEAKLY_CONNECTED, GraphClass.DISCONNECTED
+
+
+@pytest.mark.parametrize('law, model, m, seed, classes', [
+    ('gradient', 'single_integrator', 200, 1, {W, D}),
+    ('gradient', 'double_integrator', 120, 2, {G, W}),
+    ('gradient', 'unicycle', 97, 3, {G, W}),
+    ('gradient', 'perfect', 150, 4, {W}),
+    ('social', 'single_integrator', 130, 5, {W, D}),
+    ('social', 'unicycle', 60, 6, {W}),
+    ('mixed', 'mixed', 200, 7, {W, D}),
+    ('mixed', 'perfect', 40, 8, {W, D}),
 ])
-def test_spatial_and_dense_search_give_the_same_run(law, model, m, seed):
+def test_spatial_and_dense_search_give_the_same_run(law, model, m, seed, classes):
     sc = random_scenario(m, seed, law=law, model=model)
     dense = simulate(sc, neighbour_search='dense')
     spatial = simulate(sc, neighbour_search='spatial')
     assert_same_run(dense, spatial)
-    # The scenario is not trivial: robots move, the digraph changes, both kinds of class occur.
+    # The scenario is not trivial: robots move, the digraph changes, and the class changes during
+    # the run in six of the eight runs (two classes occur; all three across the runs). Runs 4 and 6
+    # stay weakly connected throughout: their class is compared, but never changes.
     assert np.ptp(dense.formation_value_reference) > 0
     assert len(dense.graphs) > 1
+    assert {GraphClass(int(c)) for c in dense.graph_class} == classes
+    # Both kinds of step occur as well: cut by the curvature bound (``limited``) and not.
+    assert dense.limited.any() and not dense.limited.all()
 
 
 @pytest.mark.parametrize('law, model', [('gradient', 'mixed'), ('social', 'single_integrator'),

@@ -360,22 +360,24 @@ def test_parse_law_is_the_scenario_parser():
 # --- the robot agent's parameters ----------------------------------------------------------------------------
 
 def test_robot_parameters_carry_the_law_and_the_config_validates_them():
-    config = pytest.importorskip('robot_agent.config')
+    # robot_agent is this workspace's package (colcon-built; no skip: a missing one is an error). Imported
+    # here, not at the top, so the pure formation_core tests above still run in a bare checkout.
+    from robot_agent import config as agent_config
     data = scenario_data(law={'type': 'social_potential', 'spacing': 1.2, 'leader_gain': 0.1})
     data['robots'][0]['law'] = {'type': 'gradient'}
     sc = scenario_from_dict(data)
-    params = config.robot_parameters(sc, 1)
+    params = agent_config.robot_parameters(sc, 1)
     assert params['coordination_law'] == 'social_potential' and params['sensing_range_m'] == 2.0
     assert params['potential_spacing_m'] == 1.2 and params['potential_repulsion_width_m'] == 0.6
     assert params['potential_leader_gain'] == 0.1 and params['potential_taper'] == 0.2
     assert all(isinstance(v, float) for k, v in params.items() if k.startswith('potential_'))
-    gradient = config.robot_parameters(sc, 0)
+    gradient = agent_config.robot_parameters(sc, 0)
     assert gradient['coordination_law'] == 'gradient' and not any(k.startswith('potential_') for k in gradient)
 
     def build(**override):
         p = dict(params)
         p.update(override)
-        return config.RobotAgentConfig(
+        return agent_config.RobotAgentConfig(
             robot_id=p['robot_id'], initial_position=p['initial_position_m'], control_rate_hz=p['control_rate_hz'],
             path_rate_c=p['path_rate_c_per_s'], alpha=p['alpha_per_m'], partner_ids=p['partner_ids'],
             partner_weights=p['partner_weights'], partner_distances=p['partner_distances_m'],

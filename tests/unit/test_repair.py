@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import pathlib
+import re
 import shutil
 import time
 
@@ -289,7 +290,8 @@ def test_truncated_bag_is_reported_and_repaired(intact, tmp_path, where):
 def test_missing_metadata_is_rebuilt_from_the_mcap_file(intact, tmp_path):
     bag, written, _ = intact
     damaged = damaged_copy(bag, tmp_path / 'nometa', drop_metadata=True)
-    with pytest.raises(Exception):
+    # rosbags' Reader refuses a bag folder without metadata.yaml (rosbags/rosbag2/reader.py).
+    with pytest.raises(FileNotFoundError, match=rf"Expected metadata file '{re.escape(str(damaged))}' does not exist"):
         read_with_rosbags(damaged)
     report = inspect_bag(damaged)
     assert not report.complete and not report.metadata_present and report.metadata_error is None

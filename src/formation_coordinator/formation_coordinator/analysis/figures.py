@@ -2,7 +2,8 @@
 
 * :func:`trajectory_figure`: the paths in the plane with the leader's path, formation snapshots
   (robots as markers, formation pairs as thin lines) and, below, the sensing digraph at the same
-  instants (arrows i -> j: i senses j, coloured by weak component), as the paper's Figures 1-2;
+  instants (arrows i -> j: i senses j, coloured by weak component), as the paper's Figures 1-2
+  (two subfigures: ``fig.subfigs[0]`` holds the top axes, ``fig.subfigs[1]`` the panels);
 * :func:`formation_value_figure`: F(t) of references and true positions on a log scale;
 * :func:`leader_figure`: rho_a(t) (with each rho_i) and s0(t);
 * :func:`graph_class_figure`: the class band over time and the weak component count;
@@ -19,8 +20,10 @@ import pathlib
 import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.font_manager import FontProperties
 from matplotlib.lines import Line2D
 from matplotlib.patches import FancyArrowPatch, Patch
+from matplotlib.textpath import text_to_path
 
 from formation_core.sensing import weak_components
 
@@ -106,6 +109,26 @@ def _time_label_positions(anchors: np.ndarray, span: np.ndarray) -> np.ndarray:
     return lift
 
 
+PANEL_TITLE_SIZE = 9.0     # [pt] the snapshot panels' titles
+PANEL_MIN_WIDTH = 3.1      # [in] figure width per snapshot panel, at least
+PANEL_TITLE_GAP = 0.4      # [in] at least this much wider per panel than its widest title line
+LEGEND_MAX_ROBOTS = 12     # more robots: one legend entry for all of them, not one each
+
+
+def _text_width_in(text: str, size: float) -> float:
+    """Width of the widest line of ``text`` set at ``size`` pt in the default font [in] (no renderer needed)."""
+    prop = FontProperties(size=size)
+    widths = [text_to_path.get_text_width_height_descent(line, prop, ismath=False)[0] for line in text.split('\n')]
+    return max(widths) / 72.0
+
+
+def snapshot_title(time_s: float, label: str | None, count: int = 0) -> str:
+    """A snapshot panel's title: the time on the first line, class and component count on the second."""
+    if label is None:
+        return f't = {time_s:.1f} s\nno sensing graph recorded'
+    return f't = {time_s:.1f} s\n{label.replace("_", " ")}, {count} component{"s" if count != 1 else ""}'
+
+
 def trajectory_figure(arrays: RunArrays, metrics: RunMetrics | None = None,
                       snapshot_times: np.ndarray | None = None) -> Figure:
     """Figure (a): trajectories, the leader's path, formation snapshots and sensing digraphs.
@@ -114,13 +137,33 @@ def trajectory_figure(arrays: RunArrays, metrics: RunMetrics | None = None,
     at each snapshot time (later = more opaque; the virtual leader x0 marked and labelled with
     the time). Bottom: one panel per snapshot with the sensing digraph: arrows i -> j (i senses j)
     coloured by weak component, formation pairs solid when sensed both ways, dotted otherwise.
+
+    Layout: the two rows are separate subfigures (``fig.subfigs``), so the top legend takes no
+    width from the panels; a panel's title is two short lines (:func:`snapshot_title`), and each
+    panel gets at least the widest title line plus :data:`PANEL_TITLE_GAP` of figure width, so
+    neighbouring titles never overlap, however many snapshots or robots.
     """
     times = default_snapshot_times(arrays.time) if snapshot_times is None else np.asarray(snapshot_times, float)
     n_snap = max(len(times), 1)
-    fig = Figure(figsize=(max(12.0, 3.2 * n_snap), 9.5), layout='constrained')
-    grid = fig.add_gridspec(2, n_snap, height_ratios=(1.5, 1.0))
-    ax = fig.add_subplot(grid[0, :])
     sc = arrays.scenario
+    snaps = [_grid_index(arrays, t) for t in times]
+
+    # The panels' contents first: their titles set the figure's width.
+    panels = []
+    for t, k in zip(times, snaps):
+        g = _graph_index(arrays, t)
+        adj = arrays.adjacency[g] if g is not None else None
+        if adj is not None:
+            count, labels = weak_components(adj)
+            title = snapshot_title(arrays.time[k], class_label(classify_all(adj[None], sc.formation)[0]), count)
+        else:
+            count, labels, title = 0, None, snapshot_title(arrays.time[k], None)
+        panels.append((k, adj, count, labels, title))
+    widest = max((_text_width_in(p[4], PANEL_TITLE_SIZE) for p in panels), default=0.0)
+    width = max(12.0, 0.9 + n_snap * max(PANEL_MIN_WIDTH, widest + PANEL_TITLE_GAP))
+    fig = Figure(figsize=(width, 9.5), layout='constrained')
+    top_fig, bottom_fig = fig.subfigures(2, 1, height_ratios=(1.5, 1.0))
+    ax = top_fig.add_subplot()
 
     s_ok = arrays.s0[np.isfinite(arrays.s0)]
     if s_ok.size:
@@ -131,7 +174,6 @@ def trajectory_figure(arrays: RunArrays, metrics: RunMetrics | None = None,
         x = arrays.positions[:, r, :2]
         ok = _finite_rows(x)
         ax.plot(x[ok, 0], x[ok, 1], '-', color=robot_colour(r), lw=1.3, zorder=3)
-    snaps = [_grid_index(arrays, t) for t in times]
     for n, k in enumerate(snaps):
         _draw_snapshot(ax, arrays, k, alpha=0.4 + 0.6 * (n + 1) / n_snap, label_ids=(n == 0))
     # The virtual leader at each snapshot, labelled with the time (stacked where they would overlap).
@@ -147,8 +189,12 @@ def trajectory_figure(arrays: RunArrays, metrics: RunMetrics | None = None,
             ax.annotate(f't = {arrays.time[k]:.1f} s', x0s[n], xytext=(0, -14 - 15 * lift[n]),
                         textcoords='offset points', ha='center', va='top', fontsize=8.5,
                         bbox=dict(boxstyle='round,pad=0.2', fc='white', ec='0.6', alpha=0.85), zorder=6)
-    handles = [Line2D([], [], color=robot_colour(r), marker='o', mec='k', lw=1.3, label=f'robot {int(i)}')
-               for r, i in enumerate(arrays.ids)]
+    if arrays.size <= LEGEND_MAX_ROBOTS:
+        handles = [Line2D([], [], color=robot_colour(r), marker='o', mec='k', lw=1.3, label=f'robot {int(i)}')
+                   for r, i in enumerate(arrays.ids)]
+    else:       # one entry per robot would be taller than the figure (and the palette repeats anyway)
+        handles = [Line2D([], [], color=robot_colour(0), marker='o', mec='k', lw=1.3,
+                          label=f'{arrays.size} robots (ids at the first snapshot)')]
     handles += [Line2D([], [], ls='--', color='k', label='leader path $p_0(s_0)$'),
                 Line2D([], [], ls='', marker='P', color='k', ms=8, label='virtual leader $x_0$ at a snapshot'),
                 Line2D([], [], color='0.35', lw=0.7, label='formation pair (distance $a_{ij}$)')]
@@ -162,14 +208,11 @@ def trajectory_figure(arrays: RunArrays, metrics: RunMetrics | None = None,
                  + (f'; final class: {cls.replace("_", " ")}' if cls else ''))
 
     most = 1
-    for n, (t, k) in enumerate(zip(times, snaps)):
-        sub = fig.add_subplot(grid[1, n])
-        g = _graph_index(arrays, t)
+    subs = bottom_fig.subplots(1, n_snap, squeeze=False)[0]
+    for n, (sub, (k, adj, count, labels, title)) in enumerate(zip(subs, panels)):
         x = arrays.positions[k][:, :2]
-        adj = arrays.adjacency[g] if g is not None else None
         _draw_snapshot(sub, arrays, k, label_ids=True, sensed=adj)
         if adj is not None:
-            count, labels = weak_components(adj)
             most = max(most, count)
             for i, j in zip(*np.nonzero(adj)):
                 if np.all(np.isfinite(x[[i, j]])):
@@ -177,11 +220,7 @@ def trajectory_figure(arrays: RunArrays, metrics: RunMetrics | None = None,
                         x[i], x[j], arrowstyle='-|>', mutation_scale=9, lw=0.9, shrinkA=6, shrinkB=6,
                         connectionstyle='arc3,rad=0.12', color=component_colour(labels[i]),
                         alpha=0.8, zorder=3))
-            label = class_label(classify_all(adj[None], sc.formation)[0])
-            sub.set_title(f't = {arrays.time[k]:.1f} s: {label.replace("_", " ")}, '
-                          f'{count} component{"s" if count != 1 else ""}', fontsize=9)
-        else:
-            sub.set_title(f't = {arrays.time[k]:.1f} s: no sensing graph recorded', fontsize=9)
+        sub.set_title(title, fontsize=PANEL_TITLE_SIZE)
         pts = x[_finite_rows(x)]
         if pts.size:
             half = 0.6 * max(np.ptp(pts[:, 0]), np.ptp(pts[:, 1]), 1.0)
@@ -198,9 +237,9 @@ def trajectory_figure(arrays: RunArrays, metrics: RunMetrics | None = None,
             for c in range(min(most, len(COMPONENT_COLOURS)))]
     keys += [Line2D([], [], color='0.35', lw=0.7, label='formation pair sensed both ways'),
              Line2D([], [], color='0.55', lw=0.9, ls=':', label='formation pair not sensed both ways')]
-    fig.legend(handles=keys, loc='lower center', ncol=min(len(keys), 5), fontsize=8, frameon=False,
+    fig.legend(handles=keys, loc='outside lower center', ncol=min(len(keys), 5), fontsize=8, frameon=False,
                title='sensing digraph: arrow i -> j means robot i senses robot j; arrows coloured by weak component',
-               title_fontsize=8, bbox_to_anchor=(0.5, -0.07))
+               title_fontsize=8)
     return fig
 
 
@@ -249,7 +288,8 @@ def formation_value_figure(arrays: RunArrays, metrics: RunMetrics) -> Figure:
     ax.set_title(f'{arrays.scenario.name}: formation function F of eq. (1)'
                  + (f'; $F_{{end}} / F(0)$ = {ratio:.2e}' if ratio is not None else '') + _projection_note(arrays))
     ax.grid(True, which='both', alpha=0.3)
-    ax.legend(fontsize=8, loc='upper left', bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+    if ax.get_legend_handles_labels()[0]:         # nothing to list when F is 0 or missing throughout
+        ax.legend(fontsize=8, loc='upper left', bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     return fig
 
 
