@@ -16,7 +16,7 @@ them); :func:`bag_complete` tells a bag that was closed properly.
 from __future__ import annotations
 
 import pathlib
-from collections.abc import Collection, Iterator
+from collections.abc import Callable, Collection, Iterator
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -75,13 +75,16 @@ def iter_raw_messages(bag: str | pathlib.Path, topics: Collection[str] | None = 
             yield RawMessage(channel.topic, msg.log_time, msg.publish_time, msg.data)
 
 
-def read_bag(bag: str | pathlib.Path, topics: Collection[str] | None = None) -> Iterator[BagMessage]:
+def read_bag(bag: str | pathlib.Path, topics: Collection[str] | None = None,
+             undecodable: Callable[[str, BagReadError], None] | None = None) -> Iterator[BagMessage]:
     """Yield the messages of ``bag`` (on ``topics``, or all), decoded with the bag's own definitions.
 
     Order as :func:`iter_raw_messages`. Raises :class:`~.errors.BagReadError` for a topic whose
     definition is not ``ros2msg`` or is missing and for a message its definition cannot decode
-    (e.g. garbage a faulty publisher sent: the recorder writes the bytes it receives),
-    :class:`~.errors.NotABagError` for a path that is not a bag.
+    (e.g. garbage a faulty publisher sent: the recorder writes the bytes it receives), unless
+    ``undecodable`` is given: then each such message is skipped, its topic and that error handed to
+    ``undecodable(topic, error)``.
+    Raises :class:`~.errors.NotABagError` for a path that is not a bag.
     """
     wanted = None if topics is None else set(topics)
     typestore = get_typestore(Stores.EMPTY)
@@ -96,8 +99,12 @@ def read_bag(bag: str | pathlib.Path, topics: Collection[str] | None = None) -> 
             try:
                 decoded = typestore.deserialize_cdr(msg.data, schema.name)
             except SerdeError as exc:
-                raise BagReadError(f'{str(file)!r}: a message on {channel.topic} at log time {msg.log_time} ns is not '
-                                   f'a valid {schema.name} ({exc}): its bytes stay in the bag as recorded') from None
+                error = BagReadError(f'{str(file)!r}: a message on {channel.topic} at log time {msg.log_time} ns is '
+                                     f'not a valid {schema.name} ({exc}): its bytes stay in the bag as recorded')
+                if undecodable is None:
+                    raise error from None
+                undecodable(channel.topic, error)
+                continue
             yield BagMessage(channel.topic, schema.name, msg.log_time, decoded)
 
 

@@ -330,14 +330,20 @@ def _run_duration(bag: pathlib.Path) -> float | None:
         return None
 
 
-def _collect(bag: pathlib.Path, scenario: Scenario) -> tuple[dict[str, list], list[int]]:
-    """Decode the topics the analysis uses."""
+def _collect(bag: pathlib.Path, scenario: Scenario) -> tuple[dict[str, list], list[int], dict[str, int]]:
+    """Decode the topics the analysis uses; messages their type cannot decode (a faulty or hostile
+    publisher's bytes, recorded as received) are skipped and counted per topic."""
     ids = [int(i) for i in scenario.ids]
     status_topics = {names.robot_topic(i, names.STATUS): k for k, i in enumerate(ids)}
     rows: dict[str, list] = {'leader': [], 'graph': [], 'status': [], **{f'robot{k}': [] for k in range(len(ids))}}
     log_times: list[int] = []
     wanted = [*status_topics, names.LEADER_STATE, names.SENSING_GRAPH, names.FORMATION_STATUS]
-    for topic, _, log_ns, msg in read_bag(bag, topics=wanted):
+    undecodable: dict[str, int] = {}
+
+    def skip(topic: str, _error) -> None:
+        undecodable[topic] = undecodable.get(topic, 0) + 1
+
+    for topic, _, log_ns, msg in read_bag(bag, topics=wanted, undecodable=skip):
         log_times.append(log_ns)
         if topic in status_topics:
             st = conv.status_arrays(msg, validate=False)
@@ -356,7 +362,7 @@ def _collect(bag: pathlib.Path, scenario: Scenario) -> tuple[dict[str, list], li
         elif topic == names.FORMATION_STATUS:
             stamp, cls, f_ref, f_true, _, weak, _ = conv.formation_status_row(msg)
             rows['status'].append((stamp, cls, f_ref, f_true, weak))
-    return rows, log_times
+    return rows, log_times, undecodable
 
 
 def _sorted(rows: list) -> list:
@@ -381,7 +387,7 @@ def load_run(path: str | pathlib.Path, scenario: str | pathlib.Path | Scenario |
     dt = 1.0 / sc.rates.control_hz if dt is None else float(dt)
     if not dt > 0:
         raise AnalysisError(f'dt must be > 0, got {dt}')
-    rows, log_times = _collect(bag, sc)
+    rows, log_times, undecodable = _collect(bag, sc)
     closed = bag_complete(bag)
     spans = file_spans(bag)
     counts = topic_counts(bag, spans)
@@ -497,6 +503,9 @@ def load_run(path: str | pathlib.Path, scenario: str | pathlib.Path | Scenario |
     if gaps:
         notes.append(f'the bag has {len(spans)} files (a recorder restarted during the run?); not recorded between '
                      'them: ' + ', '.join(f'{g.gap_s:.2f} s ({g.before} -> {g.after})' for g in gaps))
+    if undecodable:
+        notes.append(f'{sum(undecodable.values())} recorded messages their type cannot decode were skipped '
+                     f'(kept in the bag): {dict(sorted(undecodable.items()))}')
     if bag.is_dir() and meta is None:
         notes.append('no readable metadata.yaml: cannot tell how many messages were lost')
     if missing:
