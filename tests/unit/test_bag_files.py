@@ -489,3 +489,38 @@ def test_log_times_out_of_order_across_topics_are_read_back_in_log_time_order(tm
     meta = metadata(bag)
     assert meta['starting_time']['nanoseconds_since_epoch'] == 5_000_000
     assert meta['duration']['nanoseconds'] == 35_000_000
+
+
+def test_an_undecodable_message_is_named_or_skipped_and_counted(tmp_path):
+    """Bytes a faulty publisher sent are recorded as received. read_bag names the topic and the rule;
+    given ``undecodable`` it skips them; the analysis and summary.json skip them, note them, and keep
+    the bag as it is."""
+    from test_analysis_metrics import _messages, _typestore, triangle_dict
+
+    from formation_bag import BagReadError, read_bag
+    from formation_coordinator.analysis.arrays import load_run
+    from formation_coordinator.runner.summary import summarize_run
+    from formation_core.scenario import scenario_from_dict
+
+    ts = _typestore()
+    messages = _messages(ts)
+    bag = tmp_path / 'bag'
+    with Rosbag2McapWriter(bag) as writer:
+        for k, (topic, msgtype, ns, msg) in enumerate(messages):
+            if topic not in writer.topics:
+                writer.add_topic(topic, msgtype, ts.generate_msgdef(msgtype)[0])
+            writer.write(topic, ns, ts.serialize_cdr(msg, msgtype))
+            if k == len(messages) // 2:
+                writer.write('/formation/sensing_graph', ns, b'\x07garbage')
+    with pytest.raises(BagReadError, match=r'/formation/sensing_graph .* is not a valid formation_msgs/msg/SensingGraph'):
+        list(read_bag(bag))
+    skipped = []
+    assert len(list(read_bag(bag, undecodable=lambda topic, exc: skipped.append(topic)))) == len(messages)
+    assert skipped == ['/formation/sensing_graph']
+
+    scenario = scenario_from_dict(triangle_dict())
+    notes = load_run(bag, scenario=scenario).completeness.notes
+    assert any("1 recorded messages" in n and "'/formation/sensing_graph': 1" in n for n in notes), notes
+    summary = summarize_run(bag, scenario, 3.0)
+    assert summary['messages_recorded'] == len(messages) + 1
+    assert summary['formation_value_start'] is not None and summary['final_graph_class'] is not None
