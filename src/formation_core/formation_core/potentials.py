@@ -86,6 +86,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import defaults as D
 from .reference import ReferenceStep, bounded_step
 from .sensing import DENSE_MAX_ROBOTS, min_pair_distance
 
@@ -112,9 +113,9 @@ class SocialPotential:
 
     spacing: float
     repulsion_width: float | None = None
-    gain: float = 1.0
-    taper: float = 0.2
-    leader_gain: float = 0.0
+    gain: float = D.DEFAULT_POTENTIAL_GAIN
+    taper: float = D.DEFAULT_POTENTIAL_TAPER
+    leader_gain: float = D.DEFAULT_POTENTIAL_LEADER_GAIN
 
     def __post_init__(self) -> None:
         def finite(name, value):
@@ -125,7 +126,8 @@ class SocialPotential:
         d = finite('spacing', self.spacing)
         if not d > 0:
             raise ValueError(f'spacing must be > 0, got {d}')
-        width = 0.5 * d if self.repulsion_width is None else finite('repulsion_width', self.repulsion_width)
+        width = (D.default_repulsion_width(d) if self.repulsion_width is None
+                 else finite('repulsion_width', self.repulsion_width))
         if not width >= MIN_WIDTH_FRACTION * d:
             raise ValueError(f'repulsion_width must be >= spacing / 4 = {MIN_WIDTH_FRACTION * d:g} m, got {width}')
         gain = finite('gain', self.gain)

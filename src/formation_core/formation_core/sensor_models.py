@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import defaults as D
 from .sensing import Candidates, NeighbourSearch, candidate_distances
 
 
@@ -39,12 +40,12 @@ class SensorModel:
         latency: delay of the sensed world [s], >= 0.
     """
 
-    noise_std: float = 0.0
-    noise_std_per_m: float = 0.0
-    p_near: float = 1.0
-    p_far: float = 1.0
-    fov: float = 2.0 * np.pi
-    latency: float = 0.0
+    noise_std: float = D.DEFAULT_NOISE_STD
+    noise_std_per_m: float = D.DEFAULT_NOISE_STD_PER_M
+    p_near: float = D.DEFAULT_P_NEAR
+    p_far: float = D.DEFAULT_P_FAR
+    fov: float = D.DEFAULT_FOV
+    latency: float = D.DEFAULT_LATENCY
 
     def __post_init__(self) -> None:
         for name in ('noise_std', 'noise_std_per_m', 'latency'):
