@@ -5,7 +5,7 @@ each) and the plain process pool (N spawned processes), N in ``--workers`` (defa
 the inline engine (this process, one case at a time) as the baseline:
 
 1. **Real cases**: ``config/sweep_hexagon.yaml``, its grid thinned to every k-th value of each
-   axis (``--thin k``, default 2: 6 x 4 of the 11 x 7 points, both laws, 3 seeds: 144 cases), through :func:`formation_coordinator.sweep.run_sweep` into a temporary folder, the whole
+   axis (``--thin k``, default 2: 6 x 4 of the 11 x 7 points, both laws, 3 seeds: 144 cases), through :func:`formation_analysis.sweep.run_sweep` into a temporary folder, the whole
    command's work: start the engine, run, write every row as it comes back, CSV + Parquet at
    the end. Reported: engine start [s], time to the first row [s] (the workers' imports),
    wall time [s], cases/s over the whole call and over the run after the first row ("steady").
@@ -43,7 +43,7 @@ import time
 import dask
 import distributed
 
-from formation_coordinator.sweep import COLUMNS, InlineEngine, load_sweep_spec, make_engine, run_sweep, sweep_cases
+from formation_analysis.sweep import COLUMNS, InlineEngine, load_sweep_spec, make_engine, run_sweep, sweep_cases
 
 BENCH_DIR = pathlib.Path(__file__).resolve().parent
 ROOT = BENCH_DIR.parent

@@ -1,4 +1,4 @@
-"""Leader, monitor and recorder nodes, the scenario runner, and the analysis of recorded runs."""
+"""Leader, monitor, recorder and visualisation nodes, the scenario runner and replay, and the formation CLI."""
 import glob
 from setuptools import find_packages, setup
 
@@ -18,7 +18,8 @@ setup(
     zip_safe=True,
     maintainer='Formation control maintainers',
     maintainer_email='maintainers@formation-control.org',
-    description='Leader, monitor and recorder nodes, the scenario runner, and the analysis of recorded runs.',
+    description='Leader, monitor, recorder and visualisation nodes, the scenario runner and replay, and the '
+                'formation CLI.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -18,11 +18,11 @@ import pytest
 from formation_core.formation import pair_distances
 from formation_core.scenario import load_scenario
 from formation_core.simulate import simulate
-from formation_coordinator.analysis.arrays import from_simulation, load_run
+from formation_analysis.arrays import from_simulation, load_run
 from formation_coordinator.cli.analyze import add_analyze_parser, run_analyze
 from formation_coordinator.cli.figures import PAPER_SCENARIOS
-from formation_coordinator.analysis.figures import FIGURE_NAMES
-from formation_coordinator.analysis.metrics import compute_metrics
+from formation_analysis.figures import FIGURE_NAMES
+from formation_analysis.metrics import compute_metrics
 from formation_coordinator.runner import RunOptions, run_scenario
 
 from .graph_helpers import CONFIG, assert_lockstep_run_equals_batch, processes_mentioning

@@ -207,7 +207,7 @@ def test_noisy_sensor_graph_runs_with_finite_metrics(tmp_path):
     assert 'global' in {class_label(msg.graph_class) for msg in known}
 
     # The analysis says how far the outcome moved from the ideal sensor on the same scenario.
-    from formation_coordinator.analysis.pipeline import analyze_run
+    from formation_analysis.pipeline import analyze_run
     result = analyze_run(out, out_dir=tmp_path / 'analysis')
     ideal = result.metrics.scalars['ideal_sensor_comparison']
     assert ideal['ideal_final_graph_class'] == 'global'

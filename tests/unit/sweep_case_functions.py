@@ -8,7 +8,7 @@ import os
 import pathlib
 import time
 
-from formation_coordinator.sweep import run_case
+from formation_analysis.sweep import run_case
 
 
 def fail_case(target: int, spec, case):

@@ -25,12 +25,12 @@ from formation_core.formation import regular_polygon_positions
 from formation_core.scenario import scenario_from_dict
 from formation_core.sensing import weak_components
 from formation_core.simulate import classify_all, simulate
-from formation_coordinator.analysis import figures as FIG
-from formation_coordinator.analysis.arrays import from_simulation
-from formation_coordinator.analysis.pipeline import analyze_run, default_analysis_dir
+from formation_analysis import figures as FIG
+from formation_analysis.arrays import from_simulation
+from formation_analysis.pipeline import analyze_run, default_analysis_dir
 from formation_coordinator.cli.figures import index_markdown
-from formation_coordinator.analysis.metrics import compute_metrics
-from formation_coordinator.analysis.report import (JSON_NAME, MARKDOWN_NAME, markdown_summary, read_report,
+from formation_analysis.metrics import compute_metrics
+from formation_analysis.report import (JSON_NAME, MARKDOWN_NAME, markdown_summary, read_report,
                                                    report_dict, write_report)
 from formation_ros.codes import CLASS_COLOURS, CLASS_TITLES, class_label, component_colour
 
@@ -409,7 +409,7 @@ def test_report_json_round_trips_and_markdown_links_the_figures(written):
 
 
 def test_report_of_an_incomplete_run_says_so(tmp_path):
-    from formation_coordinator.analysis.arrays import Completeness
+    from formation_analysis.arrays import Completeness
     arrays = batch_arrays(scenario())
     lost = Completeness(closed_properly=False, metadata_present=True, footer_present=False,
                         messages_read={'/formation/status': 10}, messages_in_metadata={'/formation/status': 12},
@@ -447,6 +447,6 @@ def test_default_analysis_dir(tmp_path):
 
 
 def test_analyze_run_rejects_a_folder_that_is_not_a_run(tmp_path):
-    from formation_coordinator.analysis.arrays import AnalysisError
+    from formation_analysis.arrays import AnalysisError
     with pytest.raises(AnalysisError):
         analyze_run(tmp_path)

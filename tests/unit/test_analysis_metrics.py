@@ -22,8 +22,8 @@ from formation_core.formation import regular_polygon_positions
 from formation_core.scenario import scenario_from_dict
 from formation_core.sensing import GraphClass
 from formation_core.simulate import classify_all, simulate
-from formation_coordinator.analysis import metrics as M
-from formation_coordinator.analysis.arrays import RunArrays, from_simulation, hold, load_run
+from formation_analysis import metrics as M
+from formation_analysis.arrays import RunArrays, from_simulation, hold, load_run
 from formation_ros.codes import CLASS_UNKNOWN, STATE_READY, class_label
 
 MSG_DIR = pathlib.Path(__file__).resolve().parents[2] / 'src' / 'formation_msgs' / 'msg'
@@ -399,7 +399,7 @@ def test_load_run_of_a_killed_recorder_reads_what_is_whole(tmp_path):
 
 def test_load_run_finds_the_scenario_of_a_run_folder(tmp_path):
     import yaml
-    from formation_coordinator.analysis.arrays import AnalysisError
+    from formation_analysis.arrays import AnalysisError
     run = tmp_path / 'run'
     run.mkdir()
     write_bag(run / 'bag')

@@ -428,7 +428,7 @@ def test_analysis_and_summary_of_a_bag_continued_after_a_kill(tmp_path):
     restarted at 1.5 s: analysed as one run, complete, with the gap reported."""
     from test_analysis_metrics import START_NS, STEP_NS as TICK_NS, _messages, _typestore, triangle_dict
 
-    from formation_coordinator.analysis.arrays import load_run
+    from formation_analysis.arrays import load_run
     from formation_coordinator.runner.summary import format_summary, summarize_run
     from formation_core.scenario import scenario_from_dict
 
@@ -498,7 +498,7 @@ def test_an_undecodable_message_is_named_or_skipped_and_counted(tmp_path):
     from test_analysis_metrics import _messages, _typestore, triangle_dict
 
     from formation_bag import BagReadError, read_bag
-    from formation_coordinator.analysis.arrays import load_run
+    from formation_analysis.arrays import load_run
     from formation_coordinator.runner.summary import summarize_run
     from formation_core.scenario import scenario_from_dict
 

@@ -42,5 +42,15 @@ def test_package_xml_lists_exactly_what_the_code_imports(package):
 
 
 def test_every_python_package_is_checked():
-    assert {'formation_bag', 'formation_core', 'formation_ros', 'formation_coordinator', 'robot_agent',
-            'range_sensor_sim'} <= set(PACKAGES)
+    assert {'formation_bag', 'formation_core', 'formation_ros', 'formation_coordinator', 'formation_analysis',
+            'robot_agent', 'range_sensor_sim'} <= set(PACKAGES)
+
+
+def test_the_nodes_package_does_not_bring_the_analysis_libraries():
+    """The plotting, table and cluster libraries are formation_analysis' alone: installing the
+    coordinator's nodes pulls them in only through it, and the maths and bag packages never."""
+    heavy = {'python3-matplotlib', 'python3-pyarrow', 'python3-distributed'}
+    assert heavy <= declared('formation_analysis')
+    for package in set(PACKAGES) - {'formation_analysis'}:
+        assert not heavy & declared(package), (package, sorted(heavy & declared(package)))
+    assert 'formation_coordinator' not in declared('formation_analysis')

@@ -99,8 +99,8 @@ def test_bad_progress_options_are_named(kwargs, message):
 
 def test_analyze_run_advances_one_stage_at_a_time(tmp_path, monkeypatch):
     from formation_core.simulate import simulate
-    from formation_coordinator.analysis import pipeline as command
-    from formation_coordinator.analysis.arrays import from_simulation
+    from formation_analysis import pipeline as command
+    from formation_analysis.arrays import from_simulation
     from test_analysis_figures import scenario
 
     sc = scenario()

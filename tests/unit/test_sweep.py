@@ -1,4 +1,4 @@
-"""Unit tests of formation_coordinator.sweep (ROS-free sweeps) and the ``formation sweep`` command.
+"""Unit tests of formation_analysis.sweep (ROS-free sweeps) and the ``formation sweep`` command.
 
 Specs and scenarios are written in memory (inline scenario mappings); tables go to tmp_path. The
 cases run in this process (the inline engine) or in a process pool; the Dask engine, worker
@@ -13,7 +13,7 @@ import pytest
 
 from formation_core.sweep_maths import converge_time
 from formation_coordinator.cli import sweep as sweep_command
-from formation_coordinator.sweep import (
+from formation_analysis.sweep import (
     CLASS_LABELS,
     COLUMNS,
     SweepSpecError,

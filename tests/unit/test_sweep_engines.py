@@ -27,7 +27,7 @@ import pytest
 import yaml
 
 from formation_coordinator.cli import sweep as sweep_command
-from formation_coordinator.sweep import (
+from formation_analysis.sweep import (
     COLUMNS,
     DaskEngine,
     PoolEngine,
@@ -39,8 +39,8 @@ from formation_coordinator.sweep import (
     run_sweep,
     sweep_spec_from_dict,
 )
-from formation_coordinator.sweep.engines import local_cluster
-from formation_coordinator.sweep.table import PARQUET_METADATA_KEY, units
+from formation_analysis.sweep.engines import local_cluster
+from formation_analysis.sweep.table import PARQUET_METADATA_KEY, units
 
 from sweep_case_functions import fail_case, no_row, stall_once
 

@@ -1,7 +1,7 @@
 """The maths of one sweep case: the formation's size, its target shape, a perturbed start, and
 when F converged.
 
-A parameter sweep (``formation_coordinator.sweep``: spec, engines, tables) scales the sensing
+A parameter sweep (``formation_analysis.sweep``: spec, engines, tables) scales the sensing
 range and the initial spread by the formation's size and draws each case's start around the
 target shape; these are the pure functions it needs (numpy only, deterministic, inputs not
 mutated, the random generator an argument).

@@ -1,7 +1,7 @@
 """``formation analyze RUN_DIR_OR_BAG [--out DIR] [--threshold 1e-3] [--scenario FILE] [--quiet]``.
 
 bag -> arrays -> metrics -> figures + ``analysis.json`` + ``summary.md``
-(:func:`formation_coordinator.analysis.pipeline.analyze_run`). Progress on stderr, stage by
+(:func:`formation_analysis.pipeline.analyze_run`). Progress on stderr, stage by
 stage (:mod:`formation_coordinator.progress`): a bar on a terminal, plain lines otherwise,
 nothing with ``--quiet``. Exit code 0, or 2 for a path or scenario it cannot analyse.
 """
@@ -11,11 +11,11 @@ from __future__ import annotations
 import argparse
 import sys
 
+from formation_analysis.arrays import AnalysisError
+from formation_analysis.pipeline import ANALYSIS_STAGES, analyze_run, headline
 from formation_bag import BagError
 from formation_core.scenario import ScenarioError
 
-from ..analysis.arrays import AnalysisError
-from ..analysis.pipeline import ANALYSIS_STAGES, analyze_run, headline
 from ..progress import progress
 
 

@@ -14,12 +14,12 @@ import pathlib
 import sys
 from dataclasses import dataclass
 
+from formation_analysis.arrays import AnalysisError
+from formation_analysis.pipeline import AnalysisResult, analyze_run, headline
+from formation_analysis.report import report_dict
 from formation_bag import BagError
 from formation_core.scenario import ScenarioError
 
-from ..analysis.arrays import AnalysisError
-from ..analysis.pipeline import AnalysisResult, analyze_run, headline
-from ..analysis.report import report_dict
 from ..progress import progress
 from .. import runner
 from ..runner import RunFailed, RunOptions

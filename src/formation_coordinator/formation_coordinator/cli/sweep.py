@@ -1,6 +1,6 @@
 """``formation sweep SPEC.yaml --out DIR [--scheduler tcp://HOST:PORT | --workers N]``.
 
-Runs (or resumes) a sweep on the ROS-free batch simulator (:func:`formation_coordinator.sweep.run_sweep`), on Dask by
+Runs (or resumes) a sweep on the ROS-free batch simulator (:func:`formation_analysis.sweep.run_sweep`), on Dask by
 default (a LocalCluster of N worker processes, or the cluster behind a running ``dask
 scheduler``; ``docs/sweeps.md``). The first line names the engine; progress (cases done, rate,
 ETA, failures) goes to stderr (:mod:`formation_coordinator.progress`); then a summary, and the
@@ -21,13 +21,14 @@ import contextlib
 import pathlib
 import sys
 
+from formation_analysis.sweep.engines import ENGINES, SweepEngineError, make_engine
+from formation_analysis.sweep.phase import class_counts, plot_phase_diagram
+from formation_analysis.sweep.run import run_sweep as execute_sweep
+from formation_analysis.sweep.spec import load_sweep_spec
+from formation_analysis.sweep.table import ERRORS_FILE, RESULTS_FILE
+
 from ..progress import progress
 from ..scenario_files import resolve_scenario
-from ..sweep.engines import ENGINES, SweepEngineError, make_engine
-from ..sweep.phase import class_counts, plot_phase_diagram
-from ..sweep.run import run_sweep as execute_sweep
-from ..sweep.spec import load_sweep_spec
-from ..sweep.table import ERRORS_FILE, RESULTS_FILE
 
 
 def add_sweep_parser(subparsers) -> argparse.ArgumentParser:

@@ -7,14 +7,13 @@ import pathlib
 
 import numpy as np
 
+from formation_analysis.arrays import AnalysisError, load_run
+from formation_analysis.metrics import compute_metrics
 from formation_bag import file_gaps, file_spans, read_bag, topic_counts
 from formation_core.scenario import Scenario
 from formation_ros import names
 from formation_ros.codes import CLASS_UNKNOWN, class_label
 from formation_ros.conversions import FORMATION_STATUS_FIELDS, formation_status_row
-
-from ..analysis.arrays import AnalysisError, load_run
-from ..analysis.metrics import compute_metrics
 
 #: Written by the recorder next to metadata.yaml (nodes/recorder.py), read here without rclpy.
 COUNTS_FILE = 'recorder_counts.json'
@@ -55,7 +54,7 @@ def recorder_loss(bag_dir) -> dict:
 
 def summarize_run(bag_dir, scenario: Scenario, duration: float) -> dict:
     """The run summary, on the run's own clock: the analysis's metrics of the bag
-    (:func:`formation_coordinator.analysis.metrics.compute_metrics`, so summary.json and
+    (:func:`formation_analysis.metrics.compute_metrics`, so summary.json and
     ``formation analyze`` agree), with message counts and the bag's files and the gaps between them
     (a recorder restarted during the run).
 

@@ -1,7 +1,7 @@
 """Where a sweep's cases run: a Dask cluster (the default), a plain process pool, or this process.
 
 Every engine takes the case function (``fn(spec, case) -> row``, importable on its workers;
-default :func:`~formation_coordinator.sweep.case.run_case`), the spec and the cases to run, and
+default :func:`~formation_analysis.sweep.case.run_case`), the spec and the cases to run, and
 yields :class:`Outcome` s *as the cases finish*, in whatever order that is; the caller writes
 them as they come and sorts by case id at the end, so the table does not depend on the engine.
 

@@ -10,13 +10,20 @@ from __future__ import annotations
 
 import pathlib
 from dataclasses import dataclass
+from typing import Any, Protocol
 
 from formation_core.scenario import Scenario
 
-from ..progress import Progress
 from .arrays import RunArrays, load_run
 from .metrics import RunMetrics, compute_metrics, ideal_sensor_comparison
 from .report import write_report
+
+
+class StageCounter(Protocol):
+    """What :func:`analyze_run` reports its stages to: ``formation_coordinator.progress.Progress``
+    or anything with its ``update``."""
+
+    def update(self, n: int = 1, **postfix: Any) -> None: ...
 
 
 @dataclass(frozen=True, eq=False)
@@ -48,10 +55,10 @@ ANALYSIS_STAGES = ('read bag', 'metrics', 'ideal sensor', 'figures', 'report')
 
 def analyze_run(path: str | pathlib.Path, out_dir: str | pathlib.Path | None = None, threshold: float = 1e-3,
                 scenario: str | pathlib.Path | Scenario | None = None, snapshot_times=None,
-                bar: Progress | None = None) -> AnalysisResult:
+                bar: StageCounter | None = None) -> AnalysisResult:
     """Analyse one run folder or bag: figures, ``analysis.json`` and ``summary.md`` into ``out_dir``.
 
-    ``bar``: a :class:`~formation_coordinator.progress.Progress` of ``len(ANALYSIS_STAGES)`` units,
+    ``bar``: a progress (:class:`StageCounter`) of ``len(ANALYSIS_STAGES)`` units,
     advanced after each stage (its ``stage`` postfix names the one running).
     """
     def stage(k: int) -> None:

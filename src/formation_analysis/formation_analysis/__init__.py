@@ -6,9 +6,14 @@ Separate stages, each usable (and tested) on its own:
 * :mod:`.metrics`: pure functions on arrays, :func:`compute_metrics` bundles them (:class:`RunMetrics`);
 * :mod:`.figures`: the paper-style figures (matplotlib, Agg), PNG and SVG;
 * :mod:`.report`: the JSON summary and the Markdown summary beside the figures;
-* :mod:`.command`: the ``formation analyze`` and ``formation figures`` subcommands.
+* :mod:`.pipeline`: :func:`~.pipeline.analyze_run` chains them into one output folder.
 
-Nothing here imports rclpy or the workspace's message types: a bag is analysable on its own.
+And :mod:`.sweep`: parameter sweeps on the batch simulator (spec, cases, engines, tables, phase
+diagram). The command lines (``formation analyze``, ``figures``, ``sweep``) are
+``formation_coordinator.cli``'s.
+
+Nothing here imports rclpy or the workspace's message types: a bag is analysable on its own, and
+a sweep runs wherever numpy does.
 '''
 
 from .arrays import AnalysisError, Completeness, RunArrays, from_simulation, load_run
