@@ -14,7 +14,6 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-pyarrow</exec_depend>
   <exec_depend>python3-distributed</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

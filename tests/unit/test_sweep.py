@@ -11,20 +11,21 @@ import copy
 import numpy as np
 import pytest
 
-from formation_core.sweep_maths import converge_time
-from formation_coordinator.cli import sweep as sweep_command
 from formation_analysis.sweep import (
     CLASS_LABELS,
     COLUMNS,
     SweepSpecError,
     SweepTableError,
     class_counts,
+    load_sweep_spec,
     phase_grid,
     read_results,
     run_sweep,
     sweep_cases,
     sweep_spec_from_dict,
 )
+from formation_core.sweep_maths import converge_time
+from formation_coordinator.cli import sweep as sweep_command
 
 HEXAGON = {
     'name': 'hexagon', 'dimension': 2, 'duration': 8.0,
@@ -177,6 +178,33 @@ def test_bad_spec_fields_are_named(override, message):
     with pytest.raises(SweepSpecError) as info:
         small_spec(**override)
     assert str(info.value).startswith('small.yaml: ') and message in str(info.value), str(info.value)
+
+
+def test_specs_and_scenarios_share_one_checker(tmp_path):
+    """The spec's errors are the scenario checker's (formation_core.validation): the same rule reads
+    the same, several unknown keys are named together, and a key given twice is refused."""
+    from formation_core.scenario import ScenarioError, scenario_from_dict
+    from formation_core.validation import FieldError
+
+    with pytest.raises(SweepSpecError) as spec_error:
+        small_spec(duration=-2.0)
+    bad = dict(copy.deepcopy(HEXAGON), duration=-2.0)
+    with pytest.raises(ScenarioError) as scenario_error:
+        scenario_from_dict(bad, 'small.yaml')
+    expected = 'small.yaml: duration: must be a finite number > 0, got -2.0'
+    assert str(spec_error.value) == str(scenario_error.value) == expected
+    assert isinstance(spec_error.value, FieldError) and isinstance(scenario_error.value, FieldError)
+    assert (spec_error.value.path, spec_error.value.value) == ('duration', -2.0)
+    with pytest.raises(SweepSpecError, match=r"^small.yaml: <top level>: unknown keys 'a', 'b' \(allowed here: name, "):
+        small_spec(a=1, b=2)
+    (tmp_path / 'twice.yaml').write_text('name: x\nname: y\n')
+    with pytest.raises(SweepSpecError, match='twice.yaml: not valid YAML: .*found duplicate key'):
+        load_sweep_spec(tmp_path / 'twice.yaml')
+    (tmp_path / 'spec.yaml').write_text('name: s\nscenarios: {h: base.yaml}\nlaws: {g: {type: gradient}}\n'
+                                        'delta_over_size: [1.0]\nspread: [0.1]\n')
+    (tmp_path / 'base.yaml').write_text('name: a\nname: b\n')
+    with pytest.raises(ScenarioError, match='base.yaml: not valid YAML: .*found duplicate key'):
+        load_sweep_spec(tmp_path / 'spec.yaml')
 
 
 def test_bad_base_scenario_is_reported_with_its_field():

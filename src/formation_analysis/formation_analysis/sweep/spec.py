@@ -18,23 +18,20 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import math
 import os
 import pathlib
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import yaml
 
 from formation_core.scenario import ScenarioError, parse_law, scenario_from_dict
 from formation_core.sweep_maths import START_MODES, formation_size
+from formation_core.validation import Checker, FieldError, read_yaml
 
 
-class SweepSpecError(ValueError):
+class SweepSpecError(FieldError):
     """An invalid sweep spec field; the message names the file, the field path, the rule and the value."""
-
-
 
 
 @dataclass(frozen=True)
@@ -124,41 +121,6 @@ _TOP_OPTIONAL = ('profiles', 'sampling', 'samples', 'seeds', 'seed', 'start', 'd
                  'tracking_bound', 'converge_threshold')
 
 
-class _Spec:
-    def __init__(self, source: str) -> None:
-        self.source = source
-
-    def fail(self, path: str, rule: str, value: Any = None, *, show_value: bool = True) -> SweepSpecError:
-        got = f', got {value!r}' if show_value else ''
-        return SweepSpecError(f'{self.source}: {path}: {rule}{got}')
-
-    def sections(self, value: Any, path: str, what: str) -> dict:
-        """``value`` if it is a non-empty mapping ``{name: what}``, else a SweepSpecError naming ``path``."""
-        if not isinstance(value, dict) or not value:
-            raise self.fail(path, f'must be a non-empty mapping {{name: {what}}}', value)
-        return value
-
-    def number(self, value: Any, path: str, *, low: float | None = None, strict: bool = False) -> float:
-        ok = not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
-        if ok and low is not None:
-            ok = value > low if strict else value >= low
-        if not ok:
-            rule = 'must be a finite number' + ('' if low is None else f' {">" if strict else ">="} {low:g}')
-            raise self.fail(path, rule, value)
-        return float(value)
-
-    def integer(self, value: Any, path: str, low: int) -> int:
-        if isinstance(value, bool) or not isinstance(value, int) or value < low:
-            raise self.fail(path, f'must be an integer >= {low}', value)
-        return int(value)
-
-    def numbers(self, value: Any, path: str, *, low: float, strict: bool, count: int | None = None) -> tuple[float, ...]:
-        if not isinstance(value, list) or not value or (count is not None and len(value) != count):
-            what = 'a non-empty list of numbers' if count is None else f'a list of {count} numbers'
-            raise self.fail(path, f'must be {what}', value)
-        return tuple(self.number(v, f'{path}[{k}]', low=low, strict=strict) for k, v in enumerate(value))
-
-
 def load_sweep_spec(path: str | os.PathLike) -> SweepSpec:
     """Read and validate the sweep spec YAML at ``path``; scenario files are relative to it.
 
@@ -167,29 +129,16 @@ def load_sweep_spec(path: str | os.PathLike) -> SweepSpec:
         ScenarioError: a base scenario is invalid.
     """
     source = os.fspath(path)
-    try:
-        with open(source, encoding='utf-8') as stream:
-            data = yaml.safe_load(stream)
-    except OSError as exc:
-        raise SweepSpecError(f'{source}: cannot read the sweep spec: {exc.strerror or exc}') from exc
-    except yaml.YAMLError as exc:
-        raise SweepSpecError(f'{source}: not valid YAML: {exc}') from exc
+    data = read_yaml(source, 'the sweep spec', SweepSpecError)
     return sweep_spec_from_dict(data, source, pathlib.Path(source).resolve().parent)
 
 
 def sweep_spec_from_dict(data: Any, source: str = '<dict>', base_dir: str | os.PathLike | None = None) -> SweepSpec:
     """Validate a parsed sweep spec. ``scenarios`` entries are file names (relative to ``base_dir``)
-    or scenario mappings written inline."""
-    ck = _Spec(source)
-    if not isinstance(data, dict):
-        raise ck.fail('<top level>', 'must be a mapping', data)
-    unknown = [k for k in data if k not in _TOP_REQUIRED + _TOP_OPTIONAL]
-    if unknown:
-        raise ck.fail(str(unknown[0]), f'unknown key (allowed here: {", ".join(_TOP_REQUIRED + _TOP_OPTIONAL)})',
-                      show_value=False)
-    for key in _TOP_REQUIRED:
-        if key not in data:
-            raise ck.fail(key, 'required field missing', show_value=False)
+    or scenario mappings written inline. The checks are :class:`formation_core.validation.Checker`'s,
+    the scenario file's own checker."""
+    ck = Checker(source, SweepSpecError)
+    ck.mapping(data, '', _TOP_REQUIRED, _TOP_OPTIONAL)
     name = data['name']
     if not isinstance(name, str) or not name:
         raise ck.fail('name', 'must be a non-empty string', name)
@@ -201,11 +150,12 @@ def sweep_spec_from_dict(data: Any, source: str = '<dict>', base_dir: str | os.P
         if isinstance(value, str):
             file = base / value
             try:
-                with open(file, encoding='utf-8') as stream:
-                    value = yaml.safe_load(stream)
-            except OSError as exc:
-                raise ck.fail(path, f'cannot read scenario file {str(file)!r}: {exc.strerror or exc}',
-                              show_value=False) from exc
+                value = read_yaml(file, 'the scenario file', ScenarioError)
+            except ScenarioError as exc:
+                if isinstance(exc.__cause__, OSError):   # named as the spec's field; any other: the file's error
+                    raise ck.fail(path, f'cannot read scenario file {str(file)!r}: '
+                                  f'{exc.__cause__.strerror or exc.__cause__}', show_value=False) from exc
+                raise
             where = str(file)
         elif isinstance(value, dict):
             where = f'{source}: {path}'
@@ -236,10 +186,9 @@ def sweep_spec_from_dict(data: Any, source: str = '<dict>', base_dir: str | os.P
             if len(counts) != 1:
                 raise ck.fail(path, f'per-robot factors need every scenario to have the same number of robots, '
                               f'got {robots}', show_value=False)
-            scales = ck.numbers(value, path, low=0.0, strict=True, count=counts.pop())
-            profiles.append((str(key), scales))
+            profiles.append((str(key), ck.numbers(value, path, ck.positive, count=counts.pop())))
         else:
-            if ck.number(value, path, low=0.0, strict=True) != 1.0:
+            if ck.positive(value, path) != 1.0:
                 raise ck.fail(path, 'must be 1.0 (uniform) or a list of per-robot factors', value)
             profiles.append((str(key), None))
 
@@ -247,8 +196,8 @@ def sweep_spec_from_dict(data: Any, source: str = '<dict>', base_dir: str | os.P
     if sampling not in ('grid', 'random'):
         raise ck.fail('sampling', "must be 'grid' or 'random'", sampling)
     if sampling == 'grid':
-        delta = ck.numbers(data['delta_over_size'], 'delta_over_size', low=0.0, strict=True)
-        spread = ck.numbers(data['spread'], 'spread', low=0.0, strict=False)
+        delta = ck.numbers(data['delta_over_size'], 'delta_over_size', ck.positive)
+        spread = ck.numbers(data['spread'], 'spread', ck.non_negative)
         for axis, values in (('delta_over_size', delta), ('spread', spread)):
             if len(set(values)) != len(values):
                 raise ck.fail(axis, 'must not repeat a value', list(values))
@@ -256,17 +205,15 @@ def sweep_spec_from_dict(data: Any, source: str = '<dict>', base_dir: str | os.P
         if 'samples' in data:
             raise ck.fail('samples', "is only for sampling: random", show_value=False)
     else:
-        delta = ck.numbers(data['delta_over_size'], 'delta_over_size', low=0.0, strict=True, count=2)
-        spread = ck.numbers(data['spread'], 'spread', low=0.0, strict=False, count=2)
+        delta = ck.numbers(data['delta_over_size'], 'delta_over_size', ck.positive, count=2)
+        spread = ck.numbers(data['spread'], 'spread', ck.non_negative, count=2)
         for axis, (lo, hi) in (('delta_over_size', delta), ('spread', spread)):
             if not lo <= hi:
                 raise ck.fail(axis, 'must be [low, high] with low <= high for sampling: random', [lo, hi])
         if 'samples' not in data:
             raise ck.fail('samples', 'required field missing for sampling: random', show_value=False)
         samples = ck.integer(data['samples'], 'samples', 1)
-    start = data.get('start', 'target')
-    if start not in START_MODES:
-        raise ck.fail('start', f'must be one of {", ".join(START_MODES)}', start)
+    start = ck.choice(data.get('start', 'target'), 'start', START_MODES)
     if start == 'target':
         for key, value in scenarios:
             if value['formation'].get('shape') not in ('regular_polygon', 'positions'):
@@ -275,11 +222,11 @@ def sweep_spec_from_dict(data: Any, source: str = '<dict>', base_dir: str | os.P
                               "or 'disc'", show_value=False)
     duration = data.get('duration')
     if duration is not None:
-        duration = ck.number(duration, 'duration', low=0.0, strict=True)
+        duration = ck.positive(duration, 'duration')
     perfect = data.get('perfect_tracking', True)
     if not isinstance(perfect, bool):
         raise ck.fail('perfect_tracking', 'must be true or false', perfect)
-    threshold = ck.number(data.get('converge_threshold', 1e-3), 'converge_threshold', low=0.0, strict=True)
+    threshold = ck.positive(data.get('converge_threshold', 1e-3), 'converge_threshold')
     if not threshold < 1.0:
         raise ck.fail('converge_threshold', 'must be < 1 (a fraction of F(0))', threshold)
     return SweepSpec(
@@ -287,10 +234,8 @@ def sweep_spec_from_dict(data: Any, source: str = '<dict>', base_dir: str | os.P
         delta_over_size=delta, spread=spread, samples=samples,
         seeds=ck.integer(data.get('seeds', 1), 'seeds', 1), seed=ck.integer(data.get('seed', 0), 'seed', 0),
         start=start, duration=duration, perfect_tracking=perfect,
-        tracking_bound=ck.number(data.get('tracking_bound', 0.0), 'tracking_bound', low=0.0),
+        tracking_bound=ck.non_negative(data.get('tracking_bound', 0.0), 'tracking_bound'),
         converge_threshold=threshold, source=source)
-
-
 
 
 # --- cases ----------------------------------------------------------------------------------------
