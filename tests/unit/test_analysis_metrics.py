@@ -410,3 +410,16 @@ def test_load_run_finds_the_scenario_of_a_run_folder(tmp_path):
         assert load_run(path).scenario.name == 'synthetic_triangle'
     with pytest.raises(AnalysisError, match='neither'):
         load_run(tmp_path)
+
+
+@pytest.mark.parametrize('hz', [20.0, 25.0, 30.0, 12.5])
+def test_the_grid_holds_each_ticks_own_sample(hz):
+    """Tick k's stamp, (k * dt_ns) * 1e-9 s, and the grid's t_k = k * dt differ by an ulp for some k;
+    the grid still holds tick k's sample at t_k, never tick k - 1's."""
+    from formation_analysis.arrays import hold_indices
+
+    k = np.arange(20_000)
+    stamps = np.array([round(i * 1e9 / hz) for i in k]) * 1e-9
+    grid = k * (1.0 / hz)
+    assert np.any(grid < stamps)                          # the case that needs the resolution
+    np.testing.assert_array_equal(hold_indices(stamps, grid), k)

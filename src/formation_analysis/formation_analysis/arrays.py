@@ -233,10 +233,16 @@ class RunArrays:
 
 # --- resampling helpers (pure) ---------------------------------------------------------------
 
+#: A sample is at a query time within this [s]. Stamps are whole nanoseconds, and the grid's
+#: t_k = k * dt in floats may fall an ulp below the stamp of tick k, (k * dt_ns) * 1e-9.
+STAMP_RESOLUTION_S = 0.5e-9
+
+
 def hold_indices(sample_times: np.ndarray, query_times: np.ndarray) -> np.ndarray:
-    """Index of the latest sample at or before each query time (-1: none). ``sample_times`` sorted."""
-    return np.searchsorted(np.asarray(sample_times, dtype=float), np.asarray(query_times, dtype=float),
-                           side='right') - 1
+    """Index of the latest sample at or before each query time (-1: none), to within
+    :data:`STAMP_RESOLUTION_S`. ``sample_times`` sorted [s]."""
+    return np.searchsorted(np.asarray(sample_times, dtype=float),
+                           np.asarray(query_times, dtype=float) + STAMP_RESOLUTION_S, side='right') - 1
 
 
 def hold(sample_times: np.ndarray, values: np.ndarray, query_times: np.ndarray,
