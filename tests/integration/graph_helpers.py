@@ -132,7 +132,8 @@ def assert_lockstep_run_equals_batch(scenario, run_dir: pathlib.Path, duration: 
     Returns the per-tick arrays of :func:`lockstep_arrays`.
     """
     from formation_core.simulate import simulate
-    from formation_analysis import compute_metrics, load_run
+    from formation_analysis.arrays import load_run
+    from formation_analysis.metrics import compute_metrics
 
     assert summary['clock'] == 'lockstep', summary['clock']
     assert summary['not_lockstep_ticks'] == [], summary['not_lockstep_ticks']

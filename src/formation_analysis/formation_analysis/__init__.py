@@ -13,10 +13,7 @@ diagram). The command lines (``formation analyze``, ``figures``, ``sweep``) are
 ``formation_coordinator.cli``'s.
 
 Nothing here imports rclpy or the workspace's message types: a bag is analysable on its own, and
-a sweep runs wherever numpy does.
+a sweep runs wherever numpy does. This module imports nothing, so a sweep worker
+(``formation_analysis.sweep``) does not load the bag readers: import the stage you use.
 '''
 
-from .arrays import AnalysisError, Completeness, RunArrays, from_simulation, load_run
-from .metrics import RunMetrics, compute_metrics
-
-__all__ = ['AnalysisError', 'Completeness', 'RunArrays', 'RunMetrics', 'compute_metrics', 'from_simulation', 'load_run']
