@@ -29,8 +29,9 @@ def formation_status_arrays(bag_dir) -> dict[str, np.ndarray]:
 
 
 def class_switches(segments) -> list[list]:
-    """``[[t [s], label], ...]`` (lists, as summary.json reads back) at every change of known class, from the analysis's class segments
-    ``[(t_from, t_to, label), ...]`` (unknown stretches are left out; the class around them joined)."""
+    """``[[t [s], label], ...]`` (lists, as summary.json reads back) at every change of known class,
+    from the analysis's class segments ``[(t_from, t_to, label), ...]`` (unknown stretches are
+    left out; the class around them joined)."""
     out: list[list] = []
     for t_from, _, label in segments:
         if label != class_label(CLASS_UNKNOWN) and (not out or out[-1][1] != label):
