@@ -126,6 +126,10 @@ def test_fuzzed_messages_are_dropped_and_the_formation_still_converges(tmp_path,
 #: poses) and formation_ros.wire (a robot's neighbour set).
 ROSBAGS_TYPES = ('formation_msgs/msg/LeaderState', 'formation_msgs/msg/RobotStatus', 'geometry_msgs/msg/PoseStamped',
                  'formation_msgs/msg/NeighbourSet')
+#: The kinds no decoder may decode (module docstring of formation_coordinator.nodes.fuzzer).
+UNDECODABLE = frozenset({'random_bytes', 'truncated', 'huge_length'})
+#: The robot whose topics are fuzzed here (the receiver is robot 1, or a shared node).
+ROBOT = 1
 
 
 def _receiver_check(msgtype: str, topic_robot: int, ids):
@@ -144,43 +148,130 @@ def _receiver_check(msgtype: str, topic_robot: int, ids):
     return lambda m: (conv.check_frame(m.header), conv.graph_adjacency(m, ids), conv.graph_positions(m))
 
 
+def _decoder_refusal(decoder: str, msgtype: str) -> tuple[type[Exception], str]:
+    """The exception and the message (a regular expression) with which ``decoder`` refuses bytes
+    that are not a ``msgtype``. Any other exception is a crash of the decoder, not a refusal."""
+    if decoder == 'rclpy':
+        return RuntimeError, r'^failed to deserialize ROS message'         # rclpy's RMWError, a RuntimeError
+    return ValueError, rf'^not a serialized {re.escape(msgtype)} \(\d+ bytes\)'  # formation_bag.CdrCodec
+
+
+_STAMP_AHEAD = r"header\.stamp must be at most 1 s ahead of this node's clock"
+_STAMP_OLDER = r'header\.stamp must not be older than the last one taken'
+_SENSED_STAMPS = r'stamps must lie within 60 s before and 1 s after header\.stamp'
+_SETS_LENGTHS = r'ids, positions and stamps must hold 1, 3 and 1 numbers per entry'
+
+
+def _expected_rules(msgtype: str, robot: int, huge: int) -> dict[str, str]:
+    """For each semantic kind of the fuzzer's pool of ``msgtype``, the rule (a regular expression
+    of the BadMessage text, which names the field) the receiver must refuse it by. One kind may
+    break one of a few rules: ``unknown_id`` of a neighbour set is an unknown observer, the
+    observer among its ids or an id twice; a ``wrong_stamp`` is ahead of the receiver's clock or
+    older than what it took last, or for a neighbour set per-id stamps far from its own."""
+    common = {'wrong_frame': r"header\.frame_id must be 'world', got ",
+              'wrong_stamp': f'({_STAMP_AHEAD}|{_STAMP_OLDER})'}
+    per_type = {
+        'geometry_msgs/msg/PoseStamped': {
+            'nan': r'pose\.(position|orientation) must be finite, got ', 'inf': r'pose\.position must be finite, got '},
+        'formation_msgs/msg/NeighbourSet': {
+            'nan': r'positions must be finite, got ', 'inf': r'stamps must be finite, got ',
+            'unknown_id': rf'(robot_id must be {robot} \(this robot\), got {robot + 1000}'
+                          rf'|ids must not name the observer {robot}, got |ids must be distinct, got )',
+            'negative_id': rf'robot_id must be {robot} \(this robot\), got {2**32 - 1}$',
+            'mismatched_arrays': r'(positions must hold 3 numbers per id|stamps must hold one time per id)',
+            'huge_arrays': rf'positions must hold 3 numbers per id \({3 * huge}\), got ',
+            'wrong_stamp': _SENSED_STAMPS},
+        'formation_msgs/msg/NeighbourSets': {
+            'nan': r'positions must be finite, got ', 'inf': r'stamps must be finite, got ',
+            'unknown_id': r"(ids must not name their own observer|each observer's ids must be distinct)$",
+            'duplicate_ids': r'observer_ids must be distinct, got ',
+            'mismatched_arrays': _SETS_LENGTHS, 'huge_arrays': rf'{_SETS_LENGTHS} \(sum\(counts\) = {huge}\)',
+            'wrong_stamp': _SENSED_STAMPS},
+        'formation_msgs/msg/RobotStatus': {
+            'nan': r'(position|reference|reference_relative) must be finite, got ',
+            'inf': r'tracking_error must be finite, got ',
+            'unknown_id': rf"robot_id {robot + 1000} published on robot {robot}'s status topic$",
+            'negative_id': rf"robot_id {2**32 - 1} published on robot {robot}'s status topic$"},
+        'formation_msgs/msg/LeaderState': {
+            'nan': r's0, s0_rate must be finite, got ', 'inf': r'velocity must be finite, got '},
+        'formation_msgs/msg/SensingGraph': {
+            'nan': r'sensing_ranges must be finite and >= 0, got ',
+            'unknown_id': r'(sensing graph names unknown robots \[\d+\]|edge \d+->\d+ names an unknown robot$)',
+            'negative_id': rf'sensing graph names unknown robots \[{2**32 - 1}\]',
+            'mismatched_arrays': r'(positions and sensing_ranges must hold 3 and 1 numbers per robot id'
+                                 r'|sensing graph names unknown robots \[\] or has unpaired edges)',
+            'huge_arrays': r'sensing graph names unknown robots \[\d+, \d+, '},
+    }
+    return {**common, **per_type[msgtype]}
+
+
+def _outcome(decode, refusal: tuple[type[Exception], str], check, rules: dict[str, str], kind: str, data: bytes,
+             now: float) -> str | None:
+    """None if the entry is refused as its kind must be: undecodable kinds by the decoder's own
+    refusal, the others by their rule (:func:`_expected_rules`) after decoding; else what went wrong."""
+    error, pattern = refusal
+    try:
+        msg = decode(data)
+    except error as exc:
+        if not re.search(pattern, str(exc)):
+            return f'decoder crashed: {type(exc).__name__}: {exc}'
+        return None if kind in UNDECODABLE else f'undecodable, not refused by its rule: {exc}'
+    except Exception as exc:                             # noqa: BLE001 - a decoder crash is a failure, not a refusal
+        return f'decoder crashed: {type(exc).__name__}: {exc}'
+    if kind in UNDECODABLE:
+        return 'decoded, though no decoder may decode it'
+    if kind not in rules:
+        return f'no rule of the receiver for the kind {kind!r}'
+    guard = conv.StampGuard()
+    guard.last = now - 0.05                              # the receiver took a good message 50 ms ago
+    try:
+        check(msg)
+        guard.admit(msg.header.stamp, now)
+    except conv.BadMessage as exc:
+        return None if re.match(rules[kind], str(exc)) else f'refused by another rule: {exc}'
+    except Exception as exc:                             # noqa: BLE001 - a receiver's check must not crash either
+        return f'the receiver check crashed: {type(exc).__name__}: {exc}'
+    return 'accepted by the receiver'
+
+
 @pytest.mark.parametrize('topic, msgtype', [
-    ('/robot_1/pose', 'geometry_msgs/msg/PoseStamped'),
-    ('/robot_1/neighbours', 'formation_msgs/msg/NeighbourSet'),
+    (names.robot_topic(ROBOT, names.POSE), 'geometry_msgs/msg/PoseStamped'),
+    (names.robot_topic(ROBOT, names.NEIGHBOURS), 'formation_msgs/msg/NeighbourSet'),
     (names.NEIGHBOUR_SETS, 'formation_msgs/msg/NeighbourSets'),
-    ('/robot_1/status', 'formation_msgs/msg/RobotStatus'),
+    (names.robot_topic(ROBOT, names.STATUS), 'formation_msgs/msg/RobotStatus'),
     (names.LEADER_STATE, 'formation_msgs/msg/LeaderState'),
     (names.SENSING_GRAPH, 'formation_msgs/msg/SensingGraph'),
 ])
 def test_every_fuzzed_message_breaks_a_rule_its_receiver_checks(in_process, topic, msgtype):
     """Each message of the fuzzer's pools, with its header stamp written as at publication, is
-    undecodable or refused by the receiver's own checks (BadMessage): so a run that converges under
-    the fuzzer converges because the receivers drop what they must, not because nothing was bad.
-    With each decoder a receiver may use: rclpy's (a callback) and, for the types that are taken
-    serialized on wall time, rosbags' (formation_bag.CdrCodec)."""
+    refused as its kind says: random bytes, truncated CDR and huge length fields by the decoder's
+    own refusal (rclpy's RMWError, formation_bag.CdrCodec's ValueError), every other kind by the
+    receiver's check of the field it breaks (BadMessage, matched by its text). A decoder or check
+    that raises anything else crashed, which is a failure, as is an entry decoded or accepted
+    where it must not be: so a run that converges under the fuzzer converges because the receivers
+    drop what they must, not because nothing was bad. With each decoder a receiver may use: rclpy's
+    (a callback) and, for the types that are taken serialized on wall time, rosbags'."""
     fuzzer = in_process.add(FuzzerNode, scenario_file=str(SCENARIO), seed=3)
     pool = fuzzer._pool(topic, msgtype)
-    check = _receiver_check(msgtype, 1, [int(i) for i in HEX.ids])
+    robot = fuzzer._robot_of(topic) or ROBOT
+    check = _receiver_check(msgtype, robot, [int(i) for i in HEX.ids])
+    rules = _expected_rules(msgtype, robot, fuzzer.config.huge_length)
     now = time.time()
     fresh = struct.pack('<iI', *stamp_parts(now))
     decoders = {'rclpy': functools.partial(deserialize_message, message_type=message_class(msgtype))}
     if msgtype in ROSBAGS_TYPES:
         decoders['rosbags'] = CdrCodec(msgtype).decode
+    kinds = {kind for kind, _, _ in pool.entries}
+    assert {'nan', 'wrong_frame', 'wrong_stamp'} | UNDECODABLE <= kinds, kinds
     for decoder, decode in decoders.items():
-        refused: dict[str, int] = {}
-        for kind, data, patch in pool.entries:
+        refused, wrong = 0, []
+        for k, (kind, data, patch) in enumerate(pool.entries):
             if patch and len(data) >= 12:
                 data = data[:4] + fresh + data[12:]
-            guard = conv.StampGuard()
-            guard.last = now - 0.05                      # the receiver took a good message 50 ms ago
-            try:
-                msg = decode(data)
-            except Exception:                            # noqa: BLE001 - whatever the decoder raises
-                refused['undecodable'] = refused.get('undecodable', 0) + 1
-                continue
-            with pytest.raises(conv.BadMessage):
-                check(msg)
-                guard.admit(msg.header.stamp, now)
-            refused[kind] = refused.get(kind, 0) + 1
-        assert {'nan', 'wrong_frame', 'wrong_stamp'} <= set(refused), (decoder, refused)
-        assert sum(refused.values()) == len(pool.entries), decoder
+            problem = _outcome(decode, _decoder_refusal(decoder, msgtype), check, rules, kind, data, now)
+            if problem is None:
+                refused += 1
+            else:
+                wrong.append((k, kind, problem))
+        assert wrong == [], (decoder, wrong)
+        assert refused == len(pool.entries) > 0, (decoder, refused, len(pool.entries))
