@@ -3,14 +3,14 @@
 ``domain_lease``: an exclusive ROS_DOMAIN_ID held for the whole test (never released and
 re-leased, so no other test's graph can take it in between). ``in_process``: nodes built in this
 process with parameter overrides, in their own rclpy Context on that domain, spun with a
-deadline. ``run_graph``: :func:`formation_coordinator.runner.run_scenario` on that domain.
+deadline; the environment it needs (LOCALHOST discovery) is set for that test only and restored
+after it (monkeypatch), so no test leaks environment into the next. ``run_graph``: :func:`formation_coordinator.runner.run_scenario` on that domain.
 ``background_run``: such a run in a thread (the fault tests kill its nodes meanwhile), always
 waited for at teardown, so a test that fails early leaves no graph running.
 """
 
 from __future__ import annotations
 
-import os
 import pathlib
 import time
 from collections.abc import Callable
@@ -56,11 +56,18 @@ def domain_lease():
         lease.release()
 
 
+#: The environment of an in-process graph, as of every process of a run (rcl reads it at init).
+IN_PROCESS_ENVIRONMENT = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
+
+
 class InProcessGraph:
-    """Nodes of one test in one rclpy Context on a leased domain, one executor, a deadline on every wait."""
+    """Nodes of one test in one rclpy Context on a leased domain, one executor, a deadline on every wait.
+
+    The caller sets :data:`IN_PROCESS_ENVIRONMENT` before and restores it after (the ``in_process``
+    fixture does, with monkeypatch): this class does not touch ``os.environ``.
+    """
 
     def __init__(self, domain_id: int) -> None:
-        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'       # as every process of a run
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
         self.executor = SingleThreadedExecutor(context=self.context)
@@ -103,8 +110,11 @@ class InProcessGraph:
 
 
 @pytest.fixture
-def in_process(domain_lease):
-    """An :class:`InProcessGraph` on the test's leased domain; every node destroyed after the test."""
+def in_process(domain_lease, monkeypatch):
+    """An :class:`InProcessGraph` on the test's leased domain; every node destroyed after the test,
+    then its environment (:data:`IN_PROCESS_ENVIRONMENT`) restored."""
+    for name, value in IN_PROCESS_ENVIRONMENT.items():
+        monkeypatch.setenv(name, value)
     graph = InProcessGraph(domain_lease.domain_id)
     try:
         yield graph
