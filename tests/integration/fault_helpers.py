@@ -1,4 +1,5 @@
-"""Helpers of the fault tests: a run in a thread, its processes found and killed, the bag read back.
+"""Helpers of the fault tests: a run in a thread, its processes found and killed, the bag read back;
+and :func:`wait_until`, the integration tests' wait for a condition with a deadline.
 
 A graph run (``run_scenario``) goes on in a thread while the test kills its processes with
 SIGKILL, as a crash would. A process is found by the params file on its command line
@@ -12,7 +13,9 @@ import pathlib
 import signal
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import numpy as np
 
@@ -20,6 +23,26 @@ from formation_bag import read_bag
 from formation_coordinator.runner import RunOptions, run_scenario
 from formation_ros import codes, names
 from formation_ros import conversions as conv
+
+T = TypeVar('T')
+#: How often :func:`wait_until` asks its predicate [s].
+POLL_S = 0.02
+
+
+def wait_until(predicate: Callable[[], T], timeout: float, what: str,
+               detail: Callable[[], str] | None = None) -> T:
+    """Ask ``predicate()`` every :data:`POLL_S` until it returns a truthy value, and return that
+    value; after ``timeout`` seconds (steady clock) fail with AssertionError naming ``what`` (and
+    ``detail()``, e.g. logs). Instead of a fixed sleep before an assertion: as short as the event
+    allows, and a clear failure when it never comes."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f'not within {timeout:g} s: {what}' + (f'\n{detail()}' if detail else ''))
+        time.sleep(POLL_S)
 
 
 def pids_of(run_dir: pathlib.Path, node: str) -> list[int]:
@@ -114,13 +137,14 @@ class BackgroundRun:
 
 def robot_statuses(bag: pathlib.Path, robot_id: int) -> dict[str, np.ndarray]:
     """Robot ``robot_id``'s statuses in the bag: ``time`` (log) [s], ``state``, ``reference``
-    (x~_id) and ``position`` ``(K, 3)`` [m]."""
+    (x~_id) and ``position`` ``(K, 3)`` [m], ``gradient_norm`` |grad f_i| [m^3]."""
     rows = []
     for _, _, t, msg in read_bag(bag, topics=[names.robot_topic(robot_id, names.STATUS)]):
         st = conv.status_arrays(msg, validate=False)
-        rows.append((t * 1e-9, st.state, *st.reference_relative, *st.position))
-    arr = np.array(rows, dtype=float).reshape(-1, 8)
-    return {'time': arr[:, 0], 'state': arr[:, 1].astype(int), 'reference': arr[:, 2:5], 'position': arr[:, 5:8]}
+        rows.append((t * 1e-9, st.state, *st.reference_relative, *st.position, msg.gradient_norm))
+    arr = np.array(rows, dtype=float).reshape(-1, 9)
+    return {'time': arr[:, 0], 'state': arr[:, 1].astype(int), 'reference': arr[:, 2:5], 'position': arr[:, 5:8],
+            'gradient_norm': arr[:, 8]}
 
 
 def leader_states(bag: pathlib.Path) -> dict[str, np.ndarray]:

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import asyncio
 import json
-import socket
 import struct
 import threading
 
@@ -21,10 +20,11 @@ import websockets
 from rosbags.typesys import Stores, get_typestore, get_types_from_msg
 
 from formation_bag.reader import read_bag
-from formation_coordinator.runner import RunOptions, run_scenario
+from formation_coordinator.runner import RunFailed, RunOptions, run_scenario
 from formation_ros import names
 
 from .graph_helpers import CONFIG, processes_mentioning
+from .ports import PortTaken, live_view_port_taken, on_free_port
 
 pytestmark = pytest.mark.integration
 
@@ -32,12 +32,6 @@ SUBPROTOCOLS = ['foxglove.websocket.v1', 'foxglove.sdk.v1']
 WATCHED = ['/formation/status', '/robot_1/pose']
 #: A subscription that brought no message for this long is sent again [s] (see watch()).
 RESUBSCRIBE_S = 2.0
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(('127.0.0.1', 0))
-        return s.getsockname()[1]
 
 
 async def watch(port: int, done: threading.Event, seen: dict) -> None:
@@ -94,20 +88,28 @@ async def watch(port: int, done: threading.Event, seen: dict) -> None:
 
 
 def test_live_view_serves_the_graph_to_a_foxglove_client(tmp_path):
-    port = free_port()
-    out = tmp_path / 'run'
-    seen = {'advertised': {}, 'messages': []}
-    done = threading.Event()
-    client = threading.Thread(target=lambda: asyncio.run(watch(port, done, seen)), daemon=True)
-    client.start()
-    try:
-        # 8 s of wall time (real time): the viewer subscribes to a topic within a discovery period or
-        # two of its advertisement, and a 4 s run (2 x real time) once forwarded no pose at all in CI.
-        run_scenario(CONFIG / 'triangle.yaml', RunOptions(out_dir=out, duration=8.0, quiet=True, live_port=port,
-                                                          real_time_factor=1.0))
-    finally:
-        done.set()
-        client.join(timeout=10)
+    def attempt(port: int) -> tuple:
+        """The run with its live view on ``port`` and a client watching it; PortTaken if the live
+        view could not bind the port (what the client saw then was another server's)."""
+        out = tmp_path / f'run-{port}'
+        seen = {'advertised': {}, 'messages': []}
+        done = threading.Event()
+        client = threading.Thread(target=lambda: asyncio.run(watch(port, done, seen)), daemon=True)
+        client.start()
+        try:
+            # 8 s of wall time (real time): the viewer subscribes to a topic within a discovery period or
+            # two of its advertisement, and a 4 s run (2 x real time) once forwarded no pose at all in CI.
+            run_scenario(CONFIG / 'triangle.yaml', RunOptions(out_dir=out, duration=8.0, quiet=True, live_port=port,
+                                                              real_time_factor=1.0))
+        except RunFailed as exc:
+            if live_view_port_taken(out / 'logs'):
+                raise PortTaken(str(exc).splitlines()[0]) from None
+            raise
+        finally:
+            done.set()
+            client.join(timeout=10)
+        return out, seen
+    out, seen = on_free_port(attempt)
     assert processes_mentioning(str(out)) == []
     assert seen.get('subprotocol') in SUBPROTOCOLS
     graph_topics = [names.LEADER_STATE, names.SENSING_GRAPH, names.FORMATION_STATUS, '/clock',
