@@ -16,15 +16,21 @@ import pathlib
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
+from mcap.exceptions import EndOfFile
 from mcap.records import Message
 from mcap.stream_reader import StreamReader
-from rosbags.rosbag2 import Reader
+from rosbags.rosbag2 import Reader, ReaderError
 
 import formation_bag
 from formation_coordinator.runner.processes import ProcessGroup, dds_environment, lease_domain
+
+from .fault_helpers import wait_until
+
+pytestmark = pytest.mark.integration
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 RECORDER = ROOT / 'install' / 'formation_coordinator' / 'lib' / 'formation_coordinator' / 'recorder'
@@ -91,16 +97,9 @@ rclpy.try_shutdown()
 
 
 def wait_for(predicate, timeout_s: float, what: str, procs=()):
-    """Poll ``predicate`` until it returns a truthy value or ``timeout_s`` passes (then fail)."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        value = predicate()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            logs = '\n'.join(f'--- {p.name} ---\n{p.log_tail(30)}' for p in procs)
-            pytest.fail(f'timed out after {timeout_s} s waiting for {what}\n{logs}')
-        time.sleep(0.05)
+    """:func:`wait_until` ``predicate``, failing with the log tails of ``procs``."""
+    return wait_until(predicate, timeout_s, what,
+                      lambda: '\n'.join(f'--- {p.name} ---\n{p.log_tail(30)}' for p in procs))
 
 
 def read_metadata(bag: pathlib.Path) -> dict | None:
@@ -223,7 +222,7 @@ def test_sigkill_loses_at_most_about_one_flush_period(graph):
     # mcap's own stream reader on the raw file: it stops where the footer is missing.
     raw = 0
     with open(mcap_file, 'rb') as f:
-        with pytest.raises(Exception):                # EndOfFile (or a record cut short)
+        with pytest.raises(EndOfFile):                # no footer: the stream ends inside the data section
             for record in StreamReader(f).records:
                 raw += isinstance(record, Message)
 
@@ -242,7 +241,8 @@ def test_sigkill_loses_at_most_about_one_flush_period(graph):
         assert 0 < c['recorded'] == c['published'] <= recovered[topic] and c['lost'] == 0, c
     lost_s = (kill_ns - max(m.timestamp_ns for m in messages)) * 1e-9
     assert lost_s < FLUSH_PERIOD_S + 0.5, f'last recovered message {lost_s:.3f} s before the kill'
-    with pytest.raises(Exception):                    # rosbags needs the footer: why formation_bag walks the file
+    # rosbags needs the footer: why formation_bag walks the file.
+    with pytest.raises(ReaderError, match='File end magic is invalid'):
         with Reader(bag) as reader:
             list(reader.messages())
     print(f'\nSIGKILL: sent before kill {sent_before_kill}, metadata.yaml {flushed}, recovered {recovered}, '
@@ -375,7 +375,7 @@ def test_the_log_time_is_when_dds_received_the_sample_not_when_the_recorder_ran(
     in_process.spin_until(lambda: pub.get_subscription_count() == 1, 20.0, 'the recorder to subscribe')
     sent_ns = time.time_ns()
     pub.publish(LeaderState())
-    busy_s = 0.5
+    busy_s = 1.0
     time.sleep(busy_s)                                   # the executor does not run: DDS still receives
     ran_ns = time.time_ns()
     in_process.spin_until(lambda: recorder.counts[LEADER_TOPIC].recorded == 1, 20.0, 'the recorder to write it')
@@ -429,8 +429,6 @@ def test_a_stopped_recorder_that_hangs_closes_its_bag_from_the_watchdog(in_proce
     """A recorder whose process does not get to destroy_node after the stop (Fast DDS hanging on the
     way out) closes the bag from its watchdog: complete, with what it received; a later message is
     not written to the closed bag, and destroying the node after that is harmless."""
-    import threading
-
     from formation_msgs.msg import LeaderState
 
     from formation_coordinator.nodes.recorder import RecorderNode
@@ -444,13 +442,13 @@ def test_a_stopped_recorder_that_hangs_closes_its_bag_from_the_watchdog(in_proce
     for _ in range(3):
         pub.publish(LeaderState())
     in_process.spin_until(lambda: recorder.counts[LEADER_TOPIC].recorded == 3, 20.0, 'the recorder to write them')
+    stopped = time.monotonic()
     stop.set()                                           # the stop: the node itself never closes the bag
-    in_process.spin_for(0.1)
-    assert not formation_bag.bag_complete(bag)           # before the deadline the node may still close it
-    deadline = time.monotonic() + 10.0
-    while not formation_bag.bag_complete(bag) and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert formation_bag.bag_complete(bag), 'the watchdog did not close the bag'
+    # The executor goes on spinning the node (it does not close the bag itself); the watchdog
+    # closes it, not before its deadline (a close seen later only means this thread looked later).
+    in_process.spin_until(lambda: formation_bag.bag_complete(bag), 10.0, 'the watchdog to close the bag')
+    closed_after = time.monotonic() - stopped
+    assert closed_after >= 0.3, f'the bag was closed {closed_after:.3f} s after the stop, before the deadline'
     assert len(list(formation_bag.iter_raw_messages(bag))) == 3
     pub.publish(LeaderState())                           # after the close: dropped, not written
     in_process.spin_for(0.3)
@@ -459,33 +457,62 @@ def test_a_stopped_recorder_that_hangs_closes_its_bag_from_the_watchdog(in_proce
     assert formation_bag.bag_complete(bag) and len(list(formation_bag.iter_raw_messages(bag))) == 3
 
 
-def test_a_batched_spin_runs_what_came_meanwhile_in_one_go(in_process):
-    """formation_ros.node_main.spin_until_shutdown(batch_s=...): the recorder's drained_recorder
-    lever. Ten messages on each of two topics, published 10 ms apart, reach their callbacks in at
-    most two batches (one wake per batch period; a batch runs both topics' messages), all of them,
-    in order; the loop ends when the context shuts down."""
-    import threading
+class _BatchGate:
+    """``formation_ros.node_main.time`` in a test: the batched spin's sleep of ``batch_s`` waits
+    until :meth:`release` (one batch per release) and counts the batches, so a test decides when
+    a batch runs instead of timing the callbacks; every other use of ``time`` is the real one."""
 
-    import numpy as np
+    def __init__(self, batch_s: float) -> None:
+        self._batch_s = batch_s
+        self._gate = threading.Semaphore(0)
+        self.batch = 0                               # batches begun: a callback runs in batch self.batch
+
+    def sleep(self, seconds: float) -> None:
+        if seconds != self._batch_s:
+            time.sleep(seconds)
+            return
+        self._gate.acquire()
+        self.batch += 1
+
+    def release(self, batches: int = 1) -> None:
+        for _ in range(batches):
+            self._gate.release()
+
+    def __getattr__(self, name: str):
+        return getattr(time, name)
+
+
+def test_a_batched_spin_runs_what_came_meanwhile_in_one_go(in_process, monkeypatch):
+    """formation_ros.node_main.spin_until_shutdown(batch_s=...): the recorder's drained_recorder
+    lever. Ten messages on each of two topics, acknowledged by the subscriber while the spin
+    sleeps out its batch period, run no callback until the batch, and then all of them in that one
+    batch, each topic in order (one wake per batch, not one per message); the loop ends when the
+    context shuts down. The batch's sleep is gated by the test (:class:`_BatchGate`), so nothing
+    here depends on how fast the machine is."""
     import rclpy
     from formation_msgs.msg import LeaderState
+    from rclpy.duration import Duration
     from rclpy.experimental import EventsExecutor
     from rclpy.node import Node
 
+    from formation_ros import node_main
     from formation_ros.node_main import spin_until_shutdown
     from formation_ros.qos import STREAM_QOS
-    got: dict[str, list[tuple[float, float]]] = {'a': [], 'b': []}
+    batch_s = 0.25
+    gate = _BatchGate(batch_s)
+    monkeypatch.setattr(node_main, 'time', gate)
+    got: dict[str, list[tuple[int, float]]] = {'a': [], 'b': []}     # (batch, s0) per callback
     node = Node('batched', context=in_process.context)
     topics = {'a': LEADER_TOPIC, 'b': LEADER_TOPIC + '_b'}
     for key, topic in topics.items():
-        node.create_subscription(LeaderState, topic, lambda m, key=key: got[key].append((time.monotonic(), m.s0)),
+        node.create_subscription(LeaderState, topic, lambda m, key=key: got[key].append((gate.batch, m.s0)),
                                  STREAM_QOS)
     probe = in_process.probe('sender')
     pubs = [probe.create_publisher(LeaderState, topic, STREAM_QOS) for topic in topics.values()]
     executor = EventsExecutor(context=in_process.context)
     executor.add_node(node)
     spinner = threading.Thread(target=spin_until_shutdown, daemon=True, args=(
-        executor, in_process.context, 0.25, lambda: len(got['a']) + len(got['b'])))
+        executor, in_process.context, batch_s, lambda: len(got['a']) + len(got['b'])))
     spinner.start()
     try:
         wait_for(lambda: all(p.get_subscription_count() == 1 for p in pubs), 20.0, 'the subscriptions to match')
@@ -494,19 +521,20 @@ def test_a_batched_spin_runs_what_came_meanwhile_in_one_go(in_process):
             msg.s0 = float(k)
             for pub in pubs:
                 pub.publish(msg)
-            time.sleep(0.01)
-        wait_for(lambda: len(got['a']) == len(got['b']) == 10, 20.0, 'every message to be taken')
+        for pub in pubs:
+            assert pub.wait_for_all_acked(Duration(seconds=20.0)), 'the subscriber did not acknowledge'
+        assert got == {'a': [], 'b': []}, 'a callback ran before its batch'
+        gate.release()                                             # batch 1
+        wait_for(lambda: len(got['a']) == len(got['b']) == 10, 20.0, 'every message to be taken in batch 1')
+        assert gate.batch == 1
     finally:
         rclpy.shutdown(context=in_process.context)
-        spinner.join(timeout=5.0)
+        gate.release(2)                                            # the sleeping spin wakes, sees the shutdown
+        spinner.join(timeout=10.0)
         node.destroy_node()
     assert not spinner.is_alive(), 'the batched spin did not end with the context'
     for key in topics:
-        assert [s0 for _, s0 in got[key]] == [float(k) for k in range(10)], key
-    gaps = np.diff(sorted(t for key in topics for t, _ in got[key]))
-    assert np.count_nonzero(gaps > 0.005) <= 1, gaps               # 19 gaps of about 5 ms without batches
-    together = np.abs(np.array([t for t, _ in got['a']]) - np.array([t for t, _ in got['b']]))
-    assert together.max() < 0.005, together                        # sent together, taken in one batch
+        assert got[key] == [(1, float(k)) for k in range(10)], (key, got[key])   # all in batch 1, in order
 
 
 def test_a_stop_within_a_batch_still_runs_what_was_acknowledged(in_process):
@@ -514,8 +542,6 @@ def test_a_stop_within_a_batch_still_runs_what_was_acknowledged(in_process):
     a publisher's samples were acknowledged runs them all before it returns, though its batch
     period is not over: the replay test stops the recorder right after its last acknowledged
     pose, and a recorder that returned at the stop lost that pose (CI, 2c6f729)."""
-    import threading
-
     import rclpy
     from formation_msgs.msg import LeaderState
     from rclpy.duration import Duration
@@ -531,7 +557,7 @@ def test_a_stop_within_a_batch_still_runs_what_was_acknowledged(in_process):
     executor = EventsExecutor(context=in_process.context)
     executor.add_node(node)
     stop = threading.Event()
-    batch_s = 5.0                                           # longer than the test: only the stop ends it
+    batch_s = 600.0                                         # longer than the test: only the stop ends it
     spinner = threading.Thread(target=spin_until_shutdown, daemon=True, args=(
         executor, in_process.context, batch_s, lambda: len(got), stop))
     spinner.start()
@@ -543,13 +569,13 @@ def test_a_stop_within_a_batch_still_runs_what_was_acknowledged(in_process):
             pub.publish(msg)
         assert pub.wait_for_all_acked(Duration(seconds=10.0)), 'the subscriber did not acknowledge'
         assert got == [], 'the batch ran before its period was over'
-        stopped_at = time.monotonic()
         stop.set()
-        spinner.join(timeout=2.0)
-        waited = time.monotonic() - stopped_at
+        spinner.join(timeout=30.0)                          # far below the batch period
+        returned = not spinner.is_alive()
     finally:
+        stop.set()
         rclpy.shutdown(context=in_process.context)
         spinner.join(timeout=5.0)
         node.destroy_node()
-    assert waited < 1.0, f'the stop waited {waited:.2f} s for the batch period'
+    assert returned, f'the stop waited for the batch period ({batch_s:g} s)'
     assert got == [float(k) for k in range(10)]

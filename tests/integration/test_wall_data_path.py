@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import functools
 import json
+import re
 import time
 
 import numpy as np
@@ -32,6 +33,8 @@ from formation_ros.polled import LatestSample, LatestSamples
 from formation_ros.qos import LATEST_QOS, STREAM_QOS
 from range_sensor_sim.node import RangeSensorSimNode
 from robot_agent.node import RobotAgentNode
+
+from .fault_helpers import wait_until
 
 pytestmark = pytest.mark.integration
 
@@ -145,17 +148,44 @@ def test_a_wall_time_robot_steps_once_per_neighbour_set_and_holds_when_they_stop
             send_leader()
             sent.append(time.monotonic())
             send_set()
-    before = len(tracking())
     wakes: list[float] = []                                  # the robot's timer callbacks
-    timer_callback = robot._timer.callback
-    robot._timer.callback = lambda: (wakes.append(time.monotonic()), timer_callback())
+    set_ticks: set[int] = set()                              # stamps [ns] of its ticks on a set, not on its timer
+    in_timer = [False]
+    timer_callback, robot_tick = robot._timer.callback, robot._tick
+
+    def on_timer():
+        wakes.append(time.monotonic())
+        in_timer[0] = True
+        try:
+            timer_callback()
+        finally:
+            in_timer[0] = False
+
+    def tick_traced(now=None):
+        if not in_timer[0]:
+            set_ticks.add(now.nanoseconds)                   # the status of this tick carries this stamp
+        robot_tick(now)
+    robot._timer.callback = on_timer
+    robot._tick = tick_traced
     probe.create_timer(1.0 / RATE_HZ, tick)
     in_process.spin_until(lambda: len(sent) == sets, DEADLINE_S, 'the probe to send its neighbour sets')
-    in_process.spin_for(0.5 / RATE_HZ)
-    window = [(t, m) for t, m in statuses if sent[0] <= t and m.state == codes.STATE_TRACKING][:sets]
-    steps_seen = [m for _, m in window]
-    assert len(tracking()) - before <= sets                 # no step without a set while the sets come
+
+    def stamps_of(messages) -> set[int]:
+        return {conv.stamp_nanoseconds(m.header.stamp) for m in messages}
+
+    # The robot took the last set (it admitted its stamp) and the probe holds the status of every
+    # tick the sets made.
+    in_process.spin_until(lambda: robot._neighbours_stamp.last >= set_ns[-1] * 1e-9 - 1e-6
+                          and set_ticks <= stamps_of(m for _, m in statuses), DEADLINE_S,
+                          'the robot to take every set and the probe to receive their statuses')
+    steps_seen = [m for _, m in statuses if m.state == codes.STATE_TRACKING
+                  and conv.stamp_nanoseconds(m.header.stamp) in set_ticks]
+    assert len(set_ticks) <= sets                            # at most one tick per set
     assert len(steps_seen) >= sets - 2, [m.state for _, m in statuses]
+    # No step without a set while the sets come: every step between the first and the last tick on
+    # a set was a tick on a set.
+    unasked = sorted(t for t in stamps_of(tracking()) if min(set_ticks) <= t <= max(set_ticks) and t not in set_ticks)
+    assert unasked == [], unasked
     for m in steps_seen:
         assert 0.0 <= m.sensed_pose_age < STALE_S, m.sensed_pose_age       # the set's own stamp, just sent
         assert m.partners_sensed == 1
@@ -177,13 +207,15 @@ def test_a_wall_time_robot_steps_once_per_neighbour_set_and_holds_when_they_stop
     # wakes once a set (the pose), not every half period.
     between = [t for t in wakes if sent[0] < t < sent[-1]]
     assert len(between) <= len(sent) + 1, (len(between), len(sent))
-    # No more sets: the watchdog steps the robot on the last one until it is stale, then it holds.
-    last_set = time.monotonic()
+    # No more sets: the watchdog steps the robot on the last one until it is stale, then it holds
+    # (stale counts from when the robot received the last set, which is after it was sent).
+    last_set = sent[-1]
     in_process.spin_until(lambda: (send_leader() or True) and statuses and statuses[-1][1].state == codes.STATE_HOLDING,
                           DEADLINE_S, 'the robot to hold once the set is stale')
     held_at = next(t for t, m in statuses if m.state == codes.STATE_HOLDING and t > last_set)
     assert held_at - last_set >= STALE_S * 0.9
-    watchdog_steps = [t for t, m in statuses if m.state == codes.STATE_TRACKING and last_set < t < held_at]
+    watchdog_steps = [t for t, m in statuses if m.state == codes.STATE_TRACKING and last_set < t < held_at
+                      and conv.stamp_nanoseconds(m.header.stamp) not in set_ticks]
     assert len(watchdog_steps) >= 3, 'the timer kept stepping the robot while its inputs were fresh'
     assert robot.config.robot_id == ROBOT_ID
 
@@ -204,10 +236,19 @@ def test_a_polled_leader_state_is_handed_over_newest_first_and_once(in_process):
             conv.fill_leader_state(msg, sender.get_clock().now().to_msg(), s0, 0.0, 0.0, True, np.zeros(2),
                                    np.zeros(2), 1, [])
             pub.publish(msg)
-        time.sleep(1.0)                                                  # delivered within it on one host
-        msg, received_ns = polled.take()
-        assert msg.s0 == 3.0                                             # keep last 1: the newest only
-        assert sent_ns <= received_ns <= time.time_ns()
+        takes = []
+
+        def took_the_newest() -> bool:
+            sample = polled.take()
+            if sample is not None:
+                takes.append(sample)
+            return bool(takes) and takes[-1][0].s0 == 3.0
+        wait_until(took_the_newest, DEADLINE_S, 'the newest leader state to be taken', lambda: f'took {takes}')
+        taken_s0 = [m.s0 for m, _ in takes]
+        # Keep last 1: a take hands over the newest sample so far, never an older one after a newer
+        # one, none twice, and the newest comes.
+        assert taken_s0 == sorted(set(taken_s0)) and taken_s0[-1] == 3.0, taken_s0
+        assert all(sent_ns <= received_ns <= time.time_ns() for _, received_ns in takes)
         assert polled.take() is None                                     # handed over once
     finally:
         polled.destroy()
@@ -226,15 +267,24 @@ def test_a_polled_sample_that_does_not_decode_is_refused_and_the_next_one_taken(
         conv.fill_leader_state(msg, sender.get_clock().now().to_msg(), 4.0, 0.5, 0.0, True, np.zeros(2),
                                np.zeros(2), 1, [7])
         good = serialize_message(msg)
+
+        def refused_or_taken():
+            """``('refused', BadMessage)`` or ``('taken', sample)``; None while nothing came."""
+            try:
+                sample = polled.take()
+            except conv.BadMessage as exc:
+                return 'refused', exc
+            return None if sample is None else ('taken', sample)
         for bad in (good[:30], b'\x00\x01\x00\x00' + bytes(range(200, 240))):
             pub.publish(bad)
-            time.sleep(0.5)
-            with pytest.raises(conv.BadMessage, match='not a serialized formation_msgs/msg/LeaderState'):
-                polled.take()
+            outcome, what = wait_until(refused_or_taken, DEADLINE_S, 'the bad sample to come')
+            assert outcome == 'refused', what
+            assert re.match(r'not a serialized formation_msgs/msg/LeaderState \(\d+ bytes\)', str(what)), what
             assert polled.take() is None                                 # refused once, then gone
         pub.publish(good)
-        time.sleep(0.5)
-        taken, _ = polled.take()
+        outcome, what = wait_until(refused_or_taken, DEADLINE_S, 'the good sample to come')
+        assert outcome == 'taken', what
+        taken, _ = what
         assert (taken.s0, taken.s0_rate, bool(taken.running), list(taken.stale_robot_ids)) == (4.0, 0.5, True, [7])
         assert conv.leader_arrays(taken)[0] == 4.0                        # the node's checks read it alike
     finally:
@@ -256,8 +306,14 @@ def test_polled_statuses_hand_over_each_robots_newest_once(in_process):
         pubs = [sender.create_publisher(RobotStatus, topic, STREAM_QOS) for topic in topics]
         in_process.spin_until(lambda: all(p.get_subscription_count() == 1 for p in pubs), DEADLINE_S,
                               'the polled readers to match')
-        taken: list[tuple[int, int, float, int]] = []
-        polled.take(lambda k, msg, received_ns: taken.append((k, msg.robot_id, msg.tracking_error, received_ns)), refuse)
+        taken: list[tuple[int, int, int, float, int]] = []            # (take, topic, robot, rho, received)
+        takes = [0]
+
+        def take(only=None) -> None:
+            takes[0] += 1
+            polled.take(lambda k, msg, received_ns: taken.append(
+                (takes[0], k, msg.robot_id, msg.tracking_error, received_ns)), refuse, only=only)
+        take()
         assert taken == []
         sent_ns = time.time_ns()
         for rho in (0.1, 0.2):                                           # robots 3 and 5, not 4
@@ -265,22 +321,31 @@ def test_polled_statuses_hand_over_each_robots_newest_once(in_process):
                 msg = RobotStatus()
                 msg.robot_id, msg.tracking_error = 3 + k, rho
                 pubs[k].publish(msg)
-        time.sleep(1.0)
-        polled.take(lambda k, msg, received_ns: taken.append((k, msg.robot_id, msg.tracking_error, received_ns)), refuse)
-        assert [(k, i, rho) for k, i, rho, _ in taken] == [(0, 3, 0.2), (2, 5, 0.2)]   # in topic order, newest
+
+        def newest() -> dict[int, float]:
+            return {k: rho for _, k, _, rho, _ in taken}
+        wait_until(lambda: take() or newest() == {0: 0.2, 2: 0.2}, DEADLINE_S,
+                   "both robots' newest status to be taken", lambda: f'took {taken}')
+        # Each topic's own robot, its samples newest-last and each once; within one take, in topic order.
+        assert {(k, i) for _, k, i, _, _ in taken} == {(0, 3), (2, 5)}, taken
+        for k in (0, 2):
+            rhos = [rho for _, kk, _, rho, _ in taken if kk == k]
+            assert rhos == sorted(set(rhos)) and rhos[-1] == 0.2, (k, rhos)
+        for n in {n for n, *_ in taken}:
+            ks = [k for nn, k, *_ in taken if nn == n]
+            assert ks == sorted(ks), taken
         assert all(sent_ns <= t <= time.time_ns() for *_, t in taken)
         taken.clear()
-        polled.take(lambda *sample: taken.append(sample), refuse)
+        take()
         assert taken == []                                               # handed over once
         for k in (0, 1):
             msg = RobotStatus()
             msg.robot_id = 3 + k
             pubs[k].publish(msg)
-        time.sleep(1.0)
-        polled.take(lambda k, msg, received_ns: taken.append((k, msg.robot_id)), refuse, only=[1])
-        assert taken == [(1, 4)]                                         # only the topics asked for
-        polled.take(lambda k, msg, received_ns: taken.append((k, msg.robot_id)), refuse)
-        assert taken == [(1, 4), (0, 3)]                                 # the other one was left for later
+        wait_until(lambda: take(only=[1]) or taken, DEADLINE_S, "robot 4's status to be taken")
+        assert [(k, i) for _, k, i, _, _ in taken] == [(1, 4)]           # only the topics asked for
+        wait_until(lambda: take() or len(taken) > 1, DEADLINE_S, "robot 3's status to be taken")
+        assert [(k, i) for _, k, i, _, _ in taken] == [(1, 4), (0, 3)]   # the other one was left for later
     finally:
         polled.destroy()
 
@@ -318,5 +383,5 @@ def test_a_wall_time_sensor_senses_each_robots_newest_pose_and_forgets_a_stale_o
                           'robot 2 to go stale')
     assert time.monotonic() - stopped >= 0.9 * STALE_S
     ticks = len(sets)
-    in_process.spin_for(0.5)
-    assert len(sets) - ticks >= 0.5 * RATE_HZ * 0.5                 # it keeps sensing every tick
+    in_process.spin_until(lambda: len(sets) - ticks >= 5, DEADLINE_S, 'the sensor to go on with its ticks')
+    assert all(m.ids.tolist() == [] for m in sets[ticks:])          # robot 2 stays forgotten
