@@ -491,10 +491,14 @@ def test_log_times_out_of_order_across_topics_are_read_back_in_log_time_order(tm
     assert meta['duration']['nanoseconds'] == 35_000_000
 
 
-def test_an_undecodable_message_is_named_or_skipped_and_counted(tmp_path):
+def test_an_undecodable_or_invalid_message_is_named_or_skipped_and_counted(tmp_path):
     """Bytes a faulty publisher sent are recorded as received. read_bag names the topic and the rule;
-    given ``undecodable`` it skips them; the analysis and summary.json skip them, note them, and keep
-    the bag as it is."""
+    given ``undecodable`` it skips them. The analysis and summary.json skip those and the decodable
+    messages that break a rule the nodes check (here a sensing range of inf, another robot's id on a
+    status topic), note them, and keep the bag as it is."""
+    import dataclasses
+
+    import numpy as np
     from test_analysis_metrics import _messages, _typestore, triangle_dict
 
     from formation_bag import BagReadError, read_bag
@@ -505,6 +509,7 @@ def test_an_undecodable_message_is_named_or_skipped_and_counted(tmp_path):
     ts = _typestore()
     messages = _messages(ts)
     bag = tmp_path / 'bag'
+    bad_graph, bad_status = [], []
     with Rosbag2McapWriter(bag) as writer:
         for k, (topic, msgtype, ns, msg) in enumerate(messages):
             if topic not in writer.topics:
@@ -512,15 +517,24 @@ def test_an_undecodable_message_is_named_or_skipped_and_counted(tmp_path):
             writer.write(topic, ns, ts.serialize_cdr(msg, msgtype))
             if k == len(messages) // 2:
                 writer.write('/formation/sensing_graph', ns, b'\x07garbage')
+            if topic == '/formation/sensing_graph' and not bad_graph:
+                ranges = np.array(msg.sensing_ranges, dtype=float)
+                ranges[0] = np.inf
+                bad_graph.append(dataclasses.replace(msg, sensing_ranges=ranges))
+                writer.write(topic, ns, ts.serialize_cdr(bad_graph[0], msgtype))
+            if topic == '/robot_2/status' and not bad_status:
+                bad_status.append(dataclasses.replace(msg, robot_id=3, state=0))
+                writer.write(topic, ns, ts.serialize_cdr(bad_status[0], msgtype))
     with pytest.raises(BagReadError, match=r'/formation/sensing_graph .* is not a valid formation_msgs/msg/SensingGraph'):
         list(read_bag(bag))
     skipped = []
-    assert len(list(read_bag(bag, undecodable=lambda topic, exc: skipped.append(topic)))) == len(messages)
+    assert len(list(read_bag(bag, undecodable=lambda topic, exc: skipped.append(topic)))) == len(messages) + 2
     assert skipped == ['/formation/sensing_graph']
 
     scenario = scenario_from_dict(triangle_dict())
     notes = load_run(bag, scenario=scenario).completeness.notes
-    assert any("1 recorded messages" in n and "'/formation/sensing_graph': 1" in n for n in notes), notes
+    assert any("3 recorded messages" in n and "'/formation/sensing_graph': 2" in n and "'/robot_2/status': 1" in n
+               for n in notes), notes
     summary = summarize_run(bag, scenario, 3.0)
-    assert summary['messages_recorded'] == len(messages) + 1
+    assert summary['messages_recorded'] == len(messages) + 3
     assert summary['formation_value_start'] is not None and summary['final_graph_class'] is not None

@@ -337,38 +337,52 @@ def _run_duration(bag: pathlib.Path) -> float | None:
 
 
 def _collect(bag: pathlib.Path, scenario: Scenario) -> tuple[dict[str, list], list[int], dict[str, int]]:
-    """Decode the topics the analysis uses; messages their type cannot decode (a faulty or hostile
-    publisher's bytes, recorded as received) are skipped and counted per topic."""
+    """Decode the topics the analysis uses, by the rules the nodes check. A message its type cannot
+    decode, or that breaks a rule (not in the world frame, another robot's id, a non-finite value,
+    a sensing graph with a bad range: a faulty or hostile publisher's, recorded as received), is
+    skipped and counted per topic (its bytes stay in the bag)."""
     ids = [int(i) for i in scenario.ids]
     status_topics = {names.robot_topic(i, names.STATUS): k for k, i in enumerate(ids)}
     rows: dict[str, list] = {'leader': [], 'graph': [], 'status': [], **{f'robot{k}': [] for k in range(len(ids))}}
     log_times: list[int] = []
     wanted = [*status_topics, names.LEADER_STATE, names.SENSING_GRAPH, names.FORMATION_STATUS]
-    undecodable: dict[str, int] = {}
+    skipped: dict[str, int] = {}
 
     def skip(topic: str, _error) -> None:
-        undecodable[topic] = undecodable.get(topic, 0) + 1
+        skipped[topic] = skipped.get(topic, 0) + 1
 
     for topic, _, log_ns, msg in read_bag(bag, topics=wanted, undecodable=skip):
         log_times.append(log_ns)
-        if topic in status_topics:
-            st = conv.status_arrays(msg, validate=False)
-            if st.state == STATE_WAITING:
-                continue
-            rows[f'robot{status_topics[topic]}'].append(
-                (st.stamp_ns, st.state, *st.position, *st.reference, *st.reference_relative, st.tracking_error))
-        elif topic == names.LEADER_STATE:
-            rows['leader'].append((conv.stamp_nanoseconds(msg.header.stamp), float(msg.s0), float(msg.rho_a),
-                                   *conv.from_point(msg.position), bool(msg.running)))
-        elif topic == names.SENSING_GRAPH:
-            adj = conv.graph_adjacency(msg, ids, strict=False)
-            graph_ids, pos, _ = conv.graph_positions(msg)
-            complete = set(graph_ids.tolist()) >= set(ids) and bool(np.all(np.isfinite(pos)))
-            rows['graph'].append((conv.stamp_nanoseconds(msg.header.stamp), adj, complete))
-        elif topic == names.FORMATION_STATUS:
-            stamp, cls, f_ref, f_true, _, weak, _ = conv.formation_status_row(msg)
-            rows['status'].append((stamp, cls, f_ref, f_true, weak))
-    return rows, log_times, undecodable
+        try:
+            _take(rows, topic, msg, ids, status_topics)
+        except conv.BadMessage as exc:
+            skip(topic, exc)
+    return rows, log_times, skipped
+
+
+def _take(rows: dict[str, list], topic: str, msg, ids: list[int], status_topics: dict[str, int]) -> None:
+    """One decoded message into ``rows`` (raises :class:`formation_ros.conversions.BadMessage`)."""
+    if topic in status_topics:
+        if msg.state == STATE_WAITING:                # no reference yet
+            return
+        k = status_topics[topic]
+        st = conv.status_arrays(msg, expected_id=ids[k])
+        rows[f'robot{k}'].append(
+            (st.stamp_ns, st.state, *st.position, *st.reference, *st.reference_relative, st.tracking_error))
+    elif topic == names.LEADER_STATE:
+        s0, _, x0, _ = conv.leader_arrays(msg)
+        rows['leader'].append((conv.stamp_nanoseconds(msg.header.stamp), s0, float(msg.rho_a), *x0,
+                               bool(msg.running)))
+    elif topic == names.SENSING_GRAPH:
+        conv.check_frame(msg.header)
+        adj = conv.graph_adjacency(msg, ids, strict=False)
+        graph_ids, pos, _ = conv.graph_positions(msg)
+        complete = set(graph_ids.tolist()) >= set(ids) and bool(np.all(np.isfinite(pos)))
+        rows['graph'].append((conv.stamp_nanoseconds(msg.header.stamp), adj, complete))
+    elif topic == names.FORMATION_STATUS:
+        conv.check_frame(msg.header)
+        stamp, cls, f_ref, f_true, _, weak, _ = conv.formation_status_row(msg)
+        rows['status'].append((stamp, cls, f_ref, f_true, weak))
 
 
 def _sorted(rows: list) -> list:
@@ -393,7 +407,7 @@ def load_run(path: str | pathlib.Path, scenario: str | pathlib.Path | Scenario |
     dt = 1.0 / sc.rates.control_hz if dt is None else float(dt)
     if not dt > 0:
         raise AnalysisError(f'dt must be > 0, got {dt}')
-    rows, log_times, undecodable = _collect(bag, sc)
+    rows, log_times, skipped = _collect(bag, sc)
     closed = bag_complete(bag)
     spans = file_spans(bag)
     counts = topic_counts(bag, spans)
@@ -509,9 +523,9 @@ def load_run(path: str | pathlib.Path, scenario: str | pathlib.Path | Scenario |
     if gaps:
         notes.append(f'the bag has {len(spans)} files (a recorder restarted during the run?); not recorded between '
                      'them: ' + ', '.join(f'{g.gap_s:.2f} s ({g.before} -> {g.after})' for g in gaps))
-    if undecodable:
-        notes.append(f'{sum(undecodable.values())} recorded messages their type cannot decode were skipped '
-                     f'(kept in the bag): {dict(sorted(undecodable.items()))}')
+    if skipped:
+        notes.append(f'{sum(skipped.values())} recorded messages that cannot be decoded or break a rule the nodes '
+                     f'check were skipped (kept in the bag): {dict(sorted(skipped.items()))}')
     if bag.is_dir() and meta is None:
         notes.append('no readable metadata.yaml: cannot tell how many messages were lost')
     if missing:
