@@ -495,7 +495,7 @@ def test_an_undecodable_or_invalid_message_is_named_or_skipped_and_counted(tmp_p
     """Bytes a faulty publisher sent are recorded as received. read_bag names the topic and the rule;
     given ``undecodable`` it skips them. The analysis and summary.json skip those and the decodable
     messages that break a rule the nodes check (here a sensing range of inf, another robot's id on a
-    status topic), note them, and keep the bag as it is."""
+    status topic, a status older than the last one taken), note them, and keep the bag as it is."""
     import dataclasses
 
     import numpy as np
@@ -525,16 +525,19 @@ def test_an_undecodable_or_invalid_message_is_named_or_skipped_and_counted(tmp_p
             if topic == '/robot_2/status' and not bad_status:
                 bad_status.append(dataclasses.replace(msg, robot_id=3, state=0))
                 writer.write(topic, ns, ts.serialize_cdr(bad_status[0], msgtype))
+        # A replayed old status: its stamp is older than the last one taken on its topic.
+        first = next(m for m in messages if m[0] == '/robot_1/status' and m[3].state == 0)
+        writer.write(first[0], messages[-1][2], ts.serialize_cdr(first[3], first[1]))
     with pytest.raises(BagReadError, match=r'/formation/sensing_graph .* is not a valid formation_msgs/msg/SensingGraph'):
         list(read_bag(bag))
     skipped = []
-    assert len(list(read_bag(bag, undecodable=lambda topic, exc: skipped.append(topic)))) == len(messages) + 2
+    assert len(list(read_bag(bag, undecodable=lambda topic, exc: skipped.append(topic)))) == len(messages) + 3
     assert skipped == ['/formation/sensing_graph']
 
     scenario = scenario_from_dict(triangle_dict())
     notes = load_run(bag, scenario=scenario).completeness.notes
-    assert any("3 recorded messages" in n and "'/formation/sensing_graph': 2" in n and "'/robot_2/status': 1" in n
-               for n in notes), notes
+    assert any("4 recorded messages" in n and "'/formation/sensing_graph': 2" in n and "'/robot_1/status': 1" in n
+               and "'/robot_2/status': 1" in n for n in notes), notes
     summary = summarize_run(bag, scenario, 3.0)
-    assert summary['messages_recorded'] == len(messages) + 3
+    assert summary['messages_recorded'] == len(messages) + 4
     assert summary['formation_value_start'] is not None and summary['final_graph_class'] is not None

@@ -339,8 +339,10 @@ def _run_duration(bag: pathlib.Path) -> float | None:
 def _collect(bag: pathlib.Path, scenario: Scenario) -> tuple[dict[str, list], list[int], dict[str, int]]:
     """Decode the topics the analysis uses, by the rules the nodes check. A message its type cannot
     decode, or that breaks a rule (not in the world frame, another robot's id, a non-finite value,
-    a sensing graph with a bad range: a faulty or hostile publisher's, recorded as received), is
-    skipped and counted per topic (its bytes stay in the bag)."""
+    a sensing graph with a bad range, a stamp ahead of its receive time or older than the last
+    one taken on its topic: :class:`formation_ros.conversions.StampGuard`, with the recorder's
+    receive time as the clock; a faulty or hostile publisher's, recorded as received), is skipped
+    and counted per topic (its bytes stay in the bag)."""
     ids = [int(i) for i in scenario.ids]
     status_topics = {names.robot_topic(i, names.STATUS): k for k, i in enumerate(ids)}
     rows: dict[str, list] = {'leader': [], 'graph': [], 'status': [], **{f'robot{k}': [] for k in range(len(ids))}}
@@ -351,38 +353,42 @@ def _collect(bag: pathlib.Path, scenario: Scenario) -> tuple[dict[str, list], li
     def skip(topic: str, _error) -> None:
         skipped[topic] = skipped.get(topic, 0) + 1
 
+    guards = {topic: conv.StampGuard() for topic in wanted}
     for topic, _, log_ns, msg in read_bag(bag, topics=wanted, undecodable=skip):
         log_times.append(log_ns)
         try:
-            _take(rows, topic, msg, ids, status_topics)
+            taken = _row(topic, msg, ids, status_topics)
+            if taken is not None:
+                guards[topic].admit(msg.header.stamp, log_ns * 1e-9)
+                rows[taken[0]].append(taken[1])
         except conv.BadMessage as exc:
             skip(topic, exc)
     return rows, log_times, skipped
 
 
-def _take(rows: dict[str, list], topic: str, msg, ids: list[int], status_topics: dict[str, int]) -> None:
-    """One decoded message into ``rows`` (raises :class:`formation_ros.conversions.BadMessage`)."""
+def _row(topic: str, msg, ids: list[int], status_topics: dict[str, int]) -> tuple[str, tuple] | None:
+    """``(rows key, row)`` of one decoded message, None for one the analysis leaves out (a robot
+    waiting for its first reference); :class:`formation_ros.conversions.BadMessage` for one that
+    breaks a rule."""
     if topic in status_topics:
         if msg.state == STATE_WAITING:                # no reference yet
-            return
+            return None
         k = status_topics[topic]
         st = conv.status_arrays(msg, expected_id=ids[k])
-        rows[f'robot{k}'].append(
-            (st.stamp_ns, st.state, *st.position, *st.reference, *st.reference_relative, st.tracking_error))
-    elif topic == names.LEADER_STATE:
+        return f'robot{k}', (st.stamp_ns, st.state, *st.position, *st.reference, *st.reference_relative,
+                             st.tracking_error)
+    stamp = conv.stamp_nanoseconds(msg.header.stamp)
+    if topic == names.LEADER_STATE:
         s0, _, x0, _ = conv.leader_arrays(msg)
-        rows['leader'].append((conv.stamp_nanoseconds(msg.header.stamp), s0, float(msg.rho_a), *x0,
-                               bool(msg.running)))
-    elif topic == names.SENSING_GRAPH:
-        conv.check_frame(msg.header)
+        return 'leader', (stamp, s0, float(msg.rho_a), *x0, bool(msg.running))
+    conv.check_frame(msg.header)
+    if topic == names.SENSING_GRAPH:
         adj = conv.graph_adjacency(msg, ids, strict=False)
         graph_ids, pos, _ = conv.graph_positions(msg)
         complete = set(graph_ids.tolist()) >= set(ids) and bool(np.all(np.isfinite(pos)))
-        rows['graph'].append((conv.stamp_nanoseconds(msg.header.stamp), adj, complete))
-    elif topic == names.FORMATION_STATUS:
-        conv.check_frame(msg.header)
-        stamp, cls, f_ref, f_true, _, weak, _ = conv.formation_status_row(msg)
-        rows['status'].append((stamp, cls, f_ref, f_true, weak))
+        return 'graph', (stamp, adj, complete)
+    _, cls, f_ref, f_true, _, weak, _ = conv.formation_status_row(msg)
+    return 'status', (stamp, cls, f_ref, f_true, weak)
 
 
 def _sorted(rows: list) -> list:
