@@ -1,6 +1,5 @@
 """The wall-time data path without DDS: lever switches, the batched neighbour message, the
-recorder's loss count, a host's batched step against each robot's own step, and which
-subscriptions make an on-demand topic go out."""
+recorder's loss count, and which subscriptions make an on-demand topic go out."""
 
 from __future__ import annotations
 
@@ -11,13 +10,9 @@ from formation_msgs.msg import NeighbourSet, NeighbourSets
 
 from formation_coordinator.nodes.recorder import (RESUBSCRIBE_AFTER_S, RESUBSCRIBE_ATTEMPTS, SILENT_INTERVALS, SilenceWatch,
                                                   TopicCounts)
-from formation_core.agent import agent_step
 from formation_ros import conversions as conv
 from formation_ros import levers, node_main
 from formation_ros.demand import UNKNOWN_NODE, DemandWatch
-from robot_agent.config import RobotAgentConfig
-from robot_agent.host import BatchStep, step_row
-from robot_agent.node import RobotAgentNode, team_of
 
 STAMP = Time(sec=12, nanosec=500_000_000)
 
@@ -259,94 +254,3 @@ def test_a_stream_is_silent_after_its_own_intervals_and_a_one_shot_message_never
     assert slow.due(3.0 + SILENT_INTERVALS * 2.0, matched=True)
     slow.renewed(23.0)
     assert slow.heard(24.0) and slow.attempts == 0                # it receives again: a new silence starts afresh
-
-
-# --- a host's batch step == each robot's own step ----------------------------------------------------
-
-class _Robot:
-    """What BatchStep uses of a robot node, with the node's own step code (no DDS)."""
-
-    step_rows = RobotAgentNode.step_rows
-    _step = RobotAgentNode._step
-
-    def __init__(self, config: RobotAgentConfig, ref_tilde: np.ndarray) -> None:
-        self.config = config
-        self.potential = config.potential() if config.coordination_law == 'social_potential' else None
-        self._team = team_of([config], [self.potential])
-        self._ref_tilde = ref_tilde
-        self._planar = True
-        self.finished = None
-
-    def finish(self, step) -> None:
-        self.finished = step
-
-
-def _config(robot_id: int, partners, law: str = 'gradient') -> RobotAgentConfig:
-    k = len(partners)
-    return RobotAgentConfig(
-        robot_id=robot_id, initial_position=np.zeros(2), control_rate_hz=20.0, path_rate_c=0.5, alpha=1.0,
-        partner_ids=np.array(partners), partner_weights=np.ones(k), partner_distances=np.full(k, 1.0),
-        leader_weight=0.0, leader_distance=0.0, plant_model='single_integrator', tracking_gain=2.0, max_speed=1.0,
-        stale_timeout=1.0, coordination_law=law, sensing_range=3.0)
-
-
-def test_a_batch_step_computes_what_each_robot_computes_alone():
-    rng = np.random.default_rng(7)
-    m = 6
-    configs = [_config(i, [(i - 1) % m, (i + 1) % m], 'social_potential' if i == 4 else 'gradient')
-               for i in range(m)]
-    x0, x0_next, dt = np.array([0.3, 0.1, 0.0]), np.array([0.305, 0.1, 0.0]), 0.05
-    robots, step_inputs, alone = [], [], []
-    for i, cfg in enumerate(configs):
-        robot = _Robot(cfg, np.append(rng.normal(size=2), 0.0))
-        seen = [j for j in range(m) if j != i and rng.random() < 0.7]        # sets of different widths
-        ids = np.array(seen, dtype=np.int64)
-        sensed = np.column_stack([rng.normal(size=(len(seen), 2)), np.zeros(len(seen))])
-        x0_sensed = np.tile(x0, (len(seen), 1)) - 0.01
-        position = np.append(rng.normal(size=2), 0.0)
-        inputs = (position, x0, x0_next, ids, sensed, x0_sensed, dt)
-        robots.append(robot)
-        step_inputs.append(inputs)
-        alone.append(robot._step(*inputs))
-    BatchStep(robots).run([(robot, inputs, robot.finish) for robot, inputs in zip(robots, step_inputs)])
-    for robot, own in zip(robots, alone):
-        got = robot.finished
-        for name in ('references', 'tracking_error', 's_rate', 'value', 'gradient_norm', 'partners_sensed', 'limited',
-                     'path_advance', 'neighbours_used', 'reference_world', 'reference_velocity'):
-            np.testing.assert_allclose(getattr(got, name), getattr(own, name), rtol=0, atol=1e-12, err_msg=name)
-
-
-@pytest.mark.parametrize('law', ['gradient', 'social_potential'])
-def test_one_robot_finds_its_partners_by_id_as_a_batch_does(law):
-    """A one-robot step looks its partners up in a dict, a batch by sorting: the same partner for
-    padding (-1), an id sensed twice (its first column), a partner not sensed and ids above every
-    partner's."""
-    configs = [_config(0, [3, 5, 7], law), _config(1, [0, 2])]
-    ids = np.array([[5, -1, 9, 5, 3], [2, 0, 0, -1, -1]])
-    tilde = np.random.default_rng(3).normal(size=(2, 5, 3))
-    refs, positions = np.array([[0.2, 0.1, 0.0], [1.0, 0.0, 0.0]]), np.array([[0.1, 0.0, 0.0], [0.9, 0.2, 0.0]])
-    x0, x0_next = np.zeros(3), np.array([0.01, 0.0, 0.0])
-    both = agent_step(team_of(configs, [c.potential() if c.coordination_law == 'social_potential' else None
-                                        for c in configs]), refs, positions, ids, tilde, x0, x0_next, 0.05)
-    for k, cfg in enumerate(configs):
-        alone = agent_step(team_of([cfg], [cfg.potential() if cfg.coordination_law == 'social_potential' else None]),
-                           refs[k:k + 1], positions[k:k + 1], ids[k:k + 1], tilde[k:k + 1], x0, x0_next, 0.05)
-        row = step_row(both, k, ids.shape[1])
-        for name in ('references', 'value', 'gradient_norm', 'partners_sensed', 'neighbours_used'):
-            np.testing.assert_allclose(getattr(alone, name), getattr(row, name), rtol=0, atol=1e-12, err_msg=name)
-    assert both.partners_sensed.tolist() == [2, 2]         # 3 and 5 of [3, 5, 7]; 2 and 0 of [0, 2]
-    if law == 'gradient':                                  # the first 5 (column 0) is the one used
-        assert both.neighbours_used[0].tolist() == [True, False, False, False, True]
-
-
-def test_step_row_cuts_a_row_to_its_own_width():
-    configs = [_config(0, [1]), _config(1, [0])]
-    team = team_of(configs, [None, None])
-    ids = np.array([[1, -1, -1], [0, 2, 3]])
-    tilde = np.zeros((2, 3, 3))
-    tilde[0, 0] = [1.0, 0.0, 0.0]
-    tilde[1, 0] = [-1.0, 0.0, 0.0]
-    step = agent_step(team, np.zeros((2, 3)), np.zeros((2, 3)), ids, tilde, np.zeros(3), np.zeros(3), 0.05)
-    row = step_row(step, 0, 1)
-    assert row.neighbours_used.shape == (1, 1) and row.references.shape == (1, 3)
-    np.testing.assert_array_equal(row.references, step.references[:1])

@@ -9,6 +9,7 @@ simulated base, whose pose comes in on ``odom`` (nav_msgs/Odometry) or ``mocap_p
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -25,9 +26,40 @@ PLANT_MODELS = MODEL_TYPES + (EXTERNAL,)
 COORDINATION_LAWS = LAW_TYPES
 POSE_SOURCES = ('odometry', 'pose_stamped')
 EXTERNAL_KINEMATICS = ('unicycle', 'holonomic')
+STEP_TRIGGERS = ('neighbours', 'timer')
 #: SocialPotential field -> the node's parameter.
 POTENTIAL_PARAMETERS = {'spacing': 'potential_spacing_m', 'repulsion_width': 'potential_repulsion_width_m',
                         'gain': 'potential_gain', 'taper': 'potential_taper', 'leader_gain': 'potential_leader_gain'}
+
+# The defaults of every parameter a scenario may leave out are the scenario loader's
+# (formation_core.scenario), so that a robot started by hand with only its required parameters
+# is the same robot as in a scenario (tests/unit/test_robot_parts.py checks it).
+_POTENTIAL_DEFAULTS = {f.name: f.default for f in dataclasses.fields(SocialPotential)}
+#: alpha_i, the stale timeout, the law, the heading (a path along +x) and the speed limit of a
+#: perfect-tracking model, as formation_core.scenario fills them in.
+DEFAULT_ALPHA = 1.0
+DEFAULT_STALE_TIMEOUT = 1.0
+DEFAULT_LAW = 'gradient'
+DEFAULT_HEADING = 0.0
+DEFAULT_MAX_SPEED = 1.0
+#: Not in a scenario (it sets them for every robot): a robot started by hand.
+DEFAULT_CONTROL_RATE_HZ = 20.0
+DEFAULT_PATH_RATE_C = 0.5
+
+
+def default_tracking_gain(control_rate_hz: float) -> float:
+    """k [1/s] when none is given: the control rate (a deadbeat single integrator), as a scenario's."""
+    return float(control_rate_hz)
+
+
+def default_damping(tracking_gain: float) -> float:
+    """k_d [1/s] when none is given: 2 k, critical damping (formation_core.scenario.RobotModel)."""
+    return 2.0 * float(tracking_gain)
+
+
+def default_repulsion_width(spacing: float) -> float:
+    """l [m] when none is given: d / 2 (formation_core.potentials.SocialPotential)."""
+    return 0.5 * float(spacing)
 
 
 @dataclass(frozen=True)
@@ -48,18 +80,18 @@ class RobotAgentConfig:
     tracking_gain: float
     max_speed: float
     stale_timeout: float
-    coordination_law: str = 'gradient'
+    coordination_law: str = DEFAULT_LAW
     sensing_range: float = 0.0
     potential_spacing: float = 1.0
-    potential_repulsion_width: float = 0.5
-    potential_gain: float = 1.0
-    potential_taper: float = 0.2
-    potential_leader_gain: float = 0.0
-    damping: float = 4.0
+    potential_repulsion_width: float | None = None      # None: default_repulsion_width(spacing)
+    potential_gain: float = _POTENTIAL_DEFAULTS['gain']
+    potential_taper: float = _POTENTIAL_DEFAULTS['taper']
+    potential_leader_gain: float = _POTENTIAL_DEFAULTS['leader_gain']
+    damping: float | None = None                          # None: default_damping(tracking_gain)
     max_accel: float = DEFAULT_MAX_ACCEL
     look_ahead: float = DEFAULT_LOOK_AHEAD
     max_turn_rate: float = DEFAULT_MAX_TURN_RATE
-    initial_heading: float = 0.0
+    initial_heading: float = DEFAULT_HEADING
     pose_source: str = 'odometry'
     external_kinematics: str = 'unicycle'
     odom_frame: str = 'odom'
@@ -69,8 +101,14 @@ class RobotAgentConfig:
     resume_position: tuple[float, ...] = ()    # a restarted robot: where it was [m; world] (empty: initial_position)
     resume_reference: tuple[float, ...] = ()   # a restarted robot: its reference x~_id [m; leader frame] (empty: none)
     resume_heading: float = 0.0                # a restarted robot (simulated plant): its heading [rad; world]
+    step_trigger: str = 'neighbours'           # wall time: what steps the robot, its neighbour set or its timer
+    publish_reference: bool = False            # also publish x_id on ``reference`` (PoseStamped, for RViz)
 
     def __post_init__(self) -> None:
+        if self.damping is None:
+            object.__setattr__(self, 'damping', default_damping(self.tracking_gain))
+        if self.potential_repulsion_width is None:
+            object.__setattr__(self, 'potential_repulsion_width', default_repulsion_width(self.potential_spacing))
         if self.robot_id < 0:
             raise ConfigError(f'robot_id must be >= 0, got {self.robot_id}')
         pos = np.asarray(self.initial_position, dtype=float)
@@ -97,6 +135,11 @@ class RobotAgentConfig:
         self._check_plant(pos.shape[0])
         self._check_law()
         clock_mode(self.clock_mode)
+        if self.step_trigger not in STEP_TRIGGERS:
+            raise ConfigError(f'step_trigger must be one of {STEP_TRIGGERS}, got {self.step_trigger!r}')
+        if self.clock_mode == 'lockstep' and self.external:
+            raise ConfigError("clock_mode 'lockstep' needs a simulated plant: an external base runs on wall time "
+                              "(clock_mode:=wall)")
         self._check_resume(pos.shape[0])
         object.__setattr__(self, 'initial_position', pos)
         object.__setattr__(self, 'odom_origin', tuple(float(v) for v in self.odom_origin))
@@ -179,6 +222,11 @@ class RobotAgentConfig:
         return float(self.resume_heading) if self.resume_position else float(self.initial_heading)
 
     @property
+    def pose_topic(self) -> str:
+        """The relative topic an external base's pose comes on."""
+        return 'odom' if self.pose_source == 'odometry' else 'mocap_pose'
+
+    @property
     def external(self) -> bool:
         """The node drives a base over cmd_vel / odom instead of simulating a plant."""
         return self.plant_model == EXTERNAL
@@ -203,6 +251,28 @@ class RobotAgentConfig:
             return SocialPotential(**values)
         except ValueError as exc:
             raise core_error(exc, POTENTIAL_PARAMETERS) from None
+
+    def summary(self) -> str:
+        """One line: start, partners, law and plant with their parameters."""
+        law = self.coordination_law
+        if law == 'social_potential':
+            law += (f' (spacing {self.potential_spacing} m, repulsion width {self.potential_repulsion_width} m, '
+                    f'gain {self.potential_gain}, cut off at {self.sensing_range} m with taper {self.potential_taper}, '
+                    f'leader gain {self.potential_leader_gain})')
+        kind = self.external_kinematics if self.external else self.plant_model
+        limits = f'k={self.tracking_gain}/s, vmax={self.max_speed} m/s'
+        if kind == 'double_integrator':
+            limits += f', k_d={self.damping}/s, amax={self.max_accel} m/s^2'
+        elif kind == 'unicycle':
+            limits += (f', look-ahead {self.look_ahead} m, amax={self.max_accel} m/s^2, '
+                       f'max turn rate {self.max_turn_rate} rad/s')
+        plant = (f'{self.plant_model} ({limits}, heading {self.initial_heading} rad)' if not self.external else
+                 f'external {kind} base ({limits}): pose from {self.pose_topic} in frame {self.odom_frame!r} at '
+                 f'{list(self.odom_origin)} m, {self.odom_yaw} rad in the world, commands on cmd_vel')
+        resumed = f' (resumed: reference {list(self.resume_reference)} m in the leader frame)' if self.resuming else ''
+        return (f'start {self.start_position.tolist()} m{resumed}, {len(self.partner_ids)} partners '
+                f'{self.partner_ids.tolist()}, law {law}, c={self.path_rate_c}/s alpha={self.alpha}/m, plant {plant}, '
+                f'{self.control_rate_hz} Hz')
 
     def robot_model(self) -> RobotModel:
         """The simulated plant's :class:`formation_core.scenario.RobotModel` (not for ``external``)."""
@@ -282,10 +352,13 @@ class HostConfig:
     scenario_file: str
     robot_ids: tuple[int, ...]
     clock_mode: str = 'wall'
+    step_trigger: str = 'neighbours'
     scenario: Scenario = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         clock_mode(self.clock_mode)
+        if self.step_trigger not in STEP_TRIGGERS:
+            raise ConfigError(f'step_trigger must be one of {STEP_TRIGGERS}, got {self.step_trigger!r}')
         if not self.scenario_file:
             raise ConfigError('scenario_file must be the path of a scenario YAML, got an empty string')
         object.__setattr__(self, 'scenario', load_scenario(self.scenario_file))

@@ -1,0 +1,167 @@
+"""What a robot drives, without ROS: a simulated plant, or an external base over odometry and cmd_vel.
+
+:class:`SimulatedBase` is a plant of :mod:`formation_core.plants` (the batch simulator's); on wall
+time it moves along the input of its last step until the instant it is read. :class:`ExternalBase`
+is a mobile base with the conventions of ROS mobile robots: its pose comes in the odometry frame
+(REP-105) and is turned into the world frame by a static offset; its command is a body-frame
+velocity (REP-103: ``linear.x`` forward, ``linear.y`` left, ``angular.z`` counter-clockwise).
+docs/design.md, "The robot agent node", has the conventions.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from formation_core.agent import motion_heading
+from formation_core.plants import Unicycle
+from formation_ros import conversions as conv
+
+from .config import RobotAgentConfig
+
+
+class Pose(NamedTuple):
+    """Where the robot is: ``position`` (3,) [m; world], ``heading`` [rad; world], ``stamp`` (an
+    external pose's own header stamp, or None: the tick's)."""
+
+    position: np.ndarray
+    heading: float
+    stamp: object = None
+
+
+class SimulatedBase:
+    """The simulated plant of ``config`` (``plant_model`` other than ``external``)."""
+
+    external = False
+
+    def __init__(self, config: RobotAgentConfig) -> None:
+        self.plant = config.plant()
+        self._unicycle = isinstance(self.plant, Unicycle)
+        self._max_elapsed = 2.0 / config.control_rate_hz
+        self.heading = config.start_heading            # [rad; world]
+        if self._unicycle:
+            self.state = self.plant.initial_state(config.start_position, config.start_heading)
+        else:
+            self.state = self.plant.initial_state(conv.to3(config.start_position))
+        self._ns: int | None = None                     # wall time: the instant self.state describes [ns]
+        self._input = None                              # wall time: (reference (3,), velocity (3,)) tracked since
+
+    def position(self) -> np.ndarray:
+        """x_i (3,) [m; world] of the state."""
+        return conv.to3(self.plant.position(self.state))
+
+    def pose(self, now_ns: int | None = None) -> Pose:
+        """The current pose (the state as it is; ``now_ns`` is unused, as for :class:`ExternalBase`)."""
+        return Pose(self.position(), self.heading)
+
+    def advance(self, position: np.ndarray, reference: np.ndarray, velocity: np.ndarray, dt: float) -> None:
+        """Lock-step: track ``reference`` (3,) with ``velocity`` (3,) as feed-forward for ``dt`` [s];
+        ``position`` is x_i before the step (the heading rule of :func:`motion_heading`)."""
+        self.state = self.plant.step(self.state, reference, velocity, dt)
+        if self._unicycle:
+            self.heading = float(self.plant.heading(self.state))
+        else:
+            self.heading = motion_heading(position, self.position(), self.heading, dt)
+
+    def at(self, now_ns: int) -> tuple[object, float]:
+        """Wall time: (state, heading [rad]) at ``now_ns``, moved from the instant the state describes
+        along the input it tracks over the time passed (at most two periods)."""
+        if self._ns is None or self._input is None or now_ns <= self._ns:
+            return self.state, self.heading
+        elapsed = min((now_ns - self._ns) * 1e-9, self._max_elapsed)
+        reference, velocity = self._input
+        state = self.plant.step(self.state, reference, velocity, elapsed)
+        if self._unicycle:
+            return state, float(self.plant.heading(state))
+        before, after = self.position(), conv.to3(self.plant.position(state))
+        return state, motion_heading(before, after, self.heading, elapsed)
+
+    def pose_at(self, at_ns: int) -> Pose:
+        """Wall time: the pose at ``at_ns`` (:meth:`at`), the state left as it is."""
+        state, heading = self.at(at_ns)
+        return Pose(conv.to3(self.plant.position(state)), heading)
+
+    def move_to(self, now_ns: int) -> None:
+        """Wall time: the state becomes the one at ``now_ns``."""
+        self.state, self.heading = self.at(now_ns)
+        self._ns = now_ns
+
+    def track(self, position, heading, reference: np.ndarray, velocity: np.ndarray, dt: float) -> None:
+        """Wall time: follow ``reference`` (3,) moving at ``velocity`` (3,) from now on; None: no command."""
+        self._input = (reference, velocity)
+
+    def hold(self) -> None:
+        """Stand still: no input until the next step."""
+        self._input = None
+
+
+class ExternalBase:
+    """A base whose pose comes from odometry or motion capture and which takes body-frame velocities."""
+
+    external = True
+
+    def __init__(self, config: RobotAgentConfig) -> None:
+        self._config = config
+        self._planar = config.initial_position.shape[0] == 2
+        origin = conv.to3(config.odom_origin)
+        self._origin = origin if not self._planar else np.array([origin[0], origin[1], 0.0])
+        self._controller = config.external_controller()
+        self.latest: Pose | None = None                 # the last pose taken [m, rad; world]
+        self._received_ns: int | None = None            # when it came [ns; the node's clock]
+        self.speed = 0.0                                # last commanded forward speed [m/s]
+        self.command: tuple[float, float, float, float] | None = None   # (linear x, y, z, angular z), to send
+
+    def take_pose(self, received_ns: int, frame_id: str, stamp, stamp_is_zero: bool, position, quaternion) -> None:
+        """A pose in ``odom_frame`` (``position`` (3,) [m], ``quaternion`` (x, y, z, w)), received at
+        ``received_ns``; raises :class:`formation_ros.conversions.BadMessage` naming the rule."""
+        if frame_id != self._config.odom_frame:
+            raise conv.BadMessage(f'header.frame_id must be {self._config.odom_frame!r} (odom_frame), got {frame_id!r}')
+        position = conv.check_finite('position', np.asarray(position, dtype=float))
+        q = conv.check_finite('orientation', np.asarray(quaternion, dtype=float))
+        yaw = math.atan2(2.0 * (q[3] * q[2] + q[0] * q[1]), 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2]))
+        c, s = math.cos(self._config.odom_yaw), math.sin(self._config.odom_yaw)
+        world = self._origin + np.array([c * position[0] - s * position[1], s * position[0] + c * position[1],
+                                         0.0 if self._planar else position[2]])
+        heading = math.remainder(self._config.odom_yaw + yaw, 2.0 * math.pi)
+        self.latest = Pose(world, heading, None if stamp_is_zero else stamp)
+        self._received_ns = received_ns
+
+    def age(self, now_ns: int) -> float:
+        """Seconds since the last pose came (inf: none yet)."""
+        return math.inf if self._received_ns is None else (now_ns - self._received_ns) * 1e-9
+
+    def pose(self, now_ns: int) -> Pose | None:
+        """The last pose if it is fresh (at most ``stale_timeout_s`` old) at ``now_ns``, else None."""
+        return self.latest if self.age(now_ns) <= self._config.stale_timeout else None
+
+    def move_to(self, now_ns: int) -> None:
+        """Nothing to do: the base moves by itself."""
+
+    def track(self, position: np.ndarray, heading: float, reference: np.ndarray, velocity: np.ndarray,
+              dt: float) -> None:
+        """The body-frame command (:attr:`command`) that tracks ``reference`` (3,) moving at ``velocity``
+        (3,) [m, m/s; world] from ``position`` (3,) and ``heading`` over ``dt`` [s]."""
+        ctrl = self._controller
+        if isinstance(ctrl, Unicycle):
+            # One step of the look-ahead plant from the measured pose and the last commanded speed:
+            # its speed and yaw change over dt are the command (with every limit of the plant).
+            new = ctrl.step(np.array([position[0], position[1], heading, self.speed]), reference, velocity, dt)
+            self.speed = float(new[3])
+            self.command = (self.speed, 0.0, 0.0, float((new[2] - heading) / dt))
+            return
+        u = ctrl.command(position[None, :], reference[None, :], velocity[None, :])[0]    # world [m/s]
+        c, s = math.cos(heading), math.sin(heading)
+        self.command = (float(c * u[0] + s * u[1]), float(-s * u[0] + c * u[1]),   # world -> body: rotate by -heading
+                        0.0 if self._planar else float(u[2]), 0.0)
+
+    def hold(self) -> None:
+        """Stand still: a zero command."""
+        self.speed = 0.0
+        self.command = (0.0, 0.0, 0.0, 0.0)
+
+
+def make_base(config: RobotAgentConfig) -> SimulatedBase | ExternalBase:
+    """The base ``config`` asks for."""
+    return ExternalBase(config) if config.external else SimulatedBase(config)
