@@ -1,4 +1,4 @@
-"""The leader, monitor, sensor and markers nodes in this process: built with parameter overrides in
+"""The leader, monitor, sensor, markers and robot nodes in this process: built with parameter overrides in
 their own rclpy Context on a leased domain, fed hand-made messages, spun with a deadline; what they
 publish is checked against formation_core computed on the same inputs.
 
@@ -7,7 +7,9 @@ No process is spawned; DDS is used (run under the graph lock like the other inte
 
 from __future__ import annotations
 
+import functools
 import math
+import time
 
 import numpy as np
 import pytest
@@ -33,6 +35,7 @@ from formation_ros.lockstep import Ticks
 from formation_ros.messages import point, pose_stamped
 from formation_ros.qos import LOCKSTEP_QOS, STREAM_QOS
 from range_sensor_sim.node import RangeSensorSimNode
+from robot_agent.node import RobotAgentNode
 
 from .graph_helpers import CONFIG
 
@@ -290,3 +293,62 @@ def test_markers_reject_a_rate_out_of_range(in_process):
         in_process.add(MarkersNode, scenario_file=str(TRIANGLE), rate_hz=-1.0)
     with pytest.raises(ConfigError, match='rate_hz'):
         in_process.add(MarkersNode, scenario_file=str(TRIANGLE), rate_hz=math.inf)
+
+
+# --- robot ---------------------------------------------------------------------------------------
+
+ROBOT_HZ = 20.0
+SET_EVERY = 2                     # the probe's neighbour sets come every other control period
+SETS, WARM_SETS = 24, 14          # sets sent; the first ones let the robot learn their interval
+
+
+@pytest.mark.parametrize('step_trigger, publish_reference', [('neighbours', False), ('timer', True)])
+def test_a_wall_time_robot_steps_on_its_step_trigger_and_publishes_its_reference_when_asked(
+        in_process, step_trigger, publish_reference):
+    """Sets every other period: on its neighbours the robot steps once a set (once it has learnt
+    their interval, the watchdog waits 1.5 of them), on its timer every period; ``reference`` carries x_id only with
+    ``publish_reference``, equal to the status's."""
+    robot = in_process.add(functools.partial(RobotAgentNode, namespace=names.robot_namespace(1)),
+                           robot_id=1, initial_position_m=[0.0, 0.0], partner_ids=[2], partner_weights=[1.0],
+                           partner_distances_m=[1.0], control_rate_hz=ROBOT_HZ, stale_timeout_s=1.0,
+                           clock_mode='wall', step_trigger=step_trigger, publish_reference=publish_reference)
+    assert robot.config.step_trigger == step_trigger
+    probe = in_process.probe()
+    leader_pub = probe.create_publisher(LeaderState, names.LEADER_STATE, STREAM_QOS)
+    sets_pub = probe.create_publisher(NeighbourSet, names.robot_topic(1, names.NEIGHBOURS), STREAM_QOS)
+    statuses: list[tuple[float, RobotStatus]] = []
+    probe.create_subscription(RobotStatus, names.robot_topic(1, names.STATUS),
+                              lambda m: statuses.append((time.monotonic(), m)), STREAM_QOS)
+    references = collect(probe, PoseStamped, names.robot_topic(1, names.REFERENCE), STREAM_QOS)
+    in_process.spin_until(lambda: matched(leader_pub, sets_pub) and probe.count_publishers(
+        names.robot_topic(1, names.STATUS)), DEADLINE_S, 'the robot and the probe to match')
+    sent: list[float] = []
+
+    def tick():
+        now = probe.get_clock().now()
+        leader = LeaderState()
+        conv.fill_leader_state(leader, now.to_msg(), 0.0, 0.0, 0.0, True, np.zeros(2), np.zeros(2), 2, [])
+        leader_pub.publish(leader)
+        tick.count += 1
+        if tick.count % SET_EVERY == 0 and len(sent) < SETS:
+            msg = NeighbourSet()
+            conv.fill_neighbour_set(msg, now.to_msg(), 1, 3.0, np.array([2]), np.array([[1.2, 0.0, 0.0]]),
+                                    np.array([1.2]), np.array([now.nanoseconds * 1e-9]))
+            sets_pub.publish(msg)
+            sent.append(time.monotonic())
+    tick.count = 0
+    probe.create_timer(1.0 / ROBOT_HZ, tick)
+    in_process.spin_until(lambda: len(sent) == SETS, DEADLINE_S, 'the probe to send its neighbour sets')
+    steps = [t for t, m in statuses if m.state == codes.STATE_TRACKING and sent[WARM_SETS] <= t < sent[-1]]
+    sets_between = SETS - 1 - WARM_SETS                     # the sets of the window, each stepped on
+    if step_trigger == 'neighbours':
+        assert sets_between - 1 <= len(steps) <= sets_between + 1, (len(steps), sets_between)
+    else:
+        assert len(steps) >= 1.6 * sets_between, (len(steps), sets_between)
+    if publish_reference:
+        assert references
+        last = references[-1]
+        match = [m for _, m in statuses if m.header.stamp == last.header.stamp]
+        assert match and conv.from_point(last.pose.position).tolist() == conv.from_point(match[0].reference).tolist()
+    else:
+        assert references == [] and statuses
