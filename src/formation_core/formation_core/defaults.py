@@ -39,10 +39,10 @@ def critical_damping(tracking_gain: float) -> float:
 
 
 def default_tracking_gain(model_type: str, control_hz: float) -> float:
-    """The tracking gain k [1/s] of a model given without one: ``perfect`` ignores it and gets
-    ``control_hz`` (k dt = 1, the largest stable Euler gain); every other model
-    :data:`DEFAULT_TRACKING_GAIN`."""
-    return float(control_hz) if model_type == 'perfect' else DEFAULT_TRACKING_GAIN
+    """The tracking gain k [1/s] of a model given without one: ``perfect`` (which ignores it) and
+    ``single_integrator`` get ``control_hz`` (k dt = 1: the single integrator reaches its reference
+    in one tick); the double integrator and the unicycle :data:`DEFAULT_TRACKING_GAIN`."""
+    return float(control_hz) if model_type in ('perfect', 'single_integrator') else DEFAULT_TRACKING_GAIN
 
 
 # --- coordination laws (law; the robot node's law parameters) ---------------------------------
@@ -86,3 +86,9 @@ DEFAULT_SEED = 0
 # --- timing ------------------------------------------------------------------------------------
 #: Inputs older than this are stale [s].
 DEFAULT_STALE_TIMEOUT = 1.0
+#: The control rate [Hz] and the path rate c of eq. (7) [1/s] of a robot started outside a
+#: scenario (a scenario sets both for every robot).
+DEFAULT_CONTROL_HZ = 20.0
+DEFAULT_PATH_RATE_C = 0.5
+#: The heading at the start [rad; world]: along +x.
+DEFAULT_HEADING = 0.0

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from formation_core.plants import SingleIntegrator, Unicycle, unstable_step
+from formation_core import defaults as D
 from formation_core.potentials import SocialPotential
 from formation_core.scenario import (DEFAULT_LOOK_AHEAD, DEFAULT_MAX_ACCEL, DEFAULT_MAX_TURN_RATE, LAW_TYPES,
                                      MODEL_TYPES, RobotModel, Scenario, load_scenario)
@@ -31,35 +32,10 @@ STEP_TRIGGERS = ('neighbours', 'timer')
 POTENTIAL_PARAMETERS = {'spacing': 'potential_spacing_m', 'repulsion_width': 'potential_repulsion_width_m',
                         'gain': 'potential_gain', 'taper': 'potential_taper', 'leader_gain': 'potential_leader_gain'}
 
-# The defaults of every parameter a scenario may leave out are the scenario loader's
-# (formation_core.scenario), so that a robot started by hand with only its required parameters
-# is the same robot as in a scenario (tests/unit/test_robot_parts.py checks it).
+# The defaults of every parameter a scenario may leave out are formation_core.defaults', the
+# scenario loader's, so that a robot started by hand with only its required parameters is the
+# same robot as in a scenario (tests/unit/test_robot_parts.py checks it).
 _POTENTIAL_DEFAULTS = {f.name: f.default for f in dataclasses.fields(SocialPotential)}
-#: alpha_i, the stale timeout, the law, the heading (a path along +x) and the speed limit of a
-#: perfect-tracking model, as formation_core.scenario fills them in.
-DEFAULT_ALPHA = 1.0
-DEFAULT_STALE_TIMEOUT = 1.0
-DEFAULT_LAW = 'gradient'
-DEFAULT_HEADING = 0.0
-DEFAULT_MAX_SPEED = 1.0
-#: Not in a scenario (it sets them for every robot): a robot started by hand.
-DEFAULT_CONTROL_RATE_HZ = 20.0
-DEFAULT_PATH_RATE_C = 0.5
-
-
-def default_tracking_gain(control_rate_hz: float) -> float:
-    """k [1/s] when none is given: the control rate (a deadbeat single integrator), as a scenario's."""
-    return float(control_rate_hz)
-
-
-def default_damping(tracking_gain: float) -> float:
-    """k_d [1/s] when none is given: 2 k, critical damping (formation_core.scenario.RobotModel)."""
-    return 2.0 * float(tracking_gain)
-
-
-def default_repulsion_width(spacing: float) -> float:
-    """l [m] when none is given: d / 2 (formation_core.potentials.SocialPotential)."""
-    return 0.5 * float(spacing)
 
 
 @dataclass(frozen=True)
@@ -80,18 +56,18 @@ class RobotAgentConfig:
     tracking_gain: float
     max_speed: float
     stale_timeout: float
-    coordination_law: str = DEFAULT_LAW
+    coordination_law: str = D.DEFAULT_LAW_TYPE
     sensing_range: float = 0.0
     potential_spacing: float = 1.0
-    potential_repulsion_width: float | None = None      # None: default_repulsion_width(spacing)
+    potential_repulsion_width: float | None = None      # None: defaults.default_repulsion_width(spacing)
     potential_gain: float = _POTENTIAL_DEFAULTS['gain']
     potential_taper: float = _POTENTIAL_DEFAULTS['taper']
     potential_leader_gain: float = _POTENTIAL_DEFAULTS['leader_gain']
-    damping: float | None = None                          # None: default_damping(tracking_gain)
+    damping: float | None = None                          # None: defaults.critical_damping(tracking_gain)
     max_accel: float = DEFAULT_MAX_ACCEL
     look_ahead: float = DEFAULT_LOOK_AHEAD
     max_turn_rate: float = DEFAULT_MAX_TURN_RATE
-    initial_heading: float = DEFAULT_HEADING
+    initial_heading: float = D.DEFAULT_HEADING
     pose_source: str = 'odometry'
     external_kinematics: str = 'unicycle'
     odom_frame: str = 'odom'
@@ -106,9 +82,9 @@ class RobotAgentConfig:
 
     def __post_init__(self) -> None:
         if self.damping is None:
-            object.__setattr__(self, 'damping', default_damping(self.tracking_gain))
+            object.__setattr__(self, 'damping', D.critical_damping(self.tracking_gain))
         if self.potential_repulsion_width is None:
-            object.__setattr__(self, 'potential_repulsion_width', default_repulsion_width(self.potential_spacing))
+            object.__setattr__(self, 'potential_repulsion_width', D.default_repulsion_width(self.potential_spacing))
         if self.robot_id < 0:
             raise ConfigError(f'robot_id must be >= 0, got {self.robot_id}')
         pos = np.asarray(self.initial_position, dtype=float)
