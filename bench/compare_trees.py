@@ -1,9 +1,9 @@
 #!/usr/bin/env python3
 """The wall-time scale benchmark of several checkouts, alternated on one machine: before/after rows
-of code that the levers cannot switch off (an older commit's data path, a refactor).
+of a change (an older commit's data path, a refactor), or of one checkout with other options.
 
     python bench/compare_trees.py --tree old=/tmp/old/main --tree now=. --sizes 10,25 --rounds 3
-    python bench/compare_trees.py --tree on=. --tree off=. --tree-levers off=no-rosbags_wire --sizes 25
+    python bench/compare_trees.py --tree events=. --tree single=. --tree-args "single=--executor single_threaded"
 
 Each ``--tree NAME=PATH`` is a set-up checkout of this repository (``./formation setup`` there). In
 every round, for every size, each tree runs its own ``bench/scale.py --hosting process --repeats 1``
@@ -33,10 +33,10 @@ FIELDS = (('cpu_ms_per_robot_tick', 'CPU ms/tick', '{:.2f}'), ('rate_median_hz',
           ('recorded_fraction', 'recorded', '{:.2f}'), ('cpu_steal_pct', 'steal %', '{:.1f}'))
 
 
-def _tree_levers(text: str) -> tuple[str, str]:
+def _tree_args(text: str) -> tuple[str, str]:
     name, sep, value = text.partition('=')
     if not sep or not name or not value:
-        raise argparse.ArgumentTypeError(f'--tree-levers must be NAME=LEVERS, got {text!r}')
+        raise argparse.ArgumentTypeError(f'--tree-args must be NAME=ARGS, got {text!r}')
     return name, value
 
 
@@ -67,13 +67,13 @@ def tree_environment(environ: dict[str, str]) -> dict[str, str]:
     return env
 
 
-def _run(root: pathlib.Path, n: int, duration: float, out: pathlib.Path, levers: str | None = None) -> dict | None:
-    """One ``bench/scale.py`` run of the tree at ``root`` with N = ``n`` (and ``--levers levers``,
-    if given); its result row, or None if it failed."""
+def _run(root: pathlib.Path, n: int, duration: float, out: pathlib.Path, extra: str | None = None) -> dict | None:
+    """One ``bench/scale.py`` run of the tree at ``root`` with N = ``n`` (and the further scale.py
+    arguments ``extra``, if given); its result row, or None if it failed."""
     log = out.with_suffix('.log')
     command = (f'eval "$(./formation shell-env 2>/dev/null)" && python bench/scale.py --hosting process '
                f'--sizes {n} --no-extend --repeats 1 --duration {duration:g} --output {out}'
-               + ('' if levers is None else f' --levers {shlex.quote(levers)}'))
+               + ('' if extra is None else ' ' + ' '.join(shlex.quote(a) for a in shlex.split(extra))))
     with open(log, 'w') as f:
         code = subprocess.run(['bash', '-c', command], cwd=root, stdout=f, stderr=subprocess.STDOUT,
                               env=tree_environment(dict(os.environ))).returncode
@@ -114,9 +114,9 @@ def _print(rows: list[dict]) -> None:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument('--tree', type=_tree, action='append', default=[], help='NAME=PATH of a set-up checkout')
-    p.add_argument('--tree-levers', type=_tree_levers, action='append', default=[],
-                   help='NAME=LEVERS: tree NAME runs with scale.py --levers LEVERS (a FORMATION_WALL_LEVERS '
-                        'value); the same checkout may be given twice under two names')
+    p.add_argument('--tree-args', type=_tree_args, action='append', default=[],
+                   help='NAME=ARGS: tree NAME runs scale.py with these further arguments (e.g. "--executor '
+                        'single_threaded"); the same checkout may be given twice under two names')
     p.add_argument('--sizes', default='10,25', help='robot counts, one process each (default 10,25)')
     p.add_argument('--rounds', type=int, default=3, help='runs per tree and size, alternated (default 3)')
     p.add_argument('--duration', type=float, default=20.0, help='run length after every robot tracks [s]')
@@ -137,10 +137,10 @@ def main(argv: list[str] | None = None) -> int:
     if len(args.tree) < 2:
         p.error('give at least two --tree NAME=PATH')
     trees = dict(args.tree)
-    tree_levers = dict(args.tree_levers)
-    unknown = sorted(set(tree_levers) - set(trees))
+    tree_args = dict(args.tree_args)
+    unknown = sorted(set(tree_args) - set(trees))
     if unknown:
-        p.error(f'--tree-levers names no --tree: {", ".join(unknown)}')
+        p.error(f'--tree-args names no --tree: {", ".join(unknown)}')
     sizes = [int(s) for s in args.sizes.split(',') if s]
     # Absolute: each tree's scale.py runs in its own checkout.
     out = (args.output or pathlib.Path(__file__).resolve().parent / 'results' / f'trees-{datetime.date.today()}').resolve()
@@ -148,14 +148,14 @@ def main(argv: list[str] | None = None) -> int:
     meta = {'benchmark': 'bench/compare_trees.py', 'date': datetime.datetime.now().isoformat(timespec='seconds'),
             'trees': {name: {'path': str(root), 'commit': subprocess.run(
                 ['git', 'rev-parse', '--short', 'HEAD'], cwd=root, capture_output=True, text=True).stdout.strip()}
-                | ({'levers': tree_levers[name]} if name in tree_levers else {})
+                | ({'args': tree_args[name]} if name in tree_args else {})
                 for name, root in trees.items()},
             'sizes': sizes, 'rounds': args.rounds, 'duration_s': args.duration}
     runs: dict[str, dict[int, list[dict]]] = {name: {} for name in trees}
     for r in range(1, args.rounds + 1):
         for n in sizes:
             for name, root in trees.items():
-                result = _run(root, n, args.duration, out / f'{name}-n{n}-r{r}.json', tree_levers.get(name))
+                result = _run(root, n, args.duration, out / f'{name}-n{n}-r{r}.json', tree_args.get(name))
                 if result is not None:
                     runs[name].setdefault(n, []).append(result)
                     print(f'round {r} N={n} {name}: CPU {result["cpu_ms_per_robot_tick"]:.2f} ms/tick, rate '

@@ -1,7 +1,7 @@
 """Scale benchmark: how many robots keep the control rate on wall time, one process per robot or all in one.
 
-For each hosting mode, lever configuration (``--levers``: which optimisations of the wall-time data
-path are on, formation_ros.levers) and robot count N, runs a regular N-gon formation (ring pairs,
+For each hosting mode, executor (``--executor``: the nodes' ``executor`` parameter,
+formation_ros.node_main) and robot count N, runs a regular N-gon formation (ring pairs,
 side 1 m, sensing range 3 m, straight-line leader, every rate equal to ``--rate``) as a real node
 graph with :func:`formation_coordinator.runner.run_scenario` on wall time, and reports:
 
@@ -73,7 +73,6 @@ ROBOT_EXECUTABLES = ('robot_agent', 'robot_host')
 RATE_FRACTION = 0.95                   # keeps the rate: median and minimum achieved >= this x requested
 LATENCY_PERIODS = 1.0                  # target (process hosting): p99 pose -> reference < this many control periods
 TRANSPORT_TARGET_MS = 20.0             # target (process hosting): p99 transport of poses and neighbour sets [ms]
-LEVERS_VARIABLE = 'FORMATION_WALL_LEVERS'   # formation_ros.levers: inherited by every node the runner starts
 CLOCK_TICK_S = 1.0 / os.sysconf('SC_CLK_TCK')
 STATE_TRACKING = 0                     # formation_msgs/RobotStatus.STATE_TRACKING (bags are read without rclpy)
 
@@ -240,17 +239,16 @@ def startup_timeout_s(n: int) -> float:
 
 
 def run_once(hosting: str, n: int, rate_hz: float, duration_s: float, work_dir: pathlib.Path,
-             warmup_s: float, levers: str = 'all') -> dict:
-    """Run one configuration (``levers``: a FORMATION_WALL_LEVERS value); return its metrics
+             warmup_s: float, executor: str = 'events') -> dict:
+    """Run one configuration (``executor``: of every node process); return its metrics
     (stage 3 and 4) or ``{'error': ...}``."""
     from formation_coordinator.runner import RunFailed, RunOptions, run_scenario
-    os.environ[LEVERS_VARIABLE] = levers                   # the runner's processes inherit it
-    run_dir = work_dir / f'{hosting}-{n}-{_slug(levers)}-{datetime.datetime.now().strftime("%H%M%S")}'
+    run_dir = work_dir / f'{hosting}-{n}-{_slug(executor)}-{datetime.datetime.now().strftime("%H%M%S")}'
     run_dir.mkdir(parents=True)
     scenario_path = run_dir.parent / f'{run_dir.name}.yaml'
     scenario_path.write_text(yaml.safe_dump(ring_scenario(n, rate_hz, duration_s), sort_keys=False))
     options = RunOptions(out_dir=run_dir / 'run', duration=duration_s, hosting=hosting, quiet=True,
-                         startup_timeout=startup_timeout_s(n), clock='wall')
+                         startup_timeout=startup_timeout_s(n), clock='wall', executor=executor)
     speed_us = machine_speed_us()
     sampler = ProcSampler()
     sampler.start()
@@ -511,7 +509,7 @@ def _median(values: list) -> float | None:
 
 COLUMNS = (
     # header, key, format
-    ('hosting', 'hosting', '{}'), ('levers', 'levers', '{}'), ('N', 'n', '{}'),
+    ('hosting', 'hosting', '{}'), ('executor', 'executor', '{}'), ('N', 'n', '{}'),
     ('rate med Hz', 'rate_median_hz', '{:.2f}'), ('rate min Hz', 'rate_min_hz', '{:.2f}'),
     ('lat p50 ms', 'latency_p50_ms', '{:.1f}'), ('lat p99 ms', 'latency_p99_ms', '{:.1f}'),
     ('trans p99 ms', 'transport_all_p99_ms', '{:.1f}'),
@@ -529,7 +527,7 @@ def table_rows(results: list[dict]) -> list[list[str]]:
     rows = []
     for res in results:
         loads = res['median'].get('load_avg_1min') or []
-        m = dict(res['median'], hosting=res['hosting'], levers=res['levers'], n=res['n'],
+        m = dict(res['median'], hosting=res['hosting'], executor=res['executor'], n=res['n'],
                  keeps='yes' if res['keeps_rate'] else 'NO',
                  load=f'{min(loads):.1f}-{max(loads):.1f}' if loads else None)
         row = []
@@ -551,7 +549,7 @@ def print_table(results: list[dict], rate_hz: float) -> None:
         print('  '.join(v.rjust(w) for v, w in zip(row, widths)))
     for res in results:
         if 'error' in res['median']:
-            print(f"{res['hosting']} {res['levers']} N={res['n']}: {res['median']['error']}")
+            print(f"{res['hosting']} {res['executor']} N={res['n']}: {res['median']['error']}")
     print(f'keeps = median and min rate >= {RATE_FRACTION:.2f} x {rate_hz:g} Hz, rec/pub = 1 and nothing lost; per '
           f'process also transport p99 < {TRANSPORT_TARGET_MS:g} ms and latency p99 < '
           f'{LATENCY_PERIODS * 1e3 / rate_hz:.0f} ms. CPU in % of one core (the box has {os.cpu_count() * 100} %); '
@@ -563,9 +561,9 @@ def print_table(results: list[dict], rate_hz: float) -> None:
           "steal = CPU time the hypervisor gave to others, in % as the rest; speed = the machine's speed before "
           "the run, agent_step of 2 robots (numpy) in us (machine_speed_us: lower is faster); load = 1-min load average at "
           'start and end of each run (the machine is shared).')
-    for hosting, levers in sorted({(r['hosting'], r['levers']) for r in results}):
-        held = [r['n'] for r in results if (r['hosting'], r['levers']) == (hosting, levers) and r['keeps_rate']]
-        print(f'largest N that meets the targets, {hosting}, levers {levers}: {max(held) if held else "none"}')
+    for hosting, executor in sorted({(r['hosting'], r['executor']) for r in results}):
+        held = [r['n'] for r in results if (r['hosting'], r['executor']) == (hosting, executor) and r['keeps_rate']]
+        print(f'largest N that meets the targets, {hosting}, executor {executor}: {max(held) if held else "none"}')
 
 
 def compare_rows(results: list[dict], before: dict) -> list[dict]:
@@ -576,7 +574,7 @@ def compare_rows(results: list[dict], before: dict) -> list[dict]:
         was = old.get((res['hosting'], res['n']))
         now = res['median'].get('cpu_ms_per_robot_tick')
         if was and now:
-            out.append({'hosting': res['hosting'], 'levers': res['levers'], 'n': res['n'], 'before_ms': was,
+            out.append({'hosting': res['hosting'], 'executor': res['executor'], 'n': res['n'], 'before_ms': was,
                         'after_ms': now, 'ratio': now / was})
     return out
 
@@ -594,9 +592,9 @@ def write_json(results: list[dict], args: argparse.Namespace, path: pathlib.Path
                       f'lost; process hosting also transport p99 < {TRANSPORT_TARGET_MS} ms and latency p99 < '
                       f'{LATENCY_PERIODS} period'),
         'largest_n_keeping_rate': {
-            f'{h} {lv}': max([r['n'] for r in results if (r['hosting'], r['levers']) == (h, lv) and r['keeps_rate']],
+            f'{h} {lv}': max([r['n'] for r in results if (r['hosting'], r['executor']) == (h, lv) and r['keeps_rate']],
                              default=None)
-            for h, lv in sorted({(r['hosting'], r['levers']) for r in results})},
+            for h, lv in sorted({(r['hosting'], r['executor']) for r in results})},
         'cpu_per_tick_vs_before': comparison,
         'results': results,
     }
@@ -614,16 +612,16 @@ PLOTS = (
 
 def write_plots(results: list[dict], path: pathlib.Path, rate_hz: float) -> pathlib.Path:
     """One PNG next to the JSON: rate, latency p50/p99, CPU per robot-tick and recorded fraction against N,
-    one line per hosting and lever configuration."""
+    one line per hosting and executor."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
     fig, axes = plt.subplots(2, 2, figsize=(12, 8.5), constrained_layout=True)
-    lines = sorted({(r['hosting'], r['levers']) for r in results})
+    lines = sorted({(r['hosting'], r['executor']) for r in results})
     colours = plt.rcParams['axes.prop_cycle'].by_key()['color']
     for ax, (title, series, unit, log) in zip(axes.flat, PLOTS):
-        for c, (hosting, levers) in enumerate(lines):
-            rows = sorted((r for r in results if (r['hosting'], r['levers']) == (hosting, levers)
+        for c, (hosting, executor) in enumerate(lines):
+            rows = sorted((r for r in results if (r['hosting'], r['executor']) == (hosting, executor)
                            and 'error' not in r['median']), key=lambda r: r['n'])
             for k, (key, style) in enumerate(series):
                 # On a log axis a value <= 0 is no data (no tracking status in the window), not a point.
@@ -631,7 +629,7 @@ def write_plots(results: list[dict], path: pathlib.Path, rate_hz: float) -> path
                        if r['median'].get(key) is not None and (not log or r['median'][key] > 0)]
                 if pts:
                     ax.plot(*zip(*pts), style, marker='o' if hosting == 'process' else 's', ms=4,
-                            color=colours[c % len(colours)], label=f'{hosting}, {levers}' if k == 0 else None)
+                            color=colours[c % len(colours)], label=f'{hosting}, {executor}' if k == 0 else None)
         if 'rate' in title:
             ax.axhline(RATE_FRACTION * rate_hz, color='grey', lw=0.8, ls='--')
         if 'latency' in title:
@@ -668,17 +666,8 @@ def _sizes(text: str) -> list[int]:
     return sizes
 
 
-def _levers(text: str) -> str:
-    from formation_ros.levers import parse
-    try:
-        parse(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-    return text
-
-
-def _slug(levers: str) -> str:
-    return ''.join(ch if ch.isalnum() else '_' for ch in levers)[:40]
+def _slug(executor: str) -> str:
+    return ''.join(ch if ch.isalnum() else '_' for ch in executor)[:40]
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -687,9 +676,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument('--hosting', choices=('process', 'shared', 'both'), default='both')
     p.add_argument('--clock', choices=('wall',), default='wall',
                    help='the run clock; lock-step scaling is bench/lockstep_scale.py')
-    p.add_argument('--levers', nargs='+', type=_levers, default=['all'],
-                   help='lever configurations, each a FORMATION_WALL_LEVERS value (formation_ros.levers): all, '
-                        'none, names, or no-name (all but those); one line each (default: all)')
+    p.add_argument('--executor', nargs='+', choices=('events', 'single_threaded'), default=['events'],
+                   help='executors of the node processes to run, one line each (default: events)')
     p.add_argument('--compare', type=pathlib.Path, default=None,
                    help='an earlier scale JSON: CPU per robot-tick before/after at the same hosting and N')
     p.add_argument('--sizes', type=_sizes, default=None,
@@ -742,17 +730,17 @@ class Sweep:
         self.runs: dict[tuple[str, str, int], list[dict]] = {}
         self.t_start = time.monotonic()
 
-    def run(self, hosting: str, levers: str, n: int) -> None:
+    def run(self, hosting: str, executor: str, n: int) -> None:
         a = self.args
-        m = run_once(hosting, n, a.rate, a.duration, self.work_dir, a.warmup, levers)
+        m = run_once(hosting, n, a.rate, a.duration, self.work_dir, a.warmup, executor)
         if 'exited with code' in m.get('error', ''):
             # A node crashed (e.g. install/ rebuilt under it by a concurrent colcon build): once more.
-            print(f'{hosting} {levers} N={n}: {m["error"]}; retrying once', flush=True)
+            print(f'{hosting} {executor} N={n}: {m["error"]}; retrying once', flush=True)
             self._clear()
-            m = dict(run_once(hosting, n, a.rate, a.duration, self.work_dir, a.warmup, levers),
+            m = dict(run_once(hosting, n, a.rate, a.duration, self.work_dir, a.warmup, executor),
                      retried_after=m['error'])
         self._clear()
-        runs = self.runs.setdefault((hosting, levers, n), [])
+        runs = self.runs.setdefault((hosting, executor, n), [])
         runs.append(m)
         line = ('error: ' + m['error']) if 'error' in m else (
             f"rate {m['rate_median_hz']:.2f} Hz (min {m['rate_min_hz']:.2f}, own {_fmt(m['rate_self_median_hz'])}), "
@@ -761,13 +749,13 @@ class Sweep:
             f"{_fmt(m.get('transport_all_p99_ms'))} ms, CPU {_fmt(m.get('cpu_ms_per_robot_tick'), '{:.2f}')} ms/tick, "
             f"other load {_fmt(m['cpu_other_load_pct'], '{:.0f}')} % (steal {_fmt(m.get('cpu_steal_pct'))} %), speed {_fmt(m.get('machine_speed_us'), '{:.0f}')} us, "
             f"load {m.get('load_avg_1min')}")
-        print(f'[{time.monotonic() - self.t_start:6.0f} s] {hosting} {levers} N={n} run {len(runs)}: {line} '
+        print(f'[{time.monotonic() - self.t_start:6.0f} s] {hosting} {executor} N={n} run {len(runs)}: {line} '
               f'({m["wall_s"]} s)', flush=True)
 
-    def result(self, hosting: str, levers: str, n: int) -> dict:
-        runs = self.runs[(hosting, levers, n)]
+    def result(self, hosting: str, executor: str, n: int) -> dict:
+        runs = self.runs[(hosting, executor, n)]
         med = median_metrics(runs)
-        return {'hosting': hosting, 'levers': levers, 'n': n, 'rate_hz': self.args.rate, 'median': med,
+        return {'hosting': hosting, 'executor': executor, 'n': n, 'rate_hz': self.args.rate, 'median': med,
                 'targets': targets(med, self.args.rate, hosting),
                 'keeps_rate': keeps_rate(med, self.args.rate, hosting), 'runs': runs}
 
@@ -800,17 +788,17 @@ def main(argv: list[str] | None = None) -> int:
         for _ in range(args.repeats):
             for hosting, sizes in configs:
                 for n in sizes:
-                    for levers in args.levers:
-                        sweep.run(hosting, levers, n)
+                    for executor in args.executor:
+                        sweep.run(hosting, executor, n)
         # Shared hosting: go on while the largest size still keeps the rate.
         shared = dict(configs).get('shared')
         if shared and args.extend:
-            for levers in args.levers:
+            for executor in args.executor:
                 n = max(shared)
-                while sweep.result('shared', levers, n)['keeps_rate'] and n < args.max_shared:
+                while sweep.result('shared', executor, n)['keeps_rate'] and n < args.max_shared:
                     n = min(args.max_shared, int(math.ceil(n * 1.5 / 10.0)) * 10)
                     for _ in range(args.repeats):
-                        sweep.run('shared', levers, n)
+                        sweep.run('shared', executor, n)
     except KeyboardInterrupt:
         print('interrupted: writing what was measured', file=sys.stderr)
     finally:
@@ -823,7 +811,7 @@ def main(argv: list[str] | None = None) -> int:
     print_table(results, args.rate)
     comparison = compare_rows(results, json.loads(args.compare.read_text())) if args.compare else None
     for row in comparison or []:
-        print(f"CPU per robot-tick {row['hosting']} {row['levers']} N={row['n']}: {row['before_ms']:.2f} -> "
+        print(f"CPU per robot-tick {row['hosting']} {row['executor']} N={row['n']}: {row['before_ms']:.2f} -> "
               f"{row['after_ms']:.2f} ms ({row['ratio']:.2f} x, {args.compare.name})")
     write_json(results, args, output, comparison)
     png = write_plots(results, output, args.rate) if results else None

@@ -12,7 +12,7 @@ after a ``time.sleep`` of 0 (back to back), 0.5, 2, 20 and 45 ms:
   robots, 3-D), as a robot process steps;
 - ``publish``: an rclpy publish of a ``geometry_msgs/PoseStamped`` on a reliable topic with no
   subscriber (the middleware's write path, without a reader to wake);
-- ``encode``: ``formation_bag.CdrCodec.encode`` of a ``formation_msgs/RobotStatus`` (pure Python).
+- ``serialize``: ``rclpy.serialization.serialize_message`` of a ``formation_msgs/RobotStatus``.
 
 The sleeps are alternated call by call within a round, so that a change of the machine's speed
 during the run falls on every length alike; figures are medians over the rounds of each round's
@@ -45,7 +45,8 @@ def pieces(node) -> dict:
     from geometry_msgs.msg import PoseStamped
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-    from formation_bag import CdrCodec
+    from rclpy.serialization import serialize_message
+
     from formation_core.agent import agent_step, make_team
 
     team = make_team([0], 0.5, [1.0], [(np.array([1, 24]), np.array([1.0, 1.0]), np.array([1.0, 1.0]))],
@@ -55,9 +56,9 @@ def pieces(node) -> dict:
     publisher = node.create_publisher(PoseStamped, 'wake_cost', QoSProfile(depth=10,
                                                                          reliability=ReliabilityPolicy.RELIABLE))
     pose = PoseStamped()
-    codec, status = CdrCodec('formation_msgs/msg/RobotStatus'), RobotStatus()
+    status = RobotStatus()
     return {'agent_step': lambda: agent_step(team, *step_args), 'publish': lambda: publisher.publish(pose),
-            'encode': lambda: codec.encode(status)}
+            'serialize': lambda: serialize_message(status)}
 
 
 def one_round(work: dict, calls: int) -> dict[str, dict[float, float]]:

@@ -31,13 +31,13 @@ def test_a_tree_must_be_name_equals_a_checkout(tmp_path):
     assert (name, root) == ('now', ROOT)
 
 
-def test_tree_levers_must_be_name_equals_levers_and_name_a_tree(capsys):
-    with pytest.raises(argparse.ArgumentTypeError, match='NAME=LEVERS'):
-        compare_trees._tree_levers('no-rosbags_wire')
-    assert compare_trees._tree_levers('off=no-rosbags_wire,-on_demand') == ('off', 'no-rosbags_wire,-on_demand')
+def test_tree_args_must_be_name_equals_args_and_name_a_tree(capsys):
+    with pytest.raises(argparse.ArgumentTypeError, match='NAME=ARGS'):
+        compare_trees._tree_args('--executor single_threaded')
+    assert compare_trees._tree_args('st=--executor single_threaded') == ('st', '--executor single_threaded')
     with pytest.raises(SystemExit):
-        compare_trees.main(['--tree', f'a={ROOT}', '--tree', f'b={ROOT}', '--tree-levers', 'c=none'])
-    assert '--tree-levers names no --tree: c' in capsys.readouterr().err
+        compare_trees.main(['--tree', f'a={ROOT}', '--tree', f'b={ROOT}', '--tree-args', 'c=--executor events'])
+    assert '--tree-args names no --tree: c' in capsys.readouterr().err
 
 
 def test_summarize_gives_each_trees_medians_and_its_ratio_to_the_first(tmp_path, capsys):

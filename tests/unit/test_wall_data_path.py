@@ -1,11 +1,13 @@
-"""The wall-time data path without DDS: lever switches, the batched neighbour message, the
-recorder's loss count, a host's batched step against each robot's own step, and which
-subscriptions make an on-demand topic go out."""
+"""The wall-time data path without DDS: the executor choice, the batched neighbour message, the
+recorder's loss count, and a host's batched step against each robot's own step."""
 
 from __future__ import annotations
 
+import pathlib
+
 import numpy as np
 import pytest
+import yaml
 from builtin_interfaces.msg import Time
 from formation_msgs.msg import NeighbourSet, NeighbourSets
 
@@ -13,75 +15,32 @@ from formation_coordinator.nodes.recorder import (RESUBSCRIBE_AFTER_S, RESUBSCRI
                                                   TopicCounts)
 from formation_core.agent import agent_step
 from formation_ros import conversions as conv
-from formation_ros import levers, node_main
-from formation_ros.demand import UNKNOWN_NODE, DemandWatch
+from formation_coordinator.runner import RunOptions, check_options, robot_params_file
+from formation_core.scenario import load_scenario
+from formation_ros import node_main
+from formation_ros.config import EXECUTORS, ConfigError
 from robot_agent.config import RobotAgentConfig
 from robot_agent.host import BatchStep, step_row
 from robot_agent.node import RobotAgentNode, team_of
 
 STAMP = Time(sec=12, nanosec=500_000_000)
+TRIANGLE = pathlib.Path(__file__).resolve().parents[2] / 'config' / 'triangle.yaml'
 
 
-# --- on demand ---------------------------------------------------------------------------------
+# --- the executor ----------------------------------------------------------------------------
 
-class _Graph:
-    """A stand-in node: the subscriptions the graph lists per topic, and the timers asked for."""
-
-    def __init__(self, subscribers: dict[str, list[str]]) -> None:
-        self.subscribers = subscribers
-        self.timers = []
-
-    def get_subscriptions_info_by_topic(self, topic):
-        return [type('Info', (), {'node_name': name})() for name in self.subscribers.get(topic, [])]
-
-    def create_timer(self, period, callback):
-        self.timers.append((period, callback))
+def test_an_unknown_executor_is_refused_naming_the_choices(tmp_path):
+    with pytest.raises(ConfigError, match=r"executor must be one of events, single_threaded, got 'multi'"):
+        node_main.make_executor('multi')
+    with pytest.raises(ValueError, match='executor must be one of'):
+        check_options(load_scenario(TRIANGLE), RunOptions(out_dir=tmp_path, executor='multi'))
 
 
-class _Publisher:
-    def __init__(self, topic: str) -> None:
-        self.topic_name = topic
-
-
-def test_only_a_known_node_other_than_the_recorder_makes_a_demand(monkeypatch):
-    monkeypatch.setattr(levers, '_ENABLED', frozenset(levers.LEVERS))
-    graph = _Graph({'/a': ['recorder'], '/b': [UNKNOWN_NODE], '/c': ['recorder', 'live_view'], '/d': []})
-    watch = DemandWatch(graph, [_Publisher(t) for t in ('/a', '/b', '/c', '/d')])
-    assert [watch[k] for k in range(4)] == [False, False, True, False]
-    graph.subscribers['/b'] = ['rviz2']                    # the node became known: heard at the next look-up
-    (period, refresh), = graph.timers
-    refresh()
-    assert period == 1.0 and watch[1]
-
-
-def test_an_always_wanted_publisher_is_never_looked_up(monkeypatch):
-    monkeypatch.setattr(levers, '_ENABLED', frozenset(levers.LEVERS))
-    graph = _Graph({'/a': ['recorder'], '/b': ['recorder']})
-    looked_up = []
-    lookup = graph.get_subscriptions_info_by_topic
-    graph.get_subscriptions_info_by_topic = lambda topic: looked_up.append(topic) or lookup(topic)
-    watch = DemandWatch(graph, [_Publisher('/a'), _Publisher('/b')], always=[True, False])
-    assert (watch[0], watch[1]) == (True, False) and looked_up == ['/b']
-    assert DemandWatch(graph, [_Publisher('/a')], always=[True]).wanted == [True]
-    assert len(graph.timers) == 1                          # no timer for a watch with nothing to look up
-
-
-# --- levers ------------------------------------------------------------------------------------
-
-def test_levers_default_all_and_each_form_of_the_variable():
-    assert levers.parse(None) == levers.parse('') == levers.parse('all') == frozenset(levers.LEVERS)
-    assert levers.parse('none') == frozenset()
-    assert levers.parse('events_executor, latest_qos') == {'events_executor', 'latest_qos'}
-    assert levers.parse('no-event_triggered') == frozenset(levers.LEVERS) - {'event_triggered'}
-    assert levers.parse('-lean_nodes,-batched_host') == frozenset(levers.LEVERS) - {'lean_nodes', 'batched_host'}
-    assert levers.parse('all,no-latest_qos') == frozenset(levers.LEVERS) - {'latest_qos'}
-
-
-def test_an_unknown_lever_is_refused_naming_it_and_the_known_ones():
-    with pytest.raises(ValueError, match=r"unknown lever 'fast'.*events_executor"):
-        levers.parse('events_executor,fast')
-    with pytest.raises(ValueError, match='unknown lever'):
-        levers.enabled('fast')
+@pytest.mark.parametrize('executor', EXECUTORS)
+def test_a_robot_process_is_given_the_runs_executor(tmp_path, executor):
+    path = robot_params_file(load_scenario(TRIANGLE), 1, tmp_path / 'robot_1.yaml', 'wall', executor)
+    params = yaml.safe_load(path.read_text())['/robot_1/robot_agent']['ros__parameters']
+    assert params['executor'] == executor
 
 
 # --- warnings a node would repeat every tick ---------------------------------------------------

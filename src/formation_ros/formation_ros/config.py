@@ -80,3 +80,14 @@ def core_error(exc: ValueError, parameters: dict[str, str]) -> ConfigError:
         if text.startswith(field):
             return ConfigError(parameters[field] + text[len(field):])
     return ConfigError(text)
+
+
+#: The executors a node process can spin in: the ``executor`` parameter of every node
+#: (formation_ros.node_main). ``events``: ``rclpy.experimental.EventsExecutor`` (callbacks
+#: dispatched from middleware events, no wait set rebuilt per wake: about a quarter of the
+#: SingleThreadedExecutor's CPU per message, ENVIRONMENT.md); ``single_threaded``: rclpy's
+#: ``SingleThreadedExecutor``, the stable one (the EventsExecutor is experimental in Jazzy), for a
+#: platform or an rclpy release where the former misbehaves.
+EXECUTORS = ('events', 'single_threaded')
+EXECUTOR_PARAMETER = 'executor'
+DEFAULT_EXECUTOR = 'events'

@@ -1,7 +1,9 @@
-"""New geometry_msgs objects from numpy vectors (the ROS side of :mod:`formation_ros.conversions`)."""
+"""New geometry_msgs objects from numpy vectors (the ROS side of :mod:`formation_ros.conversions`),
+and the generated class of a message type named on the graph."""
 
 from __future__ import annotations
 
+import importlib
 import math
 
 from geometry_msgs.msg import Point, PoseStamped, Quaternion, Vector3
@@ -47,3 +49,19 @@ def fill_pose_stamped(msg: PoseStamped, vector, stamp, frame_id: str = WORLD_FRA
     set_xyz(msg.pose.position, vector)
     set_yaw(msg.pose.orientation, yaw)
     return msg
+
+
+def message_class(msgtype: str):
+    """The generated rclpy class of ``pkg/msg/Type`` (as the graph names types).
+
+    Raises:
+        LookupError: the type's package is not installed or has no such message.
+    """
+    parts = msgtype.split('/')
+    if len(parts) != 3 or not all(parts):
+        raise LookupError(f'message type {msgtype!r} is not of the form pkg/msg/Type')
+    package, subfolder, name = parts
+    try:
+        return getattr(importlib.import_module(f'{package}.{subfolder}'), name)
+    except (ImportError, AttributeError) as exc:
+        raise LookupError(f'message type {msgtype!r} is not installed: {exc}') from None

@@ -27,8 +27,9 @@ MARKERS = '/formation/markers'              # visualization_msgs/MarkerArray, fo
 
 
 def robot_topics(robot_id: int) -> list[str]:
-    """Every topic of robot ``robot_id``, absolute."""
-    return [robot_topic(robot_id, t) for t in (POSE, REFERENCE, STATUS, NEIGHBOURS)]
+    """Every topic robot ``robot_id`` always has, absolute (its ``reference``, a copy of its
+    status's, only when the robot is asked for it)."""
+    return [robot_topic(robot_id, t) for t in (POSE, STATUS, NEIGHBOURS)]
 
 
 def robot_namespace(robot_id: int) -> str:

@@ -29,21 +29,44 @@ from rclpy.signals import SignalHandlerOptions
 
 from formation_core.scenario import ScenarioError
 
-from . import levers
-from .config import ConfigError
+from .config import DEFAULT_EXECUTOR, EXECUTOR_PARAMETER, EXECUTORS, ConfigError
 
 
-def make_executor(context=None) -> Executor:
-    """The executor every node process spins in: ``rclpy.experimental.EventsExecutor`` (callbacks
-    dispatched from middleware events, no wait set rebuilt per wake: about a quarter of the
-    SingleThreadedExecutor's CPU per message, ENVIRONMENT.md), or the SingleThreadedExecutor when
-    the ``events_executor`` lever is off (formation_ros.levers). Both run sim-time timers (on
-    ``/clock`` jumps) and steady-clock timers, which lock-step uses; spin them with
-    :func:`spin_until_shutdown`."""
-    if levers.enabled('events_executor'):
+def make_executor(kind: str = DEFAULT_EXECUTOR, context=None) -> Executor:
+    """An executor of ``kind`` (one of :data:`EXECUTORS`). Both run sim-time timers (on ``/clock``
+    jumps) and steady-clock timers, which lock-step uses; spin them with :func:`spin_until_shutdown`.
+
+    Raises:
+        ConfigError: ``kind`` is not one of :data:`EXECUTORS`.
+    """
+    if kind == 'events':
         from rclpy.experimental import EventsExecutor
         return EventsExecutor(context=context)
-    return SingleThreadedExecutor(context=context)
+    if kind == 'single_threaded':
+        return SingleThreadedExecutor(context=context)
+    raise ConfigError(f'{EXECUTOR_PARAMETER} must be one of {", ".join(EXECUTORS)}, got {kind!r}')
+
+
+def executor_kind(nodes: list[Node]) -> str:
+    """The ``executor`` parameter of ``nodes`` (declared on each that lacks it, default ``events``):
+    the executor their process spins in.
+
+    Raises:
+        ConfigError: a value is not one of :data:`EXECUTORS`, or the nodes of one process disagree.
+    """
+    kinds = set()
+    for node in nodes:
+        if not node.has_parameter(EXECUTOR_PARAMETER):
+            ParameterReader(node).get(EXECUTOR_PARAMETER, DEFAULT_EXECUTOR,
+                                      'executor the process spins in: events (rclpy.experimental.EventsExecutor) '
+                                      'or single_threaded (rclpy SingleThreadedExecutor)')
+        kinds.add(node.get_parameter(EXECUTOR_PARAMETER).value)
+    for kind in kinds:
+        if kind not in EXECUTORS:
+            raise ConfigError(f'{EXECUTOR_PARAMETER} must be one of {", ".join(EXECUTORS)}, got {kind!r}')
+    if len(kinds) > 1:
+        raise ConfigError(f'the nodes of one process name different executors: {sorted(kinds)}')
+    return kinds.pop() if kinds else DEFAULT_EXECUTOR
 
 
 #: Longest wait of one spin_once [s]: only how soon a shutdown is noticed if nothing else happens.
@@ -120,8 +143,8 @@ def _shutting_down(context) -> bool:
 
 def spin_nodes(build: Callable[[], list[Node]], name: str, args=None, batch_s: float = 0.0,
                stop: threading.Event | None = None) -> int:
-    """Build nodes with ``build()`` and spin them in one executor (:func:`make_executor`) until
-    shutdown.
+    """Build nodes with ``build()`` and spin them in one executor (:func:`make_executor`, of the
+    kind their ``executor`` parameter names: :func:`executor_kind`) until shutdown.
 
     ``batch_s`` > 0: :func:`spin_until_shutdown` in batches, with the nodes' ``callbacks_run``
     counts as its progress. SIGINT and SIGTERM then set a stop event instead of rclpy's handler
@@ -138,10 +161,13 @@ def spin_nodes(build: Callable[[], list[Node]], name: str, args=None, batch_s: f
     try:
         try:
             nodes = build()
+            kind = executor_kind(nodes)
         except (ConfigError, ScenarioError) as exc:
             rclpy.logging.get_logger(name).fatal(f'invalid configuration: {exc}')
             return 2
-        executor = make_executor()
+        executor = make_executor(kind)
+        rclpy.logging.get_logger(name).info(f'spinning {len(nodes)} node(s) in the {kind} executor '
+                                            f'({type(executor).__name__})')
         for node in nodes:
             executor.add_node(node)
         spin_until_shutdown(executor, batch_s=batch_s, stop=stop,

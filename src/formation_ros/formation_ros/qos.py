@@ -34,8 +34,6 @@ clock mode, so a node never spells a profile out.
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from . import levers
-
 #: Publisher depth of the reliable streams: samples a slow reliable reader may be behind [samples].
 STREAM_DEPTH = 1000
 
@@ -58,10 +56,6 @@ LOCKSTEP_QOS = _keep_last(STREAM_DEPTH, ReliabilityPolicy.RELIABLE)
 
 RECORDER_QOS = LOCKSTEP_QOS
 
-#: The untuned wall-time profile of both sides (reliable, keep last 10), used only when the
-#: ``latest_qos`` lever is off (formation_ros.levers), so that a benchmark can measure the change.
-UNTUNED_STREAM_QOS = _keep_last(10, ReliabilityPolicy.RELIABLE)
-
 LATCHED_QOS = _keep_last(1, ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL)
 
 
@@ -69,7 +63,7 @@ def stream_qos(clock_mode: str) -> QoSProfile:
     """The profile of the graph's stream publishers in ``clock_mode`` (``'lockstep'`` or ``'wall'``)."""
     if clock_mode == 'lockstep':
         return LOCKSTEP_QOS
-    return STREAM_QOS if levers.enabled('latest_qos') else UNTUNED_STREAM_QOS
+    return STREAM_QOS
 
 
 def input_qos(clock_mode: str) -> QoSProfile:
@@ -77,4 +71,4 @@ def input_qos(clock_mode: str) -> QoSProfile:
     lock-step, the latest one on wall time."""
     if clock_mode == 'lockstep':
         return LOCKSTEP_QOS
-    return LATEST_QOS if levers.enabled('latest_qos') else UNTUNED_STREAM_QOS
+    return LATEST_QOS

@@ -9,8 +9,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
 from . import conversions as conv
-from . import levers, names
-from .polled import LatestSamples
+from . import names
 
 
 def status_subscriptions(node: Node, robot_ids: Sequence[int], callback: Callable[[int, RobotStatus], None],
@@ -27,42 +26,25 @@ def status_subscriptions(node: Node, robot_ids: Sequence[int], callback: Callabl
 class StatusInputs:
     """Every robot's ``status``, validated, for a node that acts on all of them (the leader, the monitor).
 
-    A status of robot ``robot_ids[k]`` that :func:`~formation_ros.conversions.status_arrays`
-    accepts for that id goes to ``take(k, stamp, status, received_ns=...)``; one it refuses goes
-    to ``on_bad(exc)``. On wall time with the ``polled_status`` lever the node calls :meth:`poll`
-    at its tick, which hands over each robot's newest status with the time DDS received it
-    (formation_ros.polled); otherwise each status comes in its own callback (``received_ns``
-    None), from every robot not in ``hosted_ids`` (those come in
-    :func:`robot_states_subscription`). :meth:`destroy` with the node.
+    Each status of robot ``robot_ids[k]`` (every robot not in ``hosted_ids``: those come in
+    :func:`robot_states_subscription`) comes in its own callback; one that
+    :func:`~formation_ros.conversions.status_arrays` accepts for that id goes to ``take(k, stamp,
+    status)``, which keeps it (wall time: the newest; lock-step: the tick's), and one it refuses to
+    ``on_bad(exc)``.
     """
 
     def __init__(self, node: Node, robot_ids: Sequence[int], take: Callable[..., None],
-                 on_bad: Callable[[Exception], None], qos: QoSProfile, clock_mode: str,
-                 hosted_ids: Sequence[int] = ()) -> None:
+                 on_bad: Callable[[Exception], None], qos: QoSProfile, hosted_ids: Sequence[int] = ()) -> None:
         self._ids, self._take, self._on_bad = robot_ids, take, on_bad
-        self._polled: LatestSamples | None = None
-        if clock_mode != 'lockstep' and levers.enabled('polled_status'):
-            self._polled = LatestSamples(node, RobotStatus, [names.robot_topic(i, names.STATUS) for i in robot_ids],
-                                         qos)
-        else:
-            status_subscriptions(node, robot_ids, self._on_message, qos, hosted_ids)
+        status_subscriptions(node, robot_ids, self._on_message, qos, hosted_ids)
 
-    def _on_message(self, k: int, msg: RobotStatus, received_ns: int | None = None) -> None:
+    def _on_message(self, k: int, msg: RobotStatus) -> None:
         try:
             status = conv.status_arrays(msg, expected_id=self._ids[k])
         except conv.BadMessage as exc:
             self._on_bad(exc)
             return
-        self._take(k, msg.header.stamp, status, received_ns=received_ns)
-
-    def poll(self) -> None:
-        """Polled: hand over every robot's newest status since the last poll (callbacks: nothing to do)."""
-        if self._polled is not None:
-            self._polled.take(self._on_message, lambda _k, exc: self._on_bad(exc))
-
-    def destroy(self) -> None:
-        if self._polled is not None:
-            self._polled.destroy()
+        self._take(k, msg.header.stamp, status)
 
 
 def robot_states_subscription(node: Node, robot_ids: Sequence[int],

@@ -18,21 +18,15 @@ world is sensed as it was that long ago). The published sensing graph is what wa
 
 Clocks (``clock_mode``): ``wall`` senses the latest poses on a timer at ``rate_hz`` (its tick drives
 the robots, which step when their set arrives; a tick waits up to a quarter period for the poses of
-robots that have not sent one since the last sensing) and publishes every set once more in one
-``/formation/neighbour_sets`` (formation_msgs/NeighbourSets) for ``robot_host`` (with the
-``on_demand`` lever only when robots are hosted, ``hosted_robot_ids``, or a node other than the
-recorder subscribes: the batch repeats the per-robot sets); poses are taken
-best effort, the latest only (formation_ros.qos, ``LATEST_QOS``), with the ``polled_pose`` lever
-at the tick from subscriptions no executor serves (formation_ros.polled: no wake per pose; a
-waiting tick looks again every fifth of its wait, at the robots the round still misses);
+robots that have not sent one since the last sensing); poses are taken best effort, the latest
+only (formation_ros.qos, ``LATEST_QOS``), each cached by its callback;
 ``lockstep`` senses tick k once it holds every robot's pose stamped t_k (robots in
 ``robot_ids`` order, the scenario's; the poses of a robot_host's robots, ``hosted_robot_ids``,
-come in its one ``/formation/robot_states`` per tick), and publishes every neighbour set, the
-batch and the graph stamped t_k. On both clocks the own set of a hosted robot goes out only while
-a node other than the recorder subscribes to it (formation_ros.demand; the runner sets
-``hosted_robot_ids``), and every other robot's always does: a robot process steps on it, and a
-demand that the graph reports late would hold the robot (a restarted sensor heard the robots'
-subscriptions 3 s after its start in one run) or stall a lock-step tick. A robot whose pose of
+come in its one ``/formation/robot_states`` per tick), and publishes every neighbour set and the
+graph stamped t_k. On both clocks every robot's own set always goes out, and with
+``publish_neighbour_sets`` (the runner sets it when robots are hosted, ``--hosting shared``) every
+set once more in one ``/formation/neighbour_sets`` (formation_msgs/NeighbourSets), which a
+``robot_host`` takes instead of one subscription per robot. A robot whose pose of
 t_k has not come within ``step_timeout_s`` of wall time is left out of tick k (unsensed, its row of
 ``positions`` NaN in the graph) and the tick is logged as not lock-step. Until the run starts,
 tick 0's output is re-sent (not re-drawn) whenever a robot
@@ -52,21 +46,16 @@ from rclpy.parameter import Parameter
 
 from formation_core.sensor_models import SensingStage
 from formation_ros import conversions as conv
-from formation_ros import levers, names
-from formation_ros.demand import DemandWatch
+from formation_ros import names
 from formation_ros.lockstep import TickInbox, Ticks
 from formation_ros.node_main import DropCounter, ParameterReader, main_for
-from formation_ros.polled import LatestSamples, received_time
 from formation_ros.qos import input_qos, stream_qos
 from formation_ros.subscriptions import robot_states_subscription
-from formation_ros.wire import wire_codec
 
 from .config import SensorConfig, sensor_model
 
 #: Wall time: how long a tick waits for the rest of a round of poses [control periods] (at most).
 ROUND_WAIT_PERIODS = 0.25
-#: Wall time, polled poses: how often a waiting tick looks for them again, per round wait.
-POLLS_PER_WAIT = 5
 
 
 def read_config(p: ParameterReader) -> SensorConfig:
@@ -94,9 +83,10 @@ def read_config(p: ParameterReader) -> SensorConfig:
         step_timeout_s=p.get('step_timeout_s', 5.0,
                              "lockstep: wall time to wait for a tick's poses before leaving robots out [s]", low=0.0),
         hosted_ids=p.optional_array('hosted_robot_ids', T.INTEGER_ARRAY,
-                                    'robots a robot_host steps from /formation/neighbour_sets (lockstep: their '
-                                    'poses come on /formation/robot_states, their own sets go out only while a '
-                                    'node other than the recorder subscribes)'),
+                                    'robots a robot_host steps (lockstep: their poses come on '
+                                    '/formation/robot_states)'),
+        publish_neighbour_sets=p.get('publish_neighbour_sets', False,
+                                     'also publish every set in one /formation/neighbour_sets (for a robot_host)'),
     )
 
 
@@ -127,39 +117,20 @@ class RangeSensorSimNode(Node):
         qos, pose_qos = stream_qos(self._clock_mode), input_qos(self._clock_mode)
         # Lock-step: a robot_host's robots' poses come in its batch (robot_agent.host), the others' on their own topics.
         hosted = set(cfg.hosted_ids) if self._clock_mode == 'lockstep' else set()
-        # Wall time (the polled_pose lever): every robot's newest pose is taken at the tick.
-        self._poses = None
-        if self._clock_mode != 'lockstep' and levers.enabled('polled_pose'):
-            self._poses = LatestSamples(self, PoseStamped, [names.robot_topic(i, names.POSE) for i in self._ids],
-                                        pose_qos)
         for k, robot_id in enumerate(self._ids):
-            if int(robot_id) not in hosted and self._poses is None:
+            if int(robot_id) not in hosted:
                 self.create_subscription(PoseStamped, names.robot_topic(robot_id, names.POSE),
                                          lambda msg, k=k: self._on_pose(k, msg), pose_qos)
             self._pubs.append(self.create_publisher(NeighbourSet, names.robot_topic(robot_id, names.NEIGHBOURS), qos))
         self._graph_pub = self.create_publisher(SensingGraph, names.SENSING_GRAPH, qos)
-        # The rosbags_wire lever (wall time): each set is sent as rosbags' CDR (formation_ros.wire).
-        self._set_codec = wire_codec(NeighbourSet, self._clock_mode)
-        if self._set_codec is not None:
-            self._wire_set, self._wire_header = self._set_codec.type(), self._set_codec.type('std_msgs/msg/Header')
-            self._ids_u32 = np.ascontiguousarray(self._ids, dtype=np.uint32)
         if hosted:
             robot_states_subscription(
                 self, self._ids,
                 lambda k, stamp, status, heading: self._on_pose_lockstep(k, stamp, status.position, heading),
                 lambda exc: self.drops('robot states', exc), pose_qos)
         # Every set once more in one message, for robot_host (one subscription per process).
-        self._sets_pub = self.create_publisher(NeighbourSets, names.NEIGHBOUR_SETS, qos)
-        # A hosted robot's own set only while someone but the recorder listens (the batch has it);
-        # a robot process's always. The batch always when robots are hosted or on lock-step (the
-        # runner waits for it in the bag); else, on wall time, only while someone but the recorder
-        # listens (a robot_host started by hand): it repeats the per-robot sets, and it is the last
-        # and largest message of a tick.
-        hosted_ids = np.asarray(cfg.hosted_ids, dtype=np.int64)
-        self._demand = DemandWatch(self, [*self._pubs, self._sets_pub],
-                                   always=[*~np.isin(self._ids, hosted_ids),
-                                           self._clock_mode == 'lockstep' or hosted_ids.size > 0])
-        self._batch = len(self._pubs)                 # the batch's index in self._demand
+        self._sets_pub = (self.create_publisher(NeighbourSets, names.NEIGHBOUR_SETS, qos)
+                          if cfg.publish_neighbour_sets else None)
         if self._clock_mode == 'lockstep':
             self._ticks = Ticks(rate)
             self._k = 0                                # the next tick to sense
@@ -171,25 +142,23 @@ class RangeSensorSimNode(Node):
             self._wall = Clock(clock_type=ClockType.STEADY_TIME)
             self.create_timer(0.25, self._check_timeout, clock=self._wall)
         else:
-            # Event-triggered robots (formation_ros.levers) publish their pose half a period after
-            # their step: a tick whose round of poses is not complete waits for it, at most this long.
-            self._round_wait = ROUND_WAIT_PERIODS / rate if levers.enabled('event_triggered') else 0.0
+            # Event-triggered robots publish their pose half a period after their step: a tick whose
+            # round of poses is not complete waits for it, at most this long.
+            self._round_wait = ROUND_WAIT_PERIODS / rate
             self._sensed_at = -math.inf               # receive-clock time [s] of the last sensing
             self._waiting = False
-            self._wait_until = -math.inf              # the end of a waiting tick's wait [s]
             self.create_timer(1.0 / rate, self._tick)
-            if self._round_wait > 0:
-                # Polled poses: look again every 1/POLLS_PER_WAIT of the wait; else once, at its end.
-                poll = self._round_wait / POLLS_PER_WAIT if self._poses is not None else self._round_wait
-                self._wait_timer = self.create_timer(poll, self._on_wait, autostart=False)
+            self._wait_timer = self.create_timer(self._round_wait, self._on_wait, autostart=False)
         self.get_logger().info(f'sensing {m} robots {self._ids.tolist()} with ranges {self._ranges.tolist()} m '
-                               f'at {rate} Hz ({self._clock_mode}); ' + ('ideal threshold' if self._model.ideal else f'{self._model}'))
+                               f'at {rate} Hz ({self._clock_mode}'
+                               + (', every set batched too' if cfg.publish_neighbour_sets else '') + '); '
+                               + ('ideal threshold' if self._model.ideal else f'{self._model}'))
 
     def _drop(self, k: int, exc: Exception) -> None:
         self.drops(f'pose of robot {self._ids[k]}', exc)
 
-    def _on_pose(self, k: int, msg: PoseStamped, received_ns: int | None = None) -> None:
-        """Robot ``ids[k]``'s pose, received at ``received_ns`` [ns; the node's clock] (None: now)."""
+    def _on_pose(self, k: int, msg: PoseStamped) -> None:
+        """Robot ``ids[k]``'s pose (wall time: the newest is kept, received now)."""
         try:
             position = conv.pose_position(msg)
             heading = conv.yaw(msg.pose.orientation)
@@ -207,14 +176,9 @@ class RangeSensorSimNode(Node):
             return
         self._positions[k] = position
         self._headings[k] = heading
-        self._stamps[k] = received_time(received_ns, now_ns) * 1e-9
-        if self._waiting and self._poses is None and self._round_complete(self._stamps[k]):
+        self._stamps[k] = now_ns * 1e-9
+        if self._waiting and self._round_complete(self._stamps[k]):
             self._sense_latest()
-
-    def destroy_node(self) -> None:
-        if self._poses is not None:
-            self._poses.destroy()
-        super().destroy_node()
 
     # -- lock-step ------------------------------------------------------------------------------
     def _on_pose_lockstep(self, k: int, stamp, position: np.ndarray, heading: float) -> None:
@@ -277,35 +241,22 @@ class RangeSensorSimNode(Node):
 
     def _tick(self) -> None:
         """Wall time: sense now, or once the round of poses is complete (at most ``_round_wait`` later)."""
-        now = self.get_clock().now()                   # before the take: a pose received after it is the next round's
-        if self._poses is not None:
-            self._poses.take(self._on_pose, self._drop)
-        t = now.nanoseconds * 1e-9
-        if self._round_wait > 0 and not self._round_complete(t):
+        t = self.get_clock().now().nanoseconds * 1e-9
+        if not self._round_complete(t):
             self._waiting = True
-            self._wait_until = t + self._round_wait
             self._wait_timer.reset()
             return
         self._sense_latest(t)
 
     def _on_wait(self) -> None:
-        """A waiting tick: polled poses are looked for again until the round is complete or the wait
-        is over; only those of the robots the round still misses (the others sent theirs)."""
-        t = self.get_clock().now().nanoseconds * 1e-9
-        if self._poses is not None:
-            self._poses.take(self._on_pose, self._drop, only=self._round_missing(t).tolist())
-            if t < self._wait_until - 1e-4 and not self._round_complete(t):
-                return
-        self._sense_latest(t)
+        """A waiting tick's wait is over: sense without the poses that did not come."""
+        self._sense_latest()
 
     def _sense_latest(self, round_s: float | None = None) -> None:
-        """Wall time: sense the latest fresh poses and publish. The sets are stamped, and the world
-        sensed, at the end of the take (the snapshot: every pose in it was received by then, and
-        the take's time is not counted as the sets' transport); the round of poses closes at
-        ``round_s`` [s; the node's clock], read before the take (None: now)."""
-        if self._round_wait > 0:
-            self._waiting = False
-            self._wait_timer.cancel()
+        """Wall time: sense the latest fresh poses and publish, stamped now; the round of poses
+        closes at ``round_s`` [s; the node's clock] (None: now)."""
+        self._waiting = False
+        self._wait_timer.cancel()
         now = self.get_clock().now()
         t = now.nanoseconds * 1e-9
         self._sensed_at = t if round_s is None else round_s
@@ -328,22 +279,14 @@ class RangeSensorSimNode(Node):
         # Every set is built before the first goes out: a robot woken by its set then cannot hold up
         # the building of the sets after it, only their publishing.
         for k, pub in enumerate(self._pubs):
-            if not self._demand[k]:
-                continue
             cols = np.flatnonzero(adj[k])
-            if self._set_codec is None:
-                msg = NeighbourSet()
-                conv.fill_neighbour_set(msg, stamp, self._ids[k], self._ranges[k], self._ids[cols], sensed[k, cols],
-                                        dist[k, cols], pose_stamps[cols])
-            else:                                      # rosbags_wire: the CDR of a dataclass of numpy arrays
-                msg = self._set_codec.encode(self._wire_set(
-                    header=self._wire_header(stamp=stamp, frame_id=names.WORLD_FRAME), robot_id=int(self._ids[k]),
-                    sensing_range=float(self._ranges[k]), ids=self._ids_u32[cols], positions=sensed[k, cols].reshape(-1),
-                    distances=dist[k, cols], stamps=pose_stamps[cols]))
+            msg = NeighbourSet()
+            conv.fill_neighbour_set(msg, stamp, self._ids[k], self._ranges[k], self._ids[cols], sensed[k, cols],
+                                    dist[k, cols], pose_stamps[cols])
             sent.append((pub, msg))
         for pub, msg in sent:
             pub.publish(msg)
-        if self._demand[self._batch]:
+        if self._sets_pub is not None:
             sets = NeighbourSets()
             conv.fill_neighbour_sets(sets, stamp, self._ids, self._ranges, adj, sensed, dist, pose_stamps)
             self._sets_pub.publish(sets)

@@ -7,6 +7,7 @@ import pathlib
 import sys
 
 from formation_core.scenario import load_scenario
+from formation_ros.config import DEFAULT_EXECUTOR, EXECUTORS
 
 from .. import runner
 from ..runner import RunFailed, RunOptions, check_options, default_out_dir, repo_root
@@ -47,6 +48,9 @@ def _run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument('--clock', choices=('lockstep', 'wall'), default='lockstep',
                    help='lockstep (default): tick by tick on sim time, equal to `batch`; wall: free-running '
                         'nodes on wall time (external bases, robots started by hand)')
+    p.add_argument('--executor', choices=EXECUTORS, default=DEFAULT_EXECUTOR,
+                   help='executor of every node process: events (rclpy EventsExecutor, default) or '
+                        'single_threaded (rclpy SingleThreadedExecutor: stable, more CPU per message)')
     p.add_argument('--real-time-factor', type=float, default=None, metavar='R',
                    help='lock-step pacing: sim time runs at most R x wall time; 0: as fast as possible '
                         '(default: 0 for run, 1 for demo)')
@@ -106,7 +110,7 @@ def run_run(args: argparse.Namespace) -> int:
                          real_time_factor=rtf, step_timeout=args.step_timeout, live_port=args.live,
                          respawn=args.respawn, respawn_backoff=args.respawn_backoff, max_restarts=args.max_restarts,
                          external_robots=args.external_robots, discovery_range=args.discovery_range,
-                         quiet=args.quiet)
+                         quiet=args.quiet, executor=args.executor)
     check_options(scenario, options)                         # bad options: one line, status 2, before rclpy loads
     try:
         summary = runner.run_scenario(path, options)        # loads rclpy (see formation_coordinator.runner)

@@ -6,8 +6,7 @@ topic's normal rate of messages that each break one rule a receiver must check:
 
 * ``random_bytes``: random bytes as raw CDR; ``truncated``: a valid message cut short;
   ``huge_length``: a sequence (or string) length field far beyond the payload. rclpy cannot decode
-  these and drops them before any callback; a polled input (formation_ros.polled) decodes them
-  itself, refuses them and counts them; the recorder records them as they are.
+  these and drops them before any callback; the recorder records them as they are.
 * ``nan``, ``inf``: a field the receivers use is NaN or infinite.
 * ``wrong_frame``: ``header.frame_id`` other than ``world``.
 * ``unknown_id``, ``negative_id``: the robot id of a status or neighbour set (the observer), or a
@@ -45,14 +44,13 @@ import time
 import numpy as np
 from formation_msgs.msg import LeaderState, NeighbourSet, NeighbourSets, RobotStatus, SensingGraph
 from geometry_msgs.msg import PoseStamped
-from rclpy._rclpy_pybind11 import RCLError
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.serialization import serialize_message
 
-from formation_bag import message_class
 from formation_ros import names
+from formation_ros.messages import message_class
 from formation_ros.node_main import ParameterReader, spin_nodes
 from formation_ros.qos import STREAM_QOS
 
@@ -377,7 +375,7 @@ class FuzzerNode(Node):
                     data = data[:4] + bytes(stamp) + data[12:]
                 try:
                     entry['pub'].publish(data)
-                except RCLError:                         # the middleware refused the bytes: not sent
+                except RuntimeError:                     # the middleware refused the bytes (rclpy's RCLError): not sent
                     kind = 'refused_by_middleware'
                 entry['sent'][kind] = entry['sent'].get(kind, 0) + 1
 

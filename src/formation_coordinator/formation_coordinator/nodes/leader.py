@@ -48,7 +48,6 @@ from formation_ros import names
 from formation_ros.lockstep import TickInbox, Ticks
 from formation_ros.node_main import DropCounter, LogThrottle, ParameterReader, main_for
 from formation_ros.qos import LATCHED_QOS, input_qos, stream_qos
-from formation_ros.polled import received_time
 from formation_ros.subscriptions import StatusInputs, robot_states_subscription
 
 from .config import LeaderConfig
@@ -100,9 +99,9 @@ class LeaderNode(Node):
         self._pub = self.create_publisher(LeaderState, names.LEADER_STATE, qos)
         # Lock-step: a robot_host's robots report in its batch (robot_agent.host), the others on their own topics.
         hosted = cfg.hosted_ids if self._clock_mode == 'lockstep' else ()
-        # Wall time (the polled_status lever): every robot's newest status is taken at the tick.
-        self._statuses = StatusInputs(self, self._ids, self._take_status, lambda exc: self.drops('status', exc),
-                                      input_qos(self._clock_mode), self._clock_mode, hosted)
+        # Every robot's status is cached as it comes (wall time: the newest); the tick uses them.
+        StatusInputs(self, self._ids, self._take_status, lambda exc: self.drops('status', exc),
+                     input_qos(self._clock_mode), hosted)
         if hosted:
             robot_states_subscription(self, self._ids, self._take_status, lambda exc: self.drops('robot states', exc),
                                       input_qos(self._clock_mode))
@@ -124,12 +123,7 @@ class LeaderNode(Node):
         if self._clock_mode == 'lockstep':
             self._advance_lockstep()
 
-    def destroy_node(self) -> None:
-        self._statuses.destroy()
-        super().destroy_node()
-
-    def _take_status(self, k: int, stamp, status: conv.StatusArrays, _heading: float = 0.0,
-                     received_ns: int | None = None) -> None:
+    def _take_status(self, k: int, stamp, status: conv.StatusArrays, _heading: float = 0.0) -> None:
         if self._clock_mode == 'lockstep':
             tick = self._ticks.index(stamp)
             if tick is None:
@@ -145,7 +139,7 @@ class LeaderNode(Node):
             self.drops('status', exc)
             return
         self._rho[k] = status.tracking_error
-        self._seen[k] = received_time(received_ns, now_ns) * 1e-9
+        self._seen[k] = now_ns * 1e-9
 
     # -- lock-step: the run's clock -------------------------------------------------------------
     def _init_lockstep(self, duration: float) -> None:
@@ -236,7 +230,6 @@ class LeaderNode(Node):
             self._advance_lockstep(late=True)
 
     def _tick(self) -> None:
-        self._statuses.poll()
         now = self.get_clock().now()
         t = now.nanoseconds * 1e-9
         dt = 0.0 if self._last_ns is None else (now.nanoseconds - self._last_ns) * 1e-9

@@ -30,7 +30,6 @@ from formation_ros import names
 from formation_ros.lockstep import TickInbox, Ticks
 from formation_ros.node_main import DropCounter, ParameterReader, main_for
 from formation_ros.qos import input_qos, stream_qos
-from formation_ros.polled import received_time
 from formation_ros.subscriptions import StatusInputs, robot_states_subscription
 
 from .config import MonitorConfig
@@ -79,8 +78,8 @@ class MonitorNode(Node):
         self._pub = self.create_publisher(FormationStatus, names.FORMATION_STATUS, stream_qos(self._clock_mode))
         # Lock-step: a robot_host's robots report in its batch (robot_agent.host), the others on their own topics.
         hosted = cfg.hosted_ids if self._lockstep else ()
-        # Wall time (the polled_status lever): every robot's newest status is taken at the tick.
-        self._statuses = StatusInputs(self, self._ids, self._take_status, self._drop, qos, self._clock_mode, hosted)
+        # Every robot's status is cached as it comes (wall time: the newest); the tick uses them.
+        StatusInputs(self, self._ids, self._take_status, self._drop, qos, hosted)
         if hosted:
             robot_states_subscription(self, self._ids, self._take_status, self._drop, qos)
         self.create_subscription(SensingGraph, names.SENSING_GRAPH, self._on_graph, qos)
@@ -93,23 +92,18 @@ class MonitorNode(Node):
     def _drop(self, exc: Exception) -> None:
         self.drops('message', exc)
 
-    def _admit(self, guard: conv.StampGuard, stamp, received_ns: int | None = None) -> float | None:
-        """Wall time: the receive time [s] of a message stamped ``stamp`` that ``guard`` admits, else
-        None (dropped); ``received_ns`` [ns; the node's clock] (None: now)."""
+    def _admit(self, guard: conv.StampGuard, stamp) -> float | None:
+        """Wall time: the receive time [s; the node's clock: now] of a message stamped ``stamp`` that
+        ``guard`` admits, else None (dropped)."""
         now_ns = self.get_clock().now().nanoseconds
         try:
             guard.admit(stamp, now_ns * 1e-9)
         except conv.BadMessage as exc:
             self._drop(exc)
             return None
-        return received_time(received_ns, now_ns) * 1e-9
+        return now_ns * 1e-9
 
-    def destroy_node(self) -> None:
-        self._statuses.destroy()
-        super().destroy_node()
-
-    def _take_status(self, k: int, stamp, status: conv.StatusArrays, _heading: float = 0.0,
-                     received_ns: int | None = None) -> None:
+    def _take_status(self, k: int, stamp, status: conv.StatusArrays, _heading: float = 0.0) -> None:
         # x~_id as reported, and the true position in the leader frame with the robot's own x0 of that instant.
         ref, pos = status.reference_relative, status.position_relative
         if status.state == codes.STATE_WAITING:
@@ -117,7 +111,7 @@ class MonitorNode(Node):
         if self._lockstep:
             self._by_tick(stamp, lambda tick: self._inbox.put(tick, k, (ref, pos)))
             return
-        now = self._admit(self._status_stamps[k], stamp, received_ns)
+        now = self._admit(self._status_stamps[k], stamp)
         if now is None:
             return
         self._ref_tilde[k], self._position[k] = ref, pos
@@ -195,7 +189,6 @@ class MonitorNode(Node):
 
     def _tick(self) -> None:
         """Wall time: the latest inputs, at the monitor's rate."""
-        self._statuses.poll()
         now = self.get_clock().now()
         self._evaluate(now.to_msg(), now.nanoseconds * 1e-9)
 

@@ -17,8 +17,7 @@ subscription time.
 
 The bag itself is written by :class:`formation_bag.Rosbag2McapWriter` (no ROS in it).
 
-Its callbacks run in batches (the ``drained_recorder`` lever, formation_ros.levers): the process
-sleeps :data:`DRAIN_PERIOD_S` and then runs every callback that came meanwhile, instead of waking
+Its callbacks run in batches: the process sleeps :data:`DRAIN_PERIOD_S` and then runs every callback that came meanwhile, instead of waking
 for each message (:func:`formation_ros.node_main.spin_until_shutdown`; ``callbacks_run`` counts
 them). The log times are the middleware's, so batching does not change them. A SIGINT or SIGTERM
 ends the sleep at once and the batch still runs before the bag closes, so every sample DDS
@@ -91,7 +90,6 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.subscription import Subscription
 
 from formation_bag import BagError, BagTopic, Rosbag2McapWriter, message_class, message_definition, write_atomically
-from formation_ros import levers
 from formation_ros.config import ConfigError
 from formation_ros.node_main import ParameterReader, spin_nodes
 from formation_ros.qos import RECORDER_QOS
@@ -492,14 +490,9 @@ class RecorderNode(Node):
         super().destroy_node()
 
 
-#: Wall time between two batches of the recorder's callbacks (the ``drained_recorder`` lever) [s].
+#: Wall time between two batches of the recorder's callbacks [s] (with the EventsExecutor; the
+#: single_threaded executor wakes per message).
 DRAIN_PERIOD_S = 0.02
-
-
-def drain_period() -> float:
-    """The recorder's batch period [s]: :data:`DRAIN_PERIOD_S` with the ``drained_recorder``
-    lever, else 0 (a wake per message)."""
-    return DRAIN_PERIOD_S if levers.enabled('drained_recorder') else 0.0
 
 
 def main(args=None) -> None:
@@ -509,4 +502,4 @@ def main(args=None) -> None:
         node = RecorderNode()
         node.close_when_stalled(stop)
         return [node]
-    sys.exit(spin_nodes(build, 'recorder', args, drain_period(), stop=stop))
+    sys.exit(spin_nodes(build, 'recorder', args, DRAIN_PERIOD_S, stop=stop))

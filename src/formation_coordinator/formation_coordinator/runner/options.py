@@ -10,6 +10,7 @@ import re
 from dataclasses import dataclass
 
 from formation_core.scenario import Scenario
+from formation_ros.config import DEFAULT_EXECUTOR, EXECUTORS
 
 CLOCKS = ('lockstep', 'wall')
 #: ROS_AUTOMATIC_DISCOVERY_RANGE of every process of a run: LOCALHOST (the default) keeps a run on
@@ -47,6 +48,9 @@ class RunOptions:
         respawn_backoff: wait before the first restart of a node [s]; doubled for each further
             restart of the same node, at most :data:`MAX_BACKOFF`.
         max_restarts: restarts allowed per node; one more exit ends the run with its log.
+        executor: the executor every node process spins in (the nodes' ``executor`` parameter):
+            ``'events'`` (rclpy's EventsExecutor, the default) or ``'single_threaded'``
+            (rclpy's SingleThreadedExecutor: the stable fallback, at more CPU per message).
     """
 
     out_dir: pathlib.Path
@@ -66,6 +70,7 @@ class RunOptions:
     respawn: bool = False
     respawn_backoff: float = 0.5
     max_restarts: int = 5
+    executor: str = DEFAULT_EXECUTOR
 
 
 #: The longest wait before a restart [s] (the back-off doubles per restart of the same node).
@@ -85,6 +90,8 @@ def check_options(scenario: Scenario, options: RunOptions) -> float:
     """Validate ``options`` against ``scenario`` (nothing started yet); return the duration [s]."""
     if options.hosting not in ('process', 'shared'):
         raise ValueError(f"hosting must be 'process' or 'shared', got {options.hosting!r}")
+    if options.executor not in EXECUTORS:
+        raise ValueError(f"executor must be one of {EXECUTORS}, got {options.executor!r}")
     if options.clock not in CLOCKS:
         raise ValueError(f"clock must be one of {CLOCKS}, got {options.clock!r}")
     if options.discovery_range not in DISCOVERY_RANGES:

@@ -22,8 +22,7 @@ Waiting (``wait_for``): None waits up to the deadline for every replayed topic t
 subscriber and then starts anyway (with a warning naming the topics without one); an int ``n``
 requires ``n`` matched subscribers on every replayed topic; a list names topics (each needs a
 matched subscriber) and nodes (``monitor``, ``/ns/node``: the node is in the graph, subscribes to
-at least one replayed topic, itself or through its polled companion ``<node>_polled``
-(formation_ros.polled), and every subscriber of those topics has matched). Explicit
+at least one replayed topic, and every subscriber of those topics has matched). Explicit
 conditions are strict: missing the deadline raises :class:`ReplayError`. A condition must hold
 for ``settle_s`` without interruption, because DDS discovers the two ends of a connection (and a
 node's several subscriptions) one by one.
@@ -50,7 +49,6 @@ from rosgraph_msgs.msg import Clock
 
 from formation_bag import iter_raw_messages, message_class, normalize_qos, open_raw
 from formation_ros.names import CLOCK as CLOCK_TOPIC
-from formation_ros.polled import POLLED_SUFFIX
 
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
                        durability=DurabilityPolicy.VOLATILE)
@@ -248,10 +246,9 @@ class BagReplayer:
         if not present:
             return False, f'node {full} is not in the graph'
         mine = []
-        names_of_node = (name, name + POLLED_SUFFIX)      # the node, and its polled inputs (formation_ros.polled)
         for topic, pub in self._pubs.items():
             subs = self.node.get_subscriptions_info_by_topic(topic)
-            if any(s.node_name in names_of_node and s.node_namespace == namespace for s in subs):
+            if any(s.node_name == name and s.node_namespace == namespace for s in subs):
                 mine.append(topic)
                 if pub.get_subscription_count() < len(subs):
                     return False, f'{topic}: {pub.get_subscription_count()} of {len(subs)} subscribers matched'

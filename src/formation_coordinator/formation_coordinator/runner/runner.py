@@ -13,7 +13,6 @@ docs/faults.md).
 from __future__ import annotations
 
 import json
-import os
 import pathlib
 import shutil
 import signal
@@ -25,7 +24,8 @@ import yaml
 
 from formation_bag import metadata_topics, read_metadata
 from formation_core.scenario import Scenario, load_scenario
-from formation_ros import levers, names
+from formation_ros import names
+from formation_ros.config import DEFAULT_EXECUTOR, EXECUTOR_PARAMETER
 
 from range_sensor_sim.config import sensor_parameters
 from robot_agent.config import robot_parameters
@@ -45,10 +45,13 @@ def write_params_file(path: pathlib.Path, node: str, params: dict) -> pathlib.Pa
     return path
 
 
-def robot_params_file(scenario: Scenario, robot_id: int, path: pathlib.Path, clock: str = 'wall') -> pathlib.Path:
-    """Write robot ``robot_id``'s ``--params-file`` (node ``/robot_<id>/robot_agent``)."""
+def robot_params_file(scenario: Scenario, robot_id: int, path: pathlib.Path, clock: str = 'wall',
+                      executor: str = DEFAULT_EXECUTOR) -> pathlib.Path:
+    """Write robot ``robot_id``'s ``--params-file`` (node ``/robot_<id>/robot_agent``; ``executor``:
+    the process's executor, formation_ros.node_main)."""
     params = robot_parameters(scenario, robot_id, clock)
     params['use_sim_time'] = clock == 'lockstep'
+    params[EXECUTOR_PARAMETER] = executor
     return write_params_file(path, f'{names.robot_namespace(robot_id)}/robot_agent', params)
 
 
@@ -223,7 +226,7 @@ def _run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domai
     try:
         sc = str(scenario_copy)
         ids = [int(i) for i in scenario.ids]
-        common = {'use_sim_time': lockstep}
+        common = {'use_sim_time': lockstep, EXECUTOR_PARAMETER: options.executor}
         clock = {'clock_mode': options.clock}
 
         def launch(name: str, argv: Callable[[int], list[str]]) -> None:
@@ -257,10 +260,9 @@ def _run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domai
                                                                       'use_sim_time': False}, recorder_resume)
         back['recorder'] = lambda since: _bag_files(out / 'bag') > bag_files_before[0]
         local_ids = [i for i in ids if i not in options.external_robots]
-        # A batched robot_host steps its robots from /formation/neighbour_sets and, in lock-step, reports
-        # them in one /formation/robot_states per tick (robot_agent.host).
-        batched = options.hosting == 'shared' and levers.enabled_in(os.environ, 'batched_host')
-        hosted = tuple(local_ids) if batched else ()
+        # A robot_host steps its robots from /formation/neighbour_sets (which the sensor then
+        # publishes) and, in lock-step, reports them in one /formation/robot_states per tick (robot_agent.host).
+        hosted = tuple(local_ids) if options.hosting == 'shared' else ()
         status_batch = hosted if lockstep else ()
         start_node('leader', 'formation_coordinator', 'leader', leader_parameters(
             sc, options.clock, duration, options.step_timeout, options.real_time_factor, start_on_command=True,
@@ -302,7 +304,8 @@ def _run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domai
         if options.hosting == 'process':
             exe = str(find_executable('robot_agent', 'robot_agent'))
             for robot_id in local_ids:
-                params = robot_params_file(scenario, robot_id, params_dir / f'robot_{robot_id}.yaml', options.clock)
+                params = robot_params_file(scenario, robot_id, params_dir / f'robot_{robot_id}.yaml', options.clock,
+                                           options.executor)
                 name = f'robot_{robot_id}'
                 launch(name, lambda n, robot_id=robot_id, name=name, params=params: [
                     exe, '--ros-args', '-r', f'__ns:={names.robot_namespace(robot_id)}', '--params-file', str(params),
@@ -336,14 +339,10 @@ def _run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domai
         # class and the recorder hears every topic; 2. start; 3. every robot tracks.
         reporting = watcher.ready if lockstep else watcher.reporting
         # Lock-step: tick 0 is announced until the start; start once the bag holds it on every topic
-        # but those sent only on demand (formation_ros.demand: nothing the recorder alone asks for).
-        on_demand = set()
-        if levers.enabled_in(os.environ, 'on_demand'):
-            on_demand = {names.robot_topic(i, names.REFERENCE) for i in ids}
-            on_demand |= {names.robot_topic(i, names.NEIGHBOURS) for i in hosted}
-        graph_topics = [names.LEADER_STATE, names.SENSING_GRAPH, names.FORMATION_STATUS, names.NEIGHBOUR_SETS,
-                        *([names.ROBOT_STATES] if status_batch else []),
-                        *(t for i in ids for t in names.robot_topics(i) if t not in on_demand)]
+        # of the run (a robot's optional reference, a copy of its status's, is not waited for).
+        graph_topics = [names.LEADER_STATE, names.SENSING_GRAPH, names.FORMATION_STATUS,
+                        *([names.NEIGHBOUR_SETS] if hosted else []), *([names.ROBOT_STATES] if status_batch else []),
+                        *(t for i in ids for t in names.robot_topics(i))]
 
         missing_in_bag: list = [-1.0, graph_topics]    # (when read [s; monotonic], topics): read once a second
 
