@@ -2,7 +2,7 @@
 
 The ``fuzzer`` node publishes, on every topic that a node of the graph subscribes to, ten times
 the topic's rate of bad messages for 10 s: random bytes, truncated CDR and huge length fields
-(rclpy drops them before any callback; a polled input refuses and counts them), NaN and infinite
+(rclpy drops them before any callback), NaN and infinite
 fields, wrong frames, unknown and negative ids, neighbour sets naming their observer or a robot
 twice, arrays of mismatched and huge length, stamps 10^3-10^6 s off. Every node stays up (the
 run ends normally: the runner fails a run whose node exits), counts what it dropped, and the
@@ -122,12 +122,6 @@ def test_fuzzed_messages_are_dropped_and_the_formation_still_converges(tmp_path,
 
 # --- the fuzzer never sends a message a receiver should take ---------------------------------------
 
-#: What wall-time nodes decode with rosbags: through formation_ros.polled (the leader state, statuses,
-#: poses) and formation_ros.wire (a robot's neighbour set).
-ROSBAGS_TYPES = ('formation_msgs/msg/LeaderState', 'formation_msgs/msg/RobotStatus', 'geometry_msgs/msg/PoseStamped',
-                 'formation_msgs/msg/NeighbourSet')
-
-
 def _receiver_check(msgtype: str, topic_robot: int, ids):
     """What a node of the graph checks on a message of ``msgtype`` (the same conversions it uses)."""
     if msgtype == 'geometry_msgs/msg/PoseStamped':
@@ -156,16 +150,13 @@ def test_every_fuzzed_message_breaks_a_rule_its_receiver_checks(in_process, topi
     """Each message of the fuzzer's pools, with its header stamp written as at publication, is
     undecodable or refused by the receiver's own checks (BadMessage): so a run that converges under
     the fuzzer converges because the receivers drop what they must, not because nothing was bad.
-    With each decoder a receiver may use: rclpy's (a callback) and, for the types that are taken
-    serialized on wall time, rosbags' (formation_bag.CdrCodec)."""
+    Decoded as every receiver decodes: by rclpy, for a callback."""
     fuzzer = in_process.add(FuzzerNode, scenario_file=str(SCENARIO), seed=3)
     pool = fuzzer._pool(topic, msgtype)
     check = _receiver_check(msgtype, 1, [int(i) for i in HEX.ids])
     now = time.time()
     fresh = struct.pack('<iI', *stamp_parts(now))
     decoders = {'rclpy': functools.partial(deserialize_message, message_type=message_class(msgtype))}
-    if msgtype in ROSBAGS_TYPES:
-        decoders['rosbags'] = CdrCodec(msgtype).decode
     for decoder, decode in decoders.items():
         refused: dict[str, int] = {}
         for kind, data, patch in pool.entries:

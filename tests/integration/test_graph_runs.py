@@ -57,15 +57,15 @@ def test_recorded_bag_reads_back_completely(triangle_run):
     assert metadata['version'] == 9 and metadata['storage_identifier'] == 'mcap'
     expected = {t['topic_metadata']['name']: t['message_count'] for t in metadata['topics_with_message_count']}
     wanted = {'/formation/leader', '/formation/status', '/formation/sensing_graph'} | {
-        f'/robot_{i}/{n}' for i in (1, 2, 3) for n in ('pose', 'reference', 'status', 'neighbours')}
+        f'/robot_{i}/{n}' for i in (1, 2, 3) for n in ('pose', 'status', 'neighbours')}
     assert wanted <= set(expected), sorted(expected)
     decoded: dict[str, int] = {}
     for topic, msgtype, _, msg in read_bag(bag):
         decoded[topic] = decoded.get(topic, 0) + 1
         assert type(msg).__name__ == msgtype.replace('/', '__'), (topic, msgtype, type(msg))
-    # The references are sent on demand (formation_ros.demand): only the recorder listened, so their
-    # topics are in the bag without a message; every other topic's count is what the bag holds.
-    assert {t for t, c in expected.items() if c == 0} == {f'/robot_{i}/reference' for i in (1, 2, 3)}, expected
+    # A robot's reference (a copy of its status's) is not sent by default: at most its topic is in the
+    # bag, without a message; every other topic's count is what the bag holds.
+    assert {t for t, c in expected.items() if c == 0} <= {f'/robot_{i}/reference' for i in (1, 2, 3)}, expected
     assert decoded == {t: c for t, c in expected.items() if c} == {t: c for t, c in topic_counts(bag).items() if c}
     assert summary['message_counts'] == decoded
     with Reader(bag) as reader:

@@ -83,6 +83,22 @@ def test_a_3d_run_at_25_hz_ends_on_its_last_tick(tmp_path):
     assert last_status_tick < 175, last_status_tick          # the monitor's last sample is not the end
 
 
+@pytest.mark.parametrize('executor, hosting', [('events', 'process'), ('single_threaded', 'process'),
+                                               ('single_threaded', 'shared')])
+def test_a_run_on_either_executor_equals_batch(executor, hosting, tmp_path):
+    """``--executor`` reaches every node process (each logs the executor it spins in), and either
+    executor runs the graph the batch simulator's way."""
+    out = tmp_path / 'run'
+    summary = run_lockstep(CONFIG / 'triangle.yaml', out, EQUALITY_DURATION_S, executor=executor, hosting=hosting)
+    assert_equals_batch(CONFIG / 'triangle.yaml', out, EQUALITY_DURATION_S, summary)
+    logs = sorted((out / 'logs').glob('*.log'))
+    robots = ['robot_host'] if hosting == 'shared' else ['robot_1', 'robot_2', 'robot_3']
+    assert {p.stem for p in logs} >= {'recorder', 'leader', 'monitor', 'range_sensor_sim', *robots}
+    for log in logs:
+        if log.stem != 'respawn':
+            assert f'in the {executor} executor' in log.read_text(), log.name
+
+
 @pytest.mark.parametrize('name', ['hexagon_mixed', 'hexagon_local', 'triangle_noisy'])
 def test_a_batched_robot_host_equals_batch(name, tmp_path):
     """Every robot in one robot_host, stepped in one batch per tick from /formation/neighbour_sets and
@@ -92,15 +108,15 @@ def test_a_batched_robot_host_equals_batch(name, tmp_path):
     assert processes_mentioning(str(out)) == []
     assert 'stepped in one batch' in (out / 'logs' / 'robot_host.log').read_text()
     scenario, _ = assert_equals_batch(CONFIG / f'{name}.yaml', out, EQUALITY_DURATION_S, summary)
-    # Only the recorder listened to the robots' own sets and references (formation_ros.demand): none was
-    # sent; the batch of sets and every status were, all recorded.
+    # Every robot's own set goes out besides the batch (one topic per datum, whoever listens); a
+    # robot's reference, a copy of its status's, does not by default. All of it recorded.
     counts = summary['recorder_counts']
     ticks = int(round(EQUALITY_DURATION_S * scenario.rates.control_hz))
     for i in scenario.ids:
-        for topic in (names.NEIGHBOURS, names.REFERENCE):
-            assert counts[names.robot_topic(i, topic)]['published'] == 0, (i, topic)
-        status = counts[names.robot_topic(i, names.STATUS)]
-        assert status['recorded'] == status['published'] >= ticks, (i, status)
+        assert counts.get(names.robot_topic(i, names.REFERENCE), {'published': 0})['published'] == 0, i
+        for topic in (names.NEIGHBOURS, names.STATUS):
+            c = counts[names.robot_topic(i, topic)]
+            assert c['recorded'] == c['published'] >= ticks, (i, topic, c)
     for batch in (names.NEIGHBOUR_SETS, names.ROBOT_STATES):      # what the host and its readers take
         assert counts[batch]['recorded'] == counts[batch]['published'] >= ticks, (batch, counts[batch])
     assert summary['messages_lost'] == 0

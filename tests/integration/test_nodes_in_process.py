@@ -8,6 +8,7 @@ No process is spawned; DDS is used (run under the graph lock like the other inte
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -290,3 +291,57 @@ def test_markers_reject_a_rate_out_of_range(in_process):
         in_process.add(MarkersNode, scenario_file=str(TRIANGLE), rate_hz=-1.0)
     with pytest.raises(ConfigError, match='rate_hz'):
         in_process.add(MarkersNode, scenario_file=str(TRIANGLE), rate_hz=math.inf)
+
+
+# --- the executor a node process spins in ---------------------------------------------------------
+
+@pytest.mark.parametrize('executor, executor_class', [('events', 'EventsExecutor'),
+                                                      ('single_threaded', 'SingleThreadedExecutor')])
+def test_the_executor_parameter_picks_the_executor_and_the_node_runs_in_it(in_process, executor, executor_class):
+    """``executor`` (formation_ros.node_main.executor_kind): a wall-time sensor spun by the executor
+    it names senses a robot's pose and publishes its set and the graph every tick."""
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+
+    from formation_ros.node_main import executor_kind, make_executor
+
+    sensor = RangeSensorSimNode(context=in_process.context, parameter_overrides=[
+        Parameter(k, value=v) for k, v in {'robot_ids': [1, 2], 'sensing_ranges_m': [3.0, 3.0], 'rate_hz': 20.0,
+                                           'dimension': 2, 'clock_mode': 'wall', 'executor': executor}.items()])
+    probe = Node('executor_probe', context=in_process.context)
+    in_process.nodes += [sensor, probe]                  # destroyed with the graph; spun only here
+    kind = executor_kind(sensor)
+    spinner = make_executor(kind, context=in_process.context)
+    try:
+        assert (kind, type(spinner).__name__) == (executor, executor_class)
+        pubs = [probe.create_publisher(PoseStamped, names.robot_topic(i, names.POSE), STREAM_QOS) for i in (1, 2)]
+        sets = collect(probe, NeighbourSet, names.robot_topic(1, names.NEIGHBOURS), STREAM_QOS)
+        graphs = collect(probe, SensingGraph, names.SENSING_GRAPH, STREAM_QOS)
+        spinner.add_node(sensor)
+        spinner.add_node(probe)
+        deadline, next_pose = time.monotonic() + DEADLINE_S, 0.0
+        while not (sets and sets[-1].ids.tolist() == [2] and len(graphs) >= 5):
+            assert time.monotonic() < deadline, (f'no sensing in the {executor} executor within {DEADLINE_S} s: '
+                                                 f'{len(sets)} sets, {len(graphs)} graphs, pose readers '
+                                                 f'{[p.get_subscription_count() for p in pubs]}')
+            if time.monotonic() >= next_pose:             # poses at the sensor's rate, as robots send them
+                next_pose = time.monotonic() + 0.05
+                stamp = probe.get_clock().now().to_msg()
+                for i, pub in zip((1, 2), pubs):
+                    pub.publish(pose_stamped([float(i - 1), 0.0], stamp))
+            spinner.spin_once(timeout_sec=0.01)
+        assert math.isclose(float(sets[-1].positions[0]), 1.0)      # robot 2, 1 m from robot 1
+    finally:
+        spinner.shutdown(timeout_sec=1.0)
+
+
+def test_an_unknown_executor_parameter_is_a_config_error_naming_it(in_process):
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+
+    from formation_ros.node_main import executor_kind
+
+    node = Node('bad_executor', context=in_process.context, parameter_overrides=[Parameter('executor', value='multi')])
+    in_process.nodes.append(node)
+    with pytest.raises(ConfigError, match=r"executor must be one of events, single_threaded, got 'multi'"):
+        executor_kind(node)

@@ -211,7 +211,7 @@ def test_replay_is_byte_identical_in_order_and_on_time(triangle_bag, tmp_path, m
     assert codes['recorder'] == 0, recorder.log_tail(30)
     counts = {t: len(v) for t, v in original.items()}
     # Every topic of the bag is replayed, those recorded without a message (a robot's `reference`,
-    # published on demand, has no subscriber but the recorder in a wall run) with 0.
+    # a copy of its status's, is not sent by default) with 0.
     assert result.published == {**{t: 0 for t in metadata_topics(triangle_bag)}, **counts} and not result.interrupted
     assert result.unacked_topics == []
     replayed = by_topic(new_bag)

@@ -5,8 +5,7 @@ count (the publishers' sequence numbers against what it wrote, ``summary.json``)
 message of every topic reached the bag. And one robot node in this process, fed by hand: it steps
 once per neighbour set, publishes its pose half a period after the set's stamp (its timer wakes
 once a set), and once the sets stop its timer steps it until the inputs are stale, then it holds.
-Its leader state is polled when it steps (formation_ros.polled): the newest one, once. The polled
-statuses of the leader and the monitor, and a wall-time sensor's polled poses, likewise.
+A wall-time sensor senses each robot's newest pose, taken by its own callbacks.
 """
 
 from __future__ import annotations
@@ -21,15 +20,13 @@ import yaml
 from formation_msgs.msg import LeaderState, NeighbourSet, RobotStatus
 from geometry_msgs.msg import PoseStamped
 from rclpy.duration import Duration
-from rclpy.serialization import serialize_message
 
 from formation_bag import topic_counts
 from formation_core.ring import ring_scenario_data
 from formation_ros import codes, names
 from formation_ros import conversions as conv
 from formation_ros.messages import pose_stamped
-from formation_ros.polled import LatestSample, LatestSamples
-from formation_ros.qos import LATEST_QOS, STREAM_QOS
+from formation_ros.qos import STREAM_QOS
 from range_sensor_sim.node import RangeSensorSimNode
 from robot_agent.node import RobotAgentNode
 
@@ -54,23 +51,16 @@ def test_a_ten_robot_wall_time_run_loses_nothing(hosting, run_graph, tmp_path):
     counts = summary['recorder_counts']
     streams = {names.LEADER_STATE, names.SENSING_GRAPH, names.FORMATION_STATUS,
                *(names.robot_topic(i, t) for i in range(n) for t in (names.POSE, names.STATUS))}
-    # Published on demand (formation_ros.demand): only the recorder listens, and the status, the
-    # batched sets or the per-robot sets hold the same, so none is sent; the recorder subscribes
-    # all the same.
-    on_demand = {names.robot_topic(i, names.REFERENCE) for i in range(n)}
     if hosting == 'process':                      # each robot process subscribes to its own set
         streams |= {names.robot_topic(i, names.NEIGHBOURS) for i in range(n)}
-        on_demand.add(names.NEIGHBOUR_SETS)       # no robot_host: the batch repeats those sets
-    else:                                         # the host steps its robots from the batch
-        streams.add(names.NEIGHBOUR_SETS)
-        on_demand |= {names.robot_topic(i, names.NEIGHBOURS) for i in range(n)}
-    assert streams | on_demand <= set(counts), sorted((streams | on_demand) - set(counts))
+        assert names.NEIGHBOUR_SETS not in counts  # one topic per datum: no batch without a robot_host
+    else:                                         # the host steps its robots from the batch; every set goes out too
+        streams |= {names.NEIGHBOUR_SETS, *(names.robot_topic(i, names.NEIGHBOURS) for i in range(n))}
+    assert streams <= set(counts), sorted(streams - set(counts))
     for topic in streams:
         c = counts[topic]
         assert c['published'] is not None and c['published'] > 0, (topic, c)
         assert (c['recorded'], c['lost']) == (c['published'], 0), (topic, c)
-    for topic in on_demand:
-        assert (counts[topic]['published'], counts[topic]['lost']) == (0, 0), (topic, counts[topic])
     assert summary['messages_lost'] == 0
     assert summary['messages_published'] == sum(c['published'] for c in counts.values())
     # The count is the recorder's, the bag agrees with it.
@@ -188,105 +178,8 @@ def test_a_wall_time_robot_steps_once_per_neighbour_set_and_holds_when_they_stop
     assert robot.config.robot_id == ROBOT_ID
 
 
-def test_a_polled_leader_state_is_handed_over_newest_first_and_once(in_process):
-    """formation_ros.polled: what a wall-time robot process reads its leader state through."""
-    owner = in_process.probe('owner')
-    polled = LatestSample(owner, LeaderState, names.LEADER_STATE, LATEST_QOS)
-    try:
-        assert polled.node.get_name() == 'owner_polled'
-        sender = in_process.probe('sender')
-        pub = sender.create_publisher(LeaderState, names.LEADER_STATE, STREAM_QOS)
-        in_process.spin_until(lambda: pub.get_subscription_count() == 1, DEADLINE_S, 'the polled reader to match')
-        assert polled.take() is None
-        sent_ns = time.time_ns()
-        for s0 in (1.0, 2.0, 3.0):
-            msg = LeaderState()
-            conv.fill_leader_state(msg, sender.get_clock().now().to_msg(), s0, 0.0, 0.0, True, np.zeros(2),
-                                   np.zeros(2), 1, [])
-            pub.publish(msg)
-        time.sleep(1.0)                                                  # delivered within it on one host
-        msg, received_ns = polled.take()
-        assert msg.s0 == 3.0                                             # keep last 1: the newest only
-        assert sent_ns <= received_ns <= time.time_ns()
-        assert polled.take() is None                                     # handed over once
-    finally:
-        polled.destroy()
-
-
-def test_a_polled_sample_that_does_not_decode_is_refused_and_the_next_one_taken(in_process):
-    """Polled inputs are taken serialized and decoded by rosbags (the rosbags_decode lever): bytes
-    that are not a LeaderState are a BadMessage naming the type, where rclpy's take drops them silently."""
-    owner = in_process.probe('owner')
-    polled = LatestSample(owner, LeaderState, names.LEADER_STATE, LATEST_QOS)
-    try:
-        sender = in_process.probe('sender')
-        pub = sender.create_publisher(LeaderState, names.LEADER_STATE, STREAM_QOS)
-        in_process.spin_until(lambda: pub.get_subscription_count() == 1, DEADLINE_S, 'the polled reader to match')
-        msg = LeaderState()
-        conv.fill_leader_state(msg, sender.get_clock().now().to_msg(), 4.0, 0.5, 0.0, True, np.zeros(2),
-                               np.zeros(2), 1, [7])
-        good = serialize_message(msg)
-        for bad in (good[:30], b'\x00\x01\x00\x00' + bytes(range(200, 240))):
-            pub.publish(bad)
-            time.sleep(0.5)
-            with pytest.raises(conv.BadMessage, match='not a serialized formation_msgs/msg/LeaderState'):
-                polled.take()
-            assert polled.take() is None                                 # refused once, then gone
-        pub.publish(good)
-        time.sleep(0.5)
-        taken, _ = polled.take()
-        assert (taken.s0, taken.s0_rate, bool(taken.running), list(taken.stale_robot_ids)) == (4.0, 0.5, True, [7])
-        assert conv.leader_arrays(taken)[0] == 4.0                        # the node's checks read it alike
-    finally:
-        polled.destroy()
-
-
-def test_polled_statuses_hand_over_each_robots_newest_once(in_process):
-    """formation_ros.polled.LatestSamples: what the leader and the monitor read the statuses through."""
-    owner = in_process.probe('owner')
-    topics = [names.robot_topic(i, names.STATUS) for i in (3, 4, 5)]
-    polled = LatestSamples(owner, RobotStatus, topics, LATEST_QOS)
-
-    def refuse(k, exc):
-        raise AssertionError(f'status {k} refused: {exc}')
-
-    try:
-        assert polled.node.get_name() == 'owner_polled'
-        sender = in_process.probe('sender')
-        pubs = [sender.create_publisher(RobotStatus, topic, STREAM_QOS) for topic in topics]
-        in_process.spin_until(lambda: all(p.get_subscription_count() == 1 for p in pubs), DEADLINE_S,
-                              'the polled readers to match')
-        taken: list[tuple[int, int, float, int]] = []
-        polled.take(lambda k, msg, received_ns: taken.append((k, msg.robot_id, msg.tracking_error, received_ns)), refuse)
-        assert taken == []
-        sent_ns = time.time_ns()
-        for rho in (0.1, 0.2):                                           # robots 3 and 5, not 4
-            for k in (0, 2):
-                msg = RobotStatus()
-                msg.robot_id, msg.tracking_error = 3 + k, rho
-                pubs[k].publish(msg)
-        time.sleep(1.0)
-        polled.take(lambda k, msg, received_ns: taken.append((k, msg.robot_id, msg.tracking_error, received_ns)), refuse)
-        assert [(k, i, rho) for k, i, rho, _ in taken] == [(0, 3, 0.2), (2, 5, 0.2)]   # in topic order, newest
-        assert all(sent_ns <= t <= time.time_ns() for *_, t in taken)
-        taken.clear()
-        polled.take(lambda *sample: taken.append(sample), refuse)
-        assert taken == []                                               # handed over once
-        for k in (0, 1):
-            msg = RobotStatus()
-            msg.robot_id = 3 + k
-            pubs[k].publish(msg)
-        time.sleep(1.0)
-        polled.take(lambda k, msg, received_ns: taken.append((k, msg.robot_id)), refuse, only=[1])
-        assert taken == [(1, 4)]                                         # only the topics asked for
-        polled.take(lambda k, msg, received_ns: taken.append((k, msg.robot_id)), refuse)
-        assert taken == [(1, 4), (0, 3)]                                 # the other one was left for later
-    finally:
-        polled.destroy()
-
-
 def test_a_wall_time_sensor_senses_each_robots_newest_pose_and_forgets_a_stale_one(in_process):
-    """range_sensor_sim on wall time with its poses polled at the tick (the polled_pose lever)."""
+    """range_sensor_sim on wall time: each pose's callback keeps the newest, the tick senses them."""
     sensor = in_process.add(RangeSensorSimNode, robot_ids=[1, 2], sensing_ranges_m=[3.0, 3.0], rate_hz=RATE_HZ,
                             dimension=2, stale_timeout_s=STALE_S, clock_mode='wall')
     probe = in_process.probe()
@@ -295,9 +188,10 @@ def test_a_wall_time_sensor_senses_each_robots_newest_pose_and_forgets_a_stale_o
     probe.create_subscription(NeighbourSet, names.robot_topic(1, names.NEIGHBOURS), sets.append, STREAM_QOS)
     in_process.spin_until(lambda: all(p.get_subscription_count() for p in pubs.values()) and sets, DEADLINE_S,
                           'the probe and the sensor to match')
-    # Its own node subscribes to no pose: the polled companion does.
-    assert sensor.get_subscriptions_info_by_topic(names.robot_topic(2, names.POSE))[0].node_name == \
-        'range_sensor_sim_polled'
+    # The sensor's own node subscribes (no companion node, nothing outside the executor).
+    assert [i.node_name for i in sensor.get_subscriptions_info_by_topic(names.robot_topic(2, names.POSE))] == \
+        ['range_sensor_sim']
+    assert sensor.count_publishers(names.NEIGHBOUR_SETS) == 0           # no robot_host: no batch
 
     def send(x2: float) -> None:
         stamp = probe.get_clock().now().to_msg()

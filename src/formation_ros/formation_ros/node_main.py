@@ -47,26 +47,22 @@ def make_executor(kind: str = DEFAULT_EXECUTOR, context=None) -> Executor:
     raise ConfigError(f'{EXECUTOR_PARAMETER} must be one of {", ".join(EXECUTORS)}, got {kind!r}')
 
 
-def executor_kind(nodes: list[Node]) -> str:
-    """The ``executor`` parameter of ``nodes`` (declared on each that lacks it, default ``events``):
-    the executor their process spins in.
+def executor_kind(node: Node) -> str:
+    """The ``executor`` parameter of ``node`` (declared if it is not yet, default ``events``): the
+    executor its process spins in (:data:`~formation_ros.config.EXECUTORS`). A process of several
+    nodes (robot_host) reads it from its first node.
 
     Raises:
-        ConfigError: a value is not one of :data:`EXECUTORS`, or the nodes of one process disagree.
+        ConfigError: the value is not one of :data:`~formation_ros.config.EXECUTORS`.
     """
-    kinds = set()
-    for node in nodes:
-        if not node.has_parameter(EXECUTOR_PARAMETER):
-            ParameterReader(node).get(EXECUTOR_PARAMETER, DEFAULT_EXECUTOR,
-                                      'executor the process spins in: events (rclpy.experimental.EventsExecutor) '
-                                      'or single_threaded (rclpy SingleThreadedExecutor)')
-        kinds.add(node.get_parameter(EXECUTOR_PARAMETER).value)
-    for kind in kinds:
-        if kind not in EXECUTORS:
-            raise ConfigError(f'{EXECUTOR_PARAMETER} must be one of {", ".join(EXECUTORS)}, got {kind!r}')
-    if len(kinds) > 1:
-        raise ConfigError(f'the nodes of one process name different executors: {sorted(kinds)}')
-    return kinds.pop() if kinds else DEFAULT_EXECUTOR
+    if not node.has_parameter(EXECUTOR_PARAMETER):
+        ParameterReader(node).get(EXECUTOR_PARAMETER, DEFAULT_EXECUTOR,
+                                  'executor the process spins in: events (rclpy.experimental.EventsExecutor, '
+                                  'the default) or single_threaded (rclpy.executors.SingleThreadedExecutor)')
+    kind = node.get_parameter(EXECUTOR_PARAMETER).value
+    if kind not in EXECUTORS:
+        raise ConfigError(f'{EXECUTOR_PARAMETER} must be one of {", ".join(EXECUTORS)}, got {kind!r}')
+    return kind
 
 
 #: Longest wait of one spin_once [s]: only how soon a shutdown is noticed if nothing else happens.
@@ -144,7 +140,7 @@ def _shutting_down(context) -> bool:
 def spin_nodes(build: Callable[[], list[Node]], name: str, args=None, batch_s: float = 0.0,
                stop: threading.Event | None = None) -> int:
     """Build nodes with ``build()`` and spin them in one executor (:func:`make_executor`, of the
-    kind their ``executor`` parameter names: :func:`executor_kind`) until shutdown.
+    kind the first node's ``executor`` parameter names: :func:`executor_kind`) until shutdown.
 
     ``batch_s`` > 0: :func:`spin_until_shutdown` in batches, with the nodes' ``callbacks_run``
     counts as its progress. SIGINT and SIGTERM then set a stop event instead of rclpy's handler
@@ -161,7 +157,7 @@ def spin_nodes(build: Callable[[], list[Node]], name: str, args=None, batch_s: f
     try:
         try:
             nodes = build()
-            kind = executor_kind(nodes)
+            kind = executor_kind(nodes[0]) if nodes else DEFAULT_EXECUTOR
         except (ConfigError, ScenarioError) as exc:
             rclpy.logging.get_logger(name).fatal(f'invalid configuration: {exc}')
             return 2

@@ -13,7 +13,6 @@ import math
 import re
 from dataclasses import dataclass, field
 
-from formation_bag import BagError, check_output
 from formation_core.scenario import Scenario, load_scenario
 from formation_ros.config import (ConfigError, clock_mode, finite, hosted_parameter, hosted_robot_ids, non_negative,
                                   positive)
@@ -146,6 +145,7 @@ class RecorderConfig:
     def __post_init__(self) -> None:
         if not self.output_dir:
             raise ConfigError('output_dir must be a directory path, got an empty string')
+        from formation_bag import BagError, check_output   # the recorder's own: the live nodes load no bag code
         try:
             check_output(self.output_dir, self.append)
         except BagError as exc:
