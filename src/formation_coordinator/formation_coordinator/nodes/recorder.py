@@ -215,7 +215,7 @@ RESUBSCRIBE_AFTER_S = 4.0
 #: A stream is silent after this many of its own last intervals, if that is longer.
 SILENT_INTERVALS = 10
 #: Attempts in a row (4 + 8 + 16 + 32 + 64 s): a topic that is matched but never published on
-#: (``reference``, sent on demand: formation_ros.demand) stops being tried.
+#: (a publisher created and never used) stops being tried.
 RESUBSCRIBE_ATTEMPTS = 5
 
 
@@ -408,7 +408,7 @@ class RecorderNode(Node):
             if rec.entry.last_publish_ns is not None:
                 rec.recorded_until = rec.entry.last_publish_ns
             self._subscribe(rec)
-            # Debug level: a topic sent only on demand (``reference``) is matched and silent by design.
+            # Debug level: a publisher that never publishes is matched and silent by design.
             self.get_logger().debug(f'{rec.entry.name}: no message {silent_s:.1f} s after matching its publisher(s): '
                                     f'subscribing again (attempt {rec.silence.attempts} of {RESUBSCRIBE_ATTEMPTS})')
 
