@@ -332,7 +332,8 @@ def _run_duration(bag: pathlib.Path) -> float | None:
 
 def _collect(bag: pathlib.Path, scenario: Scenario) -> tuple[dict[str, list], list[int], dict[str, int]]:
     """Decode the topics the analysis uses; messages their type cannot decode (a faulty or hostile
-    publisher's bytes, recorded as received) are skipped and counted per topic."""
+    publisher's bytes, recorded as received), and sensing graphs whose arrays disagree, are skipped
+    and counted per topic."""
     ids = [int(i) for i in scenario.ids]
     status_topics = {names.robot_topic(i, names.STATUS): k for k, i in enumerate(ids)}
     rows: dict[str, list] = {'leader': [], 'graph': [], 'status': [], **{f'robot{k}': [] for k in range(len(ids))}}
@@ -355,8 +356,12 @@ def _collect(bag: pathlib.Path, scenario: Scenario) -> tuple[dict[str, list], li
             rows['leader'].append((conv.stamp_nanoseconds(msg.header.stamp), float(msg.s0), float(msg.rho_a),
                                    *conv.from_point(msg.position), bool(msg.running)))
         elif topic == names.SENSING_GRAPH:
-            adj = conv.graph_adjacency(msg, ids, strict=False)
-            graph_ids, pos, _ = conv.graph_positions(msg)
+            try:
+                adj = conv.graph_adjacency(msg, ids, strict=False)
+                graph_ids, pos, _ = conv.graph_positions(msg)
+            except conv.BadMessage as exc:               # decodable, but not a graph (a fuzzer's arrays)
+                skip(topic, exc)
+                continue
             complete = set(graph_ids.tolist()) >= set(ids) and bool(np.all(np.isfinite(pos)))
             rows['graph'].append((conv.stamp_nanoseconds(msg.header.stamp), adj, complete))
         elif topic == names.FORMATION_STATUS:
