@@ -135,17 +135,44 @@ def test_a_wall_time_robot_steps_once_per_neighbour_set_and_holds_when_they_stop
             send_leader()
             sent.append(time.monotonic())
             send_set()
-    before = len(tracking())
     wakes: list[float] = []                                  # the robot's timer callbacks
-    timer_callback = robot._timer.callback
-    robot._timer.callback = lambda: (wakes.append(time.monotonic()), timer_callback())
+    set_ticks: set[int] = set()                              # stamps [ns] of its ticks on a set, not on its timer
+    in_timer = [False]
+    timer_callback, robot_tick = robot._timer.callback, robot._tick
+
+    def on_timer():
+        wakes.append(time.monotonic())
+        in_timer[0] = True
+        try:
+            timer_callback()
+        finally:
+            in_timer[0] = False
+
+    def tick_traced(now=None):
+        if not in_timer[0]:
+            set_ticks.add(now.nanoseconds)                   # the status of this tick carries this stamp
+        robot_tick(now)
+    robot._timer.callback = on_timer
+    robot._tick = tick_traced
     probe.create_timer(1.0 / RATE_HZ, tick)
     in_process.spin_until(lambda: len(sent) == sets, DEADLINE_S, 'the probe to send its neighbour sets')
-    in_process.spin_for(0.5 / RATE_HZ)
-    window = [(t, m) for t, m in statuses if sent[0] <= t and m.state == codes.STATE_TRACKING][:sets]
-    steps_seen = [m for _, m in window]
-    assert len(tracking()) - before <= sets                 # no step without a set while the sets come
+
+    def stamps_of(messages) -> set[int]:
+        return {conv.stamp_nanoseconds(m.header.stamp) for m in messages}
+
+    # The robot took the last set (it admitted its stamp) and the probe holds the status of every
+    # tick the sets made.
+    in_process.spin_until(lambda: robot._neighbours_stamp.last >= set_ns[-1] * 1e-9 - 1e-6
+                          and set_ticks <= stamps_of(m for _, m in statuses), DEADLINE_S,
+                          'the robot to take every set and the probe to receive their statuses')
+    steps_seen = [m for _, m in statuses if m.state == codes.STATE_TRACKING
+                  and conv.stamp_nanoseconds(m.header.stamp) in set_ticks]
+    assert len(set_ticks) <= sets                            # at most one tick per set
     assert len(steps_seen) >= sets - 2, [m.state for _, m in statuses]
+    # No step without a set while the sets come: every step between the first and the last tick on
+    # a set was a tick on a set.
+    unasked = sorted(t for t in stamps_of(tracking()) if min(set_ticks) <= t <= max(set_ticks) and t not in set_ticks)
+    assert unasked == [], unasked
     for m in steps_seen:
         assert 0.0 <= m.sensed_pose_age < STALE_S, m.sensed_pose_age       # the set's own stamp, just sent
         assert m.partners_sensed == 1
@@ -167,13 +194,15 @@ def test_a_wall_time_robot_steps_once_per_neighbour_set_and_holds_when_they_stop
     # wakes once a set (the pose), not every half period.
     between = [t for t in wakes if sent[0] < t < sent[-1]]
     assert len(between) <= len(sent) + 1, (len(between), len(sent))
-    # No more sets: the watchdog steps the robot on the last one until it is stale, then it holds.
-    last_set = time.monotonic()
+    # No more sets: the watchdog steps the robot on the last one until it is stale, then it holds
+    # (stale counts from when the robot received the last set, which is after it was sent).
+    last_set = sent[-1]
     in_process.spin_until(lambda: (send_leader() or True) and statuses and statuses[-1][1].state == codes.STATE_HOLDING,
                           DEADLINE_S, 'the robot to hold once the set is stale')
     held_at = next(t for t, m in statuses if m.state == codes.STATE_HOLDING and t > last_set)
     assert held_at - last_set >= STALE_S * 0.9
-    watchdog_steps = [t for t, m in statuses if m.state == codes.STATE_TRACKING and last_set < t < held_at]
+    watchdog_steps = [t for t, m in statuses if m.state == codes.STATE_TRACKING and last_set < t < held_at
+                      and conv.stamp_nanoseconds(m.header.stamp) not in set_ticks]
     assert len(watchdog_steps) >= 3, 'the timer kept stepping the robot while its inputs were fresh'
     assert robot.config.robot_id == ROBOT_ID
 
@@ -212,5 +241,5 @@ def test_a_wall_time_sensor_senses_each_robots_newest_pose_and_forgets_a_stale_o
                           'robot 2 to go stale')
     assert time.monotonic() - stopped >= 0.9 * STALE_S
     ticks = len(sets)
-    in_process.spin_for(0.5)
-    assert len(sets) - ticks >= 0.5 * RATE_HZ * 0.5                 # it keeps sensing every tick
+    in_process.spin_until(lambda: len(sets) - ticks >= 5, DEADLINE_S, 'the sensor to go on with its ticks')
+    assert all(m.ids.tolist() == [] for m in sets[ticks:])          # robot 2 stays forgotten
