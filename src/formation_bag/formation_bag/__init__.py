@@ -14,8 +14,8 @@ Modules, each with one job:
   a codec of its serialized CDR.
 
 Imports mcap, rosbags and yaml; never rclpy. The names below are importable from here, each
-module loaded when one of its names is first used (``__getattr__``): a node that only decodes
-samples (formation_ros.polled) loads :mod:`.msgtypes`, not the writer, the reader and mcap.
+module loaded when one of its names is first used (``__getattr__``): a node that only needs a
+message's definition (the live view) loads :mod:`.msgtypes`, not the writer, the reader and mcap.
 """
 
 from __future__ import annotations

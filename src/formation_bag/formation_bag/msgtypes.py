@@ -113,10 +113,7 @@ class CdrCodec:
 
     The dataclasses have the fields of the generated classes by name (primitive arrays as numpy
     arrays), so what reads or fills fields by name (formation_ros.conversions) works on them
-    alike. A serialized take and this decoding cost about half of rclpy's take of its generated
-    objects, and encoding here then publishing the bytes less than rclpy's publish of its object
-    (bench/tick_costs.py): a node's hot paths take and send
-    serialized messages (formation_ros.polled, formation_ros.wire). The definitions come from
+    alike: recorded bytes are read with it without a ROS workspace. The definitions come from
     :func:`message_definition` (``LookupError`` if a .msg file is missing).
 
     The bytes equal rclpy's but for padding: rosbags writes zeros where Fast CDR leaves the
