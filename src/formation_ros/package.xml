@@ -10,7 +10,6 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
-  <exec_depend>formation_bag</exec_depend>
   <exec_depend>formation_core</exec_depend>
   <exec_depend>formation_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>

@@ -56,9 +56,8 @@ class RobotAgentNode(Node):
         qos, inputs = stream_qos(cfg.clock_mode), input_qos(cfg.clock_mode)
         self._pose_pub = self.create_publisher(PoseStamped, names.POSE, qos)
         self._status_pub = self.create_publisher(RobotStatus, names.STATUS, qos)
-        # The reference goes out only with publish_reference (the status carries it anyway); the
-        # topic is advertised either way, as the runner's recorder check lists every robot topic.
-        self._ref_pub = self.create_publisher(PoseStamped, names.REFERENCE, qos)
+        # The reference (for RViz) only with publish_reference: the status carries it anyway.
+        self._ref_pub = self.create_publisher(PoseStamped, names.REFERENCE, qos) if cfg.publish_reference else None
         self._neighbours_stamp, self._leader_stamp = conv.StampGuard(), conv.StampGuard()   # wall time
         if not hosted:
             self.create_subscription(NeighbourSet, names.NEIGHBOURS, self._on_neighbours, inputs)
@@ -164,7 +163,7 @@ class RobotAgentNode(Node):
             self._pose_pub.publish(fill_pose_stamped(PoseStamped(), pose.position,
                                                      stamp if pose.stamp is None else pose.stamp, yaw=pose.heading))
         if report.status:
-            if self.config.publish_reference:
+            if self._ref_pub is not None:
                 self._ref_pub.publish(fill_pose_stamped(PoseStamped(), report.reference, stamp))
             self._status_pub.publish(self.status_message(report, stamp))
         if report.command is not None:
