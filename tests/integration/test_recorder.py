@@ -483,8 +483,8 @@ class _BatchGate:
 
 
 def test_a_batched_spin_runs_what_came_meanwhile_in_one_go(in_process, monkeypatch):
-    """formation_ros.node_main.spin_until_shutdown(batch_s=...): the recorder's drained_recorder
-    lever. Ten messages on each of two topics, acknowledged by the subscriber while the spin
+    """formation_ros.node_main.spin_until_shutdown(batch_s=...): how the recorder
+    spins. Ten messages on each of two topics, acknowledged by the subscriber while the spin
     sleeps out its batch period, run no callback until the batch, and then all of them in that one
     batch, each topic in order (one wake per batch, not one per message); the loop ends when the
     context shuts down. The batch's sleep is gated by the test (:class:`_BatchGate`), so nothing

@@ -177,7 +177,7 @@ def test_a_wall_time_robot_steps_once_per_neighbour_set_and_holds_when_they_stop
         assert 0.0 <= m.sensed_pose_age < STALE_S, m.sensed_pose_age       # the set's own stamp, just sent
         assert m.partners_sensed == 1
     # The pose goes out after the step, half a period after the stamp of the set it stepped on
-    # (the phased_pose lever; the timer, reset by the step), before the next set.
+    # (the robot's timer, reset by the step), before the next set.
     step_ns = [conv.stamp_nanoseconds(m.header.stamp) for m in steps_seen]
     pose_ns = sorted(conv.stamp_nanoseconds(p.header.stamp) for p in poses)
     after_set = []

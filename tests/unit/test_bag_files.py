@@ -353,7 +353,7 @@ def test_message_definition_of_an_installed_type_decodes_like_the_typestore():
 
 
 def test_cdr_codec_reads_what_rclpy_serializes_and_refuses_what_is_not_a_message():
-    """CdrCodec.decode (what polled inputs and a robot's neighbour sets decode with): the fields of
+    """CdrCodec.decode (what reads recorded bytes without a workspace): the fields of
     rclpy's CDR, by name, an empty set's trailing padding and bytes after the last field ignored as
     rclpy ignores them; bytes that are no such message are a ValueError naming the type."""
     import numpy as np
@@ -391,7 +391,7 @@ def test_cdr_codec_reads_what_rclpy_serializes_and_refuses_what_is_not_a_message
 
 
 def test_cdr_codec_encodes_what_rclpy_reads_back_field_for_field():
-    """CdrCodec.encode (what the rosbags_wire lever publishes): rclpy deserializes every field as
+    """CdrCodec.encode (the inverse of decode): rclpy deserializes every field as
     set, numpy arrays and empty ones included (a status's bytes as long as rclpy's own)."""
     import numpy as np
     from formation_msgs.msg import NeighbourSet, RobotStatus

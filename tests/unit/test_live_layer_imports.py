@@ -33,9 +33,8 @@ LIVE_FILES = sorted([*(SRC / 'formation_ros' / 'formation_ros').glob('*.py'),
 #: Modules no live file imports: the bag package, rosbags, rclpy's private bindings.
 FORBIDDEN = ('formation_bag', 'rosbags', 'rclpy._rclpy_pybind11', 'rclpy.impl')
 
-#: formation_ros modules of the robot node's former hand-made data path (switches, polled inputs,
-#: rosbags CDR, topics published on demand). Only robot_agent may still import them, and each
-#: exists only while it does: once nothing imports one, it is deleted.
+#: formation_ros modules of a former hand-made data path (switches, inputs taken through a private
+#: handle, rosbags CDR on the wire, topics published on demand): none may come back.
 FORMER_PATH = ('levers', 'polled', 'wire', 'demand')
 
 
@@ -56,11 +55,7 @@ def _imports(path: pathlib.Path) -> set[str]:
     return out
 
 
-def _former(path: pathlib.Path) -> bool:
-    return path.parent.name == 'formation_ros' and path.stem in FORMER_PATH
-
-
-@pytest.mark.parametrize('path', [p for p in LIVE_FILES if not _former(p)], ids=lambda p: str(p.relative_to(SRC)))
+@pytest.mark.parametrize('path', LIVE_FILES, ids=lambda p: str(p.relative_to(SRC)))
 def test_a_live_file_imports_no_bag_code_and_no_rclpy_internals(path):
     bad = sorted(m for m in _imports(path) if any(m == f or m.startswith(f + '.') for f in FORBIDDEN))
     assert bad == [], f'{path.relative_to(ROOT)} imports {bad}'
@@ -69,18 +64,11 @@ def test_a_live_file_imports_no_bag_code_and_no_rclpy_internals(path):
         assert private not in text, f'{path.relative_to(ROOT)} uses {private!r} (rclpy internals)'
 
 
-def test_the_former_data_path_is_imported_by_the_robot_node_only_and_exists_only_while_it_is():
-    importers: dict[str, list[str]] = {name: [] for name in FORMER_PATH}
-    for path in sorted(SRC.rglob('*.py')):
-        for module in _imports(path):
-            for name in FORMER_PATH:
-                if module == f'formation_ros.{name}' and not _former(path):
-                    importers[name].append(str(path.relative_to(SRC)))
-    for name, files in importers.items():
-        assert all(f.startswith('robot_agent/') for f in files), (name, files)
-        exists = (SRC / 'formation_ros' / 'formation_ros' / f'{name}.py').is_file()
-        assert exists == bool(files), (f'formation_ros/{name}.py ' + ('is imported by no file: delete it' if exists
-                                       else f'is gone but {files} import it'))
+def test_the_former_data_path_is_gone_and_nothing_imports_it():
+    importers = sorted(f'{path.relative_to(SRC)}: {module}' for path in SRC.rglob('*.py') for module in _imports(path)
+                       if module in {f'formation_ros.{name}' for name in FORMER_PATH})
+    assert importers == []
+    assert [n for n in FORMER_PATH if (SRC / 'formation_ros' / 'formation_ros' / f'{n}.py').exists()] == []
 
 
 LIVE_MODULES = ('formation_ros.node_main', 'formation_ros.qos', 'formation_ros.subscriptions',
