@@ -138,7 +138,7 @@ def test_a_wall_time_robot_steps_once_per_neighbour_set_and_holds_when_they_stop
     wakes: list[float] = []                                  # the robot's timer callbacks
     set_ticks: set[int] = set()                              # stamps [ns] of its ticks on a set, not on its timer
     in_timer = [False]
-    timer_callback, robot_tick = robot._timer.callback, robot._tick
+    timer_callback, robot_tick = robot._timer.callback, robot.robot.wall_tick
 
     def on_timer():
         wakes.append(time.monotonic())
@@ -148,12 +148,12 @@ def test_a_wall_time_robot_steps_once_per_neighbour_set_and_holds_when_they_stop
         finally:
             in_timer[0] = False
 
-    def tick_traced(now=None):
+    def tick_traced(now_ns: int):
         if not in_timer[0]:
-            set_ticks.add(now.nanoseconds)                   # the status of this tick carries this stamp
-        robot_tick(now)
+            set_ticks.add(now_ns)                            # the status of this tick carries this stamp
+        return robot_tick(now_ns)
     robot._timer.callback = on_timer
-    robot._tick = tick_traced
+    robot.robot.wall_tick = tick_traced                      # the Robot piece the node hands each tick to
     probe.create_timer(1.0 / RATE_HZ, tick)
     in_process.spin_until(lambda: len(sent) == sets, DEADLINE_S, 'the probe to send its neighbour sets')
 
