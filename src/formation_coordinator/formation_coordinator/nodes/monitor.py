@@ -8,7 +8,7 @@ pose goes stale is unsensed, hence isolated in the digraph. Messages with unknow
 and counted.
 
 Lock-step (``clock_mode:=lockstep``): each status describes one tick. The monitor's instants are
-the ticks k_j = round(j control_hz / monitor_hz), j = 0, 1, ...; it publishes the state of tick k_j,
+the ticks k_j = round(j control_hz / monitor_hz), j = 0, 1, ... (each tick once); it publishes the state of tick k_j,
 stamped t_k, as soon as it holds every robot's status, the sensing graph and the leader state of
 that tick (never a mix of ticks), every instant in order: a busy monitor is late, never missing
 a sample (a timer on the sim clock would fire once for several skipped periods).
@@ -177,7 +177,8 @@ class MonitorNode(Node):
             self._adjacency = self._graphs[k]
             self._s0, self._x0 = self._leaders[k]
             self._seen[:] = self._ticks.time(k)
-            self._instant += 1
+            while self._instant_tick(self._instant) <= k:  # a monitor faster than the ticks: each tick once
+                self._instant += 1
             after = self._instant_tick(self._instant)
             self._inbox.drop_before(after)
             for store in (self._graphs, self._leaders):
