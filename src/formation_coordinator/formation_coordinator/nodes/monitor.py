@@ -8,10 +8,11 @@ pose goes stale is unsensed, hence isolated in the digraph. Messages with unknow
 and counted.
 
 Lock-step (``clock_mode:=lockstep``): each status describes one tick. The monitor's instants are
-the ticks k_j = round(j control_hz / monitor_hz), j = 0, 1, ... (each tick once); it publishes the state of tick k_j,
-stamped t_k, as soon as it holds every robot's status, the sensing graph and the leader state of
-that tick (never a mix of ticks), every instant in order: a busy monitor is late, never missing
-a sample (a timer on the sim clock would fire once for several skipped periods).
+the ticks k_j = round(j control_hz / monitor_hz), j = 0, 1, ... (each tick once); it publishes
+the state of tick k_j, stamped t_k, as soon as it holds every robot's status, the sensing graph
+and the leader state of that tick (never a mix of ticks), every instant in order: a busy monitor
+is late, never missing a sample (a timer on the sim clock would fire once for several skipped
+periods).
 """
 
 from __future__ import annotations
