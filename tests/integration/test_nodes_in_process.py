@@ -406,3 +406,64 @@ def test_an_unknown_executor_parameter_is_a_config_error_naming_it(in_process):
     in_process.nodes.append(node)
     with pytest.raises(ConfigError, match=r"executor must be one of events, single_threaded, got 'multi'"):
         executor_kind(node)
+
+
+# --- robot_host on wall time ------------------------------------------------------------------------
+
+HOST_SETS, HOST_WARM_SETS = 16, 6
+HOST_STEP_S = 0.035               # longer than half a period at 20 Hz: the deferred poses must not wait for it
+
+
+def test_a_slow_robot_host_still_sends_every_robots_pose_half_a_period_after_each_set(in_process, monkeypatch):
+    """A host whose batch step takes 35 ms (more than half a 50 ms period) sends each robot's deferred
+    pose once per neighbour set, stamped half a period after the set's stamp or later (when it goes out)
+    and received before the probe sends the next set: poses are due at an instant, not a fixed delay after the (late) step, which a timer
+    re-armed by every set would never reach."""
+    from formation_msgs.msg import NeighbourSets
+    from robot_agent.host import BatchStep, RobotHostNode
+
+    run = BatchStep.run
+
+    def slow_run(self, ticks):
+        time.sleep(HOST_STEP_S)
+        run(self, ticks)
+    monkeypatch.setattr(BatchStep, 'run', slow_run)
+    ids = [1, 2, 3]
+    host = in_process.add(RobotHostNode, scenario_file=str(TRIANGLE), robot_ids=ids, clock_mode='wall')
+    in_process.nodes += host.robots
+    probe = in_process.probe()
+    leader_pub = probe.create_publisher(LeaderState, names.LEADER_STATE, STREAM_QOS)
+    sets_pub = probe.create_publisher(NeighbourSets, names.NEIGHBOUR_SETS, STREAM_QOS)
+    poses: dict[int, list[tuple[float, int]]] = {i: [] for i in ids}
+    for i in ids:
+        probe.create_subscription(PoseStamped, names.robot_topic(i, names.POSE),
+                                  functools.partial(lambda i, m: poses[i].append(
+                                      (time.monotonic(), conv.stamp_nanoseconds(m.header.stamp))), i), STREAM_QOS)
+    in_process.spin_until(lambda: matched(leader_pub, sets_pub) and all(
+        probe.count_publishers(names.robot_topic(i, names.POSE)) for i in ids), DEADLINE_S, 'the host and the probe to match')
+    positions = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, 0.8, 0.0]])
+    adjacency = ~np.eye(3, dtype=bool)
+    sent: list[tuple[float, int]] = []
+
+    def tick():
+        now = probe.get_clock().now()
+        leader = LeaderState()
+        conv.fill_leader_state(leader, now.to_msg(), 0.0, 0.0, 0.0, True, np.zeros(2), np.zeros(2), 3, [])
+        leader_pub.publish(leader)
+        if len(sent) < HOST_SETS:
+            msg = NeighbourSets()
+            conv.fill_neighbour_sets(msg, now.to_msg(), np.array(ids), np.full(3, 5.0), adjacency,
+                                     np.broadcast_to(positions[None], (3, 3, 3)), np.ones((3, 3)),
+                                     np.full(3, now.nanoseconds * 1e-9))
+            sets_pub.publish(msg)
+            sent.append((time.monotonic(), now.nanoseconds))
+    probe.create_timer(0.05, tick)
+    in_process.spin_until(lambda: len(sent) == HOST_SETS, DEADLINE_S, 'the probe to send its neighbour sets')
+    half_period_ns = 25_000_000
+    for (_, set_ns), (next_sent, next_ns) in zip(sent[HOST_WARM_SETS:-1], sent[HOST_WARM_SETS + 1:]):
+        for i in ids:
+            between = [(t, s) for t, s in poses[i] if set_ns + half_period_ns - 1_000 <= s < next_ns]   # float seconds
+            assert len(between) == 1, (f'robot {i}: {len(between)} poses stamped from half a period after the set '
+                                       f'of {set_ns} ns to the next; poses {[s - set_ns for _, s in poses[i]][-8:]} '
+                                       'ns from it')
+            assert between[0][0] < next_sent, f'robot {i}: its pose came {between[0][0] - next_sent:.3f} s after the next set'

@@ -166,6 +166,7 @@ class RobotHostNode(Node):
             self.create_subscription(NeighbourSets, names.NEIGHBOUR_SETS, self._on_sets, qos)
             self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader, qos)
             self._timer = self.create_timer(period / 2 if cfg.step_trigger == 'neighbours' else period, self._on_timer)
+            self._timer_period_ns = self._timer.timer_period_ns      # the watchdog's (and the timer trigger's) period
         self.get_logger().info(
             f'hosting {len(cfg.robot_ids)} robots {list(cfg.robot_ids)} from {cfg.scenario_file}, inputs from '
             '/formation/neighbour_sets and one leader subscription, stepped in one batch, robot nodes without '
@@ -244,6 +245,7 @@ class RobotHostNode(Node):
         except conv.BadMessage as exc:
             self.drops('neighbour sets', exc)
             return
+        self._send_due_poses(now_ns)                 # a pose the timer has not sent yet goes before the step
         due = []
         for robot_id, (ids, positions, stamps) in sets.items():
             node = self._by_id.get(robot_id)
@@ -251,7 +253,30 @@ class RobotHostNode(Node):
                 due.append(node)
         if due:
             self._step(due, now_ns)
-            self._timer.reset()                    # the deferred poses half a period from now
+            self._arm_pose_timer(due)
+
+    def _arm_pose_timer(self, stepped: list[RobotAgentNode]) -> None:
+        """After a step on a neighbour set: the deferred poses go out at the instant they are due (half a
+        period after the set's stamp, :meth:`WallSchedule.after_tick`), counted from now, not from the
+        set's arrival, so that however long the step took the timer fires before the next set comes (a
+        timer re-armed for a fixed delay after each set would never fire once a step takes longer than
+        that delay). Poses already due go out now."""
+        due_ns = [node.robot.schedule.pose_due_ns for node in stepped if node.robot.schedule.pose_due]
+        if not due_ns:
+            return
+        now_ns = self.get_clock().now().nanoseconds
+        delay_ns = min(due_ns) - now_ns
+        if delay_ns <= 0:
+            self._send_due_poses(now_ns)
+            delay_ns = self._timer_period_ns
+        self._timer.timer_period_ns = delay_ns
+        self._timer.reset()
+
+    def _send_due_poses(self, now_ns: int) -> None:
+        for node in self.robots:
+            report = node.robot.take_due_pose(now_ns)
+            if report is not None:
+                node.publish(report)
 
     def _on_leader(self, msg: LeaderState) -> None:
         now_ns = self.get_clock().now().nanoseconds
@@ -266,6 +291,9 @@ class RobotHostNode(Node):
 
     def _on_timer(self) -> None:
         now_ns = self.get_clock().now().nanoseconds
+        if self._timer.timer_period_ns != self._timer_period_ns:    # it fired for the deferred poses
+            self._timer.timer_period_ns = self._timer_period_ns
+            self._timer.reset()
         stepping = []
         for node in self.robots:
             action, report = node.robot.on_timer(now_ns)

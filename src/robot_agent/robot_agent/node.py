@@ -37,11 +37,6 @@ CMD_VEL = 'cmd_vel'        # geometry_msgs/Twist, body frame (REP-103); relative
 EXTERNAL_POSE_QOS = qos_profile_sensor_data
 
 
-def stamp_of(ns: int):
-    """The builtin_interfaces/Time of ``ns`` [ns]."""
-    return Time(nanoseconds=ns).to_msg()
-
-
 class RobotAgentNode(Node):
     """One robot. ``hosted``: a :mod:`robot_agent.host` node takes its neighbour set and leader
     state and drives its :attr:`robot`; this node then has no input subscription and no timer."""
@@ -59,6 +54,7 @@ class RobotAgentNode(Node):
         # The reference (for RViz) only with publish_reference: the status carries it anyway.
         self._ref_pub = self.create_publisher(PoseStamped, names.REFERENCE, qos) if cfg.publish_reference else None
         self._neighbours_stamp, self._leader_stamp = conv.StampGuard(), conv.StampGuard()   # wall time
+        self._out = _Outputs()
         if not hosted:
             self.create_subscription(NeighbourSet, names.NEIGHBOURS, self._on_neighbours, inputs)
             self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader, inputs)
@@ -156,18 +152,21 @@ class RobotAgentNode(Node):
     # -- outputs ------------------------------------------------------------------------------------
     def publish(self, report: Report) -> None:
         """Send what ``report`` holds: the pose, the reference (``publish_reference``) and the status,
-        then the base's command; re-arm the timer as it asks."""
-        stamp = stamp_of(report.stamp_ns)
+        then the base's command; re-arm the timer as it asks. Each topic has one message object,
+        filled anew every time (a publish converts the message before it returns)."""
+        out = self._out
+        stamp = out.stamp
+        stamp.sec, stamp.nanosec = divmod(report.stamp_ns, 1_000_000_000)
         if report.pose is not None:
             pose = report.pose
-            self._pose_pub.publish(fill_pose_stamped(PoseStamped(), pose.position,
+            self._pose_pub.publish(fill_pose_stamped(out.pose, pose.position,
                                                      stamp if pose.stamp is None else pose.stamp, yaw=pose.heading))
         if report.status:
             if self._ref_pub is not None:
-                self._ref_pub.publish(fill_pose_stamped(PoseStamped(), report.reference, stamp))
-            self._status_pub.publish(self.status_message(report, stamp))
+                self._ref_pub.publish(fill_pose_stamped(out.reference, report.reference, stamp))
+            self._status_pub.publish(self.fill_status(out.status, report, stamp))
         if report.command is not None:
-            cmd = Twist()
+            cmd = out.command
             cmd.linear.x, cmd.linear.y, cmd.linear.z, cmd.angular.z = report.command
             self._cmd_pub.publish(cmd)
         if report.timer_ns is not None and self._timer is not None:
@@ -175,9 +174,8 @@ class RobotAgentNode(Node):
                 self._timer.timer_period_ns = report.timer_ns
             self._timer.reset()
 
-    def status_message(self, report: Report, stamp) -> RobotStatus:
-        """The RobotStatus of ``report``, stamped ``stamp``."""
-        status = RobotStatus()
+    def fill_status(self, status: RobotStatus, report: Report, stamp) -> RobotStatus:
+        """``status`` (every field set) as the RobotStatus of ``report``, stamped ``stamp``."""
         conv.set_header(status.header, stamp)
         status.robot_id = self.config.robot_id
         status.partners_total = len(self.config.partner_ids)
@@ -190,6 +188,9 @@ class RobotAgentNode(Node):
             status.partners_sensed = int(step.partners_sensed[0])
             status.step_limited = bool(step.limited[0])
             status.path_advance = float(step.path_advance[0])
+        else:
+            status.s_rate = status.gradient_norm = status.local_formation_value = status.path_advance = 0.0
+            status.partners_sensed, status.step_limited = 0, False
         if report.s_rate is not None:
             status.s_rate = report.s_rate
         status.state = report.state
@@ -199,6 +200,14 @@ class RobotAgentNode(Node):
         conv.set_xyz(status.reference, report.reference)
         conv.set_xyz(status.reference_relative, report.reference_relative)
         return status
+
+
+class _Outputs:
+    """The node's outgoing message objects, one per topic, and the stamp they share."""
+
+    def __init__(self) -> None:
+        self.stamp = Time().to_msg()
+        self.pose, self.reference, self.status, self.command = PoseStamped(), PoseStamped(), RobotStatus(), Twist()
 
 
 main = main_for(RobotAgentNode, 'robot_agent')

@@ -147,6 +147,11 @@ class Robot:
         report.timer_ns = wait
         return action, report
 
+    def take_due_pose(self, now_ns: int) -> Report | None:
+        """The deferred pose of the last step if it has not gone out yet (:meth:`due_pose`), else None;
+        a host sends it when its timer is late, before the robot steps again."""
+        return self.due_pose(now_ns) if self.schedule.take_pose_due() else None
+
     def due_pose(self, now_ns: int) -> Report | None:
         """The deferred pose: a simulated plant at the instant it was due (or ``now_ns`` if that is
         earlier), moved along its input; an external base's latest fresh pose with its own stamp."""

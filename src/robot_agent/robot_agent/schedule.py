@@ -88,12 +88,16 @@ class WallSchedule:
         :meth:`watchdog_wait`), :data:`REARM` (sleep until :meth:`watchdog_wait`) or None."""
         if not self.on_neighbours:
             return STEP
-        if self.pose_due:
-            self.pose_due = False
+        if self.take_pose_due():
             return POSE
         if self.watchdog_due(now_ns):
             return STEP
         return None if self.watchdog else REARM
+
+    def take_pose_due(self) -> bool:
+        """Whether the pose of the last step is still to go out; it is then taken (sent by the caller)."""
+        due, self.pose_due = self.pose_due, False
+        return due
 
     def after_tick(self, deferred: bool, now_ns: int, set_stamp_s: float) -> int | None:
         """After a tick at ``now_ns``: the timer's next period [ns], or None to leave it.
