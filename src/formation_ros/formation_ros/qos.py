@@ -17,6 +17,9 @@ Which stream uses which, and why (docs/qos.md has the table):
   leader's and monitor's statuses). A lost or late sample is superseded by the next one within
   a period, instead of being repaired after a heartbeat (Fast DDS: 3 s) and delivered in order
   behind it, which stalls a reliable reader for seconds under load. Matches a reliable writer.
+* ``BATCH_LATEST_QOS`` (best effort, keep last 64): the wall-time input ``/formation/robot_states``,
+  which carries many robots' poses, a robot_host's instants one message each: the newest value
+  of each robot may be in any of the last few messages, so a reader keeps more than one.
 * ``LOCKSTEP_QOS`` (reliable, keep last 1000): every stream of a lock-step run, publishers and
   subscribers, where a node acts on the message with the stamp it expects, never "the
   latest", so nothing may be overwritten before it is taken (1000 ticks of slack).
@@ -28,7 +31,7 @@ Which stream uses which, and why (docs/qos.md has the table):
   that a base driver never receives a command that was meant for an earlier instant.
 * ``LATCHED_QOS``: one-shot commands (the start signal), kept for late joiners.
 
-:func:`stream_qos` and :func:`input_qos` pick the publisher and the control-input profile of a
+:func:`stream_qos`, :func:`input_qos` and :func:`batch_input_qos` pick the publisher and the control-input profile of a
 clock mode, so a node never spells a profile out.
 """
 
@@ -49,6 +52,8 @@ WATCH_QOS = _keep_last(STREAM_DEPTH, ReliabilityPolicy.RELIABLE)
 COMMAND_QOS = _keep_last(10, ReliabilityPolicy.RELIABLE)
 
 LATEST_QOS = _keep_last(1, ReliabilityPolicy.BEST_EFFORT)
+
+BATCH_LATEST_QOS = _keep_last(64, ReliabilityPolicy.BEST_EFFORT)
 
 #: Both sides of every lock-step stream (volatile: the start barrier re-announces tick 0 until
 #: every reader holds it, so no reader needs history).
@@ -72,3 +77,11 @@ def input_qos(clock_mode: str) -> QoSProfile:
     if clock_mode == 'lockstep':
         return LOCKSTEP_QOS
     return LATEST_QOS
+
+
+def batch_input_qos(clock_mode: str) -> QoSProfile:
+    """The profile of a subscription to a batch of many robots' inputs (``/formation/robot_states``):
+    every tick's message in lock-step, the last few on wall time."""
+    if clock_mode == 'lockstep':
+        return LOCKSTEP_QOS
+    return BATCH_LATEST_QOS

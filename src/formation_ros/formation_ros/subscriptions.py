@@ -10,6 +10,7 @@ from rclpy.qos import QoSProfile
 
 from . import conversions as conv
 from . import names
+from .qos import batch_input_qos
 
 
 def status_subscriptions(node: Node, robot_ids: Sequence[int], callback: Callable[[int, RobotStatus], None],
@@ -49,8 +50,9 @@ class StatusInputs:
 
 def robot_states_subscription(node: Node, robot_ids: Sequence[int],
                               callback: Callable[[int, object, conv.StatusArrays, float], None],
-                              on_bad: Callable[[Exception], None], qos: QoSProfile) -> None:
-    """Subscribe to ``/formation/robot_states`` (a lock-step robot_host's batch): for each robot
+                              on_bad: Callable[[Exception], None], clock_mode: str) -> None:
+    """Subscribe to ``/formation/robot_states`` (a robot_host's batch; QoS :func:`batch_input_qos`
+    of ``clock_mode``): for each robot
     ``robot_ids[k]`` in a message, ``callback(k, stamp, status, heading [rad])``; a message that
     is not valid, or an entry naming another robot, goes to ``on_bad(exc)`` (the rest still count)."""
     index = {int(i): k for k, i in enumerate(robot_ids)}
@@ -68,4 +70,4 @@ def robot_states_subscription(node: Node, robot_ids: Sequence[int],
                 continue
             callback(k, msg.header.stamp, status, heading)
 
-    node.create_subscription(RobotStates, names.ROBOT_STATES, on_message, qos)
+    node.create_subscription(RobotStates, names.ROBOT_STATES, on_message, batch_input_qos(clock_mode))

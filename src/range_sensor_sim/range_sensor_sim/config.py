@@ -38,7 +38,7 @@ class SensorConfig:
     seed: int = 0                        # of the noise and detection draws
     clock_mode: str = 'wall'
     step_timeout_s: float = 5.0          # lockstep: wall time to wait for a tick's poses [s]
-    hosted_ids: tuple[int, ...] = ()     # lockstep: robots whose poses come on /formation/robot_states
+    hosted_ids: tuple[int, ...] = ()     # robots whose poses come on /formation/robot_states
     publish_neighbour_sets: bool = False # every set once more in one /formation/neighbour_sets (robot_host)
 
     def __post_init__(self) -> None:
@@ -73,8 +73,8 @@ def sensor_parameters(scenario, clock_mode: str = 'wall', step_timeout: float = 
                       hosted_ids: tuple[int, ...] = ()) -> dict:
     """The node's ROS parameters for a validated scenario: robots in the scenario's order (the
     order of the seeded draws), ranges, the ``sensing`` section (the ideal sensor by default),
-    and the robots a ``robot_host`` steps (``hosted_ids``: lock-step, their poses come in its batch;
-    any, and the sensor publishes ``/formation/neighbour_sets`` for the host).
+    and the robots a ``robot_host`` steps (``hosted_ids``: their poses come in its batch; any, and
+    the sensor publishes ``/formation/neighbour_sets`` for the host).
 
     In lock-step the sensor acts once per control tick, so ``rate_hz`` is ``control_hz``.
     """

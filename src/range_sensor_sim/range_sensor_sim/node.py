@@ -83,8 +83,7 @@ def read_config(p: ParameterReader) -> SensorConfig:
         step_timeout_s=p.get('step_timeout_s', 5.0,
                              "lockstep: wall time to wait for a tick's poses before leaving robots out [s]", low=0.0),
         hosted_ids=p.optional_array('hosted_robot_ids', T.INTEGER_ARRAY,
-                                    'robots a robot_host steps (lockstep: their poses come on '
-                                    '/formation/robot_states)'),
+                                    'robots a robot_host steps (their poses come on /formation/robot_states)'),
         publish_neighbour_sets=p.get('publish_neighbour_sets', False,
                                      'also publish every set in one /formation/neighbour_sets (for a robot_host)'),
     )
@@ -116,7 +115,7 @@ class RangeSensorSimNode(Node):
         self._pubs = []
         qos, pose_qos = stream_qos(self._clock_mode), input_qos(self._clock_mode)
         # Lock-step: a robot_host's robots' poses come in its batch (robot_agent.host), the others' on their own topics.
-        hosted = set(cfg.hosted_ids) if self._clock_mode == 'lockstep' else set()
+        hosted = set(cfg.hosted_ids)
         for k, robot_id in enumerate(self._ids):
             if int(robot_id) not in hosted:
                 self.create_subscription(PoseStamped, names.robot_topic(robot_id, names.POSE),
@@ -126,8 +125,8 @@ class RangeSensorSimNode(Node):
         if hosted:
             robot_states_subscription(
                 self, self._ids,
-                lambda k, stamp, status, heading: self._on_pose_lockstep(k, stamp, status.position, heading),
-                lambda exc: self.drops('robot states', exc), pose_qos)
+                lambda k, stamp, status, heading: self._take_pose(k, stamp, status.position, heading),
+                lambda exc: self.drops('robot states', exc), self._clock_mode)
         # Every set once more in one message, for robot_host (one subscription per process).
         self._sets_pub = (self.create_publisher(NeighbourSets, names.NEIGHBOUR_SETS, qos)
                           if cfg.publish_neighbour_sets else None)
@@ -165,12 +164,16 @@ class RangeSensorSimNode(Node):
         except conv.BadMessage as exc:
             self._drop(k, exc)
             return
+        self._take_pose(k, msg.header.stamp, position, heading)
+
+    def _take_pose(self, k: int, stamp, position: np.ndarray, heading: float) -> None:
+        """Robot ``ids[k]``'s validated pose stamped ``stamp``, from its topic or a robot_host's batch."""
         if self._clock_mode == 'lockstep':
-            self._on_pose_lockstep(k, msg.header.stamp, position, heading)
+            self._on_pose_lockstep(k, stamp, position, heading)
             return
         now_ns = self.get_clock().now().nanoseconds
         try:
-            self._pose_stamps[k] = self._pose_guards[k].admit(msg.header.stamp, now_ns * 1e-9)
+            self._pose_stamps[k] = self._pose_guards[k].admit(stamp, now_ns * 1e-9)
         except conv.BadMessage as exc:
             self._drop(k, exc)
             return

@@ -15,13 +15,17 @@ The host subscribes once to ``/formation/neighbour_sets`` (every robot's set in 
 once to the leader state, hands each robot (:class:`robot_agent.robot.Robot`) its inputs, and
 steps every robot that is due in one :func:`formation_core.agent.agent_step` (a batch row computes
 what the robot computes alone, to rounding; rows that do not share the tick's dt and leader state
-step alone). Wall time: a set triggers the step (``step_trigger: neighbours``), and one timer does
-the robots' deferred poses and the watchdog; with ``step_trigger: timer`` the timer steps them all
-every period. Lock-step: the robots at tick k step together once each holds its set of t_k and the
-leader state of t_(k+1), and the host publishes their poses and statuses of t_(k+1) once more in
-one ``/formation/robot_states`` (formation_msgs/RobotStates), which range_sensor_sim, the leader
-and the monitor take instead of two topics per robot (their ``hosted_robot_ids``). The robots
-still publish their own ``pose`` and ``status`` (and ``reference`` with ``publish_reference``).
+step alone). The host reports its robots once more in ``/formation/robot_states``
+(formation_msgs/RobotStates), which range_sensor_sim, the leader and the monitor take instead of
+two topics per robot (their ``hosted_robot_ids``); the robots still publish their own ``pose`` and
+``status`` (and ``reference`` with ``publish_reference``).
+
+Wall time: a set triggers the step (``step_trigger: neighbours``), and one timer sends the robots'
+deferred poses at the instant they are due and runs the watchdog; with ``step_trigger: timer`` the
+timer steps them all every period. Each ``robot_states`` holds the poses sent at one instant and
+each robot's state at that instant. Lock-step: the robots at tick k step together once each holds
+its set of t_k and the leader state of t_(k+1), and ``robot_states`` holds their poses and statuses
+of t_(k+1).
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ from formation_msgs.msg import LeaderState, NeighbourSets, RobotStates
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.time import Time
 
 from formation_core.agent import AgentStep, agent_step
 from formation_ros import conversions as conv
@@ -46,7 +51,7 @@ from formation_ros.qos import input_qos, stream_qos
 
 from .config import HostConfig, RobotAgentConfig, robot_parameters
 from .node import RobotAgentNode
-from .robot import Robot, WallTick, team_of
+from .robot import Report, Robot, WallTick, team_of
 from .schedule import STEP
 
 #: Node options of a hosted robot: what a robot in a host does not need.
@@ -155,9 +160,9 @@ class RobotHostNode(Node):
         self._by_id = {node.config.robot_id: node for node in self.robots}
         self._batch = BatchStep([node.robot for node in self.robots])
         qos = input_qos(cfg.clock_mode)
+        self._states_pub = self.create_publisher(RobotStates, names.ROBOT_STATES, stream_qos(cfg.clock_mode))
         if self._lockstep:
             self._ticks = Ticks(self.robots[0].config.control_rate_hz if self.robots else 1.0)
-            self._states_pub = self.create_publisher(RobotStates, names.ROBOT_STATES, stream_qos(cfg.clock_mode))
             self.create_subscription(NeighbourSets, names.NEIGHBOUR_SETS, self._on_sets_lockstep, qos)
             self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader_lockstep, qos)
             self._hello = self.create_timer(0.5, self._announce_states, clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -167,6 +172,7 @@ class RobotHostNode(Node):
             self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader, qos)
             self._timer = self.create_timer(period / 2 if cfg.step_trigger == 'neighbours' else period, self._on_timer)
             self._timer_period_ns = self._timer.timer_period_ns      # the watchdog's (and the timer trigger's) period
+            self._poses_out: list[tuple[int, Report]] = []            # (robot id, report) of the poses sent
         self.get_logger().info(
             f'hosting {len(cfg.robot_ids)} robots {list(cfg.robot_ids)} from {cfg.scenario_file}, inputs from '
             '/formation/neighbour_sets and one leader subscription, stepped in one batch, robot nodes without '
@@ -254,6 +260,7 @@ class RobotHostNode(Node):
         if due:
             self._step(due, now_ns)
             self._arm_pose_timer(due)
+        self._publish_wall_states()
 
     def _arm_pose_timer(self, stepped: list[RobotAgentNode]) -> None:
         """After a step on a neighbour set: the deferred poses go out at the instant they are due (half a
@@ -276,7 +283,32 @@ class RobotHostNode(Node):
         for node in self.robots:
             report = node.robot.take_due_pose(now_ns)
             if report is not None:
-                node.publish(report)
+                self._send(node, report)
+
+    def _send(self, node: RobotAgentNode, report: Report) -> None:
+        """Publish ``report`` on the robot's topics; a pose goes in the next /formation/robot_states too."""
+        node.publish(report)
+        if report.pose is not None:
+            self._poses_out.append((node.config.robot_id, report))
+
+    def _publish_wall_states(self) -> None:
+        """The poses sent since the last call once more in /formation/robot_states, one message per
+        instant: each robot's state at its pose's instant (:meth:`Robot.due_pose`)."""
+        by_instant: dict[int, list[tuple[int, Report]]] = {}
+        for robot_id, report in self._poses_out:
+            stamp = report.pose.stamp                  # an external base's pose has its own
+            by_instant.setdefault(report.stamp_ns if stamp is None else conv.stamp_nanoseconds(stamp),
+                                  []).append((robot_id, report))
+        self._poses_out.clear()
+        for stamp_ns, rows in by_instant.items():
+            msg = RobotStates()
+            conv.fill_robot_states(msg, Time(nanoseconds=stamp_ns).to_msg(), [i for i, _ in rows],
+                                   [r.state for _, r in rows], np.array([r.pose.position for _, r in rows]),
+                                   np.array([r.pose.heading for _, r in rows]),
+                                   np.array([r.reference for _, r in rows]),
+                                   np.array([r.reference_relative for _, r in rows]),
+                                   np.array([r.tracking_error for _, r in rows]))
+            self._states_pub.publish(msg)
 
     def _on_leader(self, msg: LeaderState) -> None:
         now_ns = self.get_clock().now().nanoseconds
@@ -300,9 +332,10 @@ class RobotHostNode(Node):
             if action == STEP:
                 stepping.append(node)
             elif report is not None and report.pose is not None:
-                node.publish(report)
+                self._send(node, report)
         if stepping:
             self._step(stepping, now_ns)
+        self._publish_wall_states()
 
     def _step(self, nodes: list[RobotAgentNode], now_ns: int) -> None:
         ticks = []
@@ -311,13 +344,12 @@ class RobotHostNode(Node):
             if isinstance(tick, WallTick):
                 ticks.append((node.robot, tick.inputs, functools.partial(self._finish_wall, node, tick)))
             else:
-                node.publish(tick)
+                self._send(node, tick)
         if ticks:
             self._batch.run(ticks)
 
-    @staticmethod
-    def _finish_wall(node: RobotAgentNode, tick: WallTick, step: AgentStep) -> None:
-        node.publish(node.robot.wall_end(tick, step))
+    def _finish_wall(self, node: RobotAgentNode, tick: WallTick, step: AgentStep) -> None:
+        self._send(node, node.robot.wall_end(tick, step))
 
 
 def build_robot_nodes() -> list[Node]:

@@ -97,6 +97,7 @@ class Robot:
             self.schedule = WallSchedule(1.0 / cfg.control_rate_hz, cfg.step_trigger)
             self.inputs = WallInputs(cfg.stale_timeout)
             self._set_stamp = math.nan             # the stamp of the last neighbour set [s]
+            self._wall_state = STATE_WAITING       # the state of the last tick
 
     # -- the step both clocks share -----------------------------------------------------------
     def step_rows(self, position: np.ndarray, ids: np.ndarray, sensed: np.ndarray,
@@ -154,7 +155,9 @@ class Robot:
 
     def due_pose(self, now_ns: int) -> Report | None:
         """The deferred pose: a simulated plant at the instant it was due (or ``now_ns`` if that is
-        earlier), moved along its input; an external base's latest fresh pose with its own stamp."""
+        earlier), moved along its input; an external base's latest fresh pose with its own stamp.
+        The report (``status`` False) describes the robot at that instant: the state of its last
+        tick, and once it has a reference, x_id = x0 + x~_id with x0 of that instant, and rho_i."""
         if self.base.external:
             pose = self.base.pose(now_ns)
             if pose is None:
@@ -164,7 +167,12 @@ class Robot:
             due = self.schedule.pose_due_ns
             at_ns = now_ns if due is None else min(due, now_ns)
             pose = self.base.pose_at(at_ns)
-        return Report(at_ns, STATE_TRACKING, pose.position, pose.position, np.zeros(3), pose=pose, status=False)
+        report = Report(at_ns, self._wall_state, pose.position, pose.position, np.zeros(3), pose=pose, status=False)
+        if self.ref_tilde is not None and self.inputs.leader is not None:
+            report.reference = self.inputs.leader_at(at_ns * 1e-9) + self.ref_tilde
+            report.reference_relative = self.ref_tilde
+            report.tracking_error = math.hypot(*(pose.position - report.reference).tolist())
+        return report
 
     def wall_tick(self, now_ns: int) -> Report | list:
         """A whole wall-time tick at ``now_ns`` (:meth:`wall_begin`, the step, :meth:`wall_end`)."""
@@ -222,6 +230,7 @@ class Robot:
         return self._finish(report, tick.deferred)
 
     def _finish(self, report: Report, deferred: bool) -> Report:
+        self._wall_state = report.state
         report.timer_ns = self.schedule.after_tick(deferred, self._clock(), self._set_stamp)
         return report
 

@@ -105,18 +105,19 @@ class WallSchedule:
         A deferred pose is due half a period after the stamp ``set_stamp_s`` [s] of the neighbour
         set the robot stepped on (the sensor's tick; never later than half a period from now, for a
         sensor clock behind this one), so a late step does not make it miss the sensor's next tick.
+        :attr:`pose_due_ns` is that instant, the one the pose describes, even when the step ended
+        after it (the timer then fires in 1 ms): every robot stepped on one set has the same.
         """
         self.pose_due = deferred
         self.pose_due_ns = None
         if not self.on_neighbours:
             return None
         if deferred:
-            delay_ns = self.half_period_ns
+            due_ns = now_ns + self.half_period_ns
             if math.isfinite(set_stamp_s):
-                due_ns = round(set_stamp_s * 1e9) + self.half_period_ns
-                delay_ns = min(max(due_ns - now_ns, 1_000_000), self.half_period_ns)
-            self.pose_due_ns = now_ns + delay_ns
-            return delay_ns
+                due_ns = min(round(set_stamp_s * 1e9) + self.half_period_ns, due_ns)
+            self.pose_due_ns = due_ns
+            return max(due_ns - now_ns, 1_000_000)
         return self.half_period_ns
 
     def watchdog_wait(self, now_ns: int) -> int | None:

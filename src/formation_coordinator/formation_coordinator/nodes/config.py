@@ -41,7 +41,7 @@ class LeaderConfig(ScenarioNodeConfig):
     real_time_factor: float = 0.0     # lockstep: sim time at most R x wall time; 0: as fast as possible
     duration_s: float = 0.0           # lockstep: the clock stops after this [s]; 0: the scenario's duration
     resume_s0: float = math.nan       # a restarted leader: start from this s0 (NaN: the scenario's s0_initial)
-    hosted_ids: tuple[int, ...] = ()  # lockstep: robots whose statuses come on /formation/robot_states
+    hosted_ids: tuple[int, ...] = ()  # robots whose statuses come on /formation/robot_states
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -71,7 +71,7 @@ class MonitorConfig(ScenarioNodeConfig):
     """The monitor's parameters (see :mod:`.monitor`)."""
 
     clock_mode: str = 'wall'          # 'wall': latest inputs; 'lockstep': one whole tick at a time
-    hosted_ids: tuple[int, ...] = ()  # lockstep: robots whose statuses come on /formation/robot_states
+    hosted_ids: tuple[int, ...] = ()  # robots whose statuses come on /formation/robot_states
 
     def __post_init__(self) -> None:
         super().__post_init__()

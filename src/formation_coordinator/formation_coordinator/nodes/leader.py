@@ -69,7 +69,7 @@ def read_config(p: ParameterReader) -> LeaderConfig:
                         "wall: a restarted leader starts from this s0 (its last state's; the runner's respawn "
                         "sets it, docs/faults.md); NaN: the scenario's s0_initial"),
         hosted_ids=p.optional_array('hosted_robot_ids', Parameter.Type.INTEGER_ARRAY,
-                                    "lockstep: robots a robot_host steps, whose statuses come on "
+                                    "robots a robot_host steps, whose statuses come on "
                                     "/formation/robot_states instead of their own status topics"),
     )
 
@@ -97,14 +97,14 @@ class LeaderNode(Node):
         self._period = 1.0 / sc.rates.leader_hz
         qos = stream_qos(self._clock_mode)
         self._pub = self.create_publisher(LeaderState, names.LEADER_STATE, qos)
-        # Lock-step: a robot_host's robots report in its batch (robot_agent.host), the others on their own topics.
-        hosted = cfg.hosted_ids if self._clock_mode == 'lockstep' else ()
+        # A robot_host's robots report in its batch (robot_agent.host), the others on their own topics.
+        hosted = cfg.hosted_ids
         # Every robot's status is cached as it comes (wall time: the newest); the tick uses them.
         StatusInputs(self, self._ids, self._take_status, lambda exc: self.drops('status', exc),
                      input_qos(self._clock_mode), hosted)
         if hosted:
             robot_states_subscription(self, self._ids, self._take_status, lambda exc: self.drops('robot states', exc),
-                                      input_qos(self._clock_mode))
+                                      self._clock_mode)
         self.create_subscription(Empty, names.START, self._on_start, LATCHED_QOS)
         if self._clock_mode == 'lockstep':
             self._init_lockstep(cfg.run_duration)

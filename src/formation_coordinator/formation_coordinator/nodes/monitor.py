@@ -42,7 +42,7 @@ def read_config(p: ParameterReader) -> MonitorConfig:
         scenario_file=p.get('scenario_file', Parameter.Type.STRING, 'scenario YAML: robots and formation'),
         clock_mode=p.get('clock_mode', 'wall', "'wall' (latest inputs) or 'lockstep' (one tick at a time)"),
         hosted_ids=p.optional_array('hosted_robot_ids', Parameter.Type.INTEGER_ARRAY,
-                                    "lockstep: robots a robot_host steps, whose statuses come on "
+                                    "robots a robot_host steps, whose statuses come on "
                                     "/formation/robot_states instead of their own status topics"),
     )
 
@@ -77,12 +77,12 @@ class MonitorNode(Node):
             self._hello = self.create_timer(0.5, self._announce, clock=Clock(clock_type=ClockType.STEADY_TIME))
         qos = input_qos(self._clock_mode)
         self._pub = self.create_publisher(FormationStatus, names.FORMATION_STATUS, stream_qos(self._clock_mode))
-        # Lock-step: a robot_host's robots report in its batch (robot_agent.host), the others on their own topics.
-        hosted = cfg.hosted_ids if self._lockstep else ()
+        # A robot_host's robots report in its batch (robot_agent.host), the others on their own topics.
+        hosted = cfg.hosted_ids
         # Every robot's status is cached as it comes (wall time: the newest); the tick uses them.
         StatusInputs(self, self._ids, self._take_status, self._drop, qos, hosted)
         if hosted:
-            robot_states_subscription(self, self._ids, self._take_status, self._drop, qos)
+            robot_states_subscription(self, self._ids, self._take_status, self._drop, self._clock_mode)
         self.create_subscription(SensingGraph, names.SENSING_GRAPH, self._on_graph, qos)
         self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader, qos)
         if not self._lockstep:

@@ -261,14 +261,13 @@ def _run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domai
         back['recorder'] = lambda since: _bag_files(out / 'bag') > bag_files_before[0]
         local_ids = [i for i in ids if i not in options.external_robots]
         # A robot_host steps its robots from /formation/neighbour_sets (which the sensor then
-        # publishes) and, in lock-step, reports them in one /formation/robot_states per tick (robot_agent.host).
+        # publishes) and reports them in /formation/robot_states (robot_agent.host).
         hosted = tuple(local_ids) if options.hosting == 'shared' else ()
-        status_batch = hosted if lockstep else ()
         start_node('leader', 'formation_coordinator', 'leader', leader_parameters(
             sc, options.clock, duration, options.step_timeout, options.real_time_factor, start_on_command=True,
-            hosted=status_batch), lambda: watcher.leader_resume(scenario.stale_timeout))
+            hosted=hosted), lambda: watcher.leader_resume(scenario.stale_timeout))
         back['leader'] = heard(names.LEADER_STATE)
-        start_node('monitor', 'formation_coordinator', 'monitor', monitor_parameters(sc, options.clock, status_batch))
+        start_node('monitor', 'formation_coordinator', 'monitor', monitor_parameters(sc, options.clock, hosted))
         back['monitor'] = heard(names.FORMATION_STATUS)
         start_node('range_sensor_sim', 'range_sensor_sim', 'range_sensor_sim',
                    sensor_parameters(scenario, options.clock, options.step_timeout, hosted))
@@ -341,7 +340,7 @@ def _run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domai
         # Lock-step: tick 0 is announced until the start; start once the bag holds it on every topic
         # of the run (a robot's optional reference, a copy of its status's, is not waited for).
         graph_topics = [names.LEADER_STATE, names.SENSING_GRAPH, names.FORMATION_STATUS,
-                        *([names.NEIGHBOUR_SETS] if hosted else []), *([names.ROBOT_STATES] if status_batch else []),
+                        *([names.NEIGHBOUR_SETS] if hosted else []), *([names.ROBOT_STATES] if hosted else []),
                         *(t for i in ids for t in names.robot_topics(i))]
 
         missing_in_bag: list = [-1.0, graph_topics]    # (when read [s; monotonic], topics): read once a second
