@@ -1,16 +1,20 @@
 #!/usr/bin/env python3
-"""The wall-time scale benchmark of several checkouts, alternated on one machine: before/after rows
-of a change (an older commit's data path, a refactor), or of one checkout with other options.
+"""Benchmarks of several checkouts, alternated on one machine: before/after rows of a change (an
+older commit's data path, a refactor), or of one checkout with other options.
 
-    python bench/compare_trees.py --tree old=/tmp/old/main --tree now=. --sizes 10,25 --rounds 3
+    python bench/compare_trees.py --tree old=/tmp/old/main --tree now=. --configs wall:process:25,wall:shared:100
+    python bench/compare_trees.py --tree old=/tmp/old/main --tree now=. --configs lockstep:process:25,lockstep:shared:500
     python bench/compare_trees.py --tree events=. --tree single=. --tree-args "single=--executor single_threaded"
 
-Each ``--tree NAME=PATH`` is a set-up checkout of this repository (``./formation setup`` there). In
-every round, for every size, each tree runs its own ``bench/scale.py --hosting process --repeats 1``
-once, one after the other, so that every tree sees the same machine, and a load that comes and goes
-falls on all of them. The runs of a tree are then summarised by their medians (CPU per robot-tick,
-rate, latency, recorded fraction), and each tree gets its ratio to the first one. Nothing else may
-run on the machine meanwhile (bench/README.md). Output: a table and one JSON with every run.
+Each ``--tree NAME=PATH`` is a set-up checkout of this repository (``./formation setup`` there). A
+configuration ``BENCH:HOSTING:N`` is one run of that tree's own benchmark: ``wall`` is
+``bench/scale.py --hosting HOSTING --sizes N --repeats 1`` (rate, latency, CPU per robot tick on
+wall time), ``lockstep`` is ``bench/lockstep_scale.py`` with N robots of that hosting, one repeat
+(real-time factor, robot-ticks/s, CPU per tick by node). In every round, for every configuration,
+each tree runs once, one after the other, so that every tree sees the same machine, and a load
+that comes and goes falls on all of them. The runs of a tree are summarised by their medians, and
+each tree gets its ratios to the first one. Nothing else may run on the machine meanwhile
+(bench/README.md). Output: a table and one JSON with every run.
 
 ``--summarize DIR`` redoes the table from the per-run JSONs of an earlier comparison in DIR.
 """
@@ -27,10 +31,19 @@ import statistics
 import subprocess
 import sys
 
-FIELDS = (('cpu_ms_per_robot_tick', 'CPU ms/tick', '{:.2f}'), ('rate_median_hz', 'rate med Hz', '{:.2f}'),
-          ('rate_min_hz', 'rate min Hz', '{:.2f}'), ('latency_p50_ms', 'lat p50 ms', '{:.1f}'),
-          ('latency_p99_ms', 'lat p99 ms', '{:.1f}'), ('transport_all_p99_ms', 'trans p99 ms', '{:.1f}'),
-          ('recorded_fraction', 'recorded', '{:.2f}'), ('cpu_steal_pct', 'steal %', '{:.1f}'))
+FIELDS = {
+    'wall': (('cpu_ms_per_robot_tick', 'CPU ms/tick', '{:.2f}'), ('rate_median_hz', 'rate med Hz', '{:.2f}'),
+             ('rate_min_hz', 'rate min Hz', '{:.2f}'), ('latency_p50_ms', 'lat p50 ms', '{:.1f}'),
+             ('latency_p99_ms', 'lat p99 ms', '{:.1f}'), ('transport_all_p99_ms', 'trans p99 ms', '{:.1f}'),
+             ('recorded_fraction', 'recorded', '{:.2f}'), ('cpu_shared_total_pct', 'shared CPU %', '{:.0f}'),
+             ('cpu_steal_pct', 'steal %', '{:.1f}')),
+    'lockstep': (('real_time_factor', 'RTF', '{:.2f}'), ('robot_ticks_per_s', 'robot-ticks/s', '{:.0f}'),
+                 ('cpu_robots_ms_per_tick', 'robots ms/tick', '{:.2f}'),
+                 ('cpu_shared_ms_per_tick', 'shared ms/tick', '{:.2f}'),
+                 ('not_lockstep_ticks', 'not lock-step', '{:.0f}')),
+}
+#: The figure of each benchmark that the ratio to the first tree is given for (higher is better?).
+RATIO_FIELD = {'wall': ('cpu_ms_per_robot_tick', False), 'lockstep': ('real_time_factor', True)}
 
 
 def _tree_args(text: str) -> tuple[str, str]:
@@ -67,12 +80,32 @@ def tree_environment(environ: dict[str, str]) -> dict[str, str]:
     return env
 
 
-def _run(root: pathlib.Path, n: int, duration: float, out: pathlib.Path, extra: str | None = None) -> dict | None:
-    """One ``bench/scale.py`` run of the tree at ``root`` with N = ``n`` (and the further scale.py
-    arguments ``extra``, if given); its result row, or None if it failed."""
+def _config(text: str) -> tuple[str, str, int]:
+    bench, hosting, n = (text.split(':') + ['', '', ''])[:3]
+    if bench not in FIELDS or hosting not in ('process', 'shared') or not n.isdigit():
+        raise argparse.ArgumentTypeError(f'a configuration is BENCH:HOSTING:N with BENCH wall or lockstep and '
+                                         f'HOSTING process or shared, got {text!r}')
+    return bench, hosting, int(n)
+
+
+def _name(config: tuple[str, str, int]) -> str:
+    return '{}-{}-n{}'.format(*config)
+
+
+def _run(root: pathlib.Path, config: tuple[str, str, int], duration: float, out: pathlib.Path,
+         extra: str | None = None) -> dict | None:
+    """One benchmark run of the tree at ``root`` in ``config`` (and the further arguments ``extra``,
+    if given); its result row, or None if it failed."""
+    bench, hosting, n = config
     log = out.with_suffix('.log')
-    command = (f'eval "$(./formation shell-env 2>/dev/null)" && python bench/scale.py --hosting process '
-               f'--sizes {n} --no-extend --repeats 1 --duration {duration:g} --output {out}'
+    if bench == 'wall':
+        command = (f'python bench/scale.py --hosting {hosting} --sizes {n} --no-extend --repeats 1 '
+                   f'--duration {duration:g} --output {out}')
+    else:
+        sizes = f'--process-sizes {n} --shared-sizes ""' if hosting == 'process' else f'--process-sizes "" --shared-sizes {n}'
+        command = (f'python bench/lockstep_scale.py {sizes} --repeats 1 --duration {duration:g} '
+                   f'--work-dir {out.with_suffix("")}-work && cp "$(ls -t bench/results/lockstep-*.json | head -1)" {out}')
+    command = ('eval "$(./formation shell-env 2>/dev/null)" && ' + command
                + ('' if extra is None else ' ' + ' '.join(shlex.quote(a) for a in shlex.split(extra))))
     with open(log, 'w') as f:
         code = subprocess.run(['bash', '-c', command], cwd=root, stdout=f, stderr=subprocess.STDOUT,
@@ -80,35 +113,55 @@ def _run(root: pathlib.Path, n: int, duration: float, out: pathlib.Path, extra: 
     if code != 0 or not out.is_file():
         print(f'  run failed (exit {code}), see {log}', file=sys.stderr)
         return None
-    return json.loads(out.read_text())['results'][0]['median']
+    return _row(bench, json.loads(out.read_text()))
 
 
-def _summary(runs: dict[str, dict[int, list[dict]]]) -> list[dict]:
+def _row(bench: str, result: dict) -> dict:
+    """The figures of one run's JSON."""
+    if bench == 'wall':
+        return result['results'][0]['median']
+    row = result['results'][0]
+    cpu = row['cpu_ms_per_tick']
+    return {'real_time_factor': row['real_time_factor'], 'robot_ticks_per_s': row['robot_ticks_per_s'],
+            'cpu_robots_ms_per_tick': cpu.get('robots'),
+            'cpu_shared_ms_per_tick': sum(v for k, v in cpu.items() if k not in ('robots', 'runner') and v is not None),
+            'not_lockstep_ticks': row['not_lockstep_ticks'], 'cpu_ms_per_tick': cpu}
+
+
+def _summary(runs: dict[str, dict[str, list[dict]]]) -> list[dict]:
     rows = []
     first = next(iter(runs))
-    for name, by_n in runs.items():
-        for n, results in sorted(by_n.items()):
-            row = {'tree': name, 'n': n, 'runs': len(results)}
-            for key, _, _ in FIELDS:
+    for name, by_config in runs.items():
+        for config, results in sorted(by_config.items()):
+            bench = config.split('-')[0]
+            row = {'tree': name, 'config': config, 'runs': len(results)}
+            for key, _, _ in FIELDS[bench]:
                 values = [r[key] for r in results if r.get(key) is not None]
                 row[key] = statistics.median(values) if values else None
-            base = [r['cpu_ms_per_robot_tick'] for r in runs[first].get(n, []) if r.get('cpu_ms_per_robot_tick')]
-            row['cpu_ratio_to_' + first] = (row['cpu_ms_per_robot_tick'] / statistics.median(base)
-                                           if base and row['cpu_ms_per_robot_tick'] else None)
+            key, _ = RATIO_FIELD[bench]
+            base = [r[key] for r in runs[first].get(config, []) if r.get(key)]
+            row['ratio_to_' + first] = row[key] / statistics.median(base) if base and row[key] else None
             rows.append(row)
     return rows
 
 
 def _print(rows: list[dict]) -> None:
-    ratio = next(k for k in rows[0] if k.startswith('cpu_ratio_to_'))
-    print(f'{"tree":>8} {"N":>3} {"runs":>4} ' + ' '.join(f'{title:>12}' for _, title, _ in FIELDS)
-          + f' {ratio.replace("cpu_ratio_to_", "CPU / "):>12}')
-    for row in rows:
-        cells = [('-' if row[k] is None else fmt.format(row[k])) for k, _, fmt in FIELDS]
-        print(f'{row["tree"]:>8} {row["n"]:>3} {row["runs"]:>4} ' + ' '.join(f'{c:>12}' for c in cells)
-              + f' {"-" if row[ratio] is None else format(row[ratio], ".2f"):>12}')
-    print('medians over the runs; CPU ms/tick = robot-process CPU per robot tick (bench/scale.py); '
-          'the ratio is to the first tree at the same N')
+    ratio = next(k for k in rows[0] if k.startswith('ratio_to_'))
+    for bench in FIELDS:
+        these = [row for row in rows if row['config'].startswith(bench + '-')]
+        if not these:
+            continue
+        key, _ = RATIO_FIELD[bench]
+        print(f'{"tree":>8} {"configuration":>22} {"runs":>4} ' + ' '.join(f'{t:>14}' for _, t, _ in FIELDS[bench])
+              + f' {key + " / " + ratio.replace("ratio_to_", ""):>28}')
+        for row in these:
+            cells = [('-' if row[k] is None else fmt.format(row[k])) for k, _, fmt in FIELDS[bench]]
+            print(f'{row["tree"]:>8} {row["config"]:>22} {row["runs"]:>4} ' + ' '.join(f'{c:>14}' for c in cells)
+                  + f' {"-" if row[ratio] is None else format(row[ratio], ".2f"):>28}')
+    print('medians over the runs; wall: CPU ms/tick = robot-process CPU per robot tick and shared CPU % = '
+          'recorder, leader, monitor and sensor (bench/scale.py); lockstep: CPU per tick of the robot '
+          'processes and of the shared nodes (bench/lockstep_scale.py); each ratio is to the first tree '
+          'in the same configuration')
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -117,9 +170,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--tree-args', type=_tree_args, action='append', default=[],
                    help='NAME=ARGS: tree NAME runs scale.py with these further arguments (e.g. "--executor '
                         'single_threaded"); the same checkout may be given twice under two names')
-    p.add_argument('--sizes', default='10,25', help='robot counts, one process each (default 10,25)')
-    p.add_argument('--rounds', type=int, default=3, help='runs per tree and size, alternated (default 3)')
-    p.add_argument('--duration', type=float, default=20.0, help='run length after every robot tracks [s]')
+    p.add_argument('--configs', type=lambda t: [_config(c) for c in t.split(',') if c],
+                   default=[('wall', 'process', 10), ('wall', 'process', 25)],
+                   help='BENCH:HOSTING:N,... (BENCH wall or lockstep, HOSTING process or shared; '
+                        'default wall:process:10,wall:process:25)')
+    p.add_argument('--rounds', type=int, default=3, help='runs per tree and configuration, alternated (default 3)')
+    p.add_argument('--duration', type=float, default=20.0,
+                   help='run length [s]: wall, after every robot tracks; lockstep, of sim time')
     p.add_argument('--output', type=pathlib.Path, default=None,
                    help='folder of the per-run JSONs and the summary (default bench/results/trees-<date>)')
     p.add_argument('--summarize', type=pathlib.Path, default=None, help='only summarise the runs in this folder')
@@ -127,9 +184,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.summarize is not None:
         meta = json.loads((args.summarize / 'trees.json').read_text())
         runs = {name: {} for name in meta['trees']}
-        for path in sorted(args.summarize.glob('*-n*-r*.json')):
-            name, n, _ = path.stem.rsplit('-', 2)
-            runs.setdefault(name, {}).setdefault(int(n[1:]), []).append(json.loads(path.read_text())['results'][0]['median'])
+        for path in sorted(args.summarize.glob('*-r*.json')):
+            name, config, _ = path.stem.split('.', 2)
+            runs.setdefault(name, {}).setdefault(config, []).append(_row(config.split('-')[0],
+                                                                         json.loads(path.read_text())))
         rows = _summary(runs)
         _print(rows)
         (args.summarize / 'trees.json').write_text(json.dumps({**meta, 'summary': rows}, indent=1))
@@ -141,8 +199,7 @@ def main(argv: list[str] | None = None) -> int:
     unknown = sorted(set(tree_args) - set(trees))
     if unknown:
         p.error(f'--tree-args names no --tree: {", ".join(unknown)}')
-    sizes = [int(s) for s in args.sizes.split(',') if s]
-    # Absolute: each tree's scale.py runs in its own checkout.
+    # Absolute: each tree's benchmark runs in its own checkout.
     out = (args.output or pathlib.Path(__file__).resolve().parent / 'results' / f'trees-{datetime.date.today()}').resolve()
     out.mkdir(parents=True, exist_ok=True)
     meta = {'benchmark': 'bench/compare_trees.py', 'date': datetime.datetime.now().isoformat(timespec='seconds'),
@@ -150,17 +207,17 @@ def main(argv: list[str] | None = None) -> int:
                 ['git', 'rev-parse', '--short', 'HEAD'], cwd=root, capture_output=True, text=True).stdout.strip()}
                 | ({'args': tree_args[name]} if name in tree_args else {})
                 for name, root in trees.items()},
-            'sizes': sizes, 'rounds': args.rounds, 'duration_s': args.duration}
-    runs: dict[str, dict[int, list[dict]]] = {name: {} for name in trees}
+            'configs': [_name(c) for c in args.configs], 'rounds': args.rounds, 'duration_s': args.duration}
+    runs: dict[str, dict[str, list[dict]]] = {name: {} for name in trees}
     for r in range(1, args.rounds + 1):
-        for n in sizes:
+        for config in args.configs:
             for name, root in trees.items():
-                result = _run(root, n, args.duration, out / f'{name}-n{n}-r{r}.json', tree_args.get(name))
+                result = _run(root, config, args.duration, out / f'{name}.{_name(config)}.r{r}.json', tree_args.get(name))
                 if result is not None:
-                    runs[name].setdefault(n, []).append(result)
-                    print(f'round {r} N={n} {name}: CPU {result["cpu_ms_per_robot_tick"]:.2f} ms/tick, rate '
-                          f'{result["rate_median_hz"]:.2f} Hz, latency p99 {result["latency_p99_ms"]:.1f} ms',
-                          flush=True)
+                    runs[name].setdefault(_name(config), []).append(result)
+                    shown = ', '.join(f'{title} {"-" if result.get(k) is None else fmt.format(result[k])}'
+                                      for k, title, fmt in FIELDS[config[0]])
+                    print(f'round {r} {_name(config)} {name}: {shown}', flush=True)
     rows = _summary(runs)
     _print(rows)
     (out / 'trees.json').write_text(json.dumps({**meta, 'summary': rows}, indent=1))
