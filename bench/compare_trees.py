@@ -184,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.summarize is not None:
         meta = json.loads((args.summarize / 'trees.json').read_text())
         runs = {name: {} for name in meta['trees']}
-        for path in sorted(args.summarize.glob('*-r*.json')):
+        for path in sorted(args.summarize.glob('*.r*.json')):
             name, config, _ = path.stem.split('.', 2)
             runs.setdefault(name, {}).setdefault(config, []).append(_row(config.split('-')[0],
                                                                          json.loads(path.read_text())))
@@ -208,6 +208,7 @@ def main(argv: list[str] | None = None) -> int:
                 | ({'args': tree_args[name]} if name in tree_args else {})
                 for name, root in trees.items()},
             'configs': [_name(c) for c in args.configs], 'rounds': args.rounds, 'duration_s': args.duration}
+    (out / 'trees.json').write_text(json.dumps(meta, indent=1))   # so that an interrupted comparison can be summarised
     runs: dict[str, dict[str, list[dict]]] = {name: {} for name in trees}
     for r in range(1, args.rounds + 1):
         for config in args.configs:

@@ -13,6 +13,7 @@ the rule; nodes drop and count them, and they never reach the maths.
 
 from __future__ import annotations
 
+import array
 import math
 from collections.abc import Sequence
 from typing import NamedTuple
@@ -20,6 +21,18 @@ from typing import NamedTuple
 import numpy as np
 
 from .names import WORLD_FRAME
+
+
+def float64s(values) -> array.array:
+    """A float64[] field's value from an array-like: an ``array.array('d')``, which the generated
+    rclpy setter takes as it is (a list is checked element by element in Python: for the hundreds
+    of entries of a batch, 0.7 x the time of a list; for a few, a list is cheaper)."""
+    return array.array('d', np.ascontiguousarray(values, dtype=np.float64).reshape(-1).tobytes())
+
+
+def uint32s(values) -> array.array:
+    """A uint32[] field's value from an array-like of non-negative integers (as :func:`float64s`)."""
+    return array.array('I', np.ascontiguousarray(values, dtype=np.uint32).reshape(-1).tobytes())
 
 
 class BadMessage(ValueError):
@@ -187,7 +200,7 @@ def fill_neighbour_set(msg, stamp, robot_id: int, sensing_range: float, ids: np.
     set_header(msg.header, stamp)
     msg.robot_id = int(robot_id)
     msg.sensing_range = float(sensing_range)
-    msg.ids = np.asarray(ids).astype(np.uint32).tolist()
+    msg.ids = np.asarray(ids).astype(np.uint32).tolist()       # a few entries: lists are cheaper than arrays
     msg.positions = np.asarray(positions, dtype=float).reshape(-1).tolist()
     msg.distances = np.asarray(distances, dtype=float).tolist()
     msg.stamps = np.asarray(stamps, dtype=float).tolist()
@@ -204,13 +217,13 @@ def fill_neighbour_sets(msg, stamp, observer_ids: np.ndarray, ranges: np.ndarray
     ids = np.asarray(observer_ids)
     src, dst = np.nonzero(adjacency)                  # row-major: by observer, then ascending id
     set_header(msg.header, stamp)
-    msg.observer_ids = ids.astype(np.uint32).tolist()
-    msg.sensing_ranges = np.asarray(ranges, dtype=float).tolist()
-    msg.counts = np.count_nonzero(adjacency, axis=1).astype(np.uint32).tolist()
-    msg.ids = ids[dst].astype(np.uint32).tolist()
-    msg.positions = np.asarray(measured, dtype=float)[src, dst].reshape(-1).tolist()
-    msg.distances = np.asarray(distances, dtype=float)[src, dst].tolist()
-    msg.stamps = np.asarray(stamps, dtype=float)[dst].tolist()
+    msg.observer_ids = uint32s(ids)
+    msg.sensing_ranges = float64s(ranges)
+    msg.counts = uint32s(np.count_nonzero(adjacency, axis=1))
+    msg.ids = uint32s(ids[dst])
+    msg.positions = float64s(np.asarray(measured, dtype=float)[src, dst])
+    msg.distances = float64s(np.asarray(distances, dtype=float)[src, dst])
+    msg.stamps = float64s(np.asarray(stamps, dtype=float)[dst])
 
 
 def neighbour_sets_arrays(msg) -> dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]:
@@ -288,11 +301,11 @@ def fill_sensing_graph(msg, stamp, ids: np.ndarray, ranges: np.ndarray, position
     ids = np.asarray(ids)
     src, dst = np.nonzero(adjacency)
     set_header(msg.header, stamp)
-    msg.robot_ids = ids.astype(np.uint32).tolist()
-    msg.sensing_ranges = np.asarray(ranges, dtype=float).tolist()
-    msg.positions = np.asarray(positions, dtype=float).reshape(-1).tolist()
-    msg.edge_from = ids[src].astype(np.uint32).tolist()
-    msg.edge_to = ids[dst].astype(np.uint32).tolist()
+    msg.robot_ids = uint32s(ids)
+    msg.sensing_ranges = float64s(ranges)
+    msg.positions = float64s(positions)
+    msg.edge_from = uint32s(ids[src])
+    msg.edge_to = uint32s(ids[dst])
 
 
 # --- formation_msgs/RobotStatus -----------------------------------------------------------------
@@ -346,13 +359,13 @@ def fill_robot_states(msg, stamp, ids: Sequence[int], states: Sequence[int], pos
     """Fill a RobotStates from ``r`` robots' ids and states, ``(r, 3)`` positions, references and
     references x~_id [m], ``(r,)`` headings [rad] and rho_i [m], all of the tick ``stamp``."""
     set_header(msg.header, stamp)
-    msg.robot_ids = [int(i) for i in ids]
+    msg.robot_ids = uint32s(ids)
     msg.states = [int(s) for s in states]
-    msg.positions = np.asarray(positions, dtype=float).reshape(-1).tolist()
-    msg.headings = np.asarray(headings, dtype=float).tolist()
-    msg.references = np.asarray(references, dtype=float).reshape(-1).tolist()
-    msg.references_relative = np.asarray(references_relative, dtype=float).reshape(-1).tolist()
-    msg.tracking_errors = np.asarray(tracking_errors, dtype=float).tolist()
+    msg.positions = float64s(positions)
+    msg.headings = float64s(headings)
+    msg.references = float64s(references)
+    msg.references_relative = float64s(references_relative)
+    msg.tracking_errors = float64s(tracking_errors)
 
 
 def robot_states_arrays(msg) -> list[tuple[StatusArrays, float]]:

@@ -279,21 +279,24 @@ class RangeSensorSimNode(Node):
         if n < 3:
             sensed = np.concatenate([sensed, np.zeros(sensed.shape[:2] + (3 - n,))], axis=2)
         sent = []
-        # Every set is built before the first goes out: a robot woken by its set then cannot hold up
-        # the building of the sets after it, only their publishing.
-        for k, pub in enumerate(self._pubs):
-            cols = np.flatnonzero(adj[k])
-            msg = NeighbourSet()
-            conv.fill_neighbour_set(msg, stamp, self._ids[k], self._ranges[k], self._ids[cols], sensed[k, cols],
-                                    dist[k, cols], pose_stamps[cols])
-            sent.append((pub, msg))
-        for pub, msg in sent:
-            pub.publish(msg)
+        # The batch goes first: a robot_host steps on it, and the hosted robots' own sets are for the bag.
         if self._sets_pub is not None:
             sets = NeighbourSets()
             conv.fill_neighbour_sets(sets, stamp, self._ids, self._ranges, adj, sensed, dist, pose_stamps)
             self._sets_pub.publish(sets)
             sent.append((self._sets_pub, sets))
+        # Every set is built before the first goes out: a robot woken by its set then cannot hold up
+        # the building of the sets after it, only their publishing.
+        sets_of_robots = []
+        for k, pub in enumerate(self._pubs):
+            cols = np.flatnonzero(adj[k])
+            msg = NeighbourSet()
+            conv.fill_neighbour_set(msg, stamp, self._ids[k], self._ranges[k], self._ids[cols], sensed[k, cols],
+                                    dist[k, cols], pose_stamps[cols])
+            sets_of_robots.append((pub, msg))
+        for pub, msg in sets_of_robots:
+            pub.publish(msg)
+        sent += sets_of_robots
         graph = SensingGraph()
         conv.fill_sensing_graph(graph, stamp, self._ids, self._ranges, known, adj)
         self._graph_pub.publish(graph)

@@ -1,0 +1,219 @@
+"""A decentralised collision barrier on what each robot senses (a control barrier function).
+
+Each robot filters its own velocity command ``u_i`` with one constraint per neighbour ``j`` it
+senses in that tick. With ``d = x_i - x_j`` and ``h_ij = |d|^2 - D^2`` (``D``: the safety
+radius), the pair keeps ``dh_ij/dt >= -gamma h_ij`` if each robot takes half (the decentralised
+form of Wang, Ames and Egerstedt, 2017)::
+
+    2 d . u_i >= -gamma h_ij / 2
+
+so robot i needs only the positions it senses, never its neighbours' commands. Among the commands
+that satisfy every constraint, the filter takes the one closest to the nominal (a small quadratic
+programme), then scales it into the speed limit. On the control period ``dt`` the discrete step
+keeps ``h_ij(t + dt) >= (1 - gamma dt) h_ij(t)`` (the square term of the step only adds), so with
+``gamma dt <= 1`` a pair that starts apart never comes closer than ``D``, provided both robots
+sense each other before they are ``D`` apart (:func:`reaction_range`).
+
+The solver is exact for these small problems: the solution of ``min |u - u0|^2`` over ``J``
+half-spaces in R^n has at most ``n`` active constraints, so the filter enumerates every set of at
+most ``n`` of the :data:`CANDIDATES` most binding constraints (smallest slack at ``u0``; 21 sets in
+2-D, 41 in 3-D), solves each set's equality projection in closed form, and keeps the feasible one
+(non-negative multipliers) closest to ``u0``. Enumeration has no iteration count and no
+tolerance to tune, and it runs vectorised over robots, so the batch simulator and a robot node
+compute the same numbers. A command that still violates a constraint (the optimum needs one of
+the less binding constraints) is shrunk towards zero until every constraint holds: zero satisfies
+all of them while every pair is at least ``D`` apart, so the result is always safe.
+
+Infeasible: a pair already closer than ``D`` (a start inside the radius, or sensing noise) makes
+``0`` infeasible, and opposite constraints may leave no command at all; the robot then stops
+(``u = 0``), the defined safe command, and the tick is counted (:attr:`BarrierStep.infeasible`).
+
+Deadlock: symmetric starts (two robots head-on along a line) can hold a pair still with non-zero
+nominal commands, a known weakness of these filters. The rule that breaks it: a robot the filter
+holds to less than :data:`DEADLOCK_FRACTION` of its nominal speed turns its nominal command by
+adding :data:`DEADLOCK_TURN` of it rotated 90 degrees clockwise (about z; in 3-D a command along
+z turns about x) and is filtered once more: both robots of a head-on pair turn to their own right
+and pass each other (the keep-right rule of traffic). It needs no state, so a restarted robot
+behaves as one that ran on.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+#: The constraints (the most binding at the nominal command) whose active sets the solver enumerates.
+CANDIDATES = 6
+#: A robot held below this fraction of its nominal speed is deadlocked (the module docstring).
+DEADLOCK_FRACTION = 0.1
+#: The part of its nominal command a deadlocked robot adds, turned to its right.
+DEADLOCK_TURN = 0.5
+#: Slack under which a constraint counts as satisfied [relative to |a| |u0| + |b|].
+FEASIBILITY_TOLERANCE = 1e-12
+
+
+@dataclass(frozen=True)
+class SafetyBarrier:
+    """The barrier's parameters: ``radius`` D [m] (the closest two robots' reference points may
+    come) and ``gain`` gamma [1/s] (how fast a pair may close in on D; ``gamma dt <= 1``)."""
+
+    radius: float
+    gain: float
+
+    def __post_init__(self) -> None:
+        for name in ('radius', 'gain'):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f'{name} must be a finite number > 0, got {v!r}')
+
+
+@dataclass(frozen=True)
+class BarrierStep:
+    """What the filter did for ``m`` robots in one tick."""
+
+    commands: np.ndarray      # (m, n) the filtered velocity commands [m/s; world]
+    changed: np.ndarray       # (m,) bool: the command differs from the nominal one
+    infeasible: np.ndarray    # (m,) bool: no command kept every constraint; the robot stops
+    deadlocked: np.ndarray    # (m,) bool: the deadlock rule turned the nominal command
+    closest: np.ndarray       # (m,) closest sensed distance |x_i - x_j| [m]; inf: nothing sensed
+
+
+def reaction_range(radius: float, max_speed: float, dt: float) -> float:
+    """The sensing range a robot needs for the barrier's guarantee [m]: ``D + 2 v_max dt``.
+
+    Single-integrator commands stop at once, so the only distance two robots need to react is what
+    they close in one control period at their speed limits before they first sense each other: a
+    pair sensed at ``delta >= D + 2 v_max dt`` still has ``h > 0`` at that tick, and from then on
+    both robots hold their halves of the constraint.
+    """
+    return radius + 2.0 * max_speed * dt
+
+
+def _subsets(k: int, n: int) -> list[np.ndarray]:
+    """Index arrays of every subset of 1..n of ``range(k)``, grouped by size."""
+    return [np.array(list(itertools.combinations(range(k), size)), dtype=np.int64).reshape(-1, size)
+            for size in range(1, min(n, k) + 1)]
+
+
+def _project(u0: np.ndarray, a: np.ndarray, b: np.ndarray, subsets: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """For rows ``(m,)``: every candidate ``(m, C, n)`` (the equality projections of ``u0`` on the
+    constraint sets ``subsets``, columns of ``a (m, K, n)`` and ``b (m, K)``) and whether each is a
+    KKT point of its set ``(m, C)`` (non-singular, multipliers >= 0)."""
+    candidates, ok = [], []
+    for sets in subsets:
+        if sets.shape[0] == 0:
+            continue
+        A = a[:, sets]                                            # (m, C, k, n)
+        r = b[:, sets] - np.einsum('mckn,mn->mck', A, u0)         # (m, C, k)
+        G = np.einsum('mckn,mcjn->mckj', A, A)                    # (m, C, k, k)
+        k = sets.shape[1]
+        scale = np.maximum(np.einsum('mckk->mc', G), 1e-300)
+        if k == 1:
+            det = G[..., 0, 0]
+            lam = r / np.where(det > 0, det, 1.0)[..., None]
+        else:
+            det = np.linalg.det(G)
+            regular = np.abs(det) > 1e-9 * scale**k
+            lam = np.linalg.solve(np.where(regular[..., None, None], G, np.eye(k)), r[..., None])[..., 0]
+            det = np.where(regular, det, 0.0)
+        candidates.append(u0[:, None, :] + np.einsum('mckn,mck->mcn', A, lam))
+        ok.append((np.abs(det) > 0) & np.all(lam >= 0.0, axis=-1))
+    return np.concatenate(candidates, axis=1), np.concatenate(ok, axis=1)
+
+
+def _feasible(u: np.ndarray, a: np.ndarray, b: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Whether commands ``u (m, C, n)`` keep every valid constraint ``a (m, J, n)``, ``b (m, J)``: ``(m, C)``."""
+    lhs = np.einsum('mjn,mcn->mcj', a, u)
+    tol = FEASIBILITY_TOLERANCE * (np.linalg.norm(a, axis=-1)[:, None, :] * np.linalg.norm(u, axis=-1)[..., None]
+                                   + np.abs(b)[:, None, :] + 1.0)
+    return np.all((lhs >= b[:, None, :] - tol) | ~valid[:, None, :], axis=-1)
+
+
+def _filter(u0: np.ndarray, a: np.ndarray, b: np.ndarray, valid: np.ndarray,
+            max_speed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The filtered commands ``(m, n)`` and the infeasible rows ``(m,)`` for nominal ``u0``."""
+    m, j, n = a.shape
+    slack = np.einsum('mjn,mn->mj', a, u0) - b
+    norm = np.linalg.norm(a, axis=-1)
+    rank = np.where(valid, slack / np.maximum(norm, 1e-300), np.inf)
+    k = min(CANDIDATES, j)
+    order = np.argsort(rank, axis=1, kind='stable')[:, :k]
+    a_k = np.take_along_axis(a, order[..., None], axis=1)
+    b_k = np.where(np.take_along_axis(valid, order, axis=1), np.take_along_axis(b, order, axis=1), -np.inf)
+    b_k = np.where(np.isfinite(b_k), b_k, -1e300)
+    cands, kkt = _project(u0, a_k, b_k, _subsets(k, n))
+    cands = np.concatenate([u0[:, None, :], cands], axis=1)
+    kkt = np.concatenate([np.ones((m, 1), dtype=bool), kkt], axis=1)
+    good = kkt & _feasible(cands, a, b, valid)
+    cost = np.where(good, np.sum((cands - u0[:, None, :])**2, axis=-1), np.inf)
+    best = np.argmin(cost, axis=1)
+    u = cands[np.arange(m), best]
+    found = np.isfinite(cost[np.arange(m), best])
+    # No feasible candidate among the enumerated sets: the least-cost KKT point, shrunk below.
+    fallback_cost = np.where(kkt, np.sum((cands - u0[:, None, :])**2, axis=-1), np.inf)
+    u = np.where(found[:, None], u, cands[np.arange(m), np.argmin(fallback_cost, axis=1)])
+    speed = np.linalg.norm(u, axis=-1)
+    u = u * np.minimum(1.0, max_speed / np.maximum(speed, 1e-300))[:, None]
+    # Shrink towards 0 (feasible while every b <= 0) until every constraint holds.
+    lhs = np.einsum('mjn,mn->mj', a, u)
+    apart = np.all((b <= 0.0) | ~valid, axis=1)
+    ratio = np.where(valid & (lhs < b) & (lhs < 0.0), b / np.where(lhs < 0.0, lhs, -1.0), np.inf)
+    u = u * np.clip(np.min(ratio, axis=1, initial=np.inf), 0.0, 1.0)[:, None]
+    infeasible = ~(apart | _feasible(u[:, None, :], a, b, valid)[:, 0])
+    return np.where(infeasible[:, None], 0.0, u), infeasible
+
+
+def _turn_right(u: np.ndarray) -> np.ndarray:
+    """``u (m, n)`` rotated 90 degrees clockwise about z (3-D: a command along z turns about x)."""
+    right = np.zeros_like(u)
+    right[:, 0], right[:, 1] = u[:, 1], -u[:, 0]
+    if u.shape[1] == 3:
+        along_z = np.hypot(u[:, 0], u[:, 1]) <= 1e-12 * np.maximum(np.abs(u[:, 2]), 1e-300)
+        right[along_z] = np.stack([np.zeros(along_z.sum()), u[along_z, 2], -u[along_z, 1]], axis=-1)
+    return right
+
+
+def barrier_filter(barrier: SafetyBarrier, positions: np.ndarray, commands: np.ndarray, sensed: np.ndarray,
+                   valid: np.ndarray, max_speed: np.ndarray, radius: np.ndarray | None = None) -> BarrierStep:
+    """Filter the velocity commands of ``m`` robots, each on the neighbours it senses.
+
+    Args:
+        barrier: D and gamma.
+        positions: ``(m, n)`` each robot's reference point x_i [m; world] (a unicycle's look-ahead point).
+        commands: ``(m, n)`` nominal velocity commands of those points [m/s; world].
+        sensed: ``(m, J, n)`` the positions robot i senses [m; world], padded.
+        valid: ``(m, J)`` bool, which entries of ``sensed`` are neighbours.
+        max_speed: ``(m,)`` speed limits [m/s] (inf: none).
+        radius: ``(m,)`` per-robot D [m] (a unicycle's D + 2L); None: ``barrier.radius``.
+    """
+    x = np.asarray(positions, dtype=float)
+    u0 = np.asarray(commands, dtype=float)
+    m, n = x.shape
+    sensed = np.asarray(sensed, dtype=float).reshape(m, -1, n)
+    valid = np.asarray(valid, dtype=bool).reshape(m, -1)
+    vmax = np.broadcast_to(np.asarray(max_speed, dtype=float), (m,))
+    D = np.full(m, barrier.radius) if radius is None else np.broadcast_to(np.asarray(radius, dtype=float), (m,))
+    d = x[:, None, :] - sensed
+    dist2 = np.sum(d * d, axis=-1)
+    closest = np.sqrt(np.min(np.where(valid, dist2, np.inf), axis=1, initial=np.inf))
+    if sensed.shape[1] == 0 or not valid.any():
+        no = np.zeros(m, dtype=bool)
+        return BarrierStep(u0.copy(), no, no.copy(), no.copy(), closest)
+    a = np.where(valid[..., None], 2.0 * d, 0.0)
+    b = np.where(valid, -0.5 * barrier.gain * (dist2 - D[:, None]**2), -np.inf)
+    u, infeasible = _filter(u0, a, np.where(valid, b, 0.0), valid, vmax)
+    nominal_speed = np.linalg.norm(u0, axis=-1)
+    deadlocked = (~infeasible & (nominal_speed > 0.0)
+                  & (np.linalg.norm(u, axis=-1) < DEADLOCK_FRACTION * nominal_speed))
+    if deadlocked.any():
+        turned = u0 + DEADLOCK_TURN * _turn_right(u0)
+        speed = np.linalg.norm(turned, axis=-1)
+        turned = turned * np.minimum(1.0, vmax / np.maximum(speed, 1e-300))[:, None]
+        rows = np.flatnonzero(deadlocked)
+        u2, inf2 = _filter(turned[rows], a[rows], np.where(valid[rows], b[rows], 0.0), valid[rows], vmax[rows])
+        u[rows], infeasible[rows] = u2, inf2
+    changed = np.any(u != u0, axis=-1)
+    return BarrierStep(u, changed, infeasible, deadlocked, closest)
