@@ -46,7 +46,8 @@ def lockstep_arrays(bag_dir: pathlib.Path, scenario) -> dict[str, np.ndarray]:
     Every message of tick k carries the stamp t_k; a tick-0 message may have been announced
     several times before the start (identical copies): the last one of each stamp is kept.
     Returns ``time (T,)``, ``positions``/``references`` ``(T, m, n)`` [m; world], ``s0 (T,)``,
-    ``graph_class (T,)`` and ``adjacency (T, m, m)``, T the ticks present in every stream.
+    ``graph_class (T,)``, ``adjacency (T, m, m)`` and the statuses' ``safety_active`` and
+    ``closest_sensed_distance`` ``(T, m)``, T the ticks present in every stream.
     """
     ids = [int(i) for i in scenario.ids]
     index = {i: k for k, i in enumerate(ids)}
@@ -67,7 +68,8 @@ def lockstep_arrays(bag_dir: pathlib.Path, scenario) -> dict[str, np.ndarray]:
             st = conv.status_arrays(msg, validate=False)
             if st.state == codes.STATE_WAITING:                   # no reference yet
                 continue
-            states.setdefault(k, {})[status_topics[topic]] = (st.position, st.reference)
+            states.setdefault(k, {})[status_topics[topic]] = (st.position, st.reference, bool(msg.safety_active),
+                                                              float(msg.closest_sensed_distance))
         elif topic == names.LEADER_STATE:
             s0[k] = float(msg.s0)
         else:
@@ -83,6 +85,8 @@ def lockstep_arrays(bag_dir: pathlib.Path, scenario) -> dict[str, np.ndarray]:
         's0': np.array([s0[k] for k in ticks]),
         'adjacency': adjacency,
         'graph_class': classify_all(adjacency, scenario.formation),
+        'safety_active': np.array([[states[k][j][2] for j in range(m)] for k in ticks], dtype=bool).reshape(-1, m),
+        'closest_sensed_distance': np.array([[states[k][j][3] for j in range(m)] for k in ticks]).reshape(-1, m),
     }
 
 

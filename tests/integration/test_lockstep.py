@@ -22,6 +22,7 @@ import yaml
 
 from formation_core.formation import formation_value
 from formation_core.scenario import load_scenario
+from formation_core.simulate import simulate
 from formation_coordinator.runner import RunOptions, run_scenario
 from formation_ros import names
 
@@ -120,6 +121,27 @@ def test_a_batched_robot_host_equals_batch(name, tmp_path):
     for batch in (names.NEIGHBOUR_SETS, names.ROBOT_STATES):      # what the host and its readers take
         assert counts[batch]['recorded'] == counts[batch]['published'] >= ticks, (batch, counts[batch])
     assert summary['messages_lost'] == 0
+
+
+@pytest.mark.parametrize('hosting', ['process', 'shared'])
+def test_the_collision_barrier_runs_in_the_graph_as_in_the_batch(hosting, tmp_path):
+    """hexagon_swap (robots 0 and 3 cross head-on, ``safety: {radius: 0.3}``): the graph equals the
+    batch simulator with the barrier on, the bodies never come closer than D at any tick, and the
+    statuses say when the barrier held a robot and how close its nearest sensed neighbour was."""
+    path = CONFIG / 'hexagon_swap.yaml'
+    out = tmp_path / 'run'
+    summary = run_lockstep(path, out, EQUALITY_DURATION_S, hosting=hosting)
+    scenario, graph = assert_equals_batch(path, out, EQUALITY_DURATION_S, summary)
+    radius = scenario.safety.radius
+    positions = graph['positions']                                  # (T, m, n), every tick
+    d = np.linalg.norm(positions[:, :, None, :] - positions[:, None, :, :], axis=-1)
+    d[:, np.arange(scenario.size), np.arange(scenario.size)] = np.inf
+    assert d.min() >= radius * (1 - 1e-6), d.min()
+    batch = simulate(scenario, duration=EQUALITY_DURATION_S)
+    held = batch.barrier_held[graph['tick']]                        # the step that led to each tick
+    assert held.any() and not held.all()                            # the pair was held while it crossed
+    assert np.array_equal(graph['safety_active'][1:], held[1:])
+    assert np.nanmin(graph['closest_sensed_distance'][1:]) >= radius * (1 - 1e-6)
 
 
 def perfect_variant(name: str, tmp_path) -> object:

@@ -138,3 +138,75 @@ def test_deadlock_rule_only_acts_on_a_robot_held_nearly_still():
     assert held.deadlocked.tolist() == [True]
     assert held.commands[0, 0] > 0.0                        # it turned right (clockwise from +y)
     assert constraints_hold(x, held.commands, np.array([[[0.0, D * 1.001]]]), np.ones((1, 1), bool)).all()
+
+
+# --- the barrier in scenarios, the batch simulator and the robot's parameters -------------------
+
+CONFIG = __import__('pathlib').Path(__file__).resolve().parents[2] / 'config'
+
+
+def test_hexagon_swap_crosses_within_the_radius_only_without_the_barrier():
+    """The shipped crossing: without ``safety`` robots pass closer than D; with it the closest
+    distance is >= D at every tick, no tick is infeasible, and the team still forms."""
+    import dataclasses
+
+    from formation_core.scenario import load_scenario
+    from formation_core.simulate import simulate
+
+    scenario = load_scenario(CONFIG / 'hexagon_swap.yaml')
+    radius = scenario.safety.radius
+    safe = simulate(scenario)
+    bare = simulate(dataclasses.replace(scenario, safety=None))
+    assert bare.min_distance < radius and bare.barrier_held is None
+    assert safe.pair_distance_min.min() >= radius * (1 - 1e-6)
+    assert safe.barrier_held.any() and not safe.barrier_infeasible.any()
+    f = safe.formation_value_true
+    assert f[-1] <= 1e-3 * f[0]
+
+
+@pytest.mark.parametrize('section, message', [
+    ({'radius': 0.0, 'gain': 1.0}, 'safety.radius: must be a finite number > 0, got 0.0'),
+    ({'radius': 0.3, 'gain': 40.0}, 'safety.gain: must be <= rates.control_hz = 20 1/s'),
+    ({'radius': 0.3}, 'safety.gain: required field missing'),
+    ({'radius': 0.3, 'gain': 1.0, 'margin': 1}, 'safety.margin: unknown key'),
+])
+def test_bad_safety_sections_are_named_with_their_field(section, message):
+    import yaml
+
+    from formation_core.scenario import ScenarioError, scenario_from_dict
+
+    data = yaml.safe_load((CONFIG / 'hexagon_swap.yaml').read_text())
+    data['safety'] = section
+    with pytest.raises(ScenarioError, match=message.replace('.', r'\.').replace('(', r'\(')):
+        scenario_from_dict(data, 'swap.yaml')
+
+
+def test_the_barrier_needs_a_velocity_commanded_plant():
+    import yaml
+
+    from formation_core.scenario import ScenarioError, scenario_from_dict
+
+    data = yaml.safe_load((CONFIG / 'hexagon_swap.yaml').read_text())
+    data['robots'][2]['robot_model'] = {'type': 'double_integrator', 'tracking_gain': 2.0, 'max_speed': 1.0}
+    with pytest.raises(ScenarioError, match='safety: filters a velocity command: .* robot 2 is double_integrator'):
+        scenario_from_dict(data, 'swap.yaml')
+
+
+def test_a_robot_gets_the_scenarios_barrier_and_checks_it_with_the_same_rules():
+    from formation_core.scenario import load_scenario
+    from formation_ros.config import ConfigError
+    from robot_agent.config import RobotAgentConfig, robot_parameters
+
+    scenario = load_scenario(CONFIG / 'hexagon_swap.yaml')
+    params = robot_parameters(scenario, 3)
+    assert (params['safety_radius_m'], params['safety_gain_per_s']) == (0.3, 5.0)
+    base = dict(robot_id=1, initial_position=np.zeros(2), control_rate_hz=20.0, path_rate_c=0.5, alpha=1.0,
+                partner_ids=[2], partner_weights=[1.0], partner_distances=[1.0], leader_weight=0.0,
+                leader_distance=0.0, plant_model='single_integrator', tracking_gain=2.0, max_speed=1.0,
+                stale_timeout=1.0)
+    assert RobotAgentConfig(**base).barrier is None
+    assert RobotAgentConfig(**base, safety_radius=0.3, safety_gain=5.0).barrier == SafetyBarrier(0.3, 5.0)
+    with pytest.raises(ConfigError, match='safety_gain_per_s must be <= rates.control_hz = 20'):
+        RobotAgentConfig(**base, safety_radius=0.3, safety_gain=25.0)
+    with pytest.raises(ConfigError, match='safety_radius_m filters a velocity command.*plant_model unicycle'):
+        RobotAgentConfig(**{**base, 'plant_model': 'unicycle'}, safety_radius=0.3, safety_gain=5.0)

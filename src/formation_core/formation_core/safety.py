@@ -45,6 +45,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+#: The robot models whose command the barrier filters: a velocity of the robot's position.
+SAFETY_MODEL_TYPES = ('perfect', 'single_integrator')
 #: The constraints (the most binding at the nominal command) whose active sets the solver enumerates.
 CANDIDATES = 6
 #: A robot held below this fraction of its nominal speed is deadlocked (the module docstring).
@@ -79,6 +81,23 @@ class BarrierStep:
     infeasible: np.ndarray    # (m,) bool: no command kept every constraint; the robot stops
     deadlocked: np.ndarray    # (m,) bool: the deadlock rule turned the nominal command
     closest: np.ndarray       # (m,) closest sensed distance |x_i - x_j| [m]; inf: nothing sensed
+
+
+def safety_problem(radius, gain, control_hz: float, model_types: dict[int, str]) -> tuple[str, str, object] | None:
+    """The first rule ``safety: {radius, gain}`` breaks, as ``(field, rule, value)``, or None: the
+    one source of the rules for scenarios and robot parameters. ``model_types``: robot id -> its
+    model's type."""
+    for name, value in (('radius', radius), ('gain', gain)):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+            return name, 'must be a finite number > 0', value
+    if gain > control_hz:
+        return 'gain', (f'must be <= rates.control_hz = {control_hz:g} 1/s (the discrete step keeps a pair apart '
+                        'only with gain x control period <= 1)'), gain
+    for robot_id, kind in model_types.items():
+        if kind not in SAFETY_MODEL_TYPES:
+            return '', (f'filters a velocity command: every robot must be one of {", ".join(SAFETY_MODEL_TYPES)}; '
+                        f'robot {robot_id} is {kind}'), None
+    return None
 
 
 def reaction_range(radius: float, max_speed: float, dt: float) -> float:
@@ -217,3 +236,47 @@ def barrier_filter(barrier: SafetyBarrier, positions: np.ndarray, commands: np.n
         u[rows], infeasible[rows] = u2, inf2
     changed = np.any(u != u0, axis=-1)
     return BarrierStep(u, changed, infeasible, deadlocked, closest)
+
+
+def pad_edges(src: np.ndarray, measured: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """Edges ``src (E,)`` (sorted observers) with the measured positions ``(E, n)`` as each robot's
+    neighbour rows: ``(sensed (m, J, n), valid (m, J))``, J the most neighbours a robot has."""
+    src = np.asarray(src, dtype=np.int64)
+    measured = np.asarray(measured, dtype=float)
+    n = measured.shape[1] if measured.ndim == 2 else 0
+    counts = np.bincount(src, minlength=m)
+    width = int(counts.max(initial=0))
+    sensed, valid = np.zeros((m, width, n)), np.zeros((m, width), dtype=bool)
+    if src.size:
+        column = np.arange(src.size) - (np.cumsum(counts) - counts)[src]
+        sensed[src, column], valid[src, column] = measured, True
+    return sensed, valid
+
+
+def nominal_velocity(plant, state: np.ndarray, reference: np.ndarray, reference_velocity: np.ndarray,
+                     dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """What a plant of :data:`SAFETY_MODEL_TYPES` would do over the step, as a velocity: ``(u (m, n)
+    [m/s], the speed limit (m,) [m/s])``. A single integrator's saturated command; a perfect tracker's
+    ``(x_ref + dt v_ref - x) / dt``, the velocity that puts it on its reference, unlimited."""
+    from .plants import PerfectTracking, SingleIntegrator       # plants do not import the barrier
+    m = state.shape[0]
+    if isinstance(plant, SingleIntegrator):
+        return plant.command(state, reference, reference_velocity), np.full(m, plant.max_speed)
+    if isinstance(plant, PerfectTracking):
+        target = np.asarray(reference, dtype=float) + dt * np.asarray(reference_velocity, dtype=float)
+        return (target - state) / dt, np.full(m, np.inf)
+    raise TypeError(f'the barrier filters the velocity of a perfect or single-integrator plant, not {type(plant).__name__}')
+
+
+def velocity_step(state: np.ndarray, velocity: np.ndarray, dt: float) -> np.ndarray:
+    """The state of a plant of :data:`SAFETY_MODEL_TYPES` (its position) after moving at ``velocity`` for ``dt``."""
+    return state + dt * velocity
+
+
+def noise_margin(noise_std: float, noise_std_per_m: float, radius: float, dimension: int) -> float:
+    """How much D must grow for sensing noise [m]: ``3 sigma sqrt(n)`` at distance D, with
+    ``sigma = noise_std + noise_std_per_m D`` the per-axis std there. A measured position off by
+    ``e`` makes the measured distance short or long by up to ``|e|``, and ``|e| <= 3 sigma sqrt(n)``
+    for all but about 1 % of draws (Gaussian per axis), so a barrier of ``D + margin`` on the
+    measurements keeps the true distance >= D but for those."""
+    return 3.0 * (noise_std + noise_std_per_m * radius) * math.sqrt(dimension)

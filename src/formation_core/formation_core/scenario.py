@@ -22,6 +22,7 @@ from .models import (GRADIENT_LAW, IDEAL_SENSING, LAW_TYPES, MODEL_OPTIONAL, MOD
                      POTENTIAL_FIELDS, SENSING_FIELDS, CoordinationLaw, RobotModel, Sensing, validate_robot_model,
                      validate_sensing, validate_social_potential)
 from .paths import Circle, Path, Polyline, Sinusoid, StraightLine
+from .safety import SafetyBarrier, safety_problem
 from .validation import (MAX_COORDINATE_M, MAX_DURATION_S, MAX_GAIN, MAX_HEADING_RAD, MAX_LENGTH_M, MAX_NAME_LENGTH,
                          MAX_PATH_PARAMETER, MAX_RATE_HZ, MAX_ROBOTS, MAX_SPEED_MPS, MAX_STALE_TIMEOUT_S,
                          MIN_PATH_SPEED, MIN_RATE_HZ, Checker, FieldError, read_yaml, show)
@@ -106,6 +107,8 @@ class Scenario:
         stale_timeout: inputs older than this are stale [s].
         law: the coordination law of every robot without its own (``law``; default gradient).
         sensing: the sensor simulator's imperfections and seed (``sensing``; default ideal).
+        safety: the collision barrier (``safety: {radius, gain}``, :mod:`formation_core.safety`);
+            None: off.
     """
 
     name: str
@@ -120,6 +123,7 @@ class Scenario:
     stale_timeout: float
     law: CoordinationLaw = GRADIENT_LAW
     sensing: Sensing = IDEAL_SENSING
+    safety: SafetyBarrier | None = None
 
     @property
     def size(self) -> int:
@@ -209,7 +213,7 @@ def scenario_from_dict(data: dict, source: str = '<dict>') -> Scenario:
     """
     ck = Checker(source, ScenarioError)
     top = ck.mapping(data, '', ('name', 'dimension', 'duration', 'robots', 'formation', 'leader', 'reference',
-                                'robot_model', 'rates'), ('stale_timeout', 'law', 'sensing'))
+                                'robot_model', 'rates'), ('stale_timeout', 'law', 'sensing', 'safety'))
     name = top['name']
     if not isinstance(name, str) or not _NAME_PATTERN.fullmatch(name):
         raise ck.fail('name', 'must be a non-empty string of letters, digits, "_", "." or "-" '
@@ -241,9 +245,13 @@ def scenario_from_dict(data: dict, source: str = '<dict>') -> Scenario:
     robot_model = _robot_model(ck, top['robot_model'], 'robot_model', rates, dimension)
     law = parse_law(top['law'], 'law', source) if 'law' in top else GRADIENT_LAW
     sensing = _sensing(ck, top['sensing'], max(r.sensing_range for r in robots)) if 'sensing' in top else IDEAL_SENSING
+    safety = None
+    if 'safety' in top:
+        models = tuple(robot_model if r.robot_model is None else r.robot_model for r in robots)
+        safety = _safety(ck, top['safety'], rates, robots, models)
     return Scenario(name=name, dimension=dimension, robots=robots, formation=formation, leader=leader, c=c,
                     robot_model=robot_model, rates=rates, duration=duration, stale_timeout=stale_timeout, law=law,
-                    sensing=sensing)
+                    sensing=sensing, safety=safety)
 
 
 def _rates(ck: Checker, value: Any) -> Rates:
@@ -508,6 +516,19 @@ def _robot_model(ck: Checker, value: Any, path: str, rates: Rates, dimension: in
                                     rate_name='rates.control_hz')
     except FieldError as exc:
         raise ck.within(path, exc) from None
+
+
+def _safety(ck: Checker, value: Any, rates: Rates, robots: tuple[RobotSpec, ...],
+            models: tuple[RobotModel, ...]) -> SafetyBarrier:
+    """The ``safety`` section: ``radius`` D [m] and ``gain`` gamma [1/s]; the rules are
+    :func:`formation_core.safety.safety_problem`'s."""
+    raw = ck.mapping(value, 'safety', ('radius', 'gain'))
+    problem = safety_problem(raw['radius'], raw['gain'], rates.control_hz,
+                             {r.id: model.type for r, model in zip(robots, models)})
+    if problem is not None:
+        field, rule, shown = problem
+        raise ck.fail(f'safety.{field}' if field else 'safety', rule, shown, show_value=bool(field))
+    return SafetyBarrier(float(raw['radius']), float(raw['gain']))
 
 
 def _sensing(ck: Checker, value: Any, max_range: float) -> Sensing:

@@ -48,6 +48,7 @@ from .agent import MIN_HEADING_SPEED, agent_step_edges, aggregate_error, motion_
 from .formation import formation_value
 from .paths import advance_leader
 from .plants import Unicycle
+from .safety import barrier_filter, nominal_velocity, pad_edges, velocity_step
 from .scenario import PERFECT_MODEL, RobotModel, Scenario
 from .sensing import EdgeClassifier, GraphClass, classify, min_pair_distance
 from .sensor_models import SensingStage, SensorModel
@@ -102,6 +103,9 @@ class SimulationResult:
         size: m. final_positions, final_references: ``(m, n)`` at the last tick [m; world frame]
             (always kept, whatever was recorded).
         graph_index: ``(T,)`` int: record k's sensing digraph is ``graphs[graph_index[k]]``.
+        barrier_held, barrier_infeasible: ``(T, m)`` bool with ``safety`` (else None): the collision
+            barrier changed robot i's command in the step that led to the record; it found no
+            safe command and stopped the robot (:mod:`formation_core.safety`).
         graphs: the distinct consecutive digraphs (:class:`EdgeHistory`: one per change, each
             ``(E,)`` int64 sorted keys ``from * m + to``). :meth:`edges` reads them;
             :attr:`adjacency` makes them dense.
@@ -128,6 +132,8 @@ class SimulationResult:
     final_references: np.ndarray
     graph_index: np.ndarray | None
     graphs: EdgeHistory | None
+    barrier_held: np.ndarray | None = None
+    barrier_infeasible: np.ndarray | None = None
 
     @property
     def tracking_error_bound(self) -> np.ndarray:
@@ -416,6 +422,9 @@ def simulate(
         if name in keep:
             rec[name] = np.empty(shape, dtype=bool if name == 'limited' else float)
     rec['formation_value_reference'], rec['formation_value_true'] = np.empty(t_len), np.empty(t_len)
+    barrier = scenario.safety
+    if barrier is not None:
+        rec['barrier_held'], rec['barrier_infeasible'] = np.zeros((t_len, m), bool), np.zeros((t_len, m), bool)
     bulk_values = 'positions' in keep and 'references' in keep    # F from the records at the end, else per tick
     graphs = {'index': np.empty(t_len, dtype=np.int64), 'history': EdgeHistory(m)}
     last = {'graph': None, 'class': None}                           # the previous record's digraph and class
@@ -486,7 +495,9 @@ def simulate(
         x0_new = lead.path.position(s0_new)
         step = agent_step_edges(team, ref_tilde, pos, sensed[1], sensed[2], sensed[3], sensed[4], x0, x0_new, dt,
                                 rho=rho)
-        if single:
+        if barrier is not None:
+            held = _barrier_step(barrier, groups, states, pos, step, sensed[0], dt)
+        elif single:
             states[0] = groups[0].plant.step(states[0], step.reference_world, step.reference_velocity, dt)
         else:
             states = [g.plant.step(st, step.reference_world[g.rows], step.reference_velocity[g.rows], dt)
@@ -503,6 +514,8 @@ def simulate(
         spent['sensing'] += t2 - t1
         if is_recorded[k]:
             record_tick(slot, k, pos, x0 + ref_tilde, x0, s0, rho, step.limited, heading, sensed)
+            if barrier is not None:
+                rec['barrier_held'][slot], rec['barrier_infeasible'][slot] = held.changed, held.infeasible
             slot += 1
 
     t0 = clock()
@@ -518,12 +531,28 @@ def simulate(
         formation_value_reference=rec['formation_value_reference'], formation_value_true=rec['formation_value_true'],
         graph_class=rec['graph_class'], limited=rec.get('limited'), pair_distance_min=rec['pair_distance_min'],
         headings=rec.get('headings'), size=m, final_positions=pos.copy(), final_references=x0 + ref_tilde,
-        **graph_fields)
+        barrier_held=rec.get('barrier_held'), barrier_infeasible=rec.get('barrier_infeasible'), **graph_fields)
     spent['recording'] += clock() - t0
     if profile is not None:
         for key, value in spent.items():
             profile[key] = profile.get(key, 0.0) + value
     return result
+
+
+def _barrier_step(barrier, groups: list[_PlantGroup], states: list, pos: np.ndarray, step, edges, dt: float):
+    """Every plant's step through the collision barrier (``states`` updated in place): each robot's
+    nominal velocity filtered on the positions it sensed this tick (``edges``, the sensing's
+    :class:`~formation_core.sensor_models.EdgeSensing`). Returns the :class:`BarrierStep`."""
+    m, n = pos.shape
+    u0, vmax = np.empty((m, n)), np.empty(m)
+    for g, st in zip(groups, states):
+        u0[g.rows], vmax[g.rows] = nominal_velocity(g.plant, st, step.reference_world[g.rows],
+                                                    step.reference_velocity[g.rows], dt)
+    sensed, valid = pad_edges(edges.src, edges.measured, m)
+    out = barrier_filter(barrier, pos, u0, sensed, valid, vmax)
+    for j, (g, st) in enumerate(zip(groups, states)):
+        states[j] = velocity_step(st, out.commands[g.rows], dt)
+    return out
 
 
 def classify_all(adjacency: np.ndarray, formation) -> np.ndarray:

@@ -21,3 +21,5 @@ bool step_limited                 # the curvature bound cut this tick's advance 
 float64 path_advance              # path-parameter advance h_i taken this tick [1]
 float64 sensed_pose_age           # latency pose -> neighbours -> reference: now - the oldest partner pose stamp used this tick [s]
 uint64 dropped_messages           # inputs dropped as invalid since start (NaN, wrong frame, ...)
+bool safety_active                # the collision barrier (safety_radius_m > 0) changed this tick's command
+float64 closest_sensed_distance   # the closest sensed neighbour at the step [m] (with the barrier; else inf)

@@ -17,6 +17,7 @@ import numpy as np
 
 from formation_core.agent import motion_heading
 from formation_core.plants import Unicycle
+from formation_core.safety import BarrierStep, barrier_filter, nominal_velocity, velocity_step
 from formation_ros import conversions as conv
 
 from .config import RobotAgentConfig
@@ -47,6 +48,10 @@ class SimulatedBase:
             self.state = self.plant.initial_state(conv.to3(config.start_position))
         self._ns: int | None = None                     # wall time: the instant self.state describes [ns]
         self._input = None                              # wall time: (reference (3,), velocity (3,)) tracked since
+        self.barrier = config.barrier                   # the collision barrier, or None
+        self._planar = config.initial_position.shape[0] == 2
+        self._safe_velocity: np.ndarray | None = None   # wall time, with the barrier: the filtered velocity (3,)
+        self.barrier_step: BarrierStep | None = None    # what the barrier did in the last step
 
     def position(self) -> np.ndarray:
         """x_i (3,) [m; world] of the state."""
@@ -56,10 +61,27 @@ class SimulatedBase:
         """The current pose (the state as it is; ``now_ns`` is unused, as for :class:`ExternalBase`)."""
         return Pose(self.position(), self.heading)
 
-    def advance(self, position: np.ndarray, reference: np.ndarray, velocity: np.ndarray, dt: float) -> None:
+    def filtered_velocity(self, reference: np.ndarray, velocity: np.ndarray, dt: float,
+                          sensed: np.ndarray) -> np.ndarray:
+        """With the barrier: the plant's velocity over the next ``dt`` [s], filtered on the sensed
+        positions ``sensed (J, 3)`` [m; world] (:attr:`barrier_step` says what the filter did)."""
+        u0, vmax = nominal_velocity(self.plant, self.state[None], reference[None], velocity[None], dt)
+        sensed = np.array(sensed, dtype=float).reshape(-1, 3)
+        if self._planar:
+            sensed[:, 2] = 0.0                          # as in the step: sensor noise off the plane is dropped
+        self.barrier_step = barrier_filter(self.barrier, self.state[None], u0, sensed[None],
+                                           np.ones((1, sensed.shape[0]), dtype=bool), vmax)
+        return self.barrier_step.commands[0]
+
+    def advance(self, position: np.ndarray, reference: np.ndarray, velocity: np.ndarray, dt: float,
+                sensed: np.ndarray | None = None) -> None:
         """Lock-step: track ``reference`` (3,) with ``velocity`` (3,) as feed-forward for ``dt`` [s];
-        ``position`` is x_i before the step (the heading rule of :func:`motion_heading`)."""
-        self.state = self.plant.step(self.state, reference, velocity, dt)
+        ``position`` is x_i before the step (the heading rule of :func:`motion_heading`), ``sensed``
+        ``(J, 3)`` the neighbours' positions the barrier keeps clear of."""
+        if self.barrier is not None:
+            self.state = velocity_step(self.state, self.filtered_velocity(reference, velocity, dt, sensed), dt)
+        else:
+            self.state = self.plant.step(self.state, reference, velocity, dt)
         if self._unicycle:
             self.heading = float(self.plant.heading(self.state))
         else:
@@ -72,7 +94,10 @@ class SimulatedBase:
             return self.state, self.heading
         elapsed = min((now_ns - self._ns) * 1e-9, self._max_elapsed)
         reference, velocity = self._input
-        state = self.plant.step(self.state, reference, velocity, elapsed)
+        if self._safe_velocity is not None:
+            state = velocity_step(self.state, self._safe_velocity, elapsed)
+        else:
+            state = self.plant.step(self.state, reference, velocity, elapsed)
         if self._unicycle:
             return state, float(self.plant.heading(state))
         before, after = self.position(), conv.to3(self.plant.position(state))
@@ -88,13 +113,18 @@ class SimulatedBase:
         self.state, self.heading = self.at(now_ns)
         self._ns = now_ns
 
-    def track(self, position, heading, reference: np.ndarray, velocity: np.ndarray, dt: float) -> None:
-        """Wall time: follow ``reference`` (3,) moving at ``velocity`` (3,) from now on; None: no command."""
+    def track(self, position, heading, reference: np.ndarray, velocity: np.ndarray, dt: float,
+              sensed: np.ndarray | None = None) -> None:
+        """Wall time: follow ``reference`` (3,) moving at ``velocity`` (3,) from now on; with the barrier,
+        at the velocity it lets through on the sensed positions ``sensed (J, 3)`` over the tick ``dt``."""
         self._input = (reference, velocity)
+        if self.barrier is not None:
+            self._safe_velocity = self.filtered_velocity(reference, velocity, dt, sensed)
 
     def hold(self) -> None:
         """Stand still: no input until the next step."""
         self._input = None
+        self._safe_velocity = None
 
 
 class ExternalBase:
@@ -140,7 +170,7 @@ class ExternalBase:
         """Nothing to do: the base moves by itself."""
 
     def track(self, position: np.ndarray, heading: float, reference: np.ndarray, velocity: np.ndarray,
-              dt: float) -> None:
+              dt: float, sensed: np.ndarray | None = None) -> None:
         """The body-frame command (:attr:`command`) that tracks ``reference`` (3,) moving at ``velocity``
         (3,) [m, m/s; world] from ``position`` (3,) and ``heading`` over ``dt`` [s]."""
         ctrl = self._controller

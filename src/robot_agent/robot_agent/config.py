@@ -18,6 +18,7 @@ import numpy as np
 from formation_core.plants import SingleIntegrator, Unicycle, unstable_step
 from formation_core import defaults as D
 from formation_core.potentials import SocialPotential
+from formation_core.safety import SafetyBarrier, safety_problem
 from formation_core.scenario import (DEFAULT_LOOK_AHEAD, DEFAULT_MAX_ACCEL, DEFAULT_MAX_TURN_RATE, LAW_TYPES,
                                      MODEL_TYPES, RobotModel, Scenario, load_scenario)
 from formation_ros.config import ConfigError, clock_mode, core_error, positive
@@ -79,6 +80,8 @@ class RobotAgentConfig:
     resume_heading: float = 0.0                # a restarted robot (simulated plant): its heading [rad; world]
     step_trigger: str = 'neighbours'           # wall time: what steps the robot, its neighbour set or its timer
     publish_reference: bool = False            # also publish x_id on ``reference`` (PoseStamped, for RViz)
+    safety_radius: float = 0.0                 # the collision barrier's D [m]; 0: off (formation_core.safety)
+    safety_gain: float = 0.0                   # its gamma [1/s]
 
     def __post_init__(self) -> None:
         if self.damping is None:
@@ -117,6 +120,7 @@ class RobotAgentConfig:
             raise ConfigError("clock_mode 'lockstep' needs a simulated plant: an external base runs on wall time "
                               "(clock_mode:=wall)")
         self._check_resume(pos.shape[0])
+        self._check_safety()
         object.__setattr__(self, 'initial_position', pos)
         object.__setattr__(self, 'odom_origin', tuple(float(v) for v in self.odom_origin))
         object.__setattr__(self, 'partner_ids', np.asarray(self.partner_ids, dtype=np.int64))
@@ -181,6 +185,21 @@ class RobotAgentConfig:
         if self.resuming and self.clock_mode == 'lockstep':
             raise ConfigError("resume_position_m and resume_reference_m need clock_mode 'wall' (a lock-step run "
                               'starts every robot at t_0)')
+
+    def _check_safety(self) -> None:
+        if self.safety_radius == 0.0:
+            return
+        problem = safety_problem(self.safety_radius, self.safety_gain, self.control_rate_hz,
+                                 {self.robot_id: self.plant_model})
+        if problem is not None:
+            name, rule, value = problem
+            field = {'radius': 'safety_radius_m', 'gain': 'safety_gain_per_s'}.get(name, 'safety_radius_m')
+            raise ConfigError(f'{field} {rule}' + (f', got {value}' if name else f' (plant_model {self.plant_model})'))
+
+    @property
+    def barrier(self) -> SafetyBarrier | None:
+        """The collision barrier (``safety_radius_m`` > 0), else None."""
+        return SafetyBarrier(self.safety_radius, self.safety_gain) if self.safety_radius > 0 else None
 
     @property
     def resuming(self) -> bool:
@@ -306,6 +325,9 @@ def robot_parameters(scenario, robot_id: int, clock_mode: str = 'wall') -> dict:
         'stale_timeout_s': float(scenario.stale_timeout),
         'clock_mode': clock_mode,
     }
+    if scenario.safety is not None:
+        params['safety_radius_m'] = float(scenario.safety.radius)
+        params['safety_gain_per_s'] = float(scenario.safety.gain)
     law = scenario.robot_laws[k]
     params['coordination_law'] = law.type
     params['sensing_range_m'] = float(robot.sensing_range)

@@ -196,6 +196,8 @@ class RobotAgentNode(Node):
         status.state = report.state
         status.tracking_error = float(report.tracking_error)
         status.sensed_pose_age = float(report.sensed_pose_age)
+        status.safety_active = bool(report.safety_active)
+        status.closest_sensed_distance = float(report.closest_sensed)
         conv.set_xyz(status.position, report.position)
         conv.set_xyz(status.reference, report.reference)
         conv.set_xyz(status.reference_relative, report.reference_relative)

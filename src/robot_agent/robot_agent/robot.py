@@ -58,6 +58,8 @@ class Report:
     command: tuple | None = None
     status: bool = True                  # False: only the command goes out
     timer_ns: int | None = None
+    safety_active: bool = False          # the collision barrier changed the step's command
+    closest_sensed: float = math.inf     # the closest sensed neighbour at the step [m]
 
 
 @dataclass
@@ -91,7 +93,7 @@ class Robot:
         self.ref_tilde: np.ndarray | None = conv.to3(cfg.resume_reference) if cfg.resuming else None
         if self.lockstep:
             self.inbox = LockstepInbox(cfg.control_rate_hz)
-            self._last_step: tuple[AgentStep, float] | None = None
+            self._last_step: tuple | None = None      # (the step, its sensed pose age [s], its BarrierStep)
             self.reported: tuple | None = None     # the last tick reported (lockstep_report)
         else:
             self.schedule = WallSchedule(1.0 / cfg.control_rate_hz, cfg.step_trigger)
@@ -224,10 +226,16 @@ class Robot:
                         step, sensed_pose_age=float(tick.now_ns * 1e-9 - stamps[used].min()) if used.any() else 0.0,
                         pose=None if tick.deferred else Pose(tick.position, tick.heading, tick.pose_stamp))
         self.base.track(tick.position, tick.heading, step.reference_world[0], step.reference_velocity[0],
-                        tick.inputs[-1])
+                        tick.inputs[-1], tick.inputs[4])
+        self._barrier_fields(report)
         report.command = self._command()
         self.ref_tilde = step.references[0]
         return self._finish(report, tick.deferred)
+
+    def _barrier_fields(self, report: Report) -> None:
+        barrier = getattr(self.base, 'barrier_step', None)
+        if barrier is not None:
+            report.safety_active, report.closest_sensed = bool(barrier.changed[0]), float(barrier.closest[0])
 
     def _finish(self, report: Report, deferred: bool) -> Report:
         self._wall_state = report.state
@@ -280,10 +288,10 @@ class Robot:
         """Finish tick k with its ``step``: the plant moves; the report of t_(k+1)."""
         position, dt = inputs[0], inputs[-1]
         t_k = self.inbox.ticks.time(self.inbox.k)
-        self.base.advance(position, step.reference_world[0], step.reference_velocity[0], dt)
+        self.base.advance(position, step.reference_world[0], step.reference_velocity[0], dt, inputs[4])
         self.ref_tilde = step.references[0]
         self._last_step = (step, float(t_k - stamps[step.neighbours_used[0]].min())
-                           if step.neighbours_used.any() else 0.0)
+                           if step.neighbours_used.any() else 0.0, self.base.barrier_step)
         self.inbox.end()
         return self.lockstep_report(STATE_TRACKING)
 
@@ -297,11 +305,13 @@ class Robot:
         """The report of tick k; the step fields describe the step that led here. :attr:`reported`
         then holds ``(tick, state, position (3,), heading, x_id (3,), x~_id (3,), rho_i)`` for a host."""
         cfg, k = self.config, self.inbox.k
-        step, age = self._last_step if self._last_step is not None else (None, 0.0)
+        step, age, barrier = self._last_step if self._last_step is not None else (None, 0.0, None)
         position = self.base.position()
         x0 = self.inbox.x0.get(k)
         report = Report(self.inbox.ticks.nanoseconds(k), state, position, position, np.zeros(3), step=step,
                         sensed_pose_age=age, pose=Pose(position, self.base.heading))
+        if barrier is not None:
+            report.safety_active, report.closest_sensed = bool(barrier.changed[0]), float(barrier.closest[0])
         if x0 is not None and self.ref_tilde is not None:
             report.reference, report.reference_relative = x0 + self.ref_tilde, self.ref_tilde
             rho = tracking_error(position[None], x0, self.ref_tilde[None])

@@ -43,6 +43,15 @@ def run_batch(args: argparse.Namespace) -> int:
         's0_start': float(result.s0[0]), 's0_end': float(result.s0[-1]),
         'max_tracking_error_m': float(result.tracking_error.max()),
         'final_positions_m': result.final_positions.round(6).tolist(),
+        'min_inter_robot_distance_m': result.min_distance,
     }
+    if scenario.safety is not None:
+        # Each record stands for record_every ticks (the last may stand for fewer; counted in full).
+        dt = float(result.time[1] - result.time[0]) if len(result.time) > 1 else 0.0
+        out['safety'] = {
+            'radius_m': scenario.safety.radius, 'gain_per_s': scenario.safety.gain,
+            'held_s': {str(i): float(result.barrier_held[1:, k].sum() * dt) for k, i in enumerate(scenario.ids)},
+            'infeasible_records': int(result.barrier_infeasible.any(axis=1).sum()),
+        }
     print(json.dumps(out, indent=2))
     return 0

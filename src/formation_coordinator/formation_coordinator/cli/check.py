@@ -7,6 +7,7 @@ import argparse
 import numpy as np
 
 from formation_core.certificate import global_keeping_certificate
+from formation_core.safety import noise_margin, reaction_range
 from formation_core.scenario import load_scenario
 
 from ..scenario_files import resolve_scenario
@@ -35,4 +36,28 @@ def run_check(args: argparse.Namespace) -> int:
     verdict = 'HOLDS: global formation keeping is guaranteed' if cert.holds else \
         f'does not hold (worst margin {np.min(cert.margin):+.4f} m): global keeping is not guaranteed'
     print(f'Section 3.1 condition {verdict}')
+    if scenario.safety is not None:
+        _check_safety(scenario)
     return 0
+
+
+def _check_safety(scenario) -> None:
+    """Whether each robot's range leaves room to react: ``delta_i >= D + 2 v_max dt`` (what a pair
+    closes in one control period before it first senses itself, formation_core.safety.reaction_range),
+    and how much D must grow for the scenario's sensing noise."""
+    safety, dt = scenario.safety, 1.0 / scenario.rates.control_hz
+    print(f'collision barrier: D = {safety.radius:g} m, gamma = {safety.gain:g} 1/s; each robot needs '
+          'delta_i >= D + 2 v_max dt')
+    print('robot  delta_i [m]  D + 2 v_max dt [m]  margin [m]')
+    ok = True
+    for robot, model in zip(scenario.robots, scenario.robot_models):
+        need = reaction_range(safety.radius, model.max_speed, dt)
+        ok &= robot.sensing_range >= need
+        print(f'{robot.id:>5}  {robot.sensing_range:11.4f}  {need:18.4f}  {robot.sensing_range - need:+10.4f}')
+    print('every robot can react: the barrier keeps every pair >= D apart' if ok else
+          'some robot cannot react in time: the barrier does not guarantee D for its pairs')
+    sensing = scenario.sensing
+    grow = noise_margin(sensing.model.noise_std, sensing.model.noise_std_per_m, safety.radius, scenario.dimension)
+    if grow > 0:
+        print(f'sensing noise: D must grow by 3 sigma sqrt(n) = {grow:.4f} m (to {safety.radius + grow:.4f} m) for '
+              'the true distance to stay >= D in 99 % of the draws')
