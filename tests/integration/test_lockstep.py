@@ -123,12 +123,13 @@ def test_a_batched_robot_host_equals_batch(name, tmp_path):
     assert summary['messages_lost'] == 0
 
 
-@pytest.mark.parametrize('hosting', ['process', 'shared'])
-def test_the_collision_barrier_runs_in_the_graph_as_in_the_batch(hosting, tmp_path):
-    """hexagon_swap (robots 0 and 3 cross head-on, ``safety: {radius: 0.3}``): the graph equals the
-    batch simulator with the barrier on, the bodies never come closer than D at any tick, and the
-    statuses say when the barrier held a robot and how close its nearest sensed neighbour was."""
-    path = CONFIG / 'hexagon_swap.yaml'
+@pytest.mark.parametrize('name, hosting', [('hexagon_swap', 'process'), ('hexagon_swap', 'shared'),
+                                           ('dense_spread', 'process'), ('swarm_30', 'shared')])
+def test_the_collision_barrier_runs_in_the_graph_as_in_the_batch(name, hosting, tmp_path):
+    """The crossing scenarios (config/README.md) with ``safety``: the graph equals the batch simulator
+    with the barrier on, the bodies never come closer than D at any tick, and the statuses say when
+    the barrier held a robot (as the batch's) and how close its nearest sensed neighbour was."""
+    path = CONFIG / f'{name}.yaml'
     out = tmp_path / 'run'
     summary = run_lockstep(path, out, EQUALITY_DURATION_S, hosting=hosting)
     scenario, graph = assert_equals_batch(path, out, EQUALITY_DURATION_S, summary)

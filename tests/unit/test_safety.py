@@ -145,15 +145,16 @@ def test_deadlock_rule_only_acts_on_a_robot_held_nearly_still():
 CONFIG = __import__('pathlib').Path(__file__).resolve().parents[2] / 'config'
 
 
-def test_hexagon_swap_crosses_within_the_radius_only_without_the_barrier():
-    """The shipped crossing: without ``safety`` robots pass closer than D; with it the closest
+@pytest.mark.parametrize('name', ['hexagon_swap', 'dense_spread', 'swarm_30'])
+def test_the_shipped_crossings_come_within_the_radius_only_without_the_barrier(name):
+    """Each shipped crossing: without ``safety`` robots pass closer than D; with it the closest
     distance is >= D at every tick, no tick is infeasible, and the team still forms."""
     import dataclasses
 
     from formation_core.scenario import load_scenario
     from formation_core.simulate import simulate
 
-    scenario = load_scenario(CONFIG / 'hexagon_swap.yaml')
+    scenario = load_scenario(CONFIG / f'{name}.yaml')
     radius = scenario.safety.radius
     safe = simulate(scenario)
     bare = simulate(dataclasses.replace(scenario, safety=None))
