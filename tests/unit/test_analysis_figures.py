@@ -126,6 +126,7 @@ SHOWN = {
     'leader': ('synthetic: tracking errors (eq. 7-8) and the virtual leader (eq. 9)', ['#1f77b4']),
     'graph_class': ('synthetic: sensing-digraph class over time (monitor); final: global', [CLASS_COLOURS['global']]),
     'pair_errors': ('synthetic: distance error of each formation pair', []),       # lines too thin to count pixels
+    'distances': ('synthetic: closest distance between two robots', ['#1f77b4']),
 }
 
 

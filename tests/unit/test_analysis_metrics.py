@@ -56,7 +56,8 @@ def synthetic_arrays(scenario, positions, *, classes=None, adjacency=None, rho=N
     return RunArrays(
         scenario=scenario, bag_path=pathlib.Path('<memory>'), start_stamp_ns=0, dt=0.1, time=time,
         positions=positions, references=positions, positions_tilde=positions, references_tilde=positions,
-        tracking_error=rho, robot_state=np.zeros((t_len, m), dtype=np.int64), leader_position=np.zeros((t_len, n)),
+        tracking_error=rho, robot_state=np.zeros((t_len, m), dtype=np.int64), safety_active=np.zeros((t_len, m), bool),
+        leader_position=np.zeros((t_len, n)),
         s0=0.1 * time, rho_a=rho.sum(axis=1), leader_running=np.ones(t_len, dtype=bool), graph_time=time,
         adjacency=adjacency, graph_complete=np.ones(t_len, dtype=bool), status_time=time, graph_class=classes,
         formation_value_reference_recorded=np.zeros(t_len), formation_value_true_recorded=np.zeros(t_len),
@@ -279,7 +280,8 @@ def _messages(ts, lockstep_leader: bool = False):
                             header=header(ns), robot_id=r + 1, state=state, position=point(pos), reference=point(pos),
                             reference_relative=point(TRIANGLE[r]), tracking_error=0.01 * (r + 1), s_rate=0.5,
                             gradient_norm=0.0, local_formation_value=0.0, partners_sensed=2, partners_total=2,
-                            step_limited=False, path_advance=0.0, sensed_pose_age=0.0, dropped_messages=0)))
+                            step_limited=False, path_advance=0.0, sensed_pose_age=0.0, dropped_messages=0,
+                            safety_active=False, closest_sensed_distance=float('inf'))))
     full = [(i, j) for i in (1, 2, 3) for j in (1, 2, 3) if i != j]
     for k in range(-3, 31):
         ns = START_NS + k * STEP_NS + 10_000_000

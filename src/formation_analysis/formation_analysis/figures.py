@@ -32,7 +32,7 @@ from formation_core.simulate import classify_all
 from formation_ros.codes import CLASS_COLOURS, CLASS_TITLES, COMPONENT_COLOURS, class_label, component_colour
 
 from .metrics import RunMetrics
-FIGURE_NAMES = ('trajectories', 'formation_value', 'leader', 'graph_class', 'pair_errors')
+FIGURE_NAMES = ('trajectories', 'formation_value', 'leader', 'graph_class', 'pair_errors', 'distances')
 
 
 def robot_colour(k: int) -> str:
@@ -375,6 +375,42 @@ def pair_error_figure(arrays: RunArrays, metrics: RunMetrics) -> Figure:
     return fig
 
 
+def closest_distances(positions: np.ndarray) -> np.ndarray:
+    """``(T,)`` the smallest |x_i - x_j| over the robot pairs at each sample [m] (NaN: a robot unknown)."""
+    x = np.asarray(positions, dtype=float)
+    m = x.shape[1]
+    if m < 2:
+        return np.full(x.shape[0], np.nan)
+    i, j = np.triu_indices(m, 1)
+    return np.min(np.linalg.norm(x[:, i] - x[:, j], axis=-1), axis=1)
+
+
+def distance_figure(arrays: RunArrays, metrics: RunMetrics) -> Figure:
+    """The closest two robots' distance over time (true positions), with the collision barrier's D."""
+    fig = Figure(figsize=(9.0, 4.2), layout='constrained')
+    ax = fig.add_subplot()
+    d = closest_distances(arrays.positions)
+    ax.plot(arrays.time, d, lw=1.2, color='#1f77b4', label='closest pair |x_i - x_j|')
+    safety = arrays.scenario.safety
+    if safety is not None:
+        ax.axhline(safety.radius, color='#d62728', lw=1.2, ls='--', label=f'barrier radius D = {safety.radius:g} m')
+    s = metrics.scalars
+    closest = s.get('min_inter_robot_distance_m')
+    title = f'{arrays.scenario.name}: closest distance between two robots'
+    if closest is not None:
+        pair = s.get('min_inter_robot_distance_pair')
+        title += f'; min {closest:.3g} m (robots {pair[0]}-{pair[1]} at {s["min_inter_robot_distance_time_s"]:.2f} s)'
+    ax.set_title(title + _projection_note(arrays))
+    ax.set_xlabel('time since leader start t [s]')
+    ax.set_ylabel('closest distance [m]')
+    ax.set_ylim(bottom=0.0)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, loc='upper right')
+    if len(arrays.time):
+        ax.set_xlim(arrays.time[0], arrays.time[-1])
+    return fig
+
+
 def save_figure(fig: Figure, out_dir: str | pathlib.Path, stem: str, dpi: int = 130) -> list[pathlib.Path]:
     """Write ``stem.png`` and ``stem.svg`` into ``out_dir``; returns the paths."""
     out = pathlib.Path(out_dir)
@@ -394,5 +430,6 @@ def write_figures(arrays: RunArrays, metrics: RunMetrics, out_dir: str | pathlib
         'leader': lambda: leader_figure(arrays, metrics),
         'graph_class': lambda: graph_class_figure(arrays, metrics),
         'pair_errors': lambda: pair_error_figure(arrays, metrics),
+        'distances': lambda: distance_figure(arrays, metrics),
     }
     return {name: save_figure(make(), out_dir, name) for name, make in makers.items()}

@@ -362,6 +362,9 @@ def compute_metrics(arrays: RunArrays, threshold: float = 1e-3, tracking_bound: 
         'min_inter_robot_distance_m': None if min_d is None else min_d[0],
         'min_inter_robot_distance_time_s': None if min_d is None else min_d[1],
         'min_inter_robot_distance_pair': None if min_d is None else [ids[min_d[2][0]], ids[min_d[2][1]]],
+        'safety_radius_m': None if sc.safety is None else sc.safety.radius,
+        'safety_held_time_s': None if sc.safety is None else {
+            str(ids[k]): round(float(np.sum(arrays.safety_active[after, k])) * arrays.dt, 3) for k in range(sc.size)},
         'final_graph_class': final_class,
         'final_graph_class_monitor': monitor_final,
         'graph_classes_seen': sorted({class_label(c) for c in known_run}),

@@ -65,6 +65,9 @@ def run_case(spec: SweepSpec, case: SweepCase) -> dict[str, str]:
         'formation_value_start': float(f[0]), 'formation_value_end': float(f[-1]),
         'converge_time_s': converge_time(result.time, f, spec.converge_threshold),
         'start_min_distance_m': float(result.pair_distance_min[0]), 'min_distance_m': result.min_distance,
+        'safety_radius_m': float('nan') if base.safety is None else base.safety.radius,
+        'safety_held_s': float('nan') if result.barrier_held is None else
+        float(result.barrier_held[1:].sum() * (result.time[1] - result.time[0])) if len(result.time) > 1 else 0.0,
         'duration_s': float(result.time[-1]), 'error': '',
     })
     return {k: format_value(row[k]) for k in COLUMNS}

@@ -77,6 +77,9 @@ SCHEMA = (
     Column('converge_time_s', 'float64', 's', 'time after which F <= threshold * F(0) for good (NaN: never)'),
     Column('start_min_distance_m', 'float64', 'm', 'closest robot pair at t = 0'),
     Column('min_distance_m', 'float64', 'm', 'closest robot pair over the run'),
+    Column('safety_radius_m', 'float64', 'm', "the collision barrier's D (NaN: no barrier)"),
+    Column('safety_held_s', 'float64', 's', 'time the barrier changed some robot\'s command, summed over the robots '
+           '(NaN: no barrier)'),
     Column('duration_s', 'float64', 's', 'simulated time'),
     Column('error', 'string', '', "why the case failed ('' when it ran)"),
 )
