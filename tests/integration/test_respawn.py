@@ -138,17 +138,19 @@ def _check_live_view_serves_again(run, kill, port: int, timeout: float = 30.0) -
                 out.append(conv.stamp_seconds(codec.decode(data).header.stamp))
         return out
 
-    def served() -> bool:
-        return all(sum(s > kill.epoch for s in stamps(topic)) >= 5 for topic in ('/formation/status', '/robot_1/pose'))
+    graph_topics = [names.LEADER_STATE, names.SENSING_GRAPH, names.FORMATION_STATUS,
+                    *(t for i in HEX.ids.tolist() for t in (names.robot_topic(i, names.POSE),
+                                                            names.robot_topic(i, names.STATUS)))]
+
+    def served() -> bool:         # each channel is advertised once the new server has discovered its topic
+        return (all(sum(s > kill.epoch for s in stamps(topic)) >= 5 for topic in ('/formation/status', '/robot_1/pose'))
+                and all(t in seen['advertised'] for t in graph_topics))
     try:
-        wait_until(served, timeout, f'the restarted live view on port {port} to serve messages',
+        wait_until(served, timeout, f'the restarted live view on port {port} to advertise the graph and serve messages',
                    lambda: f'advertised {sorted(seen["advertised"])}, {len(seen["messages"])} messages')
     finally:
         done.set()
         client.join(timeout=10)
-    graph_topics = [names.LEADER_STATE, names.SENSING_GRAPH, names.FORMATION_STATUS,
-                    *(t for i in HEX.ids.tolist() for t in (names.robot_topic(i, names.POSE),
-                                                            names.robot_topic(i, names.STATUS)))]
     missing = [t for t in graph_topics if t not in seen['advertised']]
     assert missing == [], f'the restarted live view did not advertise {missing}'
     return {topic: len(stamps(topic)) for topic in ('/formation/status', '/robot_1/pose')}

@@ -222,8 +222,11 @@ def barrier_filter(barrier: SafetyBarrier, positions: np.ndarray, commands: np.n
         no = np.zeros(m, dtype=bool)
         return BarrierStep(u0.copy(), no, no.copy(), no.copy(), closest)
     a = np.where(valid[..., None], 2.0 * d, 0.0)
-    b = np.where(valid, -0.5 * barrier.gain * (dist2 - D[:, None]**2), -np.inf)
-    u, infeasible = _filter(u0, a, np.where(valid, b, 0.0), valid, vmax)
+    b = np.where(valid, -0.5 * barrier.gain * (dist2 - D[:, None]**2), 0.0)
+    u, infeasible = u0.copy(), np.zeros(m, dtype=bool)
+    active = np.flatnonzero(~_feasible(u0[:, None, :], a, b, valid)[:, 0])   # rows whose nominal breaks a constraint
+    if active.size:
+        u[active], infeasible[active] = _filter(u0[active], a[active], b[active], valid[active], vmax[active])
     nominal_speed = np.linalg.norm(u0, axis=-1)
     deadlocked = (~infeasible & (nominal_speed > 0.0)
                   & (np.linalg.norm(u, axis=-1) < DEADLOCK_FRACTION * nominal_speed))
@@ -232,7 +235,7 @@ def barrier_filter(barrier: SafetyBarrier, positions: np.ndarray, commands: np.n
         speed = np.linalg.norm(turned, axis=-1)
         turned = turned * np.minimum(1.0, vmax / np.maximum(speed, 1e-300))[:, None]
         rows = np.flatnonzero(deadlocked)
-        u2, inf2 = _filter(turned[rows], a[rows], np.where(valid[rows], b[rows], 0.0), valid[rows], vmax[rows])
+        u2, inf2 = _filter(turned[rows], a[rows], b[rows], valid[rows], vmax[rows])
         u[rows], infeasible[rows] = u2, inf2
     changed = np.any(u != u0, axis=-1)
     return BarrierStep(u, changed, infeasible, deadlocked, closest)
