@@ -39,6 +39,8 @@ behaves as one that ran on.
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import itertools
 import math
 from dataclasses import dataclass
@@ -111,6 +113,7 @@ def reaction_range(radius: float, max_speed: float, dt: float) -> float:
     return radius + 2.0 * max_speed * dt
 
 
+@functools.lru_cache(maxsize=None)
 def _subsets(k: int, n: int) -> list[np.ndarray]:
     """Index arrays of every subset of 1..n of ``range(k)``, grouped by size."""
     return [np.array(list(itertools.combinations(range(k), size)), dtype=np.int64).reshape(-1, size)
@@ -129,18 +132,43 @@ def _project(u0: np.ndarray, a: np.ndarray, b: np.ndarray, subsets: list[np.ndar
         r = b[:, sets] - np.einsum('mckn,mn->mck', A, u0)         # (m, C, k)
         G = np.einsum('mckn,mcjn->mckj', A, A)                    # (m, C, k, k)
         k = sets.shape[1]
-        scale = np.maximum(np.einsum('mckk->mc', G), 1e-300)
         if k == 1:
             det = G[..., 0, 0]
             lam = r / np.where(det > 0, det, 1.0)[..., None]
         else:
-            det = np.linalg.det(G)
+            adj = _adjugate(G)                                    # G^-1 = adj / det, in closed form
+            det = np.sum(G[..., 0, :] * adj[..., :, 0], axis=-1)
+            scale = np.maximum(np.trace(G, axis1=-2, axis2=-1), 1e-300)
             regular = np.abs(det) > 1e-9 * scale**k
-            lam = np.linalg.solve(np.where(regular[..., None, None], G, np.eye(k)), r[..., None])[..., 0]
             det = np.where(regular, det, 0.0)
+            lam = np.einsum('mcij,mcj->mci', adj, r) / np.where(regular, det, 1.0)[..., None]
         candidates.append(u0[:, None, :] + np.einsum('mckn,mck->mcn', A, lam))
         ok.append((np.abs(det) > 0) & np.all(lam >= 0.0, axis=-1))
     return np.concatenate(candidates, axis=1), np.concatenate(ok, axis=1)
+
+
+def _dot_last(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``sum(a * b, axis=-1)`` one coordinate at a time (n = 2, 3: faster than a reduction over a short axis)."""
+    out = a[..., 0] * b[..., 0]
+    for k in range(1, a.shape[-1]):
+        out = out + a[..., k] * b[..., k]
+    return out
+
+
+def _adjugate(G: np.ndarray) -> np.ndarray:
+    """The adjugate of symmetric ``(..., k, k)`` matrices, k = 2 or 3 (``G @ adj = det I``)."""
+    if G.shape[-1] == 2:
+        a, b, d = G[..., 0, 0], G[..., 0, 1], G[..., 1, 1]
+        return np.stack([np.stack([d, -b], -1), np.stack([-b, a], -1)], -2)
+    g = G
+    c00 = g[..., 1, 1] * g[..., 2, 2] - g[..., 1, 2] * g[..., 2, 1]
+    c01 = g[..., 0, 2] * g[..., 2, 1] - g[..., 0, 1] * g[..., 2, 2]
+    c02 = g[..., 0, 1] * g[..., 1, 2] - g[..., 0, 2] * g[..., 1, 1]
+    c11 = g[..., 0, 0] * g[..., 2, 2] - g[..., 0, 2] * g[..., 2, 0]
+    c12 = g[..., 0, 2] * g[..., 1, 0] - g[..., 0, 0] * g[..., 1, 2]
+    c22 = g[..., 0, 0] * g[..., 1, 1] - g[..., 0, 1] * g[..., 1, 0]
+    return np.stack([np.stack([c00, c01, c02], -1), np.stack([c01, c11, c12], -1),
+                     np.stack([c02, c12, c22], -1)], -2)
 
 
 def _feasible(u: np.ndarray, a: np.ndarray, b: np.ndarray, valid: np.ndarray) -> np.ndarray:
@@ -216,29 +244,70 @@ def barrier_filter(barrier: SafetyBarrier, positions: np.ndarray, commands: np.n
     vmax = np.broadcast_to(np.asarray(max_speed, dtype=float), (m,))
     D = np.full(m, barrier.radius) if radius is None else np.broadcast_to(np.asarray(radius, dtype=float), (m,))
     d = x[:, None, :] - sensed
-    dist2 = np.sum(d * d, axis=-1)
+    dist2 = _dot_last(d, d)
     closest = np.sqrt(np.min(np.where(valid, dist2, np.inf), axis=1, initial=np.inf))
+    no = np.zeros(m, dtype=bool)
     if sensed.shape[1] == 0 or not valid.any():
-        no = np.zeros(m, dtype=bool)
         return BarrierStep(u0.copy(), no, no.copy(), no.copy(), closest)
-    a = np.where(valid[..., None], 2.0 * d, 0.0)
-    b = np.where(valid, -0.5 * barrier.gain * (dist2 - D[:, None]**2), 0.0)
-    u, infeasible = u0.copy(), np.zeros(m, dtype=bool)
-    active = np.flatnonzero(~_feasible(u0[:, None, :], a, b, valid)[:, 0])   # rows whose nominal breaks a constraint
-    if active.size:
-        u[active], infeasible[active] = _filter(u0[active], a[active], b[active], valid[active], vmax[active])
-    nominal_speed = np.linalg.norm(u0, axis=-1)
-    deadlocked = (~infeasible & (nominal_speed > 0.0)
-                  & (np.linalg.norm(u, axis=-1) < DEADLOCK_FRACTION * nominal_speed))
-    if deadlocked.any():
-        turned = u0 + DEADLOCK_TURN * _turn_right(u0)
+    b_all = -0.5 * barrier.gain * (dist2 - D[:, None]**2)
+    lhs = 2.0 * _dot_last(d, u0[:, None, :])
+    # Rows whose nominal command keeps every constraint (most rows, most ticks) end here.
+    slack = FEASIBILITY_TOLERANCE * (2.0 * np.sqrt(dist2 * _dot_last(u0, u0)[:, None]) + np.abs(b_all) + 1.0)
+    active = np.flatnonzero(np.any(valid & (lhs < b_all - slack), axis=1))
+    if active.size == 0:
+        return BarrierStep(u0.copy(), no, no.copy(), no.copy(), closest)
+    u, infeasible = u0.copy(), no.copy()
+    va = valid[active]
+    a = np.where(va[..., None], 2.0 * d[active], 0.0)
+    b = np.where(va, b_all[active], 0.0)
+    u[active], infeasible[active] = _filter(u0[active], a, b, va, vmax[active])
+    nominal_speed = np.linalg.norm(u0[active], axis=-1)
+    stuck = (~infeasible[active] & (nominal_speed > 0.0)
+             & (np.linalg.norm(u[active], axis=-1) < DEADLOCK_FRACTION * nominal_speed))
+    deadlocked = no.copy()
+    deadlocked[active] = stuck
+    if stuck.any():
+        rows = np.flatnonzero(stuck)                      # within ``active``
+        turned = u0[active[rows]] + DEADLOCK_TURN * _turn_right(u0[active[rows]])
         speed = np.linalg.norm(turned, axis=-1)
-        turned = turned * np.minimum(1.0, vmax / np.maximum(speed, 1e-300))[:, None]
-        rows = np.flatnonzero(deadlocked)
-        u2, inf2 = _filter(turned[rows], a[rows], b[rows], valid[rows], vmax[rows])
-        u[rows], infeasible[rows] = u2, inf2
+        turned = turned * np.minimum(1.0, vmax[active[rows]] / np.maximum(speed, 1e-300))[:, None]
+        u2, inf2 = _filter(turned, a[rows], b[rows], va[rows], vmax[active[rows]])
+        u[active[rows]], infeasible[active[rows]] = u2, inf2
     changed = np.any(u != u0, axis=-1)
     return BarrierStep(u, changed, infeasible, deadlocked, closest)
+
+
+def barrier_filter_edges(barrier: SafetyBarrier, positions: np.ndarray, commands: np.ndarray, src: np.ndarray,
+                         measured: np.ndarray, max_speed: np.ndarray) -> BarrierStep:
+    """:func:`barrier_filter` of every robot on a sensing edge list (the batch simulator's): ``src
+    (E,)`` the observers, sorted, ``measured (E, n)`` what each measured. The same numbers, but
+    only the robots whose nominal command breaks a constraint are laid out and filtered."""
+    x = np.asarray(positions, dtype=float)
+    u0 = np.asarray(commands, dtype=float)
+    m = x.shape[0]
+    src = np.asarray(src, dtype=np.int64)
+    closest = np.full(m, np.inf)
+    no = np.zeros(m, dtype=bool)
+    if src.size == 0:
+        return BarrierStep(u0.copy(), no, no.copy(), no.copy(), closest)
+    d = x[src] - measured
+    dist2 = _dot_last(d, d)
+    starts = np.flatnonzero(np.r_[True, src[1:] != src[:-1]])
+    closest[src[starts]] = np.sqrt(np.minimum.reduceat(dist2, starts))
+    b = -0.5 * barrier.gain * (dist2 - barrier.radius**2)
+    lhs = 2.0 * _dot_last(d, u0[src])
+    slack = FEASIBILITY_TOLERANCE * (2.0 * np.sqrt(dist2 * _dot_last(u0, u0)[src]) + np.abs(b) + 1.0)
+    rows = np.unique(src[lhs < b - slack])
+    u, out = u0.copy(), BarrierStep(u0.copy(), no, no.copy(), no.copy(), closest)
+    if rows.size == 0:
+        return out
+    mine = np.isin(src, rows)
+    sensed, valid = pad_edges(np.searchsorted(rows, src[mine]), measured[mine], rows.size)
+    step = barrier_filter(barrier, x[rows], u0[rows], sensed, valid, np.asarray(max_speed, dtype=float)[rows])
+    u[rows] = step.commands
+    for name in ('changed', 'infeasible', 'deadlocked'):
+        getattr(out, name)[rows] = getattr(step, name)
+    return dataclasses.replace(out, commands=u)
 
 
 def pad_edges(src: np.ndarray, measured: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:

@@ -48,7 +48,7 @@ from .agent import MIN_HEADING_SPEED, agent_step_edges, aggregate_error, motion_
 from .formation import formation_value
 from .paths import advance_leader
 from .plants import Unicycle
-from .safety import barrier_filter, nominal_velocity, pad_edges, velocity_step
+from .safety import barrier_filter_edges, nominal_velocity, velocity_step
 from .scenario import PERFECT_MODEL, RobotModel, Scenario
 from .sensing import EdgeClassifier, GraphClass, classify, min_pair_distance
 from .sensor_models import SensingStage, SensorModel
@@ -548,8 +548,7 @@ def _barrier_step(barrier, groups: list[_PlantGroup], states: list, pos: np.ndar
     for g, st in zip(groups, states):
         u0[g.rows], vmax[g.rows] = nominal_velocity(g.plant, st, step.reference_world[g.rows],
                                                     step.reference_velocity[g.rows], dt)
-    sensed, valid = pad_edges(edges.src, edges.measured, m)
-    out = barrier_filter(barrier, pos, u0, sensed, valid, vmax)
+    out = barrier_filter_edges(barrier, pos, u0, edges.src, edges.measured, vmax)
     for j, (g, st) in enumerate(zip(groups, states)):
         states[j] = velocity_step(st, out.commands[g.rows], dt)
     return out
