@@ -242,6 +242,11 @@ def barrier_filter(barrier: SafetyBarrier, positions: np.ndarray, commands: np.n
     sensed = np.asarray(sensed, dtype=float).reshape(m, -1, n)
     valid = np.asarray(valid, dtype=bool).reshape(m, -1)
     vmax = np.broadcast_to(np.asarray(max_speed, dtype=float), (m,))
+    if n == 3 and not (x[:, 2].any() or u0[:, 2].any() or sensed[..., 2].any()):
+        # A planar world in 3-D (a robot node's, z = 0): the problem of the plane, as the batch
+        # simulator solves it in 2-D (and half the candidate sets).
+        flat = barrier_filter(barrier, x[:, :2], u0[:, :2], sensed[..., :2], valid, max_speed, radius)
+        return dataclasses.replace(flat, commands=np.concatenate([flat.commands, np.zeros((m, 1))], axis=1))
     D = np.full(m, barrier.radius) if radius is None else np.broadcast_to(np.asarray(radius, dtype=float), (m,))
     d = x[:, None, :] - sensed
     dist2 = _dot_last(d, d)
