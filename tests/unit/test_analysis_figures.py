@@ -451,3 +451,21 @@ def test_analyze_run_rejects_a_folder_that_is_not_a_run(tmp_path):
     from formation_analysis.arrays import AnalysisError
     with pytest.raises(AnalysisError):
         analyze_run(tmp_path)
+
+
+def test_the_distance_figure_draws_the_closest_pair_and_the_barriers_radius():
+    """hexagon_swap with its barrier: the curve is the closest pair at every sample (its minimum
+    the metrics' closest approach), D is drawn, and the metrics hold each robot's time held."""
+    from formation_core.scenario import load_scenario
+
+    sc = load_scenario(pathlib.Path(__file__).resolve().parents[2] / 'config' / 'hexagon_swap.yaml')
+    arrays = batch_arrays(sc)
+    metrics = compute_metrics(arrays)
+    fig = FIG.distance_figure(arrays, metrics)
+    (ax,) = fig.axes
+    curve, radius = ax.lines
+    assert np.min(curve.get_ydata()) == pytest.approx(metrics.scalars['min_inter_robot_distance_m'], rel=1e-12)
+    assert set(radius.get_ydata()) == {sc.safety.radius}
+    assert metrics.scalars['min_inter_robot_distance_m'] >= sc.safety.radius * (1 - 1e-6)
+    held = metrics.scalars['safety_held_time_s']
+    assert set(held) == {str(i) for i in sc.ids} and max(held.values()) > 0.0
