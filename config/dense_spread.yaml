@@ -1,10 +1,10 @@
 # Robots that must spread out through each other: nine robots packed 0.4 m apart in a 3 x 3 block,
 # labels shuffled (seed 3), whose target is the 3 x 3 grid of 1 m. Most robots must pass others to
 # reach their own cell. With `safety` (D = 0.25 m) no two come closer than D at any tick and the team
-# still forms (F of the references 378 -> 6e-28 m^4); without it the closest approach is 0.03 m.
+# still forms (F of the references 378 -> 7e-28 m^4); without it the closest approach is 0.03 m.
 name: dense_spread
 dimension: 2
-duration: 60.0                  # [s]
+duration: 40.0                  # [s]
 stale_timeout: 1.0              # [s]
 robots:
   - {id: 0, initial_position: [0.0, 0.4], sensing_range: 4.0, alpha: 1.0}

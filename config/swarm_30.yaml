@@ -3,7 +3,7 @@
 # (0.2500 m) and F of the references falls from 1.5e5 to 1e-25 m^4; without it two robots come 0.01 m apart.
 name: swarm_30
 dimension: 2
-duration: 60.0                  # [s]
+duration: 40.0                  # [s]
 stale_timeout: 1.0              # [s]
 robots:
   - {id: 0, initial_position: [0.75, 1.0], sensing_range: 8.0, alpha: 1.0}

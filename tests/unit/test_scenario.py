@@ -171,6 +171,7 @@ def test_shipped_hexagons_have_six_robots_and_float_literals():
     for path in SHIPPED:
         # every number that is not an id or the dimension is written with a decimal point
         text = re.sub(r'(id|robot|dimension|seed): \d+', '', path.read_text())
+        text = re.sub(r'^\s+\d+: ', '', text, flags=re.M)     # the ids keying a formation's targets
         text = re.sub(r'#.*', '', text)
         assert not re.findall(r'(?<![\w.])-?\d+(?![\w.])', text), path.name
 
