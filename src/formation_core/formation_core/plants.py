@@ -46,10 +46,7 @@ class SingleIntegrator:
     max_speed: float
 
     def __post_init__(self) -> None:
-        for name in ('gain', 'max_speed'):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
-                raise ValueError(f'{name} must be a finite number > 0, got {v!r}')
+        check_positive(self, 'gain', 'max_speed')
 
     def initial_state(self, position: np.ndarray) -> np.ndarray:
         return np.array(position, dtype=float)
@@ -93,7 +90,8 @@ def _saturate(v: np.ndarray, limit: float) -> np.ndarray:
     return v * np.minimum(1.0, limit / np.maximum(_norm_last(v), 1e-300))
 
 
-def _check_positive(obj, *names: str) -> None:
+def check_positive(obj, *names: str) -> None:
+    """ValueError naming the first of ``names`` whose attribute of ``obj`` is not a finite number > 0."""
     for name in names:
         v = getattr(obj, name)
         if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
@@ -118,7 +116,7 @@ class DoubleIntegrator:
     max_accel: float
 
     def __post_init__(self) -> None:
-        _check_positive(self, 'gain', 'damping', 'max_speed', 'max_accel')
+        check_positive(self, 'gain', 'damping', 'max_speed', 'max_accel')
 
     def initial_state(self, position: np.ndarray) -> np.ndarray:
         p = np.array(position, dtype=float)
@@ -158,7 +156,7 @@ class Unicycle:
     max_turn_rate: float
 
     def __post_init__(self) -> None:
-        _check_positive(self, 'look_ahead', 'gain', 'max_speed', 'max_accel', 'max_turn_rate')
+        check_positive(self, 'look_ahead', 'gain', 'max_speed', 'max_accel', 'max_turn_rate')
 
     def initial_state(self, position: np.ndarray, heading: np.ndarray | float = 0.0) -> np.ndarray:
         p = np.array(position, dtype=float)

@@ -47,6 +47,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .plants import PerfectTracking, SingleIntegrator, check_positive
+
 #: The robot models whose command the barrier filters: a velocity of the robot's position.
 SAFETY_MODEL_TYPES = ('perfect', 'single_integrator')
 #: The constraints (the most binding at the nominal command) whose active sets the solver enumerates.
@@ -68,10 +70,7 @@ class SafetyBarrier:
     gain: float
 
     def __post_init__(self) -> None:
-        for name in ('radius', 'gain'):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f'{name} must be a finite number > 0, got {v!r}')
+        check_positive(self, 'radius', 'gain')
 
 
 @dataclass(frozen=True)
@@ -335,7 +334,6 @@ def nominal_velocity(plant, state: np.ndarray, reference: np.ndarray, reference_
     """What a plant of :data:`SAFETY_MODEL_TYPES` would do over the step, as a velocity: ``(u (m, n)
     [m/s], the speed limit (m,) [m/s])``. A single integrator's saturated command; a perfect tracker's
     ``(x_ref + dt v_ref - x) / dt``, the velocity that puts it on its reference, unlimited."""
-    from .plants import PerfectTracking, SingleIntegrator       # plants do not import the barrier
     m = state.shape[0]
     if isinstance(plant, SingleIntegrator):
         return plant.command(state, reference, reference_velocity), np.full(m, plant.max_speed)

@@ -141,6 +141,7 @@ class ExternalBase:
         self.latest: Pose | None = None                 # the last pose taken [m, rad; world]
         self._received_ns: int | None = None            # when it came [ns; the node's clock]
         self.speed = 0.0                                # last commanded forward speed [m/s]
+        self.barrier_step = None                        # no collision barrier on an external base
         self.command: tuple[float, float, float, float] | None = None   # (linear x, y, z, angular z), to send
 
     def take_pose(self, received_ns: int, frame_id: str, stamp, stamp_is_zero: bool, position, quaternion) -> None:

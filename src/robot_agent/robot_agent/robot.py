@@ -227,15 +227,10 @@ class Robot:
                         pose=None if tick.deferred else Pose(tick.position, tick.heading, tick.pose_stamp))
         self.base.track(tick.position, tick.heading, step.reference_world[0], step.reference_velocity[0],
                         tick.inputs[-1], tick.inputs[4])
-        self._barrier_fields(report)
+        _barrier_fields(report, self.base.barrier_step)
         report.command = self._command()
         self.ref_tilde = step.references[0]
         return self._finish(report, tick.deferred)
-
-    def _barrier_fields(self, report: Report) -> None:
-        barrier = getattr(self.base, 'barrier_step', None)
-        if barrier is not None:
-            report.safety_active, report.closest_sensed = bool(barrier.changed[0]), float(barrier.closest[0])
 
     def _finish(self, report: Report, deferred: bool) -> Report:
         self._wall_state = report.state
@@ -310,8 +305,7 @@ class Robot:
         x0 = self.inbox.x0.get(k)
         report = Report(self.inbox.ticks.nanoseconds(k), state, position, position, np.zeros(3), step=step,
                         sensed_pose_age=age, pose=Pose(position, self.base.heading))
-        if barrier is not None:
-            report.safety_active, report.closest_sensed = bool(barrier.changed[0]), float(barrier.closest[0])
+        _barrier_fields(report, barrier)
         if x0 is not None and self.ref_tilde is not None:
             report.reference, report.reference_relative = x0 + self.ref_tilde, self.ref_tilde
             rho = tracking_error(position[None], x0, self.ref_tilde[None])
@@ -320,3 +314,9 @@ class Robot:
         self.reported = (k, state, position, self.base.heading, report.reference, report.reference_relative,
                          report.tracking_error)
         return report
+
+
+def _barrier_fields(report: Report, barrier) -> None:
+    """The status fields of the step's collision barrier (a one-robot BarrierStep; None: none)."""
+    if barrier is not None:
+        report.safety_active, report.closest_sensed = bool(barrier.changed[0]), float(barrier.closest[0])
