@@ -33,7 +33,7 @@ import numpy as np
 
 from formation_core.agent import agent_step, make_team
 from formation_core.ring import ring_scenario_data
-from formation_core.safety import SafetyBarrier, barrier_filter
+from formation_core.safety import Motion, SafetyBarrier, barrier_filter
 from formation_core.scenario import load_scenario, scenario_from_dict
 from formation_core.simulate import simulate
 
@@ -94,8 +94,8 @@ def tick_rows() -> dict:
     x = np.zeros((1, 3))
     binding, free = np.array([[0.9, 0.1, 0.0]]), np.array([[0.0, 0.0, 0.0]])
     out = {'agent_step_us': thread_us(lambda: agent_step(team, *args)),
-           'barrier_binding_us': thread_us(lambda: barrier_filter(barrier, x, binding, sensed, valid, np.ones(1))),
-           'barrier_free_us': thread_us(lambda: barrier_filter(barrier, x, free, sensed, valid, np.ones(1)))}
+           'barrier_binding_us': thread_us(lambda: barrier_filter(barrier, x, Motion(binding, np.ones(1)), sensed, valid)),
+           'barrier_free_us': thread_us(lambda: barrier_filter(barrier, x, Motion(free, np.ones(1)), sensed, valid))}
     out['tick_ratio_binding'] = (out['agent_step_us'] + out['barrier_binding_us']) / out['agent_step_us']
     print(f"one robot: agent_step {out['agent_step_us']:.0f} us, barrier {out['barrier_binding_us']:.0f} us binding / "
           f"{out['barrier_free_us']:.0f} us not binding: step + barrier = {out['tick_ratio_binding']:.2f} x the step",

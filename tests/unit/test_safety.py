@@ -5,9 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from formation_core.safety import SafetyBarrier, barrier_filter, reaction_range
+from formation_core.plants import DoubleIntegrator, Unicycle
+from formation_core.safety import (Motion, SafetyBarrier, barrier_filter, motion_step, nominal_motion, plant_resteer,
+                                   reaction_range)
 
 D, GAMMA, DT = 0.3, 5.0, 0.05
+
+
+def velocity_filter(barrier, x, u, sensed, valid, max_speed):
+    """The filter on velocity commands ``u (m, n)`` with speed limits ``max_speed (m,)``."""
+    return barrier_filter(barrier, x, Motion(np.asarray(u, dtype=float), np.asarray(max_speed, dtype=float)),
+                          sensed, valid)
 
 
 def constraints_hold(x, u, sensed, valid, gamma=GAMMA, radius=D) -> np.ndarray:
@@ -22,7 +30,7 @@ def test_no_change_when_no_constraint_is_active():
     barrier = SafetyBarrier(D, GAMMA)
     x = np.array([[0.0, 0.0], [2.0, 0.0]])
     u = np.array([[0.1, 0.3], [-0.2, 0.1]])                 # slow, and far apart
-    step = barrier_filter(barrier, x, u, x[::-1][:, None, :], np.ones((2, 1), bool), np.full(2, 1.0))
+    step = velocity_filter(barrier, x, u, x[::-1][:, None, :], np.ones((2, 1), bool), np.full(2, 1.0))
     assert np.array_equal(step.commands, u)
     assert not step.changed.any() and not step.infeasible.any()
     assert np.allclose(step.closest, 2.0)
@@ -38,7 +46,7 @@ def test_head_on_pair_is_held_to_the_barrier_and_closes_no_further_than_d():
     for _ in range(400):
         u0 = goal - x
         u0 *= np.minimum(1.0, 1.0 / np.linalg.norm(u0, axis=1))[:, None]
-        step = barrier_filter(barrier, x, u0, x[::-1][:, None, :], np.ones((2, 1), bool), np.full(2, 1.0))
+        step = velocity_filter(barrier, x, u0, x[::-1][:, None, :], np.ones((2, 1), bool), np.full(2, 1.0))
         assert constraints_hold(x, step.commands, x[::-1][:, None, :], np.ones((2, 1), bool)).all()
         assert not step.infeasible.any()
         deadlocks += int(step.deadlocked.any())
@@ -66,7 +74,7 @@ def test_the_filter_is_the_closest_feasible_command_and_every_constraint_holds(n
             continue
         valid = np.ones(sensed.shape[:2], bool)
         u0 = rng.normal(size=(1, n))
-        step = barrier_filter(barrier, x, u0, sensed, valid, np.array([np.inf]))
+        step = velocity_filter(barrier, x, u0, sensed, valid, np.array([np.inf]))
         assert constraints_hold(x, step.commands, sensed, valid).all()
         if step.deadlocked.any():
             continue
@@ -84,7 +92,7 @@ def test_the_speed_limit_holds_and_keeps_the_constraints():
     x = np.array([[0.0, 0.0]])
     sensed = np.array([[[0.5, 0.0], [0.0, 0.5]]])
     valid = np.ones((1, 2), bool)
-    step = barrier_filter(barrier, x, np.array([[3.0, 3.0]]), sensed, valid, np.array([0.8]))
+    step = velocity_filter(barrier, x, np.array([[3.0, 3.0]]), sensed, valid, np.array([0.8]))
     assert np.linalg.norm(step.commands) <= 0.8 + 1e-12
     assert constraints_hold(x, step.commands, sensed, valid).all()
 
@@ -95,7 +103,7 @@ def test_a_pair_inside_the_radius_with_opposite_pushes_stops_and_is_counted():
     barrier = SafetyBarrier(D, GAMMA)
     x = np.array([[0.0, 0.0]])
     sensed = np.array([[[0.1, 0.0], [-0.1, 0.0]]])
-    step = barrier_filter(barrier, x, np.array([[0.5, 0.0]]), sensed, np.ones((1, 2), bool), np.array([1.0]))
+    step = velocity_filter(barrier, x, np.array([[0.5, 0.0]]), sensed, np.ones((1, 2), bool), np.array([1.0]))
     assert step.infeasible.tolist() == [True]
     assert np.array_equal(step.commands, np.zeros((1, 2))) and np.isfinite(step.commands).all()
 
@@ -109,9 +117,9 @@ def test_rows_are_independent_so_one_robot_alone_equals_its_batch_row():
     valid = rng.random((m, j)) < 0.8
     u0 = rng.normal(size=(m, n))
     vmax = np.full(m, 1.0)
-    batch = barrier_filter(barrier, x, u0, sensed, valid, vmax)
+    batch = velocity_filter(barrier, x, u0, sensed, valid, vmax)
     for i in range(m):
-        one = barrier_filter(barrier, x[i:i + 1], u0[i:i + 1], sensed[i:i + 1], valid[i:i + 1], vmax[i:i + 1])
+        one = velocity_filter(barrier, x[i:i + 1], u0[i:i + 1], sensed[i:i + 1], valid[i:i + 1], vmax[i:i + 1])
         assert np.allclose(one.commands, batch.commands[i:i + 1], rtol=0, atol=1e-12)
         assert one.changed[0] == batch.changed[i] and one.deadlocked[0] == batch.deadlocked[i]
 
@@ -131,9 +139,9 @@ def test_deadlock_rule_only_acts_on_a_robot_held_nearly_still():
     barrier = SafetyBarrier(D, GAMMA)
     x = np.array([[0.0, 0.0]])
     sensed = np.array([[[0.0, 1.0]]])                       # a neighbour to the side: no hold
-    step = barrier_filter(barrier, x, np.array([[1.0, 0.0]]), sensed, np.ones((1, 1), bool), np.array([1.0]))
+    step = velocity_filter(barrier, x, np.array([[1.0, 0.0]]), sensed, np.ones((1, 1), bool), np.array([1.0]))
     assert not step.deadlocked.any()
-    held = barrier_filter(barrier, x, np.array([[0.0, 1.0]]), np.array([[[0.0, D * 1.001]]]),
+    held = velocity_filter(barrier, x, np.array([[0.0, 1.0]]), np.array([[[0.0, D * 1.001]]]),
                           np.ones((1, 1), bool), np.array([1.0]))
     assert held.deadlocked.tolist() == [True]
     assert held.commands[0, 0] > 0.0                        # it turned right (clockwise from +y)
@@ -182,15 +190,132 @@ def test_bad_safety_sections_are_named_with_their_field(section, message):
         scenario_from_dict(data, 'swap.yaml')
 
 
-def test_the_barrier_needs_a_velocity_commanded_plant():
+def test_an_acceleration_limited_plant_needs_a_gain_it_can_brake_to():
     import yaml
 
     from formation_core.scenario import ScenarioError, scenario_from_dict
 
     data = yaml.safe_load((CONFIG / 'hexagon_swap.yaml').read_text())
     data['robots'][2]['robot_model'] = {'type': 'double_integrator', 'tracking_gain': 2.0, 'max_speed': 1.0}
-    with pytest.raises(ScenarioError, match='safety: filters a velocity command: .* robot 2 is double_integrator'):
+    with pytest.raises(ScenarioError, match=r'safety\.gain: must be <= max_accel / max_speed = 2 1/s for robot 2 '
+                                            r'\(double_integrator'):
         scenario_from_dict(data, 'swap.yaml')
+    data['safety']['gain'] = 2.0
+    assert scenario_from_dict(data, 'swap.yaml').safety.gain == 2.0
+
+
+# --- every plant: the filter on the motion of its position -------------------------------------
+
+PLANTS = {
+    'double_integrator': (DoubleIntegrator(gain=4.0, damping=4.0, max_speed=1.0, max_accel=2.0),
+                          lambda p: np.concatenate([p, np.zeros_like(p)], axis=-1)),
+    'unicycle': (Unicycle(look_ahead=0.2, gain=2.0, max_speed=1.0, max_accel=2.0, max_turn_rate=3.0),
+                 lambda p: np.concatenate([p, [[0.0, 0.0], [np.pi, 0.0]]], axis=-1)),
+}
+
+
+def plant_step(barrier, plant, state, reference, sensed, valid):
+    """One barrier step of ``plant``'s robots: (the new state, the BarrierStep)."""
+    velocity = np.zeros_like(reference)
+    motion = nominal_motion(plant, state, reference, velocity, DT)
+    step = barrier_filter(barrier, plant.position(state), motion, sensed, valid, plant_resteer(plant, state, DT))
+    return motion_step(plant, state, step, DT), step
+
+
+@pytest.mark.parametrize('kind', sorted(PLANTS))
+def test_with_no_constraint_active_the_barrier_step_is_the_plants_own_step(kind):
+    plant, initial = PLANTS[kind]
+    state = initial(np.array([[-2.0, 0.0], [2.0, 0.0]]))
+    goal = np.array([[-1.0, 0.5], [1.5, -0.5]])
+    for _ in range(20):
+        x = plant.position(state)
+        new, step = plant_step(SafetyBarrier(D, 2.0), plant, state, goal, x[::-1][:, None, :], np.ones((2, 1), bool))
+        assert not step.changed.any()
+        assert np.array_equal(new, plant.step(state, goal, np.zeros_like(goal), DT))
+        state = new
+
+
+@pytest.mark.parametrize('kind', sorted(PLANTS))
+def test_a_head_on_pair_of_each_plant_never_closes_below_d_and_swaps(kind):
+    """Two robots of the plant driven at each other: the distance stays >= D at every tick, no
+    tick is infeasible (the gain obeys max_accel / max_speed and they start beyond the braking
+    range), and the pair passes (the deadlock rule) and reaches the other's start."""
+    plant, initial = PLANTS[kind]
+    barrier = SafetyBarrier(D, 2.0)
+    start = np.array([[-1.5, 0.0], [1.5, 0.0]])
+    state, goal = initial(start), start[::-1].copy()
+    closest, deadlocks = np.inf, 0
+    for _ in range(600):
+        x = plant.position(state)
+        state, step = plant_step(barrier, plant, state, goal, x[::-1][:, None, :], np.ones((2, 1), bool))
+        assert not step.infeasible.any() and np.isfinite(state).all()
+        deadlocks += int(step.deadlocked.any())
+        x = plant.position(state)
+        closest = min(closest, float(np.linalg.norm(x[0] - x[1])))
+    assert closest >= D * (1 - 1e-6), closest
+    assert deadlocks > 0
+    offset = 0.2 + 0.01 if kind == 'unicycle' else 0.01      # a unicycle's body settles L behind its point
+    assert np.linalg.norm(plant.position(state) - goal, axis=1).max() < offset
+
+
+def test_a_double_integrator_in_3d_keeps_its_constraint_on_the_velocity_it_moves_with():
+    plant = DoubleIntegrator(gain=4.0, damping=4.0, max_speed=1.0, max_accel=2.0)
+    barrier = SafetyBarrier(D, 2.0)
+    start = np.array([[-1.2, 0.1, -0.9], [1.2, -0.1, 0.9]])
+    state, goal = np.concatenate([start, np.zeros_like(start)], axis=-1), start[::-1].copy()
+    closest = np.inf
+    for _ in range(400):
+        x = plant.position(state)
+        state, step = plant_step(barrier, plant, state, goal, x[::-1][:, None, :], np.ones((2, 1), bool))
+        assert constraints_hold(x, state[:, 3:], x[::-1][:, None, :], np.ones((2, 1), bool), gamma=2.0).all()
+        x = plant.position(state)
+        closest = min(closest, float(np.linalg.norm(x[0] - x[1])))
+    assert closest >= D * (1 - 1e-6)
+    assert np.linalg.norm(plant.position(state) - goal, axis=1).max() < 0.01
+
+
+def test_a_double_integrator_too_fast_to_brake_brakes_as_hard_as_it_can_and_is_counted():
+    """At full speed just outside D, no reachable velocity keeps the constraint: the robot takes
+    the reachable velocity closest to zero (max_accel dt less speed), finite, counted infeasible."""
+    plant = DoubleIntegrator(gain=4.0, damping=4.0, max_speed=1.0, max_accel=2.0)
+    state = np.array([[0.0, 0.0, 1.0, 0.0]])                  # at 1 m/s towards a neighbour D + 1 cm ahead
+    sensed = np.array([[[D + 0.01, 0.0]]])
+    _, step = plant_step(SafetyBarrier(D, 2.0), plant, state, np.array([[5.0, 0.0]]), sensed, np.ones((1, 1), bool))
+    assert step.infeasible.tolist() == [True]
+    assert np.allclose(step.commands, [[1.0 - 2.0 * DT, 0.0]], rtol=0, atol=1e-12)
+
+
+def test_reaction_range_adds_both_robots_braking_distance_with_an_acceleration_limit():
+    assert reaction_range(0.3, 1.0, 0.05, max_accel=2.0) == pytest.approx(0.3 + 2 * (0.05 + 0.25))
+
+
+@pytest.mark.parametrize('kind', ['double_integrator', 'unicycle', 'mixed'])
+@pytest.mark.parametrize('name', ['hexagon_swap', 'dense_spread'])
+def test_the_shipped_crossings_hold_d_on_every_plant(name, kind):
+    """The crossings with double integrators, unicycles, or a team of all three velocity plants:
+    >= D at every tick, and the team forms (a unicycle's body tracks L behind its point, so its
+    F of true positions ends near, not at, 0)."""
+    import dataclasses
+
+    import yaml
+
+    from formation_core.scenario import scenario_from_dict
+    from formation_core.simulate import simulate
+
+    data = yaml.safe_load((CONFIG / f'{name}.yaml').read_text())
+    kinds = ['double_integrator', 'unicycle', 'single_integrator']
+    for k, robot in enumerate(data['robots']):
+        model = kind if kind != 'mixed' else kinds[k % 3]
+        robot['robot_model'] = {'type': model, 'tracking_gain': 5.0 if model == 'single_integrator' else 2.0,
+                                'max_speed': 0.5}
+    data['safety']['gain'] = 4.0
+    scenario = scenario_from_dict(data, name)
+    safe = simulate(scenario)
+    assert simulate(dataclasses.replace(scenario, safety=None)).min_distance < scenario.safety.radius
+    assert safe.pair_distance_min.min() >= scenario.safety.radius * (1 - 1e-6)
+    assert safe.barrier_held.any()
+    f = safe.formation_value_true
+    assert f[-1] <= 1e-3 * f[0]
 
 
 def test_a_robot_gets_the_scenarios_barrier_and_checks_it_with_the_same_rules():
@@ -209,5 +334,6 @@ def test_a_robot_gets_the_scenarios_barrier_and_checks_it_with_the_same_rules():
     assert RobotAgentConfig(**base, safety_radius=0.3, safety_gain=5.0).barrier == SafetyBarrier(0.3, 5.0)
     with pytest.raises(ConfigError, match='safety_gain_per_s must be <= rates.control_hz = 20'):
         RobotAgentConfig(**base, safety_radius=0.3, safety_gain=25.0)
-    with pytest.raises(ConfigError, match='safety_radius_m filters a velocity command.*plant_model unicycle'):
+    with pytest.raises(ConfigError, match='safety_gain_per_s must be <= max_accel / max_speed = 2 1/s'):
         RobotAgentConfig(**{**base, 'plant_model': 'unicycle'}, safety_radius=0.3, safety_gain=5.0)
+    assert RobotAgentConfig(**{**base, 'plant_model': 'unicycle'}, safety_radius=0.3, safety_gain=2.0).barrier

@@ -169,19 +169,32 @@ class Unicycle:
         th = state[..., 2]
         return state[..., :2] + self.look_ahead * np.stack([np.cos(th), np.sin(th)], axis=-1)
 
-    def step(self, state, reference, reference_velocity, dt):
-        th, v = state[..., 2], state[..., 3]
+    def look_ahead_command(self, state, reference, reference_velocity) -> np.ndarray:
+        """The look-ahead point's commanded velocity ``v_ref + k (x_ref - q)`` ``(m, 2)`` [m/s; world]."""
         q = self.look_ahead_point(state)
-        u = np.asarray(reference_velocity, dtype=float)[..., :2] + self.gain * (np.asarray(reference)[..., :2] - q)
+        return np.asarray(reference_velocity, dtype=float)[..., :2] + self.gain * (np.asarray(reference)[..., :2] - q)
+
+    def speed_and_turn(self, state, u, dt) -> tuple[np.ndarray, np.ndarray]:
+        """The forward speed after the step and the yaw rate over it [m/s, rad/s] that realise the
+        look-ahead velocity ``u`` ``(m, 2)``, with every limit."""
+        th, v = state[..., 2], state[..., 3]
         c, s = np.cos(th), np.sin(th)
         v_cmd = c * u[..., 0] + s * u[..., 1]
         w_cmd = (-s * u[..., 0] + c * u[..., 1]) / self.look_ahead
         v_new = np.clip(v + np.clip(v_cmd - v, -self.max_accel * dt, self.max_accel * dt),
                         -self.max_speed, self.max_speed)
-        w = np.clip(w_cmd, -self.max_turn_rate, self.max_turn_rate)
-        th_new = th + dt * w
-        xy = state[..., :2] + dt * v_new[..., None] * np.stack([np.cos(th_new), np.sin(th_new)], axis=-1)
-        return np.concatenate([xy, th_new[..., None], v_new[..., None]], axis=-1)
+        return v_new, np.clip(w_cmd, -self.max_turn_rate, self.max_turn_rate)
+
+    def move(self, state, speed, turn_rate, dt) -> np.ndarray:
+        """The state after turning at ``turn_rate`` and then moving at ``speed`` along the new heading for ``dt``."""
+        th_new = state[..., 2] + dt * turn_rate
+        xy = state[..., :2] + dt * speed[..., None] * np.stack([np.cos(th_new), np.sin(th_new)], axis=-1)
+        return np.concatenate([xy, th_new[..., None], speed[..., None]], axis=-1)
+
+    def step(self, state, reference, reference_velocity, dt):
+        u = self.look_ahead_command(state, reference, reference_velocity)
+        speed, turn_rate = self.speed_and_turn(state, u, dt)
+        return self.move(state, speed, turn_rate, dt)
 
     def position(self, state) -> np.ndarray:
         return state[..., :2]

@@ -524,7 +524,7 @@ def _safety(ck: Checker, value: Any, rates: Rates, robots: tuple[RobotSpec, ...]
     :func:`formation_core.safety.safety_problem`'s."""
     raw = ck.mapping(value, 'safety', ('radius', 'gain'))
     problem = safety_problem(raw['radius'], raw['gain'], rates.control_hz,
-                             {r.id: model.type for r, model in zip(robots, models)})
+                             {r.id: (model.type, model.max_speed, model.max_accel) for r, model in zip(robots, models)})
     if problem is not None:
         field, rule, shown = problem
         raise ck.fail(f'safety.{field}' if field else 'safety', rule, shown, show_value=bool(field))

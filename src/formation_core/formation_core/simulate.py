@@ -48,7 +48,7 @@ from .agent import MIN_HEADING_SPEED, agent_step_edges, aggregate_error, motion_
 from .formation import formation_value
 from .paths import advance_leader
 from .plants import Unicycle
-from .safety import barrier_filter_edges, nominal_velocity, velocity_step
+from .safety import BarrierStep, barrier_filter_edges, motion_step, nominal_motion, plant_resteer
 from .scenario import PERFECT_MODEL, RobotModel, Scenario
 from .sensing import EdgeClassifier, GraphClass, classify, min_pair_distance
 from .sensor_models import SensingStage, SensorModel
@@ -539,19 +539,25 @@ def simulate(
     return result
 
 
-def _barrier_step(barrier, groups: list[_PlantGroup], states: list, pos: np.ndarray, step, edges, dt: float):
+def _barrier_step(barrier, groups: list[_PlantGroup], states: list, pos: np.ndarray, step, edges,
+                  dt: float) -> BarrierStep:
     """Every plant's step through the collision barrier (``states`` updated in place): each robot's
-    nominal velocity filtered on the positions it sensed this tick (``edges``, the sensing's
-    :class:`~formation_core.sensor_models.EdgeSensing`). Returns the :class:`BarrierStep`."""
-    m, n = pos.shape
-    u0, vmax = np.empty((m, n)), np.empty(m)
-    for g, st in zip(groups, states):
-        u0[g.rows], vmax[g.rows] = nominal_velocity(g.plant, st, step.reference_world[g.rows],
-                                                    step.reference_velocity[g.rows], dt)
-    out = barrier_filter_edges(barrier, pos, u0, edges.src, edges.measured, vmax)
+    nominal motion filtered on the positions it sensed this tick (``edges``, the sensing's
+    :class:`~formation_core.sensor_models.EdgeSensing`), one plant group at a time. Returns what the
+    filter did (:class:`BarrierStep` fields over all robots)."""
+    m = pos.shape[0]
+    changed, infeasible, closest = np.zeros(m, bool), np.zeros(m, bool), np.full(m, np.inf)
     for j, (g, st) in enumerate(zip(groups, states)):
-        states[j] = velocity_step(st, out.commands[g.rows], dt)
-    return out
+        reference, velocity = step.reference_world[g.rows], step.reference_velocity[g.rows]
+        src, measured = edges.src, edges.measured
+        if len(groups) > 1:                     # this group's observers, renumbered within it
+            mine = np.isin(src, g.rows)
+            src, measured = np.searchsorted(g.rows, src[mine]), measured[mine]
+        out = barrier_filter_edges(barrier, pos[g.rows], nominal_motion(g.plant, st, reference, velocity, dt), src,
+                                   measured, plant_resteer(g.plant, st, dt))
+        states[j] = motion_step(g.plant, st, out, dt)
+        changed[g.rows], infeasible[g.rows], closest[g.rows] = out.changed, out.infeasible, out.closest
+    return BarrierStep(np.empty((m, 0)), changed, infeasible, np.zeros(m, bool), closest)
 
 
 def classify_all(adjacency: np.ndarray, formation) -> np.ndarray:

@@ -17,7 +17,7 @@ import numpy as np
 
 from formation_core.agent import motion_heading
 from formation_core.plants import Unicycle
-from formation_core.safety import BarrierStep, barrier_filter, nominal_velocity, velocity_step
+from formation_core.safety import BarrierStep, barrier_filter, motion_step, nominal_motion, plant_resteer
 from formation_ros import conversions as conv
 
 from .config import RobotAgentConfig
@@ -50,7 +50,7 @@ class SimulatedBase:
         self._input = None                              # wall time: (reference (3,), velocity (3,)) tracked since
         self.barrier = config.barrier                   # the collision barrier, or None
         self._planar = config.initial_position.shape[0] == 2
-        self._safe_velocity: np.ndarray | None = None   # wall time, with the barrier: the filtered velocity (3,)
+        self._safe_step: BarrierStep | None = None      # wall time, with the barrier: the filtered motion
         self.barrier_step: BarrierStep | None = None    # what the barrier did in the last step
 
     def position(self) -> np.ndarray:
@@ -61,17 +61,19 @@ class SimulatedBase:
         """The current pose (the state as it is; ``now_ns`` is unused, as for :class:`ExternalBase`)."""
         return Pose(self.position(), self.heading)
 
-    def filtered_velocity(self, reference: np.ndarray, velocity: np.ndarray, dt: float,
-                          sensed: np.ndarray) -> np.ndarray:
-        """With the barrier: the plant's velocity over the next ``dt`` [s], filtered on the sensed
-        positions ``sensed (J, 3)`` [m; world] (:attr:`barrier_step` says what the filter did)."""
-        u0, vmax = nominal_velocity(self.plant, self.state[None], reference[None], velocity[None], dt)
+    def filtered_step(self, reference: np.ndarray, velocity: np.ndarray, dt: float, sensed: np.ndarray) -> BarrierStep:
+        """With the barrier: the plant's motion over the next ``dt`` [s] (tracking ``reference`` (3,)
+        moving at ``velocity`` (3,)), filtered on the sensed positions ``sensed (J, 3)`` [m; world];
+        also kept as :attr:`barrier_step`."""
+        state, reference, velocity = self.state[None], reference[None], velocity[None]
+        position = self.plant.position(state)
         sensed = np.array(sensed, dtype=float).reshape(-1, 3)
         if self._planar:
             sensed[:, 2] = 0.0                          # as in the step: sensor noise off the plane is dropped
-        self.barrier_step = barrier_filter(self.barrier, self.state[None], u0, sensed[None],
-                                           np.ones((1, sensed.shape[0]), dtype=bool), vmax)
-        return self.barrier_step.commands[0]
+        self.barrier_step = barrier_filter(self.barrier, position, nominal_motion(self.plant, state, reference, velocity, dt),
+                                           sensed[None, :, :position.shape[1]], np.ones((1, sensed.shape[0]), dtype=bool),
+                                           plant_resteer(self.plant, state, dt))
+        return self.barrier_step
 
     def advance(self, position: np.ndarray, reference: np.ndarray, velocity: np.ndarray, dt: float,
                 sensed: np.ndarray | None = None) -> None:
@@ -79,7 +81,8 @@ class SimulatedBase:
         ``position`` is x_i before the step (the heading rule of :func:`motion_heading`), ``sensed``
         ``(J, 3)`` the neighbours' positions the barrier keeps clear of."""
         if self.barrier is not None:
-            self.state = velocity_step(self.state, self.filtered_velocity(reference, velocity, dt, sensed), dt)
+            self.state = motion_step(self.plant, self.state[None], self.filtered_step(reference, velocity, dt, sensed),
+                                     dt)[0]
         else:
             self.state = self.plant.step(self.state, reference, velocity, dt)
         if self._unicycle:
@@ -94,8 +97,8 @@ class SimulatedBase:
             return self.state, self.heading
         elapsed = min((now_ns - self._ns) * 1e-9, self._max_elapsed)
         reference, velocity = self._input
-        if self._safe_velocity is not None:
-            state = velocity_step(self.state, self._safe_velocity, elapsed)
+        if self._safe_step is not None:
+            state = motion_step(self.plant, self.state[None], self._safe_step, elapsed)[0]
         else:
             state = self.plant.step(self.state, reference, velocity, elapsed)
         if self._unicycle:
@@ -119,12 +122,12 @@ class SimulatedBase:
         at the velocity it lets through on the sensed positions ``sensed (J, 3)`` over the tick ``dt``."""
         self._input = (reference, velocity)
         if self.barrier is not None:
-            self._safe_velocity = self.filtered_velocity(reference, velocity, dt, sensed)
+            self._safe_step = self.filtered_step(reference, velocity, dt, sensed)
 
     def hold(self) -> None:
         """Stand still: no input until the next step."""
         self._input = None
-        self._safe_velocity = None
+        self._safe_step = None
 
 
 class ExternalBase:

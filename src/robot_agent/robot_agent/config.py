@@ -190,7 +190,7 @@ class RobotAgentConfig:
         if self.safety_radius == 0.0:
             return
         problem = safety_problem(self.safety_radius, self.safety_gain, self.control_rate_hz,
-                                 {self.robot_id: self.plant_model})
+                                 {self.robot_id: (self.plant_model, self.max_speed, self.max_accel)})
         if problem is not None:
             name, rule, value = problem
             field = {'radius': 'safety_radius_m', 'gain': 'safety_gain_per_s'}.get(name, 'safety_radius_m')

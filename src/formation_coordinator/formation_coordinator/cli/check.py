@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import math
 
 import numpy as np
 
 from formation_core.certificate import global_keeping_certificate
-from formation_core.safety import noise_margin, reaction_range
+from formation_core.safety import ACCELERATION_LIMITED, noise_margin, reaction_range
 from formation_core.scenario import load_scenario
 
 from ..scenario_files import resolve_scenario
@@ -42,18 +43,20 @@ def run_check(args: argparse.Namespace) -> int:
 
 
 def _check_safety(scenario) -> None:
-    """Whether each robot's range leaves room to react: ``delta_i >= D + 2 v_max dt`` (what a pair
-    closes in one control period before it first senses itself, formation_core.safety.reaction_range),
-    and how much D must grow for the scenario's sensing noise."""
+    """Whether each robot's range leaves room to react: ``delta_i >= D + 2 s_i``, with s_i the
+    robot's stopping distance at its speed limit, ``v_max dt`` plus ``v_max^2 / (2 a_max)`` for a
+    plant with an acceleration limit (formation_core.safety.reaction_range), and how much D must
+    grow for the scenario's sensing noise."""
     safety, dt = scenario.safety, 1.0 / scenario.rates.control_hz
     print(f'collision barrier: D = {safety.radius:g} m, gamma = {safety.gain:g} 1/s; each robot needs '
-          'delta_i >= D + 2 v_max dt')
-    print('robot  delta_i [m]  D + 2 v_max dt [m]  margin [m]')
+          'delta_i >= D + 2 (v_max dt [+ v_max^2 / (2 a_max) with an acceleration limit])')
+    print('robot  delta_i [m]  needed [m]  margin [m]')
     ok = True
     for robot, model in zip(scenario.robots, scenario.robot_models):
-        need = reaction_range(safety.radius, model.max_speed, dt)
+        accel = model.max_accel if model.type in ACCELERATION_LIMITED else math.inf
+        need = reaction_range(safety.radius, model.max_speed, dt, accel)
         ok &= robot.sensing_range >= need
-        print(f'{robot.id:>5}  {robot.sensing_range:11.4f}  {need:18.4f}  {robot.sensing_range - need:+10.4f}')
+        print(f'{robot.id:>5}  {robot.sensing_range:11.4f}  {need:10.4f}  {robot.sensing_range - need:+10.4f}')
     print('every robot can react: the barrier keeps every pair >= D apart' if ok else
           'some robot cannot react in time: the barrier does not guarantee D for its pairs')
     sensing = scenario.sensing
