@@ -153,6 +153,8 @@ class RunArrays:
         robot_state: ``(T, m)`` RobotStatus.state held (255: none yet).
         safety_active: ``(T, m)`` bool, the collision barrier changed robot i's command in the step
             that led to the status held (RobotStatus.safety_active; False without a barrier).
+        safety_infeasible: ``(T, m)`` int, the ticks the barrier had found no safe command for robot
+            i by then (RobotStatus.safety_infeasible_ticks; None given: 0, as without a barrier).
         leader_position: ``(T, n)`` x0 [m; world]. s0: ``(T,)`` leader path parameter.
         rho_a: ``(T,)`` rho_a of eq. (8) as the leader summed it [m]. leader_running: ``(T,)`` bool.
         graph_time: ``(G,)`` [s]. adjacency: ``(G, m, m)`` bool, ``A[i, j]``: i senses j.
@@ -195,6 +197,7 @@ class RunArrays:
     weak_component_count_recorded: np.ndarray
     status_references_tilde: np.ndarray
     status_positions_tilde: np.ndarray
+    safety_infeasible: np.ndarray | None = None
     completeness: Completeness = field(default_factory=lambda: Completeness.in_memory())
 
     def __post_init__(self) -> None:
@@ -203,13 +206,15 @@ class RunArrays:
         shapes = {
             'positions': (t_len, m, n), 'references': (t_len, m, n), 'positions_tilde': (t_len, m, n),
             'references_tilde': (t_len, m, n), 'tracking_error': (t_len, m), 'robot_state': (t_len, m),
-            'safety_active': (t_len, m),
+            'safety_active': (t_len, m), 'safety_infeasible': (t_len, m),
             'leader_position': (t_len, n), 's0': (t_len,), 'rho_a': (t_len,), 'leader_running': (t_len,),
             'adjacency': (g_len, m, m), 'graph_complete': (g_len,), 'graph_class': (s_len,),
             'formation_value_reference_recorded': (s_len,), 'formation_value_true_recorded': (s_len,),
             'weak_component_count_recorded': (s_len,), 'status_references_tilde': (s_len, m, n),
             'status_positions_tilde': (s_len, m, n),
         }
+        if self.safety_infeasible is None:
+            object.__setattr__(self, 'safety_infeasible', np.zeros((t_len, m), dtype=np.int64))
         for name, shape in shapes.items():
             value = np.array(getattr(self, name))      # a copy: callers' arrays stay writeable
             if value.shape != shape:
@@ -275,11 +280,13 @@ def from_simulation(scenario: Scenario, result) -> RunArrays:
     t_len, m = len(t), scenario.size
     state = np.zeros((t_len, m), dtype=np.int64)          # STATE_TRACKING throughout
     held = result.barrier_held if getattr(result, 'barrier_held', None) is not None else np.zeros((t_len, m), bool)
+    infeasible = (np.cumsum(result.barrier_infeasible, axis=0) if getattr(result, 'barrier_infeasible', None) is not None
+                  else np.zeros((t_len, m), dtype=np.int64))
     return RunArrays(
         scenario=scenario, bag_path=pathlib.Path('<batch simulator>'), start_stamp_ns=0,
         dt=float(t[1] - t[0]) if t_len > 1 else 1.0 / scenario.rates.control_hz, time=t,
         positions=pos, references=ref, positions_tilde=pos - x0[:, None, :], references_tilde=ref - x0[:, None, :],
-        tracking_error=rho, robot_state=state, safety_active=held, leader_position=x0,
+        tracking_error=rho, robot_state=state, safety_active=held, safety_infeasible=infeasible, leader_position=x0,
         s0=np.asarray(result.s0, dtype=float),
         rho_a=rho.sum(axis=1), leader_running=np.ones(t_len, dtype=bool), graph_time=t,
         adjacency=np.asarray(result.adjacency, dtype=bool), graph_complete=np.ones(t_len, dtype=bool),
@@ -382,7 +389,8 @@ def _row(topic: str, msg, ids: list[int], status_topics: dict[str, int]) -> tupl
         k = status_topics[topic]
         st = conv.status_arrays(msg, expected_id=ids[k])
         return f'robot{k}', (st.stamp_ns, st.state, *st.position, *st.reference, *st.reference_relative,
-                             st.tracking_error, float(bool(getattr(msg, 'safety_active', False))))
+                             st.tracking_error, float(bool(getattr(msg, 'safety_active', False))),
+                             float(getattr(msg, 'safety_infeasible_ticks', 0)))
     stamp = conv.stamp_nanoseconds(msg.header.stamp)
     if topic == names.LEADER_STATE:
         s0, _, x0, _ = conv.leader_arrays(msg)
@@ -468,12 +476,14 @@ def load_run(path: str | pathlib.Path, scenario: str | pathlib.Path | Scenario |
     time = np.arange(steps + 1) * dt
 
     def robot_hold(k: int, query: np.ndarray):
-        """(state, pos, ref, ref_tilde, pos_tilde, rho, safety_active) of robot k held at ``query`` [s]."""
+        """(state, pos, ref, ref_tilde, pos_tilde, rho, safety_active, safety_infeasible) of robot k held
+        at ``query`` [s]."""
         r = robots[k]
         q = len(query)
         if not r:
             nan3 = np.full((q, 3), np.nan)
-            return np.full(q, STATE_NONE), nan3, nan3, nan3, nan3, np.full(q, np.nan), np.zeros(q, dtype=bool)
+            return (np.full(q, STATE_NONE), nan3, nan3, nan3, nan3, np.full(q, np.nan), np.zeros(q, dtype=bool),
+                    np.zeros(q, dtype=np.int64))
         arr = np.array([x[1:] for x in r], dtype=float)
         t = rel([x[0] for x in r])
         idx = hold_indices(t, query)
@@ -485,13 +495,14 @@ def load_run(path: str | pathlib.Path, scenario: str | pathlib.Path | Scenario |
         state = np.where(ok, np.nan_to_num(vals[:, 0], nan=STATE_NONE), STATE_NONE).astype(np.int64)
         pos, ref, ref_t = vals[:, 1:4], vals[:, 4:7], vals[:, 7:10]
         x0 = ref - ref_t
-        return state, pos, ref, ref_t, pos - x0, vals[:, 10], np.nan_to_num(vals[:, 11]) > 0.5
+        return (state, pos, ref, ref_t, pos - x0, vals[:, 10], np.nan_to_num(vals[:, 11]) > 0.5,
+                np.nan_to_num(vals[:, 12]).astype(np.int64))
 
     def robots_at(query: np.ndarray):
         parts = [robot_hold(k, query) for k in range(m)]
-        return [np.stack([p[j] for p in parts], axis=1) for j in range(7)]
+        return [np.stack([p[j] for p in parts], axis=1) for j in range(8)]
 
-    state, pos, ref, ref_t, pos_t, rho, safety_active = robots_at(time)
+    state, pos, ref, ref_t, pos_t, rho, safety_active, safety_infeasible = robots_at(time)
 
     if leader:
         la = np.array([x[1:6] + (float(x[6]),) for x in leader], dtype=float)
@@ -524,7 +535,7 @@ def load_run(path: str | pathlib.Path, scenario: str | pathlib.Path | Scenario |
         else np.zeros(0, dtype=bool)
     status_time = rel([s[0] for s in status])
     st = np.array([s[1:] for s in status], dtype=float).reshape(-1, 4)
-    _, _, _, s_ref_t, s_pos_t, _, _ = robots_at(status_time)
+    _, _, _, s_ref_t, s_pos_t, _, _, _ = robots_at(status_time)
 
     meta = _metadata_counts(bag)
     missing = {} if meta is None else {t: c - counts.get(t, 0) for t, c in meta.items() if c > counts.get(t, 0)}
@@ -568,6 +579,7 @@ def load_run(path: str | pathlib.Path, scenario: str | pathlib.Path | Scenario |
         scenario=sc, bag_path=bag, start_stamp_ns=int(start_ns), dt=dt, time=time,
         positions=pos[..., :n], references=ref[..., :n], positions_tilde=pos_t[..., :n],
         references_tilde=ref_t[..., :n], tracking_error=rho, robot_state=state, safety_active=safety_active,
+        safety_infeasible=safety_infeasible,
         leader_position=x0[:, :n], s0=s0, rho_a=rho_a, leader_running=lead_run,
         graph_time=graph_time, adjacency=adjacency, graph_complete=graph_complete,
         status_time=status_time, graph_class=st[:, 0].astype(np.int64),

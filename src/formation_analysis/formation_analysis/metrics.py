@@ -365,6 +365,8 @@ def compute_metrics(arrays: RunArrays, threshold: float = 1e-3, tracking_bound: 
         'safety_radius_m': None if sc.safety is None else sc.safety.radius,
         'safety_held_time_s': None if sc.safety is None else {
             str(ids[k]): round(float(np.sum(arrays.safety_active[after, k])) * arrays.dt, 3) for k in range(sc.size)},
+        'safety_infeasible_ticks': None if sc.safety is None else {
+            str(ids[k]): int(arrays.safety_infeasible[:, k].max(initial=0)) for k in range(sc.size)},
         'final_graph_class': final_class,
         'final_graph_class_monitor': monitor_final,
         'graph_classes_seen': sorted({class_label(c) for c in known_run}),

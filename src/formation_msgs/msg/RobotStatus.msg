@@ -23,3 +23,4 @@ float64 sensed_pose_age           # latency pose -> neighbours -> reference: now
 uint64 dropped_messages           # inputs dropped as invalid since start (NaN, wrong frame, ...)
 bool safety_active                # the collision barrier (safety_radius_m > 0) changed this tick's command
 float64 closest_sensed_distance   # the closest sensed neighbour at the step [m] (with the barrier; else inf)
+uint64 safety_infeasible_ticks    # steps since start in which the barrier found no safe command (the robot stopped or braked)

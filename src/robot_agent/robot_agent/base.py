@@ -52,6 +52,7 @@ class SimulatedBase:
         self._planar = config.initial_position.shape[0] == 2
         self._safe_step: BarrierStep | None = None      # wall time, with the barrier: the filtered motion
         self.barrier_step: BarrierStep | None = None    # what the barrier did in the last step
+        self.infeasible_steps = 0                       # steps in which the barrier found no safe command
 
     def position(self) -> np.ndarray:
         """x_i (3,) [m; world] of the state."""
@@ -73,6 +74,7 @@ class SimulatedBase:
         self.barrier_step = barrier_filter(self.barrier, position, nominal_motion(self.plant, state, reference, velocity, dt),
                                            sensed[None, :, :position.shape[1]], np.ones((1, sensed.shape[0]), dtype=bool),
                                            plant_resteer(self.plant, state, dt))
+        self.infeasible_steps += int(self.barrier_step.infeasible[0])
         return self.barrier_step
 
     def advance(self, position: np.ndarray, reference: np.ndarray, velocity: np.ndarray, dt: float,
@@ -145,6 +147,7 @@ class ExternalBase:
         self._received_ns: int | None = None            # when it came [ns; the node's clock]
         self.speed = 0.0                                # last commanded forward speed [m/s]
         self.barrier_step = None                        # no collision barrier on an external base
+        self.infeasible_steps = 0
         self.command: tuple[float, float, float, float] | None = None   # (linear x, y, z, angular z), to send
 
     def take_pose(self, received_ns: int, frame_id: str, stamp, stamp_is_zero: bool, position, quaternion) -> None:

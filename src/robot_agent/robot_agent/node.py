@@ -198,6 +198,7 @@ class RobotAgentNode(Node):
         status.sensed_pose_age = float(report.sensed_pose_age)
         status.safety_active = bool(report.safety_active)
         status.closest_sensed_distance = float(report.closest_sensed)
+        status.safety_infeasible_ticks = int(report.safety_infeasible)
         conv.set_xyz(status.position, report.position)
         conv.set_xyz(status.reference, report.reference)
         conv.set_xyz(status.reference_relative, report.reference_relative)

@@ -60,6 +60,7 @@ class Report:
     timer_ns: int | None = None
     safety_active: bool = False          # the collision barrier changed the step's command
     closest_sensed: float = math.inf     # the closest sensed neighbour at the step [m]
+    safety_infeasible: int = 0           # steps since start in which the barrier found no safe command
 
 
 @dataclass
@@ -227,7 +228,7 @@ class Robot:
                         pose=None if tick.deferred else Pose(tick.position, tick.heading, tick.pose_stamp))
         self.base.track(tick.position, tick.heading, step.reference_world[0], step.reference_velocity[0],
                         tick.inputs[-1], tick.inputs[4])
-        _barrier_fields(report, self.base.barrier_step)
+        _barrier_fields(report, self.base)
         report.command = self._command()
         self.ref_tilde = step.references[0]
         return self._finish(report, tick.deferred)
@@ -305,7 +306,7 @@ class Robot:
         x0 = self.inbox.x0.get(k)
         report = Report(self.inbox.ticks.nanoseconds(k), state, position, position, np.zeros(3), step=step,
                         sensed_pose_age=age, pose=Pose(position, self.base.heading))
-        _barrier_fields(report, barrier)
+        _barrier_fields(report, self.base, barrier)
         if x0 is not None and self.ref_tilde is not None:
             report.reference, report.reference_relative = x0 + self.ref_tilde, self.ref_tilde
             rho = tracking_error(position[None], x0, self.ref_tilde[None])
@@ -316,7 +317,10 @@ class Robot:
         return report
 
 
-def _barrier_fields(report: Report, barrier) -> None:
-    """The status fields of the step's collision barrier (a one-robot BarrierStep; None: none)."""
+def _barrier_fields(report: Report, base, barrier=None) -> None:
+    """The status fields of the collision barrier: of ``barrier`` (a one-robot BarrierStep; None:
+    the base's last), and the base's count of infeasible steps."""
+    barrier = base.barrier_step if barrier is None else barrier
     if barrier is not None:
         report.safety_active, report.closest_sensed = bool(barrier.changed[0]), float(barrier.closest[0])
+        report.safety_infeasible = base.infeasible_steps
