@@ -47,7 +47,8 @@ def lockstep_arrays(bag_dir: pathlib.Path, scenario) -> dict[str, np.ndarray]:
     several times before the start (identical copies): the last one of each stamp is kept.
     Returns ``time (T,)``, ``positions``/``references`` ``(T, m, n)`` [m; world], ``s0 (T,)``,
     ``graph_class (T,)``, ``adjacency (T, m, m)`` and the statuses' ``safety_active`` and
-    ``closest_sensed_distance`` ``(T, m)``, T the ticks present in every stream.
+    ``closest_sensed_distance`` ``(T, m)`` and ``safety_infeasible_ticks`` ``(T, m)``, T the ticks
+    present in every stream.
     """
     ids = [int(i) for i in scenario.ids]
     index = {i: k for k, i in enumerate(ids)}
@@ -69,7 +70,8 @@ def lockstep_arrays(bag_dir: pathlib.Path, scenario) -> dict[str, np.ndarray]:
             if st.state == codes.STATE_WAITING:                   # no reference yet
                 continue
             states.setdefault(k, {})[status_topics[topic]] = (st.position, st.reference, bool(msg.safety_active),
-                                                              float(msg.closest_sensed_distance))
+                                                              float(msg.closest_sensed_distance),
+                                                              int(msg.safety_infeasible_ticks))
         elif topic == names.LEADER_STATE:
             s0[k] = float(msg.s0)
         else:
@@ -87,6 +89,8 @@ def lockstep_arrays(bag_dir: pathlib.Path, scenario) -> dict[str, np.ndarray]:
         'graph_class': classify_all(adjacency, scenario.formation),
         'safety_active': np.array([[states[k][j][2] for j in range(m)] for k in ticks], dtype=bool).reshape(-1, m),
         'closest_sensed_distance': np.array([[states[k][j][3] for j in range(m)] for k in ticks]).reshape(-1, m),
+        'safety_infeasible_ticks': np.array([[states[k][j][4] for j in range(m)] for k in ticks],
+                                            dtype=np.int64).reshape(-1, m),
     }
 
 

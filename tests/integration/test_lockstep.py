@@ -123,13 +123,34 @@ def test_a_batched_robot_host_equals_batch(name, tmp_path):
     assert summary['messages_lost'] == 0
 
 
+def every_plant_variant(name: str, tmp_path) -> object:
+    """``config/<name>.yaml`` with a double integrator, a unicycle and a single integrator in turn
+    (the barrier on each plant's motion), written to tmp_path."""
+    data = yaml.safe_load((CONFIG / f'{name}.yaml').read_text())
+    data['name'] = f'{name}_every_plant'
+    kinds = ['double_integrator', 'unicycle', 'single_integrator']
+    for k, robot in enumerate(data['robots']):
+        kind = kinds[k % 3]
+        robot['robot_model'] = {'type': kind, 'tracking_gain': 5.0 if kind == 'single_integrator' else 2.0,
+                                'max_speed': 0.5}
+    data['safety']['gain'] = 4.0
+    path = tmp_path / f'{name}_every_plant.yaml'
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
 @pytest.mark.parametrize('name, hosting', [('hexagon_swap', 'process'), ('hexagon_swap', 'shared'),
-                                           ('dense_spread', 'process'), ('swarm_30', 'shared')])
+                                           ('dense_spread', 'process'), ('swarm_30', 'shared'),
+                                           ('hexagon_swap_every_plant', 'process'),
+                                           ('dense_spread_every_plant', 'shared')])
 def test_the_collision_barrier_runs_in_the_graph_as_in_the_batch(name, hosting, tmp_path):
-    """The crossing scenarios (config/README.md) with ``safety``: the graph equals the batch simulator
+    """The crossing scenarios (config/README.md) with ``safety``, and the crossings on a team of a
+    double integrator, a unicycle and a single integrator: the graph equals the batch simulator
     with the barrier on, the bodies never come closer than D at any tick, and the statuses say when
-    the barrier held a robot (as the batch's) and how close its nearest sensed neighbour was."""
-    path = CONFIG / f'{name}.yaml'
+    the barrier held a robot and found no safe command (as the batch's) and how close its nearest
+    sensed neighbour was."""
+    base = name.removesuffix('_every_plant')
+    path = every_plant_variant(base, tmp_path) if base != name else CONFIG / f'{name}.yaml'
     out = tmp_path / 'run'
     summary = run_lockstep(path, out, EQUALITY_DURATION_S, hosting=hosting)
     scenario, graph = assert_equals_batch(path, out, EQUALITY_DURATION_S, summary)
@@ -142,6 +163,8 @@ def test_the_collision_barrier_runs_in_the_graph_as_in_the_batch(name, hosting, 
     held = batch.barrier_held[graph['tick']]                        # the step that led to each tick
     assert held.any() and not held.all()                            # the pair was held while it crossed
     assert np.array_equal(graph['safety_active'][1:], held[1:])
+    infeasible = np.cumsum(batch.barrier_infeasible, axis=0)[graph['tick']]
+    assert np.array_equal(graph['safety_infeasible_ticks'][1:], infeasible[1:])
     assert np.nanmin(graph['closest_sensed_distance'][1:]) >= radius * (1 - 1e-6)
 
 

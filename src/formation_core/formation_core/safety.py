@@ -1,7 +1,7 @@
 """A decentralised collision barrier on what each robot senses (a control barrier function).
 
-Each robot filters its own velocity command ``u_i`` with one constraint per neighbour ``j`` it
-senses in that tick. With ``d = x_i - x_j`` and ``h_ij = |d|^2 - D^2`` (``D``: the safety
+Each robot filters the velocity ``u_i`` its position moves with over the step (for each plant,
+below) with one constraint per neighbour ``j`` it senses in that tick. With ``d = x_i - x_j`` and ``h_ij = |d|^2 - D^2`` (``D``: the safety
 radius), the pair keeps ``dh_ij/dt >= -gamma h_ij`` if each robot takes half (the decentralised
 form of Wang, Ames and Egerstedt, 2017)::
 
@@ -21,8 +21,9 @@ most ``n`` of the :data:`CANDIDATES` most binding constraints (smallest slack at
 (non-negative multipliers) closest to ``u0``. Enumeration has no iteration count and no
 tolerance to tune, and it runs vectorised over robots, so the batch simulator and a robot node
 compute the same numbers. A command that still violates a constraint (the optimum needs one of
-the less binding constraints) is shrunk towards zero until every constraint holds: zero satisfies
-all of them while every pair is at least ``D`` apart, so the result is always safe.
+the less binding constraints) is shrunk towards zero (with an acceleration limit, towards the
+reachable command closest to zero) until every constraint holds: zero satisfies all of them while
+every pair is at least ``D`` apart, so the result is safe whenever zero is in reach.
 
 Infeasible: a pair already closer than ``D`` (a start inside the radius, or sensing noise) makes
 ``0`` infeasible, and opposite constraints may leave no command at all; the robot then stops

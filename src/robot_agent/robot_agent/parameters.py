@@ -91,10 +91,11 @@ def read_config(p: ParameterReader) -> RobotAgentConfig:
                            'inputs, the pose with the status)'),
         safety_radius=p.get('safety_radius_m', RobotAgentConfig.safety_radius,
                             'collision barrier: the closest the robot may come to a sensed neighbour, D [m]; '
-                            '0: off (formation_core.safety; perfect and single_integrator plants)', low=0.0),
+                            '0: off (formation_core.safety; every simulated plant)', low=0.0),
         safety_gain=p.get('safety_gain_per_s', RobotAgentConfig.safety_gain,
                           'collision barrier: gamma [1/s], how fast a pair may close in on D, 0 < gamma <= '
-                          'control_rate_hz', low=0.0),
+                          'control_rate_hz (and <= max_accel_mps2 / max_speed_mps for a double integrator or a '
+                          'unicycle)', low=0.0),
         publish_reference=p.get('publish_reference', RobotAgentConfig.publish_reference,
                                 'also publish the reference x_id on reference (geometry_msgs/PoseStamped [m; '
                                 'world], e.g. for RViz); the status carries it anyway'),
