@@ -13,6 +13,11 @@
    :func:`formation_core.agent.agent_step` for one robot with 2 partners among 6 sensed robots,
    and of :func:`formation_core.safety.barrier_filter` for that robot, nominal command binding
    (every candidate set enumerated) and not binding (the early exit); medians over 2,000 calls.
+3. **Robot processes** (``--graph-rounds``, 0: skip): lock-step graph runs of
+   ``config/hexagon_swap.yaml`` (six robot processes, the barrier holding the crossing pair for
+   part of the run) with ``safety`` and without it, alternated, as fast as the machine allows:
+   the robot processes' CPU per robot tick [ms] (bench/lockstep_scale.py's sampler) and the
+   real-time factor.
 
 Prints a table and writes ``bench/results/barrier-<date>.json``. Asserts nothing about timing.
 Run it with nothing else on the machine (bench/README.md).
@@ -103,11 +108,50 @@ def tick_rows() -> dict:
     return out
 
 
+def graph_rows(rounds: int, duration: float) -> dict:
+    """Robot-process CPU per robot tick of hexagon_swap in lock-step, barrier on and off (alternated)."""
+    import sys
+    import tempfile
+
+    import yaml
+
+    sys.path.insert(0, str(BENCH))
+    from lockstep_scale import measure_run  # noqa: E402  (bench/ is not a package)
+
+    data = yaml.safe_load((BENCH.parent / 'config' / 'hexagon_swap.yaml').read_text())
+    n = len(data['robots'])
+    runs = {'on': [], 'off': []}
+    with tempfile.TemporaryDirectory(prefix='barrier-graph-') as tmp:
+        for label, scenario in (('on', data), ('off', {k: v for k, v in data.items() if k != 'safety'})):
+            path = pathlib.Path(tmp) / f'{label}.yaml'
+            path.write_text(yaml.safe_dump(scenario))
+        for r in range(rounds):
+            for label in ('off', 'on'):
+                run_dir = pathlib.Path(tmp) / f'{label}-{r}'
+                run_dir.mkdir()
+                runs[label].append(measure_run(pathlib.Path(tmp) / f'{label}.yaml', n, 'process', duration, run_dir))
+    out = {'scenario': 'hexagon_swap', 'robots': n, 'duration_s': duration, 'runs': runs}
+    for label in ('off', 'on'):
+        ok = [run for run in runs[label] if 'error' not in run]
+        out[f'robot_cpu_ms_per_robot_tick_{label}'] = (statistics.median(run['cpu_ms_per_tick']['robots'] / n for run in ok)
+                                                       if ok else None)
+        out[f'real_time_factor_{label}'] = statistics.median(run['real_time_factor'] for run in ok) if ok else None
+    if out['robot_cpu_ms_per_robot_tick_off'] and out['robot_cpu_ms_per_robot_tick_on']:
+        out['cost_ratio'] = out['robot_cpu_ms_per_robot_tick_on'] / out['robot_cpu_ms_per_robot_tick_off']
+        print(f"robot processes, hexagon_swap lock-step: CPU per robot tick off {out['robot_cpu_ms_per_robot_tick_off']:.2f} ms"
+              f", on {out['robot_cpu_ms_per_robot_tick_on']:.2f} ms: on/off {out['cost_ratio']:.2f} (RTF off "
+              f"{out['real_time_factor_off']:.2f}, on {out['real_time_factor_on']:.2f})", flush=True)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument('--sizes', default='100,1000', help='ring sizes (default 100,1000)')
     p.add_argument('--rounds', type=int, default=3, help='runs of each case, alternated on/off (default 3)')
     p.add_argument('--duration', type=float, default=10.0, help='simulated time per run [s] (default 10)')
+    p.add_argument('--graph-rounds', type=int, default=3,
+                   help='lock-step graph runs of hexagon_swap per case, alternated (default 3; 0: skip)')
+    p.add_argument('--graph-duration', type=float, default=10.0, help='simulated time per graph run [s] (default 10)')
     p.add_argument('--output', type=pathlib.Path, default=None)
     args = p.parse_args(argv)
     load = os.getloadavg()
@@ -115,6 +159,8 @@ def main(argv: list[str] | None = None) -> int:
               'load_average_before': load, 'barrier': BARRIER,
               'batch': batch_rows([int(s) for s in args.sizes.split(',') if s], args.rounds, args.duration),
               'one_robot': tick_rows()}
+    if args.graph_rounds > 0:
+        result['robot_processes'] = graph_rows(args.graph_rounds, args.graph_duration)
     result['load_average_after'] = os.getloadavg()
     out = args.output or BENCH / 'results' / f'barrier-{datetime.date.today()}.json'
     out.write_text(json.dumps(result, indent=1) + '\n')

@@ -42,11 +42,17 @@ ROLES = ('robot_agent', 'robot_host', 'range_sensor_sim', 'leader', 'monitor', '
 
 
 def run_once(hosting: str, n: int, rate_hz: float, duration_s: float, work_dir: pathlib.Path) -> dict:
-    from formation_coordinator.runner import RunFailed, RunOptions, run_scenario
     run_dir = work_dir / f'{hosting}-{n}-{datetime.datetime.now().strftime("%H%M%S%f")}'
     run_dir.mkdir(parents=True)
     scenario_path = run_dir / 'scenario.yaml'
     scenario_path.write_text(yaml.safe_dump(ring_scenario(n, rate_hz, duration_s), sort_keys=False))
+    return measure_run(scenario_path, n, hosting, duration_s, run_dir)
+
+
+def measure_run(scenario_path: pathlib.Path, n: int, hosting: str, duration_s: float, run_dir: pathlib.Path) -> dict:
+    """One lock-step run of the scenario (``n`` robots) as fast as the machine allows, into ``run_dir``:
+    its real-time factor, CPU per tick by role (``cpu_ms_per_tick``) and whether every tick was recorded."""
+    from formation_coordinator.runner import RunFailed, RunOptions, run_scenario
     options = RunOptions(out_dir=run_dir / 'run', duration=duration_s, hosting=hosting, quiet=True,
                          startup_timeout=startup_timeout_s(n), clock='lockstep', real_time_factor=0.0,
                          step_timeout=30.0)

@@ -205,8 +205,8 @@ def _project(u0: np.ndarray, a: np.ndarray, b: np.ndarray, subsets: list[np.ndar
         if sets.shape[0] == 0:
             continue
         A = a[:, sets]                                            # (m, C, k, n)
-        r = b[:, sets] - np.einsum('mckn,mn->mck', A, u0)         # (m, C, k)
-        G = np.einsum('mckn,mcjn->mckj', A, A)                    # (m, C, k, k)
+        r = b[:, sets] - _dot_last(A, u0[:, None, None, :])         # (m, C, k)
+        G = _dot_last(A[..., :, None, :], A[..., None, :, :])                   # (m, C, k, k)
         k = sets.shape[1]
         if k == 1:
             det = G[..., 0, 0]
@@ -217,10 +217,23 @@ def _project(u0: np.ndarray, a: np.ndarray, b: np.ndarray, subsets: list[np.ndar
             scale = np.maximum(np.trace(G, axis1=-2, axis2=-1), 1e-300)
             regular = np.abs(det) > 1e-9 * scale**k
             det = np.where(regular, det, 0.0)
-            lam = np.einsum('mcij,mcj->mci', adj, r) / np.where(regular, det, 1.0)[..., None]
-        candidates.append(u0[:, None, :] + np.einsum('mckn,mck->mcn', A, lam))
+            lam = _dot_last(adj, r[..., None, :]) / np.where(regular, det, 1.0)[..., None]
+        candidates.append(u0[:, None, :] + _combine(A, lam))
         ok.append((np.abs(det) > 0) & np.all(lam >= 0.0, axis=-1))
     return np.concatenate(candidates, axis=1), np.concatenate(ok, axis=1)
+
+
+def _combine(A: np.ndarray, lam: np.ndarray) -> np.ndarray:
+    """``sum_k lam[..., k] A[..., k, :]`` for ``A (..., k, n)``, ``lam (..., k)``, one k at a time."""
+    out = A[..., 0, :] * lam[..., 0, None]
+    for k in range(1, A.shape[-2]):
+        out = out + A[..., k, :] * lam[..., k, None]
+    return out
+
+
+def _norm(v: np.ndarray) -> np.ndarray:
+    """``|v|`` over the last axis (:func:`_dot_last`)."""
+    return np.sqrt(_dot_last(v, v))
 
 
 def _dot_last(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -249,9 +262,8 @@ def _adjugate(G: np.ndarray) -> np.ndarray:
 
 def _feasible(u: np.ndarray, a: np.ndarray, b: np.ndarray, valid: np.ndarray) -> np.ndarray:
     """Whether commands ``u (m, C, n)`` keep every valid constraint ``a (m, J, n)``, ``b (m, J)``: ``(m, C)``."""
-    lhs = np.einsum('mjn,mcn->mcj', a, u)
-    tol = FEASIBILITY_TOLERANCE * (np.linalg.norm(a, axis=-1)[:, None, :] * np.linalg.norm(u, axis=-1)[..., None]
-                                   + np.abs(b)[:, None, :] + 1.0)
+    lhs = _dot_last(a[:, None, :, :], u[:, :, None, :])
+    tol = FEASIBILITY_TOLERANCE * (_norm(a)[:, None, :] * _norm(u)[..., None] + np.abs(b)[:, None, :] + 1.0)
     return np.all((lhs >= b[:, None, :] - tol) | ~valid[:, None, :], axis=-1)
 
 
@@ -260,8 +272,8 @@ def _filter(u0: np.ndarray, a: np.ndarray, b: np.ndarray, valid: np.ndarray, max
     """The filtered commands ``(m, n)`` and the infeasible rows ``(m,)`` for nominal ``u0``; with
     ``current`` ``(m, n)`` and ``max_change`` ``(m,)`` the commands stay within reach of the current one."""
     m, j, n = a.shape
-    slack = np.einsum('mjn,mn->mj', a, u0) - b
-    norm = np.linalg.norm(a, axis=-1)
+    slack = _dot_last(a, u0[:, None, :]) - b
+    norm = _norm(a)
     rank = np.where(valid, slack / np.maximum(norm, 1e-300), np.inf)
     k = min(CANDIDATES, j)
     order = np.argsort(rank, axis=1, kind='stable')[:, :k]
@@ -279,15 +291,15 @@ def _filter(u0: np.ndarray, a: np.ndarray, b: np.ndarray, valid: np.ndarray, max
     # No feasible candidate among the enumerated sets: the least-cost KKT point, shrunk below.
     fallback_cost = np.where(kkt, np.sum((cands - u0[:, None, :])**2, axis=-1), np.inf)
     u = np.where(found[:, None], u, cands[np.arange(m), np.argmin(fallback_cost, axis=1)])
-    speed = np.linalg.norm(u, axis=-1)
+    speed = _norm(u)
     u = u * np.minimum(1.0, max_speed / np.maximum(speed, 1e-300))[:, None]
     # The safest command in reach: 0, or with an acceleration limit the reachable command closest
     # to 0 (hardest braking). Shrink towards it until every constraint holds.
     z = np.zeros_like(u)
     if current is not None:
         u, z = _reach(current, u, max_change), _reach(current, z, max_change)
-    alpha = np.einsum('mjn,mn->mj', a, z) - b
-    beta = np.einsum('mjn,mn->mj', a, u - z)
+    alpha = _dot_last(a, z[:, None, :]) - b
+    beta = _dot_last(a, (u - z)[:, None, :])
     violated = valid & (alpha + beta < 0.0) & (beta < 0.0)
     ratio = np.where(violated, np.maximum(alpha, 0.0) / np.where(violated, -beta, 1.0), np.inf)
     u = z + (u - z) * np.clip(np.min(ratio, axis=1, initial=np.inf), 0.0, 1.0)[:, None]
@@ -298,7 +310,7 @@ def _filter(u0: np.ndarray, a: np.ndarray, b: np.ndarray, valid: np.ndarray, max
 def _reach(current: np.ndarray, u: np.ndarray, max_change: np.ndarray) -> np.ndarray:
     """``u (m, n)`` taken into the ball of radius ``max_change (m,)`` around ``current (m, n)``."""
     change = u - current
-    size = np.linalg.norm(change, axis=-1)
+    size = _norm(change)
     return current + change * np.minimum(1.0, max_change / np.maximum(size, 1e-300))[:, None]
 
 
@@ -373,9 +385,8 @@ def barrier_filter(barrier: SafetyBarrier, positions: np.ndarray, motion: Motion
     else:
         a = np.where(va[..., None], normal[active], 0.0)
         u[active], infeasible[active] = _filter(mine.command, a, b, va, mine.max_speed, mine.current, mine.max_change)
-        nominal_speed = np.linalg.norm(mine.command, axis=-1)
-        stuck = (~infeasible[active] & (nominal_speed > 0.0)
-                 & (np.linalg.norm(u[active], axis=-1) < DEADLOCK_FRACTION * nominal_speed))
+        nominal_speed = _norm(mine.command)
+        stuck = (~infeasible[active] & (nominal_speed > 0.0) & (_norm(u[active]) < DEADLOCK_FRACTION * nominal_speed))
         deadlocked[active] = stuck
         if stuck.any():
             rows = np.flatnonzero(stuck)                  # within ``active``
@@ -396,8 +407,7 @@ def _turned(motion: Motion) -> Motion:
     """The deadlock rule on a velocity: ``u + DEADLOCK_TURN * (u turned right)``, within the speed limit."""
     u = motion.command
     turned = u + DEADLOCK_TURN * _turn_right(u)
-    speed = np.linalg.norm(turned, axis=-1)
-    turned = turned * np.minimum(1.0, motion.max_speed / np.maximum(speed, 1e-300))[:, None]
+    turned = turned * np.minimum(1.0, motion.max_speed / np.maximum(_norm(turned), 1e-300))[:, None]
     return dataclasses.replace(motion, command=turned)
 
 
@@ -417,15 +427,24 @@ def barrier_filter_edges(barrier: SafetyBarrier, positions: np.ndarray, motion: 
                       None if motion.turn_rate is None else motion.turn_rate.copy())
     if src.size == 0:
         return out
-    d = x[src] - measured
+    d = np.take(x, src, axis=0) - measured    # np.take: many times faster than x[src] here
     dist2 = _dot_last(d, d)
-    starts = np.flatnonzero(np.r_[True, src[1:] != src[:-1]])
+    starts = np.flatnonzero(np.concatenate(([True], src[1:] != src[:-1])))
     closest[src[starts]] = np.sqrt(np.minimum.reduceat(dist2, starts))
     b = -0.5 * barrier.gain * (dist2 - barrier.radius**2)
-    normal = _normals(d[:, None, :], None if motion.axis is None else motion.axis[src])[:, 0]
-    lhs = _dot_last(normal, u0[src])
-    slack = FEASIBILITY_TOLERANCE * (np.sqrt(_dot_last(normal, normal) * _dot_last(u0, u0)[src]) + np.abs(b) + 1.0)
-    rows = np.unique(src[lhs < b - slack])
+    if motion.axis is None:
+        lhs = 2.0 * _dot_last(d, np.take(u0, src, axis=0))
+    else:
+        lhs = 2.0 * _dot_last(d, np.take(motion.axis, src, axis=0)) * np.take(u0[:, 0], src)
+    # The tolerance of barrier_filter, on the few edges that break their constraint at all.
+    near = np.flatnonzero(lhs < b)
+    if near.size == 0:
+        return out
+    normal = _normals(d[near][:, None, :], None if motion.axis is None else motion.axis[src[near]])[:, 0]
+    u_near = u0[src[near]]
+    slack = FEASIBILITY_TOLERANCE * (np.sqrt(_dot_last(normal, normal) * _dot_last(u_near, u_near))
+                                     + np.abs(b[near]) + 1.0)
+    rows = np.unique(src[near[lhs[near] < b[near] - slack]])
     if rows.size == 0:
         return out
     mine = np.isin(src, rows)
