@@ -10,7 +10,7 @@ without a warning (numpy's overflow warnings are errors), to a finite state. Any
 another exception, a NaN or infinity, a hang.
 
 Deterministic: ``derandomize=True`` and no example database, so every run tries the same
-examples (``EXAMPLES_PER_SCENARIO`` per shipped file but one, :data:`STRUCTURAL`).
+examples (``EXAMPLES_PER_SCENARIO`` per shipped file).
 """
 
 from __future__ import annotations
@@ -37,13 +37,8 @@ from formation_core.validation import NonFiniteState, require_finite
 
 CONFIG = pathlib.Path(__file__).resolve().parents[2] / 'config'
 SHIPPED = sorted(p for p in CONFIG.glob('*.yaml') if not p.name.startswith('sweep_'))
-#: The structural fuzz leaves out hexagon_swap.yaml: on its examples Hypothesis stops with
-#: FlakyStrategyDefinition (a replayed choice sequence drew less; no example raised, the cause is
-#: not found). Its sections are those of hexagon_global.yaml and, for ``safety``, of
-#: dense_spread.yaml and swarm_30.yaml, which this fuzz covers; the numbers fuzz covers it too.
-STRUCTURAL = [p for p in SHIPPED if p.stem != 'hexagon_swap']
 
-EXAMPLES_PER_SCENARIO = 250      # structural mutations, x 11 shipped scenarios = 2,750 examples
+EXAMPLES_PER_SCENARIO = 250      # structural mutations, x 12 shipped scenarios = 3,000 examples
 NUMBER_EXAMPLES_PER_SCENARIO = 150  # numbers only, x 12 = 1,800 more
 SIM_DURATION_S = 2.0             # simulated per loaded example
 SIM_TIME_LIMIT_S = 10.0          # wall time allowed for those 2 s (a typical example takes < 0.1 s)
@@ -115,6 +110,12 @@ def _nest(value, kinds):
     return value
 
 
+#: Deeper values than this are not copied or printed by a mutation: ``copy.deepcopy`` and ``str`` of
+#: a value nested thousands deep raise RecursionError or not depending on the caller's stack depth,
+#: which differs between Hypothesis's first run of an example and its replay (FlakyStrategyDefinition).
+SHALLOW = 100
+
+
 def mutate(draw, tree) -> list[str]:
     """Apply 1-4 mutations to ``tree`` in place; return what was done (for failure reports)."""
     done = []
@@ -135,16 +136,16 @@ def mutate(draw, tree) -> list[str]:
             parent[key] = current * draw(st.floats(min_value=0.1, max_value=10.0))   # plausible: often still valid
         elif op == 'edge' and isinstance(current, (int, float)) and not isinstance(current, bool):
             parent[key] = draw(st.sampled_from(EDGES))
-        elif op == 'duplicate' and isinstance(parent, list):
+        elif op == 'duplicate' and isinstance(parent, list) and _depth(current) <= SHALLOW:
             parent.append(copy.deepcopy(current))          # duplicate ids, pairs, waypoints, terms
         elif op == 'empty' and isinstance(current, (list, dict, str)):
             parent[key] = type(current)()
         elif op == 'unknown_key' and isinstance(current, dict):
-            current[draw(keys)] = draw(values)
+            current[draw(keys)] = copy.deepcopy(draw(values))    # never NASTY's own list or dict
         elif op == 'nest':
             depth = draw(st.sampled_from((1, 2, 10, 100, 1500, 3000)))
             parent[key] = _nest(current, [draw(st.sampled_from(('list', 'dict')))] * depth)
-        elif op == 'stringify':
+        elif op == 'stringify' and _depth(current) <= SHALLOW:
             parent[key] = str(current)[:200]
         else:                                               # replace (also the fallback of a misfit op)
             op = 'replace'
@@ -226,7 +227,7 @@ def check_runs(scenario) -> None:
             pytest.fail(f'the simulation produced a non-finite state: {exc}')
 
 
-@pytest.mark.parametrize('path', STRUCTURAL, ids=lambda p: p.stem)
+@pytest.mark.parametrize('path', SHIPPED, ids=lambda p: p.stem)
 def test_fuzzed_scenario_is_rejected_by_field_or_runs_finite(path, tmp_path):
     base = yaml.safe_load(path.read_text())
     outcomes = collections.Counter()
