@@ -337,3 +337,27 @@ def test_a_robot_gets_the_scenarios_barrier_and_checks_it_with_the_same_rules():
     with pytest.raises(ConfigError, match='safety_gain_per_s must be <= max_accel / max_speed = 2 1/s'):
         RobotAgentConfig(**{**base, 'plant_model': 'unicycle'}, safety_radius=0.3, safety_gain=5.0)
     assert RobotAgentConfig(**{**base, 'plant_model': 'unicycle'}, safety_radius=0.3, safety_gain=2.0).barrier
+
+
+def test_formation_check_says_which_robot_cannot_stop_in_its_range(tmp_path, capsys):
+    """`formation check` prints each robot's range against D plus both robots' stopping distance:
+    a double integrator with a short range and a low acceleration limit is flagged, by its margin."""
+    import argparse
+
+    import yaml
+
+    from formation_coordinator.cli.check import run_check
+
+    data = yaml.safe_load((CONFIG / 'hexagon_swap.yaml').read_text())
+    data['robots'][2]['robot_model'] = {'type': 'double_integrator', 'tracking_gain': 2.0, 'max_speed': 1.0,
+                                        'max_accel': 0.5}
+    data['robots'][2]['sensing_range'] = 2.0
+    data['safety']['gain'] = 0.5
+    path = tmp_path / 'swap.yaml'
+    path.write_text(yaml.safe_dump(data))
+    assert run_check(argparse.Namespace(scenario=str(path), tracking_bound=0.0)) == 0
+    out = capsys.readouterr().out
+    need = reaction_range(0.3, 1.0, 0.05, max_accel=0.5)                    # 0.3 + 2 (0.05 + 1.0) = 2.4 m
+    assert f'    2       2.0000  {need:10.4f}  {2.0 - need:+10.4f}' in out
+    assert f'    1       2.6000  {reaction_range(0.3, 1.0, 0.05):10.4f}' in out     # a single integrator: D + 2 v dt
+    assert 'some robot cannot react in time' in out
