@@ -231,8 +231,8 @@ def test_sensor_lockstep_ideal_threshold(in_process):
 
 def test_sensor_lockstep_noise_draws_the_simulators_numbers(in_process):
     sets, graph = run_sensor_tick0(in_process, noise_std_m=0.05, detection_p_far=0.5, seed=11)
-    stage = SensingStage(SensorModel(noise_std=0.05, p_far=0.5), np.array(SENSOR_RANGES), 11)
-    adj, measured, _ = stage.sense(0.0, SENSOR_POSITIONS, np.zeros(3))
+    stage = SensingStage(SensorModel(noise_std=0.05, p_far=0.5), np.array(SENSOR_RANGES), 11, ids=np.array(SENSOR_IDS))
+    adj, measured, _ = stage.sense(0.0, SENSOR_POSITIONS, np.zeros(3), stamp_ns=0)
     np.testing.assert_array_equal(conv.graph_adjacency(graph, SENSOR_IDS), adj)
     for k, robot_id in enumerate(SENSOR_IDS):
         ids, positions, _ = conv.neighbour_arrays(sets[robot_id])

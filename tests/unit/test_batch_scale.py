@@ -40,6 +40,7 @@ from formation_core.sensing import (
     weak_components,
     weak_components_edges,
 )
+from formation_core.keyed_random import tick_nanoseconds
 from formation_core.sensor_models import SensingStage, SensorModel
 from formation_core.simulate import RECORDABLE, simulate
 
@@ -190,13 +191,13 @@ def per_robot_lockstep(sc: Scenario, steps: int, pad_3d: bool = True):
     states = [plants[k].initial_state(sc.initial_positions[k:k + 1], headings[k:k + 1])
               if models[k].type == 'unicycle' else plants[k].initial_state(sc.initial_positions[k:k + 1])
               for k in range(m)]
-    stage = SensingStage(sc.sensing.model, sc.sensing_ranges, sc.sensing.seed)
+    stage = SensingStage(sc.sensing.model, sc.sensing_ranges, sc.sensing.seed, ids=sc.ids)
     lead = sc.leader
     s0 = float(lead.s0_initial)
     x0 = lead.path.position(s0)
     pos = np.concatenate([plants[k].position(states[k]) for k in range(m)])
     ref = pos - x0
-    adj, measured, x0_d = stage.sense(0.0, pos, headings, x0)
+    adj, measured, x0_d = stage.sense(0.0, pos, headings, x0, stamp_ns=0)
     out = [pos]
     width = 3 if pad_3d else n
 
@@ -223,7 +224,7 @@ def per_robot_lockstep(sc: Scenario, steps: int, pad_3d: bool = True):
                 headings[i] = plants[i].heading(states[i])[0]
             else:
                 headings[i] = motion_heading(previous[i], pos[i], headings[i], dt)
-        adj, measured, x0_d = stage.sense(k * dt, pos, headings, x0)
+        adj, measured, x0_d = stage.sense(k * dt, pos, headings, x0, stamp_ns=tick_nanoseconds(k, sc.rates.control_hz))
         out.append(pos)
     return np.array(out)
 

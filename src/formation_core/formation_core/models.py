@@ -137,7 +137,8 @@ class Sensing:
     Attributes:
         model: the :class:`formation_core.sensor_models.SensorModel` (noise, detection, field of
             view, latency).
-        seed: seed of ``np.random.default_rng`` for the noise and detection draws, >= 0.
+        seed: seed of the noise and detection draws, >= 0 (each draw keyed by seed, stamp,
+            observer and target: :mod:`formation_core.keyed_random`).
     """
 
     model: SensorModel = SensorModel()

@@ -2,7 +2,8 @@
 
 The paper's model (Section 3) is an ideal threshold: robot i knows robot j exactly iff
 ``|x_i - x_j| <= delta_i``. :class:`SensorModel` keeps that as its default and optionally adds,
-each seeded through an explicit ``rng``:
+each drawn from :class:`formation_core.keyed_random.KeyedDraws`, keyed by (seed, the round's
+stamp, observer id, target id), so no draw depends on the draws before it:
 
 * Gaussian noise on sensed positions, ``std = noise_std + noise_std_per_m * r`` per axis [m];
 * a detection probability falling linearly with range, ``p(r) = p_near + (p_far - p_near) r / delta_i``
@@ -24,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import defaults as D
+from .keyed_random import KeyedDraws
 from .sensing import Candidates, NeighbourSearch, candidate_distances
 
 
@@ -70,25 +72,29 @@ class SensorModel:
         """The model draws random numbers (detection below 1 or noise)."""
         return self.p_near < 1 or self.p_far < 1 or self.noise_std > 0 or self.noise_std_per_m > 0
 
-    def sense_edges(self, positions: np.ndarray, ranges: np.ndarray, rng: np.random.Generator,
-                    headings: np.ndarray | None = None, candidates: Candidates | None = None) -> EdgeSensing:
+    def sense_edges(self, positions: np.ndarray, ranges: np.ndarray, draws: KeyedDraws, stamp_ns: int = 0,
+                    headings: np.ndarray | None = None, candidates: Candidates | None = None,
+                    ids: np.ndarray | None = None) -> EdgeSensing:
         """One sensing round over all robots, as an edge list.
 
-        Every draw is per ordered pair within range, in ``(observer, observed)`` index order, so
-        the numbers drawn depend only on the positions, not on how the candidates were found:
-        ``rng.random(E_in)`` for detection (when ``p_near`` or ``p_far`` is below 1), then
-        ``rng.standard_normal((E, n))`` for the noise on the E detected pairs (when a noise std is
-        above 0). :meth:`sense` is this function made dense.
+        Every draw is keyed by the pair and the round (:class:`~formation_core.keyed_random.KeyedDraws`
+        of ``(stamp_ns, ids[observer], ids[target])``), so the numbers drawn depend only on who
+        senses whom and when, not on how the candidates were found, on the other pairs, or on the
+        rounds before: stream 0 a uniform for detection (when ``p_near`` or ``p_far`` is below
+        1), streams 1.. the n normals of the noise on a detected pair (when a noise std is above
+        0). :meth:`sense` is this function made dense.
 
         Args:
             positions: ``(m, n)`` true positions [m; world frame] (already delayed by the caller
                 if there is latency; NaN rows: robots not known, never sensed). ranges: ``(m,)`` delta_i [m].
-            rng: the random generator (the only source of randomness).
+            draws: the keyed generator (the only source of randomness). stamp_ns: the round's stamp [ns].
             headings: ``(m,)`` headings [rad; world frame], needed when ``fov < 2 pi``.
             candidates: the pairs to test (:meth:`formation_core.sensing.NeighbourSearch.candidates`
                 of ``positions``); default every ordered pair.
+            ids: ``(m,)`` the robots' ids (the draws' keys); default ``0..m-1``.
         """
         x = np.asarray(positions, dtype=float)
+        ids = np.arange(x.shape[0]) if ids is None else np.asarray(ids, dtype=np.int64)
         if candidates is None:
             candidates = NeighbourSearch(ranges, 'dense').candidates(x)
         dist = candidate_distances(x, candidates)
@@ -100,7 +106,8 @@ class SensorModel:
             if self.p_near < 1 or self.p_far < 1:
                 d_in = dist[inside]
                 p = self.p_near + (self.p_far - self.p_near) * np.clip(d_in / candidates.src_range[inside], 0.0, 1.0)
-                keep &= rng.random(inside.size) < p
+                keys = draws.pairs(stamp_ns, np.take(ids, src_in), np.take(ids, candidates.dst[inside]))
+                keep &= draws.uniform_of(keys, 0) < p
             if self.fov < 2.0 * np.pi:
                 if headings is None:
                     raise ValueError('a field of view below 2 pi needs the robots\' headings')
@@ -115,25 +122,26 @@ class SensorModel:
         if self.noise_std > 0 or self.noise_std_per_m > 0:
             edge = np.flatnonzero(ok)
             std = self.noise_std + self.noise_std_per_m * dist[edge]
-            measured = x.take(candidates.dst[edge], axis=0)
-            measured += rng.standard_normal(measured.shape) * std[:, None]
+            dst = candidates.dst[edge]
+            measured = x.take(dst, axis=0)
+            measured += draws.normal(stamp_ns, np.take(ids, candidates.src[edge]), np.take(ids, dst),
+                                     measured.shape[1]) * std[:, None]
         return EdgeSensing(candidates=candidates, detected=ok, distance=dist, positions=x, noisy=measured)
 
-    def sense(self, positions: np.ndarray, ranges: np.ndarray, rng: np.random.Generator,
-              headings: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def sense(self, positions: np.ndarray, ranges: np.ndarray, draws: KeyedDraws, stamp_ns: int = 0,
+              headings: np.ndarray | None = None, ids: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """One sensing round over all robots, dense (:meth:`sense_edges`, the same draws).
 
         Args:
             positions: ``(m, n)`` true positions [m; world frame] (already delayed by the caller
                 if there is latency). ranges: ``(m,)`` delta_i [m].
-            rng: the random generator (the only source of randomness).
-            headings: ``(m,)`` headings [rad; world frame], needed when ``fov < 2 pi``.
+            draws, stamp_ns, headings, ids: as for :meth:`sense_edges`.
 
         Returns:
             ``(adjacency (m, m) bool, sensed (m, m, n))``: ``sensed[i, j]`` is robot i's
             measurement of robot j's position [m; world frame] (meaningful where adjacent).
         """
-        return self.sense_edges(positions, ranges, rng, headings).dense()
+        return self.sense_edges(positions, ranges, draws, stamp_ns, headings, ids=ids).dense()
 
 
 @dataclass(frozen=True, eq=False)
@@ -219,26 +227,30 @@ class DelayLine:
 class SensingStage:
     """One sensing round per tick, as the sensor simulator node and the batch simulator do it.
 
-    Holds the :class:`DelayLine` of the world, the seeded generator and the neighbour search,
-    so that the node (:meth:`sense`, dense) and the simulator (:meth:`sense_edges`, edge lists),
-    fed the same ticks, draw the same numbers in the same order: both run
-    :meth:`SensorModel.sense_edges`, whose draws do not depend on the search method.
+    Holds the :class:`DelayLine` of the world, the keyed generator and the neighbour search, so
+    that the node (:meth:`sense`, dense) and the simulator (:meth:`sense_edges`, edge lists), fed
+    the same ticks, draw the same numbers: both run :meth:`SensorModel.sense_edges`, whose draws
+    are keyed by the round's stamp and the pair, not by the search method or what came before.
 
     Args:
         model: the :class:`SensorModel`. ranges: ``(m,)`` delta_i [m].
-        seed: seed of ``np.random.default_rng`` (the only source of randomness).
+        seed: seed of the :class:`~formation_core.keyed_random.KeyedDraws` (the only source of randomness).
         neighbour_search: :class:`formation_core.sensing.NeighbourSearch` method (``'auto'``,
             ``'dense'`` or ``'spatial'``).
+        ids: ``(m,)`` the robots' ids, the draws' keys (default ``0..m-1``).
     """
 
-    def __init__(self, model: SensorModel, ranges: np.ndarray, seed: int, neighbour_search: str = 'auto') -> None:
+    def __init__(self, model: SensorModel, ranges: np.ndarray, seed: int, neighbour_search: str = 'auto',
+                 ids: np.ndarray | None = None) -> None:
         self.model = model
         self.ranges = np.asarray(ranges, dtype=float)
-        self.rng = np.random.default_rng(int(seed))
+        self.draws = KeyedDraws(int(seed))
+        self.ids = np.arange(self.ranges.size) if ids is None else np.asarray(ids, dtype=np.int64)
         self.search = NeighbourSearch(self.ranges, neighbour_search)
         self._history = DelayLine(model.latency)
 
-    def sense_edges(self, t: float, positions: np.ndarray, headings: np.ndarray, tag=None):
+    def sense_edges(self, t: float, positions: np.ndarray, headings: np.ndarray, tag=None,
+                    stamp_ns: int | None = None):
         """Sense the world of ``t - latency``: ``(EdgeSensing, headings (m,) [rad], tag)`` of that world.
 
         Args: as :meth:`sense`.
@@ -246,10 +258,11 @@ class SensingStage:
         self._history.push(t, (np.array(positions, dtype=float), np.array(headings, dtype=float), tag))
         # Tick times k dt carry rounding: a sample exactly `latency` old must count as that old.
         pos_d, head_d, tag_d = self._history.delayed(t + 1e-9)
-        edges = self.model.sense_edges(pos_d, self.ranges, self.rng, head_d, self.search.candidates(pos_d))
+        edges = self.model.sense_edges(pos_d, self.ranges, self.draws, round(t * 1e9) if stamp_ns is None else stamp_ns,
+                                       head_d, self.search.candidates(pos_d), self.ids)
         return edges, head_d, tag_d
 
-    def sense(self, t: float, positions: np.ndarray, headings: np.ndarray, tag=None):
+    def sense(self, t: float, positions: np.ndarray, headings: np.ndarray, tag=None, stamp_ns: int | None = None):
         """Sense the world of ``t - latency``: ``(adjacency (m, m), measured (m, m, n) [m; world], tag)``.
 
         Args:
@@ -258,7 +271,9 @@ class SensingStage:
             tag: anything that describes this world sample (the simulator passes x0, the node the
                 pose stamps); returned with the delayed sample, so the caller knows which instant
                 it measured.
+            stamp_ns: the round's stamp [ns], the draws' key (a lock-step tick's exact stamp);
+                None: ``round(t 1e9)``.
         """
-        edges, _, tag_d = self.sense_edges(t, positions, headings, tag)
+        edges, _, tag_d = self.sense_edges(t, positions, headings, tag, stamp_ns)
         adj, measured = edges.dense()
         return adj, measured, tag_d

@@ -6,7 +6,8 @@ lock-step graph (README, "Lock-step and wall time"), in the graph's order:
 1. every robot's pose of t_k -> sense (range_sensor_sim): :class:`formation_core.sensor_models.SensingStage`,
    the scenario's :class:`~formation_core.sensor_models.SensorModel` (by default the paper's ideal
    threshold ``|x_i - x_j| <= delta_i``) on the world as it was ``latency`` ago, with
-   ``np.random.default_rng(sensing.seed)`` the only randomness, drawn in the node's order. Each
+   :class:`~formation_core.keyed_random.KeyedDraws` of ``sensing.seed`` the only randomness, each
+   draw keyed by (the tick's stamp, observer id, target id) as the node keys it. Each
    measurement is taken to the leader frame with x0 of the instant the measured world was (the
    node: the pose stamps);
 2. every robot's status of t_k (rho_i, :func:`formation_core.agent.tracking_error`) -> the leader:
@@ -51,6 +52,7 @@ from .plants import Unicycle
 from .safety import BarrierStep, barrier_filter_edges, motion_step, nominal_motion, plant_resteer
 from .scenario import PERFECT_MODEL, RobotModel, Scenario
 from .sensing import EdgeClassifier, GraphClass, classify, min_pair_distance
+from .keyed_random import tick_nanoseconds
 from .sensor_models import SensingStage, SensorModel
 from .validation import require_finite
 
@@ -335,7 +337,7 @@ def simulate(
     team = team_from_scenario(scenario, perfect_tracking)
     model = SensorModel() if ideal_sensor else scenario.sensing.model
     stage = SensingStage(model, np.full(m, np.inf) if full_sensing else scenario.sensing_ranges,
-                         scenario.sensing.seed if seed is None else int(seed), neighbour_search)
+                         scenario.sensing.seed if seed is None else int(seed), neighbour_search, scenario.ids)
     lead = scenario.leader
     classifier = EdgeClassifier(form)
     record_ticks = np.unique(np.append(np.arange(0, steps + 1, int(record_every)), steps))
@@ -381,9 +383,9 @@ def simulate(
 
     slot_lookup = {'version': None}
 
-    def sense(t, pos_, head_, x0_):
-        """This tick's sensing, per partner slot and (social robots) per edge, in the leader frame."""
-        es, _, x0_d = stage.sense_edges(t, pos_, head_, x0_)
+    def sense(k, pos_, head_, x0_):
+        """Tick k's sensing, per partner slot and (social robots) per edge, in the leader frame."""
+        es, _, x0_d = stage.sense_edges(k * dt, pos_, head_, x0_, tick_nanoseconds(k, scenario.rates.control_hz))
         cand = es.candidates
         if slot_lookup['version'] != cand.version:       # the candidates changed: find the slots again
             where = np.searchsorted(cand.key, slot_key)
@@ -480,7 +482,7 @@ def simulate(
 
     t0 = clock()
     spent['setup'] += t0 - t_start
-    sensed = sense(0.0, pos, heading, x0)
+    sensed = sense(0, pos, heading, x0)
     t1 = clock()
     spent['sensing'] += t1 - t0
     record_tick(0, 0, pos, x0 + ref_tilde, x0, s0, np.zeros(m), np.zeros(m, dtype=bool), heading, sensed)
@@ -508,7 +510,7 @@ def simulate(
         if not np.isfinite(s0 + rho.sum()):       # a NaN or inf anywhere in the state: refuse it, named
             _refuse_non_finite(k * dt, pos, x0 + ref_tilde, s0)
         t1 = clock()
-        sensed = sense(k * dt, pos, heading, x0)
+        sensed = sense(k, pos, heading, x0)
         t2 = clock()
         spent['descent'] += t1 - t0
         spent['sensing'] += t2 - t1

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from builtin_interfaces.msg import Time
 
+from formation_core.keyed_random import tick_nanoseconds
+
 
 class Ticks:
     """The tick grid of one run: ``control_hz`` [Hz] -> stamps and back."""
@@ -25,7 +27,7 @@ class Ticks:
 
     def nanoseconds(self, k: int) -> int:
         """t_k [ns], the exact stamp of tick k."""
-        return round(k * 1e9 / self.hz)
+        return tick_nanoseconds(k, self.hz)
 
     def stamp(self, k: int) -> Time:
         ns = self.nanoseconds(k)

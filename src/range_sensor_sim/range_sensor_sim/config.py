@@ -29,7 +29,7 @@ def sensor_model(**parameters: float) -> SensorModel:
 class SensorConfig:
     """The sensor simulator's parameters (see :mod:`range_sensor_sim.node`)."""
 
-    robot_ids: tuple[int, ...]           # the robots sensed, in the order of the seeded draws (the scenario's)
+    robot_ids: tuple[int, ...]           # the robots sensed (the scenario's order); their ids key the draws
     sensing_ranges: tuple[float, ...]    # delta_i per robot, in robot_ids order [m]
     rate_hz: float = 20.0                # wall: sensing rate; lockstep: the tick rate (control_hz) [Hz]
     stale_timeout_s: float = 1.0         # wall: poses older than this are not sensed [s]
@@ -72,7 +72,7 @@ class SensorConfig:
 def sensor_parameters(scenario, clock_mode: str = 'wall', step_timeout: float = 5.0,
                       hosted_ids: tuple[int, ...] = ()) -> dict:
     """The node's ROS parameters for a validated scenario: robots in the scenario's order (the
-    order of the seeded draws), ranges, the ``sensing`` section (the ideal sensor by default),
+    order), ranges, the ``sensing`` section (the ideal sensor by default),
     and the robots a ``robot_host`` steps (``hosted_ids``: their poses come in its batch; any, and
     the sensor publishes ``/formation/neighbour_sets`` for the host).
 

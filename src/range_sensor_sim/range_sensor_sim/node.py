@@ -9,12 +9,14 @@ numpy (:meth:`formation_core.sensor_models.SensorModel.sense`). A robot whose po
 not finite or not in the world frame are dropped and counted.
 
 Imperfect sensing (all optional; the defaults are the paper's ideal threshold), by
-:class:`formation_core.sensor_models.SensorModel` with a seeded generator (``seed``):
+:class:`formation_core.sensor_models.SensorModel` with draws keyed by (``seed``, the round's
+stamp, observer id, target id), :class:`formation_core.keyed_random.KeyedDraws`:
 ``noise_std_m`` + ``noise_std_per_m`` * range Gaussian noise per axis, a detection probability
 falling linearly from ``detection_p_near`` to ``detection_p_far`` at delta_i, a field of view
 ``fov_rad`` around each robot's heading (the yaw of its pose), and a latency ``latency_s`` (the
 world is sensed as it was that long ago). The published sensing graph is what was detected. The world is sensed in the scenario's
-``dimension`` (2 or 3), so a seeded sensor draws the batch simulator's numbers.
+``dimension`` (2 or 3), so a lock-step sensor draws the batch simulator's numbers, and a
+restarted one the numbers it would have drawn.
 
 Clocks (``clock_mode``): ``wall`` senses the latest poses on a timer at ``rate_hz`` (its tick drives
 the robots, which step when their set arrives; a tick waits up to a quarter period for the poses of
@@ -62,7 +64,7 @@ def read_config(p: ParameterReader) -> SensorConfig:
     """Declare the sensor simulator's parameters and build its config."""
     T = Parameter.Type
     return SensorConfig(
-        robot_ids=p.get('robot_ids', T.INTEGER_ARRAY, 'ids of the robots to sense, in the order of the seeded draws'),
+        robot_ids=p.get('robot_ids', T.INTEGER_ARRAY, 'ids of the robots to sense (the scenario\'s order)'),
         sensing_ranges=p.get('sensing_ranges_m', T.DOUBLE_ARRAY, 'delta_i per robot, in robot_ids order [m]'),
         rate_hz=p.get('rate_hz', 20.0, 'sensing rate (lockstep: the tick rate, control_hz) [Hz]', low=0.0),
         stale_timeout_s=p.get('stale_timeout_s', 1.0, 'poses older than this are not sensed [s]', low=0.0),
@@ -76,7 +78,8 @@ def read_config(p: ParameterReader) -> SensorConfig:
             fov_rad=p.get('fov_rad', 2.0 * math.pi, 'field of view around the heading, (0, 2 pi] [rad]',
                           low=0.0, high=2.0 * math.pi),
             latency_s=p.get('latency_s', 0.0, 'the world is sensed as it was this long ago [s]', low=0.0)),
-        seed=p.get('seed', 0, 'seed of the sensor noise and detection draws', low=0),
+        seed=p.get('seed', 0, 'seed of the sensor noise and detection draws (each keyed by seed, stamp, observer '
+                   'and target: formation_core.keyed_random)', low=0),
         dimension=p.get('dimension', 3, 'n: the world is sensed in R^n (2 or 3; noise is drawn per axis)',
                         low=2, high=3),
         clock_mode=p.get('clock_mode', 'wall', "'wall' (timer, latest poses) or 'lockstep' (tick by tick)"),
@@ -101,14 +104,14 @@ class RangeSensorSimNode(Node):
         self._clock_mode = cfg.clock_mode
         self._step_timeout = cfg.step_timeout_s
         rate, seed = cfg.rate_hz, cfg.seed
-        # Robots in the given order (the scenario's): the order of the seeded draws.
+        # Robots in the given order (the scenario's); their ids key the draws.
         self._ids = cfg.ids
         self._ranges = cfg.ranges
         m = len(self._ids)
         self._positions = np.full((m, 3), np.nan)     # latest pose per robot [m; world]
         self._stamps = np.full(m, -np.inf)            # receive time [s]
         self._headings = np.zeros(m)                  # yaw of each pose [rad; world]
-        self._stage = SensingStage(self._model, self._ranges, seed)
+        self._stage = SensingStage(self._model, self._ranges, seed, ids=self._ids)
         self._pose_stamps = np.zeros(m)               # each pose's own header stamp [s]
         self.drops = DropCounter(self)
         self._pose_guards = [conv.StampGuard() for _ in range(m)]   # wall time: per robot
@@ -273,7 +276,8 @@ class RangeSensorSimNode(Node):
         batch and the graph; returns the ``(publisher, message)`` pairs sent."""
         n = self._dimension
         adj, sensed, (pose_stamps, fresh, known) = self._stage.sense(
-            t, positions[:, :n], headings, (pose_stamps.copy(), fresh.copy(), positions.copy()))
+            t, positions[:, :n], headings, (pose_stamps.copy(), fresh.copy(), positions.copy()),
+            stamp_ns=int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec))
         adj &= fresh[:, None] & fresh[None, :]
         dist = np.linalg.norm(sensed - known[:, None, :n], axis=2)   # measured ranges [m]
         if n < 3:
