@@ -14,6 +14,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/RobotStates.msg"
   "msg/SensingGraph.msg"
   "msg/FormationStatus.msg"
+  "msg/Outages.msg"
   DEPENDENCIES std_msgs geometry_msgs
 )
 

@@ -282,7 +282,7 @@ def _messages(ts, lockstep_leader: bool = False):
                             gradient_norm=0.0, local_formation_value=0.0, partners_sensed=2, partners_total=2,
                             step_limited=False, path_advance=0.0, sensed_pose_age=0.0, dropped_messages=0,
                             safety_active=False, closest_sensed_distance=float('inf'),
-                            safety_infeasible_ticks=0)))
+                            safety_infeasible_ticks=0, plant_state=np.zeros(0))))
     full = [(i, j) for i in (1, 2, 3) for j in (1, 2, 3) if i != j]
     for k in range(-3, 31):
         ns = START_NS + k * STEP_NS + 10_000_000

@@ -20,10 +20,11 @@ ROBOT = dict(robot_id=0, initial_position=[0.0, 0.0], control_rate_hz=20.0, path
              leader_distance=0.0, plant_model='unicycle', tracking_gain=2.0, max_speed=1.0, stale_timeout=1.0)
 
 
-def test_respawn_needs_wall_time_and_sane_bounds(tmp_path):
+def test_respawn_in_lockstep_needs_robot_processes_and_sane_bounds(tmp_path):
     assert check_options(HEX, RunOptions(out_dir=tmp_path, clock='wall', respawn=True)) == HEX.duration
-    with pytest.raises(ValueError, match='respawn needs --clock wall'):
-        check_options(HEX, RunOptions(out_dir=tmp_path, respawn=True))
+    assert check_options(HEX, RunOptions(out_dir=tmp_path, respawn=True)) == HEX.duration
+    with pytest.raises(ValueError, match='respawn in lock-step restarts robot processes .* use --hosting process'):
+        check_options(HEX, RunOptions(out_dir=tmp_path, respawn=True, hosting='shared'))
     for bad, field in ((dict(respawn_backoff=-1.0), 'respawn_backoff'), (dict(respawn_backoff=math.nan), 'respawn_backoff'),
                        (dict(max_restarts=0), 'max_restarts'), (dict(max_restarts=1.5), 'max_restarts')):
         with pytest.raises(ValueError, match=field):
@@ -41,12 +42,34 @@ def test_robot_resume_state_overrides_the_start():
     (dict(resume_position=[1.0], resume_reference=[0.0, 0.0]), 'resume_position_m'),
     (dict(resume_position=[1.0, 2.0]), 'resume_reference_m'),
     (dict(resume_reference=[math.nan, 1.0]), 'resume_reference_m'),
-    (dict(resume_reference=[1.0, 1.0], clock_mode='lockstep'), 'wall'),
+    (dict(resume_reference=[1.0, 1.0], clock_mode='lockstep'), 'resume_tick, resume_plant_state and resume_reference_m go together'),
+    (dict(resume_position=[1.0, 2.0], resume_reference=[1.0, 1.0], clock_mode='lockstep'), "resume_position_m is for clock_mode 'wall'"),
+    (dict(resume_tick=3, resume_plant_state=[0.0, 0.0, 0.0, 0.0], resume_reference=[1.0, 1.0]), "need clock_mode 'lockstep'"),
+    (dict(resume_tick=3, resume_plant_state=[0.0, 0.0, 0.0], resume_reference=[1.0, 1.0], clock_mode='lockstep'),
+     'resume_plant_state must be 4 finite numbers'),
+    (dict(resume_tick=3, resume_plant_state=[0.0, 0.0, math.nan, 0.0], resume_reference=[1.0, 1.0], clock_mode='lockstep'),
+     'resume_plant_state must be 4 finite numbers'),
+    (dict(resume_tick=-2, clock_mode='lockstep'), 'resume_tick must be >= 0'),
     (dict(resume_reference=[1.0, 1.0], resume_heading=math.inf), 'resume_heading_rad'),
 ])
 def test_robot_resume_state_is_checked(bad, field):
     with pytest.raises(ConfigError, match=field):
         RobotAgentConfig(**ROBOT, **bad)
+
+
+def test_a_lockstep_robot_resumes_its_tick_and_full_plant_state():
+    """A unicycle restarted at tick 40 starts with the state of that tick (position, heading and
+    forward speed), its reference, and an inbox that waits for the inputs of tick 40."""
+    from robot_agent.robot import Robot
+
+    cfg = RobotAgentConfig(**ROBOT, clock_mode='lockstep', resume_tick=40, resume_plant_state=[1.0, 2.0, 0.5, 0.3],
+                           resume_reference=[0.5, 0.25])
+    robot = Robot(cfg, clock=lambda: 0)
+    assert robot.inbox.k == 40 and robot.announce() is None
+    assert robot.base.state.tolist() == [1.0, 2.0, 0.5, 0.3] and robot.base.heading == 0.5
+    assert robot.ref_tilde.tolist() == [0.5, 0.25, 0.0]
+    report = robot.lockstep_report(0)
+    assert report.plant_state.tolist() == [1.0, 2.0, 0.5, 0.3] and report.stamp_ns == 2_000_000_000
 
 
 def test_leader_resume_s0():
@@ -57,3 +80,13 @@ def test_leader_resume_s0():
         LeaderConfig(sc, resume_s0=math.inf)
     with pytest.raises(ConfigError, match='resume_s0'):
         LeaderConfig(sc, clock_mode='lockstep', resume_s0=1.0)
+
+
+def test_outages_hold_a_wait_while_a_robot_is_down_and_say_when_one_came_back():
+    from formation_ros.lockstep import Outages
+
+    outages = Outages()
+    assert not outages.update([]) and not outages.holds([1, 2])
+    assert not outages.update([2]) and outages.holds([1, 2]) and not outages.holds([1])
+    assert not outages.update([2, 3])
+    assert outages.update([3]) and not outages.holds([2]) and outages.holds([3])     # 2 restarted

@@ -179,8 +179,24 @@ def test_the_lockstep_inbox_steps_tick_k_on_its_set_and_the_leader_of_the_next_t
     np.testing.assert_array_equal(x0_next, [0.1, 0.0, 0.0])
     np.testing.assert_array_equal(x0_sensed, np.zeros((1, 3)))            # x0 of the sensed pose's tick
     assert inbox.end() == 1 and not inbox.due
-    with pytest.raises(conv.BadMessage):
-        inbox.put_neighbours(ticks.stamp(0), np.array([2]), np.ones((1, 3)), np.array([0.0]))   # a past tick
+    inbox.put_neighbours(ticks.stamp(0), np.array([2]), np.ones((1, 3)), np.array([0.0]))   # a past tick: history
+    assert not inbox.due and 0 not in inbox._neighbours
+
+
+def test_a_restarted_lockstep_inbox_takes_the_writers_history_from_its_tick_on():
+    """Restarted at tick 5, the inbox receives the history of ticks 0..6: it steps tick 5 on the set of
+    t_5 and the leader of t_6, with x0 of the earlier ticks kept for the sensed poses' instants."""
+    ticks = Ticks(HZ)
+    inbox = LockstepInbox(HZ, start=5)
+    for k in range(7):
+        inbox.put_leader(ticks.stamp(k), np.array([0.1 * k, 0.0, 0.0]), True)
+        if k < 6:
+            inbox.put_neighbours(ticks.stamp(k), np.array([2]), np.ones((1, 3)), np.array([ticks.time(max(k - 2, 0))]))
+    assert inbox.due and sorted(inbox._neighbours) == [5]
+    x0, x0_next, ids, sensed, x0_sensed, stamps = inbox.begin()
+    np.testing.assert_allclose(x0, [0.5, 0.0, 0.0])
+    np.testing.assert_allclose(x0_next, [0.6, 0.0, 0.0])
+    np.testing.assert_allclose(x0_sensed, [[0.3, 0.0, 0.0]])              # the pose of tick 3 (latency)
 
 
 # --- the robot ---------------------------------------------------------------------------------------

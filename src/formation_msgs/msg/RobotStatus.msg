@@ -24,3 +24,4 @@ uint64 dropped_messages           # inputs dropped as invalid since start (NaN, 
 bool safety_active                # the collision barrier (safety_radius_m > 0) changed this tick's command
 float64 closest_sensed_distance   # the closest sensed neighbour at the step [m] (with the barrier; else inf)
 uint64 safety_infeasible_ticks    # steps since start in which the barrier found no safe command (the robot stopped or braked)
+float64[] plant_state            # lock-step: the simulated plant's state at this tick (formation_core.plants; what a restarted robot resumes): position [m] (3); double integrator position, velocity [m/s] (6); unicycle x, y [m], heading [rad], forward speed [m/s] (4); empty on wall time

@@ -68,3 +68,22 @@ class TickInbox:
     def drop_before(self, k: int) -> None:
         for old in [j for j in self._slots if j < k]:
             del self._slots[old]
+
+
+class Outages:
+    """The robots the runner reports down (``/formation/outages``): a node waiting for their tick-k
+    messages keeps waiting while they are down, and counts its step timeout from their restart."""
+
+    def __init__(self) -> None:
+        self.down: set[int] = set()
+
+    def update(self, robot_ids) -> bool:
+        """The robots down now; True if one of those down before was restarted."""
+        down = {int(i) for i in robot_ids}
+        restarted = bool(self.down - down)
+        self.down = down
+        return restarted
+
+    def holds(self, missing_ids) -> bool:
+        """A robot whose message is missing is down: the wait goes on."""
+        return any(int(i) in self.down for i in missing_ids)

@@ -23,6 +23,7 @@ NEIGHBOUR_SETS = '/formation/neighbour_sets'  # formation_msgs/NeighbourSets: ev
 ROBOT_STATES = '/formation/robot_states'  # formation_msgs/RobotStates: a lock-step robot_host's poses and statuses
 FORMATION_STATUS = '/formation/status'      # formation_msgs/FormationStatus
 START = '/formation/start'                  # std_msgs/Empty: the leader may start (see nodes/leader.py)
+OUTAGES = '/formation/outages'              # formation_msgs/Outages: robots down until restarted (lock-step --respawn)
 MARKERS = '/formation/markers'              # visualization_msgs/MarkerArray, for RViz and Foxglove
 
 

@@ -55,11 +55,14 @@ LATEST_QOS = _keep_last(1, ReliabilityPolicy.BEST_EFFORT)
 
 BATCH_LATEST_QOS = _keep_last(64, ReliabilityPolicy.BEST_EFFORT)
 
-#: Both sides of every lock-step stream (volatile: the start barrier re-announces tick 0 until
-#: every reader holds it, so no reader needs history).
-LOCKSTEP_QOS = _keep_last(STREAM_DEPTH, ReliabilityPolicy.RELIABLE)
+#: Both sides of every lock-step stream. Transient local: a node restarted at tick k (a robot
+#: killed and brought back, ``--respawn``) gets the ticks it missed from the writers' history,
+#: and takes those from tick k on; at the start the barrier re-announces tick 0 anyway.
+LOCKSTEP_QOS = _keep_last(STREAM_DEPTH, ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL)
 
-RECORDER_QOS = LOCKSTEP_QOS
+#: The recorder's base profile (volatile: made transient local per topic only when every writer is,
+#: ``formation_coordinator.nodes.recorder.subscription_qos``).
+RECORDER_QOS = _keep_last(STREAM_DEPTH, ReliabilityPolicy.RELIABLE)
 
 LATCHED_QOS = _keep_last(1, ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL)
 

@@ -41,6 +41,7 @@ import math
 
 import numpy as np
 from formation_msgs.msg import NeighbourSet, NeighbourSets, SensingGraph
+from formation_msgs.msg import Outages as OutagesMsg
 from geometry_msgs.msg import PoseStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -49,9 +50,9 @@ from rclpy.parameter import Parameter
 from formation_core.sensor_models import SensingStage
 from formation_ros import conversions as conv
 from formation_ros import names
-from formation_ros.lockstep import TickInbox, Ticks
+from formation_ros.lockstep import Outages, TickInbox, Ticks
 from formation_ros.node_main import DropCounter, ParameterReader, main_for
-from formation_ros.qos import input_qos, stream_qos
+from formation_ros.qos import LATCHED_QOS, input_qos, stream_qos
 from formation_ros.subscriptions import robot_states_subscription
 
 from .config import SensorConfig, sensor_model
@@ -143,6 +144,8 @@ class RangeSensorSimNode(Node):
             self._late_ticks = 0
             self._wall = Clock(clock_type=ClockType.STEADY_TIME)
             self.create_timer(0.25, self._check_timeout, clock=self._wall)
+            self._outages = Outages()
+            self.create_subscription(OutagesMsg, names.OUTAGES, self._on_outages, LATCHED_QOS)
         else:
             # Event-triggered robots publish their pose half a period after their step: a tick whose
             # round of poses is not complete waits for it, at most this long.
@@ -210,13 +213,23 @@ class RangeSensorSimNode(Node):
             for pub, msg in self._tick0:
                 pub.publish(msg)
 
+    def _on_outages(self, msg: OutagesMsg) -> None:
+        """Robots down (the runner restarts them): wait for them; a restarted one's wait counts from now."""
+        if self._outages.update(msg.robot_ids) and self._waiting_since is not None:
+            self._waiting_since = self._wall.now().nanoseconds * 1e-9
+
     def _check_timeout(self) -> None:
-        """Leave out the robots whose pose of tick k is ``step_timeout_s`` late (not lock-step)."""
+        """Leave out the robots whose pose of tick k is ``step_timeout_s`` late (not lock-step); a
+        robot the runner reports down is waited for (the timeout counts from its restart)."""
         if self._waiting_since is None or self._k == 0:
             return                                     # tick 0 waits for the start, however long
-        waited = self._wall.now().nanoseconds * 1e-9 - self._waiting_since
+        now = self._wall.now().nanoseconds * 1e-9
+        missing = [int(self._ids[j]) for j in self._inbox.missing(self._k)]
+        if self._outages.holds(missing):
+            self._waiting_since = now
+            return
+        waited = now - self._waiting_since
         if waited > self._step_timeout:
-            missing = [int(self._ids[j]) for j in self._inbox.missing(self._k)]
             self._late_ticks += 1
             self.get_logger().error(f'tick {self._k} (t = {self._ticks.time(self._k):.3f} s) not lock-step: no pose '
                                     f'of robots {missing} within {self._step_timeout} s; sensing without them '

@@ -42,7 +42,10 @@ class SimulatedBase:
         self._unicycle = isinstance(self.plant, Unicycle)
         self._max_elapsed = 2.0 / config.control_rate_hz
         self.heading = config.start_heading            # [rad; world]
-        if self._unicycle:
+        if config.resume_tick >= 0:                     # lock-step restart: the state of that tick, exactly
+            self.state = np.array(config.resume_plant_state, dtype=float)
+            self.heading = float(self.plant.heading(self.state)) if self._unicycle else float(config.resume_heading)
+        elif self._unicycle:
             self.state = self.plant.initial_state(config.start_position, config.start_heading)
         else:
             self.state = self.plant.initial_state(conv.to3(config.start_position))

@@ -78,6 +78,8 @@ class RobotAgentConfig:
     resume_position: tuple[float, ...] = ()    # a restarted robot: where it was [m; world] (empty: initial_position)
     resume_reference: tuple[float, ...] = ()   # a restarted robot: its reference x~_id [m; leader frame] (empty: none)
     resume_heading: float = 0.0                # a restarted robot (simulated plant): its heading [rad; world]
+    resume_tick: int = -1                      # lock-step: a restarted robot's tick k (its last status'; -1: none)
+    resume_plant_state: tuple[float, ...] = () # lock-step: its plant's state at tick k (RobotStatus.plant_state)
     step_trigger: str = 'neighbours'           # wall time: what steps the robot, its neighbour set or its timer
     publish_reference: bool = False            # also publish x_id on ``reference`` (PoseStamped, for RViz)
     safety_radius: float = 0.0                 # the collision barrier's D [m]; 0: off (formation_core.safety)
@@ -182,9 +184,36 @@ class RobotAgentConfig:
                               f'got a position {list(self.resume_position)} and no reference')
         if not math.isfinite(self.resume_heading):
             raise ConfigError(f'resume_heading_rad must be finite, got {self.resume_heading}')
-        if self.resuming and self.clock_mode == 'lockstep':
-            raise ConfigError("resume_position_m and resume_reference_m need clock_mode 'wall' (a lock-step run "
-                              'starts every robot at t_0)')
+        if self.clock_mode == 'lockstep':
+            self._check_lockstep_resume(dimension)
+        elif self.resume_tick >= 0 or self.resume_plant_state:
+            raise ConfigError("resume_tick and resume_plant_state need clock_mode 'lockstep' (on wall time a "
+                              'restarted robot resumes resume_position_m)')
+
+    def _check_lockstep_resume(self, dimension: int) -> None:
+        """Lock-step: a restarted robot resumes tick ``resume_tick`` exactly: its plant's full state
+        (``resume_plant_state``, as many numbers as the plant's state) and its reference; never a
+        bare position."""
+        if self.resume_position:
+            raise ConfigError("resume_position_m is for clock_mode 'wall': in lock-step a restarted robot "
+                              'resumes resume_plant_state at resume_tick')
+        if self.resume_tick < -1:
+            raise ConfigError(f'resume_tick must be >= 0, or -1 (not resuming), got {self.resume_tick}')
+        if (self.resume_tick >= 0) != self.resuming or (self.resume_tick >= 0) != bool(self.resume_plant_state):
+            raise ConfigError('resume_tick, resume_plant_state and resume_reference_m go together (a restarted '
+                              f'lock-step robot resumes all three), got tick {self.resume_tick}, '
+                              f'{len(self.resume_plant_state)} state numbers and '
+                              f'{len(self.resume_reference)} reference numbers')
+        if self.resume_tick < 0:
+            return
+        if self.external:
+            raise ConfigError('resume_tick needs a simulated plant (an external base runs on wall time)')
+        size = self.plant().initial_state(np.zeros(2) if self.plant_model == 'unicycle' else np.zeros(3)).size
+        state = np.asarray(self.resume_plant_state, dtype=float)
+        if state.shape != (size,) or not np.all(np.isfinite(state)):
+            raise ConfigError(f'resume_plant_state must be {size} finite numbers (the {self.plant_model} plant\'s '
+                              f'state, RobotStatus.plant_state), got {list(self.resume_plant_state)}')
+        object.__setattr__(self, 'resume_plant_state', tuple(float(v) for v in state))
 
     def _check_safety(self) -> None:
         if self.safety_radius == 0.0:

@@ -199,6 +199,7 @@ class RobotAgentNode(Node):
         status.safety_active = bool(report.safety_active)
         status.closest_sensed_distance = float(report.closest_sensed)
         status.safety_infeasible_ticks = int(report.safety_infeasible)
+        status.plant_state = [] if report.plant_state is None else [float(v) for v in report.plant_state]
         conv.set_xyz(status.position, report.position)
         conv.set_xyz(status.reference, report.reference)
         conv.set_xyz(status.reference_relative, report.reference_relative)

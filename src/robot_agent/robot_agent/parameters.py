@@ -106,5 +106,11 @@ def read_config(p: ParameterReader) -> RobotAgentConfig:
             'resume_reference_m', T.DOUBLE_ARRAY, "a restarted robot (wall time): its reference x~_id in the "
             "leader's frame [m; world axes, origin x0]; unset: the reference starts on the robot"),
         resume_heading=p.get('resume_heading_rad', 0.0,
-                             'a restarted robot with resume_position_m: its heading [rad; world frame, about z]'),
+                             'a restarted robot with resume_position_m or resume_tick: its heading [rad; world frame, '
+                             'about z]'),
+        resume_tick=p.get('resume_tick', -1, "a restarted robot (clock_mode 'lockstep'): the tick k of its last status, "
+                          'which it resumes exactly; -1: not restarted', low=-1),
+        resume_plant_state=p.optional_array(
+            'resume_plant_state', T.DOUBLE_ARRAY, 'a restarted robot with resume_tick: its plant\'s state at that '
+            'tick (RobotStatus.plant_state)'),
     )

@@ -61,6 +61,7 @@ class Report:
     safety_active: bool = False          # the collision barrier changed the step's command
     closest_sensed: float = math.inf     # the closest sensed neighbour at the step [m]
     safety_infeasible: int = 0           # steps since start in which the barrier found no safe command
+    plant_state: np.ndarray | None = None  # the simulated plant's state at ``stamp_ns`` (None: an external base)
 
 
 @dataclass
@@ -93,7 +94,7 @@ class Robot:
         # x~_id (3,) [m; leader frame]: a restarted robot's own (docs/faults.md), else set on the first leader state.
         self.ref_tilde: np.ndarray | None = conv.to3(cfg.resume_reference) if cfg.resuming else None
         if self.lockstep:
-            self.inbox = LockstepInbox(cfg.control_rate_hz)
+            self.inbox = LockstepInbox(cfg.control_rate_hz, max(cfg.resume_tick, 0))
             self._last_step: tuple | None = None      # (the step, its sensed pose age [s], its BarrierStep)
             self.reported: tuple | None = None     # the last tick reported (lockstep_report)
         else:
@@ -292,7 +293,8 @@ class Robot:
         return self.lockstep_report(STATE_TRACKING)
 
     def announce(self) -> Report | None:
-        """Before the first step: the state of t_0 (READY once its inputs are in, else WAITING); None after it."""
+        """Before the first step: the state of t_0 (READY once its inputs are in, else WAITING); None
+        after it, and for a robot restarted at tick k > 0 (its report of t_k went out before)."""
         if self.inbox.k > 0:
             return None
         return self.lockstep_report(STATE_READY if self.inbox.ready else STATE_WAITING)
@@ -305,7 +307,7 @@ class Robot:
         position = self.base.position()
         x0 = self.inbox.x0.get(k)
         report = Report(self.inbox.ticks.nanoseconds(k), state, position, position, np.zeros(3), step=step,
-                        sensed_pose_age=age, pose=Pose(position, self.base.heading))
+                        sensed_pose_age=age, pose=Pose(position, self.base.heading), plant_state=self.base.state)
         _barrier_fields(report, self.base, barrier)
         if x0 is not None and self.ref_tilde is not None:
             report.reference, report.reference_relative = x0 + self.ref_tilde, self.ref_tilde

@@ -130,31 +130,41 @@ class WallSchedule:
 
 
 class LockstepInbox:
-    """Lock-step inputs by tick: neighbour sets, leader states and the leader positions x0 (3,) [m; world]."""
+    """Lock-step inputs by tick: neighbour sets, leader states and the leader positions x0 (3,) [m; world].
 
-    def __init__(self, control_hz: float) -> None:
+    ``start``: the tick the robot's state describes first (a restarted robot's; 0 for a fresh one).
+    Inputs of earlier ticks (the writers' history, which a restarted robot receives) are not
+    stepped on: a neighbour set is dropped, a leader state keeps only its x0 (the sensed poses of
+    tick k may be of earlier ticks, with a latency).
+    """
+
+    def __init__(self, control_hz: float, start: int = 0) -> None:
         self.ticks = Ticks(control_hz)
-        self.k = 0                                      # the tick the robot's state describes
+        self.k = int(start)                             # the tick the robot's state describes
         self.x0: dict[int, np.ndarray] = {}             # tick -> x0 [m; world]
         self._neighbours: dict[int, tuple] = {}
         self._leader: dict[int, bool] = {}              # tick -> running
 
     def _tick(self, stamp, what: str) -> int:
         k = self.ticks.index(stamp)
-        if k is None or k < self.k:
-            raise conv.BadMessage(f'header.stamp {conv.stamp_seconds(stamp):.9f} s is not a tick '
-                                  f'>= {self.k} of {self.ticks.hz} Hz')
+        if k is None:
+            raise conv.BadMessage(f'header.stamp {conv.stamp_seconds(stamp):.9f} s is not a tick of {self.ticks.hz} Hz')
         return k
 
     def put_neighbours(self, stamp, ids: np.ndarray, positions: np.ndarray, stamps: np.ndarray) -> None:
-        """A validated neighbour set stamped ``stamp``; :class:`BadMessage` if that is no tick >= k."""
-        self._neighbours[self._tick(stamp, 'neighbour set')] = (ids, positions, stamps)
+        """A validated neighbour set stamped ``stamp``; :class:`BadMessage` if that is no tick (one
+        of a tick before k is history, dropped)."""
+        k = self._tick(stamp, 'neighbour set')
+        if k >= self.k:
+            self._neighbours[k] = (ids, positions, stamps)
 
     def put_leader(self, stamp, x0: np.ndarray, running: bool) -> int:
         """A validated leader state stamped ``stamp``: its tick (or :class:`BadMessage`)."""
         k = self._tick(stamp, 'leader state')
-        self._leader[k] = running
-        self.x0[k] = x0
+        if k >= self.k:
+            self._leader[k] = running
+        if k >= self.k - 1001:
+            self.x0[k] = x0
         return k
 
     @property

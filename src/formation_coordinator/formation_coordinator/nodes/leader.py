@@ -35,6 +35,7 @@ import math
 
 import numpy as np
 from formation_msgs.msg import LeaderState
+from formation_msgs.msg import Outages as OutagesMsg
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Empty
 from rclpy.clock import Clock, ClockType
@@ -45,7 +46,7 @@ from formation_core.agent import aggregate_error
 from formation_core.paths import advance_leader, leader_rate, leader_velocity
 from formation_ros import conversions as conv
 from formation_ros import names
-from formation_ros.lockstep import TickInbox, Ticks
+from formation_ros.lockstep import Outages, TickInbox, Ticks
 from formation_ros.node_main import DropCounter, LogThrottle, ParameterReader, main_for
 from formation_ros.qos import LATCHED_QOS, input_qos, stream_qos
 from formation_ros.subscriptions import StatusInputs, robot_states_subscription
@@ -157,6 +158,13 @@ class LeaderNode(Node):
         self._publish_state(0, running=False)
         self._hello = self.create_timer(0.5, self._announce, clock=self._wall)
         self.create_timer(0.25, self._check_timeout, clock=self._wall)
+        self._outages = Outages()
+        self.create_subscription(OutagesMsg, names.OUTAGES, self._on_outages, LATCHED_QOS)
+
+    def _on_outages(self, msg: OutagesMsg) -> None:
+        """Robots down (the runner restarts them): wait for them; a restarted one's wait counts from now."""
+        if self._outages.update(msg.robot_ids) and self._waiting_since is not None:
+            self._waiting_since = self._wall_now()
 
     def _announce(self) -> None:
         if self._k > 0:
@@ -225,6 +233,9 @@ class LeaderNode(Node):
 
     def _check_timeout(self) -> None:
         if self._k == 0 or self._k > self._final or self._waiting_since is None or self._pace_timer is not None:
+            return
+        if self._outages.holds(self._ids[self._inbox.missing(self._k)]):
+            self._waiting_since = self._wall_now()          # a robot is down: wait for its restart
             return
         if self._wall_now() - self._waiting_since > self._step_timeout:
             self._advance_lockstep(late=True)

@@ -42,9 +42,11 @@ class RunOptions:
         real_time_factor: lock-step pacing, sim time / wall time at most this; 0: as fast as possible.
         step_timeout: lock-step: wall time [s] a node waits for a tick's input before it goes on
             without the late robot (the tick is then listed as not lock-step).
-        respawn: restart every node the runner started that exits before the end (wall time only;
-            docs/faults.md): a robot resumes from its last reported state, the leader from its last
-            s0, the recorder continues the bag; every outage is listed in summary.json.
+        respawn: restart nodes the runner started that exit before the end (docs/faults.md). On
+            wall time every node: a robot resumes from its last reported state, the leader from its
+            last s0, the recorder continues the bag. In lock-step robot processes (``hosting``
+            ``'process'``): a robot resumes the tick of its last status exactly, and the run still
+            equals the batch simulator. Every outage is listed in summary.json.
         respawn_backoff: wait before the first restart of a node [s]; doubled for each further
             restart of the same node, at most :data:`MAX_BACKOFF`.
         max_restarts: restarts allowed per node; one more exit ends the run with its log.
@@ -121,10 +123,9 @@ def check_options(scenario: Scenario, options: RunOptions) -> float:
     if options.clock == 'lockstep':
         if options.external_robots:
             raise ValueError('external robots run on wall time: use --clock wall')
-        if options.respawn:
-            raise ValueError('respawn needs --clock wall: a lock-step run is a synchronous dataflow that equals the '
-                             'batch simulator tick by tick, and a restarted node cannot rejoin it exactly (its '
-                             'inbox of pending ticks is lost); see docs/faults.md')
+        if options.respawn and options.hosting != 'process':
+            raise ValueError('respawn in lock-step restarts robot processes (each resumes its tick exactly): use '
+                             '--hosting process, or --clock wall; see docs/faults.md')
         rates = scenario.rates
         for name in ('leader_hz', 'sensor_hz'):
             if getattr(rates, name) != rates.control_hz:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import pathlib
+import re
 import shutil
 import signal
 import socket
@@ -94,6 +95,7 @@ class Supervisor:
         self._pending: dict[str, tuple[float, dict]] = {}   # node -> (restart at [s; monotonic], outage)
         self._awaiting: list[dict] = []                     # restarted, not yet heard again
         self.clock: Callable[[], float | None] = lambda: None  # the lock-step run's time, for messages
+        self.down_changed: Callable[[set[str]], None] = lambda nodes: None   # the nodes down, not restarted yet
 
     def _note(self, text: str) -> None:
         self._log(text)
@@ -112,12 +114,13 @@ class Supervisor:
                 self.restarts[name] = n
                 self._group.start(f'{name}{RESTART_SUFFIX}{n}', self._launches[name](n))
                 outage['restarted'] = time.monotonic()
+                self.down_changed(set(self._pending))
                 self._awaiting.append(outage)
                 self._note(f'{name} restarted (restart {n} of at most {self._options.max_restarts}; log '
                            f'{name}{RESTART_SUFFIX}{n}.log)')
         for outage in list(self._awaiting):
             if self._back[outage['node']](outage['restarted']):
-                outage['back'] = time.monotonic()
+                outage['back'], outage['back_clock'] = time.monotonic(), self.clock()
                 self._awaiting.remove(outage)
                 self._note(f"{outage['node']} is back: down {outage['back'] - outage['down']:.2f} s")
 
@@ -128,6 +131,8 @@ class Supervisor:
             t = self.clock()
             if t is not None:
                 when = f' (last lock-step tick t = {t:.3f} s)'
+            if self._options.respawn:
+                when += '; in lock-step only robot processes are restarted'
             raise RunFailed(f'{proc.name} exited with code {code} before the run ended{when}'
                             + _tails(self._group, [proc.name]))
         done = self.restarts.get(name, 0)
@@ -137,21 +142,33 @@ class Supervisor:
         self._group.processes.remove(proc)               # its exit is this outage's, not the stop's
         self._group.cleanup_shared_memory()              # a killed participant's files would disturb its successor
         outage = {'node': name, 'exit_code': code, 'signal': _signal_name(code), 'down': now,
-                  'restarted': None, 'back': None, 'log': proc.log_path.name}
+                  'restarted': None, 'back': None, 'log': proc.log_path.name, 'down_clock': self.clock(),
+                  'back_clock': None}
         self.outages.append(outage)
         delay = min(self._options.respawn_backoff * 2.0 ** done, MAX_BACKOFF)
         self._pending[name] = (now + delay, outage)
+        self.down_changed(set(self._pending))
         how = f'signal {outage["signal"]}' if outage['signal'] else f'code {code}'
         self._note(f'{name} exited ({how}); restarting it in {delay:g} s')
 
-    def outage_report(self, origin: float | None) -> list[dict]:
+    def outage_report(self, origin: float | None, control_hz: float | None = None) -> list[dict]:
         """Every outage with times in run time [s since the start command] (None: not restarted or not
-        back before the end)."""
+        back before the end); in lock-step (``control_hz``) also the ticks of the run's clock when the
+        exit was seen (``down_at_tick``) and when the node was heard again (``back_at_tick``)."""
         def run_time(t):
             return None if t is None or origin is None else round(t - origin, 3)
-        return [{'node': o['node'], 'exit_code': o['exit_code'], 'signal': o['signal'],
-                 'down_from_s': run_time(o['down']), 'restarted_s': run_time(o['restarted']),
-                 'down_to_s': run_time(o['back']), 'log': o['log']} for o in self.outages]
+
+        def tick(t):
+            return None if t is None else round(t * control_hz)
+        report = []
+        for o in self.outages:
+            entry = {'node': o['node'], 'exit_code': o['exit_code'], 'signal': o['signal'],
+                     'down_from_s': run_time(o['down']), 'restarted_s': run_time(o['restarted']),
+                     'down_to_s': run_time(o['back']), 'log': o['log']}
+            if control_hz is not None:
+                entry.update(down_at_tick=tick(o['down_clock']), back_at_tick=tick(o['back_clock']))
+            report.append(entry)
+        return report
 
 
 def _signal_name(code: int | None) -> str | None:
@@ -229,8 +246,9 @@ def _run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domai
         common = {'use_sim_time': lockstep, EXECUTOR_PARAMETER: options.executor}
         clock = {'clock_mode': options.clock}
 
-        def launch(name: str, argv: Callable[[int], list[str]]) -> None:
-            launches[name] = argv
+        def launch(name: str, argv: Callable[[int], list[str]], restartable: bool = True) -> None:
+            if restartable:
+                launches[name] = argv
             group.start(name, argv(0))
 
         def restart_file(name: str, n: int) -> pathlib.Path:
@@ -243,7 +261,7 @@ def _run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domai
                 values = {**common, **params, **((resume() or {}) if n else {})}
                 path = write_params_file(restart_file(name, n) if n else params_dir / f'{name}.yaml', '/**', values)
                 return [exe, '--ros-args', '--params-file', str(path)]
-            launch(name, argv)
+            launch(name, argv, restartable=not lockstep)      # lock-step: only robot processes come back
 
         def heard(topic: str) -> Callable[[float], bool]:
             return lambda since: watcher.heard_since(topic, since)
@@ -288,7 +306,8 @@ def _run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domai
                 return []
             entries = {}
             for robot_id in robot_ids:
-                values = watcher.robot_resume(robot_id, scenario.dimension)
+                values = watcher.robot_resume(robot_id, scenario.dimension,
+                                              scenario.rates.control_hz if lockstep else None)
                 if values is not None:
                     entries[f'{names.robot_namespace(robot_id)}/robot_agent'] = {'ros__parameters': values}
             if not entries:
@@ -317,12 +336,16 @@ def _run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domai
             # A host's robots are nodes /robot_<id>/robot_agent of one process: a params file naming each
             # of them gives it its resume parameters (the host's own overrides do not name them).
             launch('robot_host', lambda n: [exe, '--ros-args', '--params-file', str(path),
-                                            *robot_resume_file('robot_host', n, local_ids), *options.extra_robot_args])
+                                            *robot_resume_file('robot_host', n, local_ids), *options.extra_robot_args],
+                   restartable=not lockstep)
             back['robot_host'] = robots_heard(local_ids)
 
         watcher = GraphWatcher(lease.domain_id, options.discovery_range, ids, keep_state=options.respawn,
                                markers=options.markers)
         supervisor.clock = lambda: None if watcher.clock_ns is None else watcher.clock_ns * 1e-9
+        if lockstep:                                  # the sensor and the leader wait for a robot that is down
+            supervisor.down_changed = lambda nodes: watcher.send_outages(
+                int(n.removeprefix('robot_')) for n in nodes if re.fullmatch(r'robot_\d+', n))
         deadline = time.monotonic() + options.startup_timeout
 
         def wait_for(condition, what):
@@ -362,7 +385,7 @@ def _run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domai
         wall_start, epoch_start = time.monotonic(), time.time()
         start_mono = wall_start
         wait_for(watcher.all_tracking, lambda: f'robots {watcher.not_tracking()} never reported tracking')
-        if lockstep or not options.respawn:            # respawn: restarts resume from the statuses
+        if not options.respawn:                        # respawn: restarts resume from the statuses
             watcher.stop_robot_subscriptions()
         _log(options, f'graph up: all {len(ids)} robots tracking; running for {duration:g} s')
         next_report = time.monotonic() + 5.0
@@ -422,7 +445,7 @@ def _run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domai
     summary['clock'] = options.clock
     summary['exit_codes'] = codes
     if options.respawn:
-        summary['outages'] = supervisor.outage_report(start_mono)
+        summary['outages'] = supervisor.outage_report(start_mono, scenario.rates.control_hz if lockstep else None)
         summary['restarts'] = dict(sorted(supervisor.restarts.items()))
     if lockstep:
         summary.update(timing)

@@ -8,7 +8,7 @@ import os
 import time
 
 import rclpy
-from formation_msgs.msg import FormationStatus, LeaderState, RobotStatus, SensingGraph
+from formation_msgs.msg import FormationStatus, LeaderState, Outages, RobotStatus, SensingGraph
 from geometry_msgs.msg import PoseStamped
 from rosgraph_msgs.msg import Clock
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -16,6 +16,7 @@ from std_msgs.msg import Empty
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.time import Time
 
 from formation_ros import codes, names
 from formation_ros import conversions as conv
@@ -45,6 +46,7 @@ class GraphWatcher:
         self.latest_status: FormationStatus | None = None
         self._heard: dict[str, float] = {}             # topic -> last receive time [s; time.monotonic]
         self._last_status: dict[int, conv.StatusArrays] = {}
+        self._plant_state: dict[int, list[float]] = {}  # robot -> RobotStatus.plant_state of its last status
         self._status_stamps = {i: conv.StampGuard() for i in robot_ids}   # of the resume sources
         self._leader_stamp = conv.StampGuard()
         self._heading: dict[int, float] = {}           # robot -> yaw of its last pose [rad; world]
@@ -70,6 +72,7 @@ class GraphWatcher:
         self.clock_ns: int | None = None              # the lock-step run's last /clock [ns]
         self._subscribe(Clock, names.CLOCK, self._on_clock, QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
         self._start_pub = self._node.create_publisher(Empty, names.START, LATCHED_QOS)
+        self._outages_pub = self._node.create_publisher(Outages, names.OUTAGES, LATCHED_QOS)
         self._robot_ids = list(robot_ids)
 
     def _subscribe(self, msg_type, topic: str, callback, qos):
@@ -107,6 +110,7 @@ class GraphWatcher:
         self._hear(names.robot_topic(robot_id, names.STATUS))
         if status.state in (codes.STATE_TRACKING, codes.STATE_HOLDING) and self._admit(self._status_stamps[robot_id], msg):
             self._last_status[robot_id] = status
+            self._plant_state[robot_id] = [float(v) for v in msg.plant_state]
 
     def _on_pose(self, robot_id: int, msg: PoseStamped) -> None:
         q = msg.pose.orientation
@@ -135,16 +139,20 @@ class GraphWatcher:
         """A message on ``topic`` (one the watcher subscribes to) came after ``since`` [s; time.monotonic]."""
         return self._heard.get(topic, -math.inf) > since
 
-    def robot_resume(self, robot_id: int, dimension: int) -> dict | None:
+    def robot_resume(self, robot_id: int, dimension: int, control_hz: float | None = None) -> dict | None:
         """The resume parameters of robot ``robot_id`` (``dimension`` coordinates) from its last tracking
         or holding status and the heading of its last pose, or None before it ever tracked (a restart
-        then starts it afresh)."""
+        then starts it afresh). Lock-step (``control_hz`` given): the tick of that status and its
+        plant state, which the robot resumes exactly; wall time: its position."""
         status = self._last_status.get(robot_id)
         if status is None:
             return None
-        return {'resume_position_m': [float(v) for v in status.position[:dimension]],
-                'resume_reference_m': [float(v) for v in status.reference_relative[:dimension]],
-                'resume_heading_rad': float(self._heading.get(robot_id, 0.0))}
+        values = {'resume_reference_m': [float(v) for v in status.reference_relative[:dimension]],
+                  'resume_heading_rad': float(self._heading.get(robot_id, 0.0))}
+        if control_hz is None:
+            return {'resume_position_m': [float(v) for v in status.position[:dimension]], **values}
+        return {'resume_tick': round(status.stamp_ns * control_hz * 1e-9),
+                'resume_plant_state': self._plant_state[robot_id], **values}
 
     def leader_resume(self, stale_timeout: float) -> dict | None:
         """The leader's resume parameters, or None before it ran: the s0 the robots extrapolated it to
@@ -175,6 +183,13 @@ class GraphWatcher:
     def send_start(self) -> None:
         """Let the leader start (it also waits for every robot's first status)."""
         self._start_pub.publish(Empty())
+
+    def send_outages(self, robot_ids) -> None:
+        """The robots down until restarted (``/formation/outages``, latched)."""
+        msg = Outages()
+        conv.set_header(msg.header, Time(nanoseconds=time.time_ns()).to_msg())
+        msg.robot_ids = sorted(int(i) for i in robot_ids)
+        self._outages_pub.publish(msg)
 
     def monitor_ready(self) -> bool:
         """The monitor has published a formation status with a known class."""
