@@ -24,9 +24,12 @@ from .graph_helpers import CONFIG, assert_lockstep_run_equals_batch, processes_m
 pytestmark = pytest.mark.integration
 
 DURATION_S = 8.0
-#: The waiting nodes' patience [s]: more than a restart takes on a loaded machine (back-off,
-#: interpreter and DDS start, discovery).
-STEP_TIMEOUT_S = 30.0
+#: The waiting nodes' patience [s] from a restart: more than a robot process takes to come up on a
+#: loaded machine (interpreter, DDS start, discovery; 1-3 s measured here).
+STEP_TIMEOUT_S = 6.0
+#: The back-off before a restart [s]: longer than the step timeout, so a sensor or leader that
+#: counted it from the kill would go on without the robot (the outage topic makes them wait).
+BACKOFF_S = 8.0
 
 
 def _statuses_by_tick(bag, robot_id: int, hz: float) -> dict[int, int]:
@@ -42,11 +45,12 @@ def _statuses_by_tick(bag, robot_id: int, hz: float) -> dict[int, int]:
 def test_robots_killed_in_lockstep_come_back_at_their_tick_and_the_run_equals_the_batch(name, victims, tmp_path,
                                                                                        background_run):
     """``victims`` are killed one after the other (hexagon_mixed: a double integrator, then a
-    unicycle), each while the run is paced at 2 x real time; the run is exact nonetheless."""
+    unicycle) while the run is paced at 2 x real time, and each stays down for a back-off longer
+    than the step timeout: the others wait for it, and the run is exact nonetheless."""
     path = CONFIG / f'{name}.yaml'
     scenario = load_scenario(path)
     options = RunOptions(out_dir=tmp_path / 'run', duration=DURATION_S, respawn=True, quiet=True,
-                         real_time_factor=2.0, step_timeout=STEP_TIMEOUT_S)
+                         real_time_factor=2.0, step_timeout=STEP_TIMEOUT_S, respawn_backoff=BACKOFF_S)
     run = background_run(path, options)
     run.wait_started()
     for robot_id in victims:
@@ -61,7 +65,9 @@ def test_robots_killed_in_lockstep_come_back_at_their_tick_and_the_run_equals_th
     ticks = round(DURATION_S * hz)
     for outage in outages:
         assert outage['signal'] == 'SIGKILL', outage
-        assert 0 < outage['down_at_tick'] <= outage['back_at_tick'] < ticks, outage
+        assert outage['restarted_s'] - outage['down_from_s'] >= BACKOFF_S > STEP_TIMEOUT_S, outage
+        assert 0 < outage['down_at_tick'] < outage['back_at_tick'] <= ticks, outage
+        assert outage['back_at_tick'] == outage['down_at_tick'] + 1, outage      # the next tick, none skipped
     assert summary['restarts'] == {f'robot_{i}': 1 for i in victims}
     assert_lockstep_run_equals_batch(scenario, run.out, DURATION_S, summary)
     for robot_id in victims:

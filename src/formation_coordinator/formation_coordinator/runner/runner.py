@@ -96,6 +96,15 @@ class Supervisor:
         self._awaiting: list[dict] = []                     # restarted, not yet heard again
         self.clock: Callable[[], float | None] = lambda: None  # the lock-step run's time, for messages
         self.down_changed: Callable[[set[str]], None] = lambda nodes: None   # the nodes down, not restarted yet
+        # Lock-step: ``ticks('down', node)`` at its restart, the tick its state described when it
+        # exited (the one it resumes); ``ticks('back', node)`` at the report, the first tick it
+        # published after its restart (None: not known).
+        self.ticks: Callable[[str, str], int | None] = lambda which, node: None
+
+    @property
+    def awaiting(self) -> bool:
+        """A restarted node has not been heard again yet."""
+        return bool(self._awaiting)
 
     def _note(self, text: str) -> None:
         self._log(text)
@@ -112,6 +121,7 @@ class Supervisor:
                 del self._pending[name]
                 n = self.restarts.get(name, 0) + 1
                 self.restarts[name] = n
+                outage['down_tick'] = self.ticks('down', name)
                 self._group.start(f'{name}{RESTART_SUFFIX}{n}', self._launches[name](n))
                 outage['restarted'] = time.monotonic()
                 self.down_changed(set(self._pending))
@@ -120,7 +130,7 @@ class Supervisor:
                            f'{name}{RESTART_SUFFIX}{n}.log)')
         for outage in list(self._awaiting):
             if self._back[outage['node']](outage['restarted']):
-                outage['back'], outage['back_clock'] = time.monotonic(), self.clock()
+                outage['back'] = time.monotonic()
                 self._awaiting.remove(outage)
                 self._note(f"{outage['node']} is back: down {outage['back'] - outage['down']:.2f} s")
 
@@ -142,8 +152,7 @@ class Supervisor:
         self._group.processes.remove(proc)               # its exit is this outage's, not the stop's
         self._group.cleanup_shared_memory()              # a killed participant's files would disturb its successor
         outage = {'node': name, 'exit_code': code, 'signal': _signal_name(code), 'down': now,
-                  'restarted': None, 'back': None, 'log': proc.log_path.name, 'down_clock': self.clock(),
-                  'back_clock': None}
+                  'restarted': None, 'back': None, 'log': proc.log_path.name, 'down_tick': None}
         self.outages.append(outage)
         delay = min(self._options.respawn_backoff * 2.0 ** done, MAX_BACKOFF)
         self._pending[name] = (now + delay, outage)
@@ -151,22 +160,20 @@ class Supervisor:
         how = f'signal {outage["signal"]}' if outage['signal'] else f'code {code}'
         self._note(f'{name} exited ({how}); restarting it in {delay:g} s')
 
-    def outage_report(self, origin: float | None, control_hz: float | None = None) -> list[dict]:
+    def outage_report(self, origin: float | None, lockstep: bool = False) -> list[dict]:
         """Every outage with times in run time [s since the start command] (None: not restarted or not
-        back before the end); in lock-step (``control_hz``) also the ticks of the run's clock when the
-        exit was seen (``down_at_tick``) and when the node was heard again (``back_at_tick``)."""
+        back before the end); in lock-step also ``down_at_tick``, the tick the node's state described
+        when it exited (a robot's last status), and ``back_at_tick``, the first tick it published
+        after its restart."""
         def run_time(t):
             return None if t is None or origin is None else round(t - origin, 3)
-
-        def tick(t):
-            return None if t is None else round(t * control_hz)
         report = []
         for o in self.outages:
             entry = {'node': o['node'], 'exit_code': o['exit_code'], 'signal': o['signal'],
                      'down_from_s': run_time(o['down']), 'restarted_s': run_time(o['restarted']),
                      'down_to_s': run_time(o['back']), 'log': o['log']}
-            if control_hz is not None:
-                entry.update(down_at_tick=tick(o['down_clock']), back_at_tick=tick(o['back_clock']))
+            if lockstep:
+                entry.update(down_at_tick=o['down_tick'], back_at_tick=self.ticks('back', o['node']))
             report.append(entry)
         return report
 
@@ -304,6 +311,7 @@ def _run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domai
             """``--params-file`` of the resume parameters of ``robot_ids`` (restart ``n`` of ``name``)."""
             if not n:
                 return []
+            watcher.spin(0.05)                        # what the node published before its exit, all of it
             entries = {}
             for robot_id in robot_ids:
                 values = watcher.robot_resume(robot_id, scenario.dimension,
@@ -341,11 +349,20 @@ def _run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domai
             back['robot_host'] = robots_heard(local_ids)
 
         watcher = GraphWatcher(lease.domain_id, options.discovery_range, ids, keep_state=options.respawn,
-                               markers=options.markers)
+                               markers=options.markers, status_history=lockstep and options.respawn)
         supervisor.clock = lambda: None if watcher.clock_ns is None else watcher.clock_ns * 1e-9
         if lockstep:                                  # the sensor and the leader wait for a robot that is down
+            def robot_of(node: str) -> int | None:
+                return int(node.removeprefix('robot_')) if re.fullmatch(r'robot_\d+', node) else None
+
+            def robot_ticks(which: str, node: str) -> int | None:
+                robot_id, hz = robot_of(node), scenario.rates.control_hz
+                if robot_id is None:
+                    return None
+                return watcher.robot_down(robot_id, hz) if which == 'down' else watcher.robot_back_tick(robot_id, hz)
             supervisor.down_changed = lambda nodes: watcher.send_outages(
-                int(n.removeprefix('robot_')) for n in nodes if re.fullmatch(r'robot_\d+', n))
+                i for i in map(robot_of, nodes) if i is not None)
+            supervisor.ticks = robot_ticks
         deadline = time.monotonic() + options.startup_timeout
 
         def wait_for(condition, what):
@@ -406,6 +423,10 @@ def _run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domai
                     _log(options, _lockstep_progress(watcher, wall_start, duration, scenario.size))
             bar.close()
             wall = time.monotonic() - wall_start
+            heard_by = time.monotonic() + 10.0         # a node restarted in the last ticks: hear it back
+            while supervisor.awaiting and time.monotonic() < heard_by:
+                watcher.spin(0.1)
+                supervisor.poll()
             timing = {'wall_time_s': wall, 'real_time_factor': duration / wall,
                       'robot_ticks_per_s': scenario.size * ticks / wall,
                       'ticks_wall_window': [epoch_start, epoch_start + wall]}   # [s since epoch]
@@ -445,7 +466,7 @@ def _run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domai
     summary['clock'] = options.clock
     summary['exit_codes'] = codes
     if options.respawn:
-        summary['outages'] = supervisor.outage_report(start_mono, scenario.rates.control_hz if lockstep else None)
+        summary['outages'] = supervisor.outage_report(start_mono, lockstep)
         summary['restarts'] = dict(sorted(supervisor.restarts.items()))
     if lockstep:
         summary.update(timing)

@@ -20,11 +20,15 @@ from rclpy.time import Time
 
 from formation_ros import codes, names
 from formation_ros import conversions as conv
-from formation_ros.qos import LATCHED_QOS, WATCH_QOS
+from formation_ros.qos import LATCHED_QOS, LOCKSTEP_QOS, WATCH_QOS
 
 
 class GraphWatcher:
     """A small rclpy node in the runner process, on the run's domain.
+
+    ``status_history`` (a lock-step run with respawn): the statuses are read as the lock-step
+    nodes read them (``LOCKSTEP_QOS``, transient local), so a restarted robot's first statuses,
+    published before the watcher matched its new writer, are heard too.
 
     ``keep_state`` (a run with respawn): also keep each robot's last valid status and the heading
     of its last pose (:meth:`robot_resume`), and the leader's last s0 (:meth:`leader_resume`), so
@@ -35,7 +39,7 @@ class GraphWatcher:
     """
 
     def __init__(self, domain_id: int, discovery_range: str, robot_ids: list[int], keep_state: bool = False,
-                 markers: bool = False) -> None:
+                 markers: bool = False, status_history: bool = False) -> None:
         os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = discovery_range
         self._context = Context()
         rclpy.init(context=self._context, domain_id=domain_id, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
@@ -47,6 +51,7 @@ class GraphWatcher:
         self._heard: dict[str, float] = {}             # topic -> last receive time [s; time.monotonic]
         self._last_status: dict[int, conv.StatusArrays] = {}
         self._plant_state: dict[int, list[float]] = {}  # robot -> RobotStatus.plant_state of its last status
+        self._first_after_down: dict[int, int | None] = {}   # robot -> stamp [ns] of its first status after its exit
         self._status_stamps = {i: conv.StampGuard() for i in robot_ids}   # of the resume sources
         self._leader_stamp = conv.StampGuard()
         self._heading: dict[int, float] = {}           # robot -> yaw of its last pose [rad; world]
@@ -56,7 +61,7 @@ class GraphWatcher:
         for robot_id in robot_ids:
             self._status_subscriptions.append(self._subscribe(
                 RobotStatus, names.robot_topic(robot_id, names.STATUS), lambda msg, i=robot_id: self._on_status(i, msg),
-                WATCH_QOS))
+                LOCKSTEP_QOS if status_history else WATCH_QOS))
             if keep_state:
                 self._subscribe(PoseStamped, names.robot_topic(robot_id, names.POSE),
                                                lambda msg, i=robot_id: self._on_pose(i, msg), WATCH_QOS)
@@ -106,6 +111,8 @@ class GraphWatcher:
             status = conv.status_arrays(msg, expected_id=robot_id)
         except conv.BadMessage:
             return                                     # not this robot's (a fuzzer, a stray publisher)
+        if self._first_after_down.get(robot_id, 0) is None:
+            self._first_after_down[robot_id] = status.stamp_ns
         self._state[robot_id] = status.state
         self._hear(names.robot_topic(robot_id, names.STATUS))
         if status.state in (codes.STATE_TRACKING, codes.STATE_HOLDING) and self._admit(self._status_stamps[robot_id], msg):
@@ -153,6 +160,18 @@ class GraphWatcher:
             return {'resume_position_m': [float(v) for v in status.position[:dimension]], **values}
         return {'resume_tick': round(status.stamp_ns * control_hz * 1e-9),
                 'resume_plant_state': self._plant_state[robot_id], **values}
+
+    def robot_down(self, robot_id: int, control_hz: float) -> int | None:
+        """Robot ``robot_id``'s process exited and is being restarted: the tick of its last status
+        (None: none yet); its next status is noted (:meth:`robot_back_tick`)."""
+        self._first_after_down[robot_id] = None
+        status = self._last_status.get(robot_id)
+        return None if status is None else round(status.stamp_ns * control_hz * 1e-9)
+
+    def robot_back_tick(self, robot_id: int, control_hz: float) -> int | None:
+        """The tick of robot ``robot_id``'s first status after its last exit (None: none heard)."""
+        stamp = self._first_after_down.get(robot_id)
+        return None if stamp is None else round(stamp * control_hz * 1e-9)
 
     def leader_resume(self, stale_timeout: float) -> dict | None:
         """The leader's resume parameters, or None before it ran: the s0 the robots extrapolated it to
