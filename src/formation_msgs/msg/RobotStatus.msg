@@ -23,5 +23,7 @@ float64 sensed_pose_age           # latency pose -> neighbours -> reference: now
 uint64 dropped_messages           # inputs dropped as invalid since start (NaN, wrong frame, ...)
 bool safety_active                # the collision barrier (safety_radius_m > 0) changed this tick's command
 float64 closest_sensed_distance   # the closest sensed neighbour at the step [m] (with the barrier; else inf)
-uint64 safety_infeasible_ticks    # steps since start in which the barrier found no safe command (the robot stopped or braked)
+# (plant_state sits before an 8-byte field: rclpy pads an empty float64[] to 8 bytes, rosbags does not;
+# followed by one, both encodings have the same length.)
 float64[] plant_state            # lock-step: the simulated plant's state at this tick (formation_core.plants; what a restarted robot resumes): position [m] (3); double integrator position, velocity [m/s] (6); unicycle x, y [m], heading [rad], forward speed [m/s] (4); empty on wall time
+uint64 safety_infeasible_ticks    # steps since start in which the barrier found no safe command (the robot stopped or braked)
