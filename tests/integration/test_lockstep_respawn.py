@@ -9,6 +9,7 @@ records every tick's status of the killed robot exactly once.
 
 from __future__ import annotations
 
+import random
 import time
 
 import pytest
@@ -79,3 +80,80 @@ def test_robots_killed_in_lockstep_come_back_at_their_tick_and_the_run_equals_th
     assert len(resumed) == len(victims) and all('resume_plant_state' in p.read_text() for p in resumed)
     assert processes_mentioning(str(run.out)) == []
     print(f'\n{name}: outages {[(o["node"], o["down_at_tick"], o["back_at_tick"]) for o in outages]}')
+
+
+#: Each node kind killed once in its own lock-step run of triangle_noisy (sensor latency 0.1 s: a
+#: restarted sensor must refill its delay line; noise and detection: its draws are keyed).
+NODE_KINDS = ['range_sensor_sim', 'leader', 'monitor', 'recorder', 'markers']
+
+
+def _assert_every_tick_once(bag, scenario, ticks: int) -> None:
+    """Every robot's status of every tick 1..N is in the bag exactly once, across its files."""
+    for robot_id in scenario.ids:
+        counts = _statuses_by_tick(bag, int(robot_id), scenario.rates.control_hz)
+        assert sorted(counts) == list(range(ticks + 1)), robot_id
+        twice = {k: c for k, c in counts.items() if k > 0 and c != 1}
+        assert not twice, f'robot {robot_id}: statuses recorded more than once by tick {twice}'
+
+
+@pytest.mark.parametrize('kind', NODE_KINDS)
+def test_each_node_killed_in_lockstep_resumes_its_tick_and_the_run_equals_the_batch(kind, tmp_path, background_run):
+    path = CONFIG / 'triangle_noisy.yaml'
+    scenario = load_scenario(path)
+    options = RunOptions(out_dir=tmp_path / 'run', duration=DURATION_S, respawn=True, quiet=True,
+                         real_time_factor=2.0, markers=kind == 'markers')
+    run = background_run(path, options)
+    run.wait_started()
+    time.sleep(1.5)                                  # the clock runs 1.5 s of wall time first (not a wait for an event)
+    run.kill(kind)
+    summary = run.join(timeout=300.0)
+
+    outages = summary['outages']
+    assert [o['node'] for o in outages] == [kind] and outages[0]['signal'] == 'SIGKILL', outages
+    # Markers publish on the sim clock, which stops at the last tick: one restarted late is not heard.
+    assert outages[0]['down_to_s'] is not None or kind == 'markers', outages
+    assert_lockstep_run_equals_batch(scenario, run.out, DURATION_S, summary)
+    _assert_every_tick_once(run.out / 'bag', scenario, round(DURATION_S * scenario.rates.control_hz))
+    if kind == 'recorder':
+        assert len(summary['bag_files']) == 2, summary['bag_files']
+    assert processes_mentioning(str(run.out)) == []
+    print(f'\n{kind}: outage {outages[0]}')
+
+
+def _wait_back(run, node: str, timeout: float = 60.0) -> None:
+    """Wait until the runner logs that ``node`` is back after its restart."""
+    log = run.out / 'logs' / 'respawn.log'
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if log.is_file() and f'{node} is back' in log.read_text(errors='replace'):
+            return
+        time.sleep(0.1)
+    raise AssertionError(f'{node} was not back within {timeout:g} s')
+
+
+def test_lockstep_chaos_run_kills_every_node_kind_in_turn_and_still_equals_the_batch(tmp_path, background_run):
+    """Every node kind of the dataflow, and the recorder, SIGKILLed in turn (a random order, seeded)
+    in one lock-step run of triangle_noisy paced at real time, each 1 s after the one before is back
+    (overlapping outages are docs/faults.md's limitation): every outage is listed, the run equals
+    the batch simulator tick for tick, and the bag holds every tick's status once."""
+    path = CONFIG / 'triangle_noisy.yaml'
+    scenario = load_scenario(path)
+    duration = 40.0                                  # outlasts the kills: the clock catches up after each outage
+    victims = ['robot_1', 'range_sensor_sim', 'leader', 'monitor', 'recorder', 'robot_3']
+    random.Random(30).shuffle(victims)
+    options = RunOptions(out_dir=tmp_path / 'run', duration=duration, respawn=True, quiet=True, real_time_factor=1.0)
+    run = background_run(path, options)
+    run.wait_started()
+    for node in victims:
+        time.sleep(1.0)                              # the clock runs 1 s between outages (not a wait for an event)
+        run.kill(node, timeout=30.0)
+        _wait_back(run, node)
+    summary = run.join(timeout=400.0)
+
+    outages = summary['outages']
+    assert [o['node'] for o in outages] == victims, outages
+    assert all(o['signal'] == 'SIGKILL' and o['down_to_s'] is not None for o in outages), outages
+    assert_lockstep_run_equals_batch(scenario, run.out, duration, summary)
+    _assert_every_tick_once(run.out / 'bag', scenario, round(duration * scenario.rates.control_hz))
+    assert processes_mentioning(str(run.out)) == []
+    print(f'\nchaos: {[(o["node"], o["down_at_tick"], o["back_at_tick"]) for o in outages]}')

@@ -23,7 +23,7 @@ ROBOT = dict(robot_id=0, initial_position=[0.0, 0.0], control_rate_hz=20.0, path
 def test_respawn_in_lockstep_needs_robot_processes_and_sane_bounds(tmp_path):
     assert check_options(HEX, RunOptions(out_dir=tmp_path, clock='wall', respawn=True)) == HEX.duration
     assert check_options(HEX, RunOptions(out_dir=tmp_path, respawn=True)) == HEX.duration
-    with pytest.raises(ValueError, match='respawn in lock-step restarts robot processes .* use --hosting process'):
+    with pytest.raises(ValueError, match='respawn in lock-step needs --hosting process'):
         check_options(HEX, RunOptions(out_dir=tmp_path, respawn=True, hosting='shared'))
     for bad, field in ((dict(respawn_backoff=-1.0), 'respawn_backoff'), (dict(respawn_backoff=math.nan), 'respawn_backoff'),
                        (dict(max_restarts=0), 'max_restarts'), (dict(max_restarts=1.5), 'max_restarts')):
@@ -82,11 +82,12 @@ def test_leader_resume_s0():
         LeaderConfig(sc, clock_mode='lockstep', resume_s0=1.0)
 
 
-def test_outages_hold_a_wait_while_a_robot_is_down_and_say_when_one_came_back():
+def test_outages_hold_a_wait_while_a_node_is_down_and_say_when_one_came_back():
     from formation_ros.lockstep import Outages
 
     outages = Outages()
-    assert not outages.update([]) and not outages.holds([1, 2])
-    assert not outages.update([2]) and outages.holds([1, 2]) and not outages.holds([1])
-    assert not outages.update([2, 3])
-    assert outages.update([3]) and not outages.holds([2]) and outages.holds([3])     # 2 restarted
+    assert not outages.update([]) and not outages.holds()
+    assert not outages.update(['robot_2']) and outages.holds()
+    assert not outages.update(['leader', 'robot_2'])
+    assert outages.update(['leader']) and outages.holds()                        # robot_2 restarted
+    assert outages.update([]) and not outages.holds()

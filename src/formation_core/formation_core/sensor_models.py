@@ -249,13 +249,18 @@ class SensingStage:
         self.search = NeighbourSearch(self.ranges, neighbour_search)
         self._history = DelayLine(model.latency)
 
+    def remember(self, t: float, positions: np.ndarray, headings: np.ndarray, tag=None) -> None:
+        """Take the world of ``t`` into the delay line without sensing it (a restarted sensor's past
+        ticks, which the sensor before it sensed): the rounds after see it as they would have."""
+        self._history.push(t, (np.array(positions, dtype=float), np.array(headings, dtype=float), tag))
+
     def sense_edges(self, t: float, positions: np.ndarray, headings: np.ndarray, tag=None,
                     stamp_ns: int | None = None):
         """Sense the world of ``t - latency``: ``(EdgeSensing, headings (m,) [rad], tag)`` of that world.
 
         Args: as :meth:`sense`.
         """
-        self._history.push(t, (np.array(positions, dtype=float), np.array(headings, dtype=float), tag))
+        self.remember(t, positions, headings, tag)
         # Tick times k dt carry rounding: a sample exactly `latency` old must count as that old.
         pos_d, head_d, tag_d = self._history.delayed(t + 1e-9)
         edges = self.model.sense_edges(pos_d, self.ranges, self.draws, round(t * 1e9) if stamp_ns is None else stamp_ns,

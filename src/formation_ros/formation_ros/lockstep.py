@@ -71,19 +71,42 @@ class TickInbox:
 
 
 class Outages:
-    """The robots the runner reports down (``/formation/outages``): a node waiting for their tick-k
-    messages keeps waiting while they are down, and counts its step timeout from their restart."""
+    """The nodes the runner reports down (``/formation/outages``): while one is down the dataflow
+    waits for it, so a node waiting for a tick's messages keeps waiting, and counts its step
+    timeout from the last restart."""
 
     def __init__(self) -> None:
-        self.down: set[int] = set()
+        self.down: set[str] = set()
 
-    def update(self, robot_ids) -> bool:
-        """The robots down now; True if one of those down before was restarted."""
-        down = {int(i) for i in robot_ids}
+    def update(self, nodes) -> bool:
+        """The nodes down now; True if one of those down before was restarted."""
+        down = {str(n) for n in nodes}
         restarted = bool(self.down - down)
         self.down = down
         return restarted
 
-    def holds(self, missing_ids) -> bool:
-        """A robot whose message is missing is down: the wait goes on."""
-        return any(int(i) in self.down for i in missing_ids)
+    def holds(self) -> bool:
+        """A node is down: the wait goes on."""
+        return bool(self.down)
+
+
+class StallWatch:
+    """A restarted lock-step node whose tick has not moved for ``stall_s`` [s] of wall time makes its
+    transient-local readers again (:func:`formation_ros.subscriptions.renew_history_subscriptions`),
+    then waits twice as long before the next attempt."""
+
+    def __init__(self, stall_s: float = 3.0) -> None:
+        self._stall_s = float(stall_s)
+        self._wait = float(stall_s)
+        self._tick: int | None = None
+        self._since = 0.0
+
+    def due(self, now: float, tick: int) -> bool:
+        """At wall time ``now`` [s] the node is at ``tick``: True when its readers should be made again."""
+        if tick != self._tick:
+            self._tick, self._since, self._wait = tick, now, self._stall_s
+            return False
+        if now - self._since < self._wait:
+            return False
+        self._since, self._wait = now, 2.0 * self._wait
+        return True

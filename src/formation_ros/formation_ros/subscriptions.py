@@ -6,7 +6,7 @@ from collections.abc import Callable, Sequence
 
 from formation_msgs.msg import RobotStates, RobotStatus
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
+from rclpy.qos import DurabilityPolicy, QoSProfile
 
 from . import conversions as conv
 from . import names
@@ -71,3 +71,23 @@ def robot_states_subscription(node: Node, robot_ids: Sequence[int],
             callback(k, msg.header.stamp, status, heading)
 
     node.create_subscription(RobotStates, names.ROBOT_STATES, on_message, batch_input_qos(clock_mode))
+
+
+def renew_history_subscriptions(node: Node) -> int:
+    """Destroy and make again every transient-local subscription of ``node`` (same type, topic,
+    callback and QoS), so that each new reader gets its writers' history anew; returns how many.
+
+    A Fast DDS reader that matches a reliable transient-local writer late does not always get that
+    writer's samples (eProsima/Fast-DDS#3822, the recorder's silent subscriptions): a restarted
+    lock-step node whose inputs stay silent makes its readers again (:class:`formation_ros.lockstep.StallWatch`).
+    The nodes take an input of a tick once (a repeated one is the same value), so history that
+    arrives twice changes nothing."""
+    renewed = 0
+    for sub in list(node.subscriptions):
+        if sub.qos_profile.durability != DurabilityPolicy.TRANSIENT_LOCAL:
+            continue
+        msg_type, topic, callback, qos = sub.msg_type, sub.topic, sub.callback, sub.qos_profile
+        node.destroy_subscription(sub)
+        node.create_subscription(msg_type, topic, callback, qos)
+        renewed += 1
+    return renewed

@@ -40,6 +40,7 @@ class SensorConfig:
     step_timeout_s: float = 5.0          # lockstep: wall time to wait for a tick's poses [s]
     hosted_ids: tuple[int, ...] = ()     # robots whose poses come on /formation/robot_states
     publish_neighbour_sets: bool = False # every set once more in one /formation/neighbour_sets (robot_host)
+    resume_tick: int = 0                 # lockstep: a restarted sensor's first tick to sense (after its last graph's)
 
     def __post_init__(self) -> None:
         ids, ranges = tuple(int(i) for i in self.robot_ids), tuple(float(r) for r in self.sensing_ranges)
@@ -57,6 +58,8 @@ class SensorConfig:
         clock_mode(self.clock_mode)
         if self.dimension not in (2, 3):
             raise ConfigError(f'dimension must be 2 or 3, got {self.dimension}')
+        if self.resume_tick < 0 or (self.resume_tick and self.clock_mode != 'lockstep'):
+            raise ConfigError(f"resume_tick must be >= 0 and needs clock_mode 'lockstep', got {self.resume_tick}")
 
     @property
     def ids(self) -> np.ndarray:

@@ -50,10 +50,10 @@ from rclpy.parameter import Parameter
 from formation_core.sensor_models import SensingStage
 from formation_ros import conversions as conv
 from formation_ros import names
-from formation_ros.lockstep import Outages, TickInbox, Ticks
+from formation_ros.lockstep import Outages, StallWatch, TickInbox, Ticks
 from formation_ros.node_main import DropCounter, ParameterReader, main_for
 from formation_ros.qos import LATCHED_QOS, input_qos, stream_qos
-from formation_ros.subscriptions import robot_states_subscription
+from formation_ros.subscriptions import renew_history_subscriptions, robot_states_subscription
 
 from .config import SensorConfig, sensor_model
 
@@ -90,6 +90,8 @@ def read_config(p: ParameterReader) -> SensorConfig:
                                     'robots a robot_host steps (their poses come on /formation/robot_states)'),
         publish_neighbour_sets=p.get('publish_neighbour_sets', False,
                                      'also publish every set in one /formation/neighbour_sets (for a robot_host)'),
+        resume_tick=p.get('resume_tick', 0, "lockstep: a restarted sensor's first tick to sense (the one after its "
+                          'last sensing graph; the runner sets it, docs/faults.md)', low=0),
     )
 
 
@@ -136,8 +138,12 @@ class RangeSensorSimNode(Node):
                           if cfg.publish_neighbour_sets else None)
         if self._clock_mode == 'lockstep':
             self._ticks = Ticks(rate)
-            self._k = 0                                # the next tick to sense
+            self._k = cfg.resume_tick                  # the next tick to sense
             self._inbox = TickInbox(m)
+            # Restarted: the worlds of the ticks its latency reaches back to, from the poses' history.
+            self._past = TickInbox(m)
+            self._past_from = (max(0, cfg.resume_tick - math.ceil(cfg.model.latency * rate) - 1)
+                               if cfg.resume_tick > 0 else None)
             self._waiting_since = None                 # wall time [s] the wait for tick k began
             self._tick0: list | None = None            # tick 0's messages, re-sent until the run starts
             self._last_resend = 0.0
@@ -146,6 +152,7 @@ class RangeSensorSimNode(Node):
             self.create_timer(0.25, self._check_timeout, clock=self._wall)
             self._outages = Outages()
             self.create_subscription(OutagesMsg, names.OUTAGES, self._on_outages, LATCHED_QOS)
+            self._stall = StallWatch() if cfg.resume_tick > 0 else None
         else:
             # Event-triggered robots publish their pose half a period after their step: a tick whose
             # round of poses is not complete waits for it, at most this long.
@@ -197,6 +204,8 @@ class RangeSensorSimNode(Node):
                                           f'{self._ticks.hz} Hz'))
             return
         if tick < self._k:
+            if self._past_from is not None and tick >= self._past_from:
+                self._past.put(tick, k, (position, heading))
             if tick == 0 and self._tick0 is not None and self._k == 1:
                 self._resend_tick0()                   # a robot still announces t_0: it may have missed it
             return
@@ -214,33 +223,58 @@ class RangeSensorSimNode(Node):
                 pub.publish(msg)
 
     def _on_outages(self, msg: OutagesMsg) -> None:
-        """Robots down (the runner restarts them): wait for them; a restarted one's wait counts from now."""
-        if self._outages.update(msg.robot_ids) and self._waiting_since is not None:
+        """Nodes down (the runner restarts them): wait for them; after a restart the wait counts from now."""
+        if self._outages.update(msg.nodes) and self._waiting_since is not None:
             self._waiting_since = self._wall.now().nanoseconds * 1e-9
 
     def _check_timeout(self) -> None:
-        """Leave out the robots whose pose of tick k is ``step_timeout_s`` late (not lock-step); a
-        robot the runner reports down is waited for (the timeout counts from its restart)."""
+        """Leave out the robots whose pose of tick k is ``step_timeout_s`` late (not lock-step); while
+        the runner reports a node down it waits (the timeout counts from the restart)."""
+        now = self._wall.now().nanoseconds * 1e-9
+        if self._stall is not None and self._stall.due(now, self._k):
+            self.get_logger().warning(f'restarted, still at tick {self._k}: subscribing again to '
+                                      f'{renew_history_subscriptions(self)} inputs (their history anew)')
         if self._waiting_since is None or self._k == 0:
             return                                     # tick 0 waits for the start, however long
-        now = self._wall.now().nanoseconds * 1e-9
-        missing = [int(self._ids[j]) for j in self._inbox.missing(self._k)]
-        if self._outages.holds(missing):
+        if self._outages.holds():
             self._waiting_since = now
             return
         waited = now - self._waiting_since
         if waited > self._step_timeout:
+            missing = [int(self._ids[j]) for j in self._inbox.missing(self._k)]
             self._late_ticks += 1
             self.get_logger().error(f'tick {self._k} (t = {self._ticks.time(self._k):.3f} s) not lock-step: no pose '
                                     f'of robots {missing} within {self._step_timeout} s; sensing without them '
                                     f'({self._late_ticks} such ticks so far)')
             self._sense_tick(self._k)
 
-    def _sense_tick(self, tick: int) -> None:
+    def _world(self, inbox: TickInbox, tick: int) -> tuple[np.ndarray, np.ndarray]:
+        """Every robot's pose of ``tick`` in ``inbox``: ``(positions (m, 3) [m; world], NaN: none;
+        headings (m,) [rad])``."""
         m = len(self._ids)
         positions, headings = np.full((m, 3), np.nan), np.zeros(m)
-        for j, (pos, head) in self._inbox.get(tick).items():
+        for j, (pos, head) in inbox.get(tick).items():
             positions[j], headings[j] = pos, head
+        return positions, headings
+
+    def _remember_past(self, tick: int) -> None:
+        """A restarted sensor, before its first tick: the worlds its latency reaches back to, as the
+        sensor before it sensed them (the draws are keyed, so only the delay line holds state)."""
+        n = self._dimension
+        for j in range(self._past_from, tick):
+            if self._past.complete(j):
+                positions, headings = self._world(self._past, j)
+                t_j = self._ticks.time(j)
+                self._stage.remember(t_j, positions[:, :n], headings,
+                                     (np.full(len(self._ids), t_j), np.isfinite(positions[:, 0]), positions.copy()))
+        self._past_from = None
+        self._past = TickInbox(len(self._ids))
+
+    def _sense_tick(self, tick: int) -> None:
+        if self._past_from is not None:
+            self._remember_past(tick)
+        m = len(self._ids)
+        positions, headings = self._world(self._inbox, tick)
         t = self._ticks.time(tick)
         stamps = np.full(m, t)
         msgs = self._publish(self._ticks.stamp(tick), t, positions, headings, stamps, np.isfinite(positions[:, 0]))

@@ -26,7 +26,9 @@ from formation_ros import conversions as conv
 from formation_ros import names
 from formation_ros.messages import fill_pose_stamped
 from formation_ros.node_main import DropCounter, LogThrottle, ParameterReader, main_for
+from formation_ros.lockstep import StallWatch
 from formation_ros.qos import COMMAND_QOS, input_qos, stream_qos
+from formation_ros.subscriptions import renew_history_subscriptions
 
 from .parameters import read_config
 from .robot import Report, Robot
@@ -69,7 +71,11 @@ class RobotAgentNode(Node):
         if self._lockstep:
             # Until the first step the robot announces its state of t_0 every 0.5 s of wall time (so
             # that every node, whenever it matched, hears it): WAITING, then READY with its inputs of t_0.
-            self._hello = self.create_timer(0.5, self._announce, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            wall = Clock(clock_type=ClockType.STEADY_TIME)
+            self._hello = self.create_timer(0.5, self._announce, clock=wall)
+            if cfg.resume_tick >= 0 and not hosted:   # restarted: inputs silent after a late match are read again
+                stall = StallWatch()
+                self.create_timer(0.5, lambda: self._check_stall(stall, wall), clock=wall)
         elif not hosted:
             self._timer = self.create_timer(self.robot.schedule.timer_period_ns * 1e-9, self._on_timer)
         self.get_logger().info(f'robot {cfg.robot_id}: {cfg.summary()}, '
@@ -133,6 +139,11 @@ class RobotAgentNode(Node):
         while robot.lockstep_due:
             inputs, stamps = robot.lockstep_begin()
             self.publish(robot.lockstep_end(inputs, stamps, robot.step(*inputs)))
+
+    def _check_stall(self, stall: StallWatch, wall: Clock) -> None:
+        if stall.due(wall.now().nanoseconds * 1e-9, self.robot.inbox.k):
+            self.get_logger().warning(f'restarted, still at tick {self.robot.inbox.k}: subscribing again to '
+                                      f'{renew_history_subscriptions(self)} inputs (their history anew)')
 
     def _announce(self) -> None:
         report = self.robot.announce()

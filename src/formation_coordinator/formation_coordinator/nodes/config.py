@@ -41,6 +41,7 @@ class LeaderConfig(ScenarioNodeConfig):
     real_time_factor: float = 0.0     # lockstep: sim time at most R x wall time; 0: as fast as possible
     duration_s: float = 0.0           # lockstep: the clock stops after this [s]; 0: the scenario's duration
     resume_s0: float = math.nan       # a restarted leader: start from this s0 (NaN: the scenario's s0_initial)
+    resume_tick: int = -1             # lockstep: a restarted leader's tick j, its last state's (with resume_s0 = s0(t_j))
     hosted_ids: tuple[int, ...] = ()  # robots whose statuses come on /formation/robot_states
 
     def __post_init__(self) -> None:
@@ -52,8 +53,11 @@ class LeaderConfig(ScenarioNodeConfig):
         non_negative('duration_s', self.duration_s)
         if not math.isnan(self.resume_s0):
             finite('resume_s0', self.resume_s0)
-            if self.clock_mode == 'lockstep':
-                raise ConfigError("resume_s0 needs clock_mode 'wall': a lock-step leader is the run's clock from t_0")
+        if self.clock_mode == 'lockstep' and (self.resume_tick >= 1) != (not math.isnan(self.resume_s0)):
+            raise ConfigError('a restarted lock-step leader resumes resume_tick >= 1 and resume_s0, its last '
+                              f'state\'s, together; got resume_tick {self.resume_tick}, resume_s0 {self.resume_s0}')
+        if self.clock_mode == 'wall' and self.resume_tick != -1:
+            raise ConfigError("resume_tick needs clock_mode 'lockstep' (on wall time resume_s0 alone)")
 
     @property
     def start_s0(self) -> float:
@@ -72,11 +76,15 @@ class MonitorConfig(ScenarioNodeConfig):
 
     clock_mode: str = 'wall'          # 'wall': latest inputs; 'lockstep': one whole tick at a time
     hosted_ids: tuple[int, ...] = ()  # robots whose statuses come on /formation/robot_states
+    resume_after_tick: int = -1       # lockstep: a restarted monitor's last published tick (-1: none)
 
     def __post_init__(self) -> None:
         super().__post_init__()
         clock_mode(self.clock_mode)
         object.__setattr__(self, 'hosted_ids', hosted_robot_ids(self.hosted_ids, self.scenario.ids.tolist()))
+        if self.resume_after_tick < -1 or (self.resume_after_tick >= 0 and self.clock_mode != 'lockstep'):
+            raise ConfigError("resume_after_tick must be >= 0 (or -1: not restarted) and needs clock_mode 'lockstep', "
+                              f'got {self.resume_after_tick}')
 
 
 @dataclass(frozen=True)

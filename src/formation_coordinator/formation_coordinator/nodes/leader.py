@@ -16,7 +16,9 @@ another robot's namespace, or with non-finite values are dropped and counted.
 
 Restart (wall time): ``resume_s0`` starts a restarted leader at the s0 it had reached (the runner
 passes its last published state's, docs/faults.md); it runs again once every robot has reported
-(and the latched start command, which it receives again, has come).
+(and the latched start command, which it receives again, has come). Lock-step: ``resume_tick`` j
+and ``resume_s0`` = s0(t_j), its last state's: it awaits the statuses of t_j (from the robots'
+writers' history) and goes on as if it had not stopped.
 
 Lock-step (``clock_mode:=lockstep``): the leader is the run's clock. Until the start it announces
 its state of t_0 (``running = false``) every 0.5 s of wall time. Once started and holding every
@@ -46,10 +48,10 @@ from formation_core.agent import aggregate_error
 from formation_core.paths import advance_leader, leader_rate, leader_velocity
 from formation_ros import conversions as conv
 from formation_ros import names
-from formation_ros.lockstep import Outages, TickInbox, Ticks
+from formation_ros.lockstep import Outages, StallWatch, TickInbox, Ticks
 from formation_ros.node_main import DropCounter, LogThrottle, ParameterReader, main_for
 from formation_ros.qos import LATCHED_QOS, input_qos, stream_qos
-from formation_ros.subscriptions import StatusInputs, robot_states_subscription
+from formation_ros.subscriptions import StatusInputs, renew_history_subscriptions, robot_states_subscription
 
 from .config import LeaderConfig
 
@@ -67,8 +69,10 @@ def read_config(p: ParameterReader) -> LeaderConfig:
         duration_s=p.get('duration_s', 0.0, "lockstep: stop the clock after this run time [s]; 0: the scenario's",
                          low=0.0),
         resume_s0=p.get('resume_s0', math.nan,
-                        "wall: a restarted leader starts from this s0 (its last state's; the runner's respawn "
+                        "a restarted leader starts from this s0 (its last state's; the runner's respawn "
                         "sets it, docs/faults.md); NaN: the scenario's s0_initial"),
+        resume_tick=p.get('resume_tick', -1, "lockstep: a restarted leader's tick j (its last state's, whose s0 is "
+                          'resume_s0): it awaits the statuses of t_j; -1: not restarted', low=-1),
         hosted_ids=p.optional_array('hosted_robot_ids', Parameter.Type.INTEGER_ARRAY,
                                     "robots a robot_host steps, whose statuses come on "
                                     "/formation/robot_states instead of their own status topics"),
@@ -146,7 +150,8 @@ class LeaderNode(Node):
     def _init_lockstep(self, duration: float) -> None:
         self._ticks = Ticks(self.scenario.rates.control_hz)
         self._final = int(round(duration * self._ticks.hz))
-        self._k = 0                                    # the tick whose statuses are awaited
+        resumed = self.config.resume_tick >= 1         # restarted: s0(t_j) is its last state's, published
+        self._k = max(self.config.resume_tick, 0)      # the tick whose statuses are awaited
         self._inbox = TickInbox(self.scenario.size)
         self._rho = np.zeros(self.scenario.size)       # last rho_i per robot [m] (rho(t_0) = 0)
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
@@ -155,15 +160,20 @@ class LeaderNode(Node):
         self._late_ticks = 0
         self._pace_timer = None
         self._clock_pub = self.create_publisher(ClockMsg, names.CLOCK, 10)
-        self._publish_state(0, running=False)
+        if resumed:                                    # the statuses of t_j come from their writers' history
+            self._waiting_since = self._wall_now()
+            self._wall_start = self._wall_now() - (self._ticks.time(self._k) / self._rtf if self._rtf > 0 else 0.0)
+        else:
+            self._publish_state(0, running=False)
         self._hello = self.create_timer(0.5, self._announce, clock=self._wall)
         self.create_timer(0.25, self._check_timeout, clock=self._wall)
         self._outages = Outages()
         self.create_subscription(OutagesMsg, names.OUTAGES, self._on_outages, LATCHED_QOS)
+        self._stall = StallWatch() if resumed else None
 
     def _on_outages(self, msg: OutagesMsg) -> None:
-        """Robots down (the runner restarts them): wait for them; a restarted one's wait counts from now."""
-        if self._outages.update(msg.robot_ids) and self._waiting_since is not None:
+        """Nodes down (the runner restarts them): wait for them; after a restart the wait counts from now."""
+        if self._outages.update(msg.nodes) and self._waiting_since is not None:
             self._waiting_since = self._wall_now()
 
     def _announce(self) -> None:
@@ -232,10 +242,13 @@ class LeaderNode(Node):
         self._pace_timer = self.create_timer(delay, fire, clock=self._wall)
 
     def _check_timeout(self) -> None:
+        if self._stall is not None and self._k <= self._final and self._stall.due(self._wall_now(), self._k):
+            self.get_logger().warning(f'restarted, still at tick {self._k}: subscribing again to '
+                                      f'{renew_history_subscriptions(self)} inputs (their history anew)')
         if self._k == 0 or self._k > self._final or self._waiting_since is None or self._pace_timer is not None:
             return
-        if self._outages.holds(self._ids[self._inbox.missing(self._k)]):
-            self._waiting_since = self._wall_now()          # a robot is down: wait for its restart
+        if self._outages.holds():
+            self._waiting_since = self._wall_now()          # a node is down: wait for its restart
             return
         if self._wall_now() - self._waiting_since > self._step_timeout:
             self._advance_lockstep(late=True)

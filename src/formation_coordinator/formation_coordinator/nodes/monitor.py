@@ -12,7 +12,8 @@ the ticks k_j = round(j control_hz / monitor_hz), j = 0, 1, ... (each tick once)
 the state of tick k_j, stamped t_k, as soon as it holds every robot's status, the sensing graph
 and the leader state of that tick (never a mix of ticks), every instant in order: a busy monitor
 is late, never missing a sample (a timer on the sim clock would fire once for several skipped
-periods).
+periods). A restarted monitor (``resume_after_tick``) publishes the instants after its last one,
+from the inputs' history (every lock-step stream is transient local).
 """
 
 from __future__ import annotations
@@ -28,10 +29,10 @@ from formation_core.sensing import classify, mutually_sensed_pairs, strong_compo
 from formation_ros import codes
 from formation_ros import conversions as conv
 from formation_ros import names
-from formation_ros.lockstep import TickInbox, Ticks
+from formation_ros.lockstep import StallWatch, TickInbox, Ticks
 from formation_ros.node_main import DropCounter, ParameterReader, main_for
 from formation_ros.qos import input_qos, stream_qos
-from formation_ros.subscriptions import StatusInputs, robot_states_subscription
+from formation_ros.subscriptions import StatusInputs, renew_history_subscriptions, robot_states_subscription
 
 from .config import MonitorConfig
 
@@ -44,6 +45,8 @@ def read_config(p: ParameterReader) -> MonitorConfig:
         hosted_ids=p.optional_array('hosted_robot_ids', Parameter.Type.INTEGER_ARRAY,
                                     "robots a robot_host steps, whose statuses come on "
                                     "/formation/robot_states instead of their own status topics"),
+        resume_after_tick=p.get('resume_after_tick', -1, "lockstep: a restarted monitor's last published tick; "
+                                'it publishes the instants after it (the runner sets it, docs/faults.md)', low=-1),
     )
 
 
@@ -73,8 +76,14 @@ class MonitorNode(Node):
             self._graphs: dict[int, np.ndarray] = {}   # tick -> adjacency
             self._leaders: dict[int, tuple] = {}       # tick -> (s0, x0)
             self._instant = 0                          # j of the next monitor instant to publish
+            while self._instant_tick(self._instant) <= cfg.resume_after_tick:   # restarted: after its last
+                self._instant += 1
             self._tick0: FormationStatus | None = None # re-announced until the clock runs (late joiners)
-            self._hello = self.create_timer(0.5, self._announce, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self._wall = Clock(clock_type=ClockType.STEADY_TIME)
+            self._hello = self.create_timer(0.5, self._announce, clock=self._wall)
+            if cfg.resume_after_tick >= 0:            # restarted: inputs silent after a late match are read again
+                self._stall = StallWatch()
+                self.create_timer(0.5, self._check_stall, clock=self._wall)
         qos = input_qos(self._clock_mode)
         self._pub = self.create_publisher(FormationStatus, names.FORMATION_STATUS, stream_qos(self._clock_mode))
         # A robot_host's robots report in its batch (robot_agent.host), the others on their own topics.
@@ -162,6 +171,11 @@ class MonitorNode(Node):
             self._hello.cancel()
         elif self._tick0 is not None:
             self._pub.publish(self._tick0)
+
+    def _check_stall(self) -> None:
+        if self._stall.due(self._wall.now().nanoseconds * 1e-9, self._instant):
+            self.get_logger().warning(f'restarted, still at instant {self._instant}: subscribing again to '
+                                      f'{renew_history_subscriptions(self)} inputs (their history anew)')
 
     def _instant_tick(self, j: int) -> int:
         """Lock-step: the tick of monitor instant j (the tick nearest to j / monitor_hz)."""

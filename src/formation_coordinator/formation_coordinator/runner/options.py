@@ -44,8 +44,9 @@ class RunOptions:
             without the late robot (the tick is then listed as not lock-step).
         respawn: restart nodes the runner started that exit before the end (docs/faults.md). On
             wall time every node: a robot resumes from its last reported state, the leader from its
-            last s0, the recorder continues the bag. In lock-step robot processes (``hosting``
-            ``'process'``): a robot resumes the tick of its last status exactly, and the run still
+            last s0, the recorder continues the bag. In lock-step (``hosting`` ``'process'``) every
+            node resumes the tick it had reached exactly (a robot its plant state, the leader its
+            s0, the sensor and the monitor the next tick they sense or report), so the run still
             equals the batch simulator. Every outage is listed in summary.json.
         respawn_backoff: wait before the first restart of a node [s]; doubled for each further
             restart of the same node, at most :data:`MAX_BACKOFF`.
@@ -124,8 +125,8 @@ def check_options(scenario: Scenario, options: RunOptions) -> float:
         if options.external_robots:
             raise ValueError('external robots run on wall time: use --clock wall')
         if options.respawn and options.hosting != 'process':
-            raise ValueError('respawn in lock-step restarts robot processes (each resumes its tick exactly): use '
-                             '--hosting process, or --clock wall; see docs/faults.md')
+            raise ValueError('respawn in lock-step needs --hosting process (a restarted robot host does not resume '
+                             'its robots\' ticks yet): use --hosting process, or --clock wall; see docs/faults.md')
         rates = scenario.rates
         for name in ('leader_hz', 'sensor_hz'):
             if getattr(rates, name) != rates.control_hz:

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import pathlib
-import re
 import shutil
 import signal
 import socket
@@ -141,8 +140,6 @@ class Supervisor:
             t = self.clock()
             if t is not None:
                 when = f' (last lock-step tick t = {t:.3f} s)'
-            if self._options.respawn:
-                when += '; in lock-step only robot processes are restarted'
             raise RunFailed(f'{proc.name} exited with code {code} before the run ended{when}'
                             + _tails(self._group, [proc.name]))
         done = self.restarts.get(name, 0)
@@ -251,11 +248,11 @@ def _run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domai
         sc = str(scenario_copy)
         ids = [int(i) for i in scenario.ids]
         common = {'use_sim_time': lockstep, EXECUTOR_PARAMETER: options.executor}
+        hz = scenario.rates.control_hz
         clock = {'clock_mode': options.clock}
 
-        def launch(name: str, argv: Callable[[int], list[str]], restartable: bool = True) -> None:
-            if restartable:
-                launches[name] = argv
+        def launch(name: str, argv: Callable[[int], list[str]]) -> None:
+            launches[name] = argv
             group.start(name, argv(0))
 
         def restart_file(name: str, n: int) -> pathlib.Path:
@@ -265,10 +262,12 @@ def _run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domai
             exe = str(find_executable(package, executable))
 
             def argv(n: int) -> list[str]:
+                if n:
+                    watcher.spin(0.05)                # what the node published before its exit, all of it
                 values = {**common, **params, **((resume() or {}) if n else {})}
                 path = write_params_file(restart_file(name, n) if n else params_dir / f'{name}.yaml', '/**', values)
                 return [exe, '--ros-args', '--params-file', str(path)]
-            launch(name, argv, restartable=not lockstep)      # lock-step: only robot processes come back
+            launch(name, argv)
 
         def heard(topic: str) -> Callable[[float], bool]:
             return lambda since: watcher.heard_since(topic, since)
@@ -290,12 +289,14 @@ def _run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domai
         hosted = tuple(local_ids) if options.hosting == 'shared' else ()
         start_node('leader', 'formation_coordinator', 'leader', leader_parameters(
             sc, options.clock, duration, options.step_timeout, options.real_time_factor, start_on_command=True,
-            hosted=hosted), lambda: watcher.leader_resume(scenario.stale_timeout))
+            hosted=hosted), lambda: watcher.leader_resume(scenario.stale_timeout, hz if lockstep else None))
         back['leader'] = heard(names.LEADER_STATE)
-        start_node('monitor', 'formation_coordinator', 'monitor', monitor_parameters(sc, options.clock, hosted))
+        start_node('monitor', 'formation_coordinator', 'monitor', monitor_parameters(sc, options.clock, hosted),
+                   lambda: watcher.monitor_resume(hz) if lockstep else None)
         back['monitor'] = heard(names.FORMATION_STATUS)
         start_node('range_sensor_sim', 'range_sensor_sim', 'range_sensor_sim',
-                   sensor_parameters(scenario, options.clock, options.step_timeout, hosted))
+                   sensor_parameters(scenario, options.clock, options.step_timeout, hosted),
+                   lambda: watcher.sensor_resume(hz) if lockstep else None)
         back['range_sensor_sim'] = heard(names.SENSING_GRAPH)
         if options.markers:
             start_node('markers', 'formation_coordinator', 'markers', markers_parameters(sc))
@@ -311,7 +312,7 @@ def _run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domai
             """``--params-file`` of the resume parameters of ``robot_ids`` (restart ``n`` of ``name``)."""
             if not n:
                 return []
-            watcher.spin(0.05)                        # what the node published before its exit, all of it
+            watcher.spin(0.05)                        # what the robot published before its exit, all of it
             entries = {}
             for robot_id in robot_ids:
                 values = watcher.robot_resume(robot_id, scenario.dimension,
@@ -344,25 +345,19 @@ def _run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domai
             # A host's robots are nodes /robot_<id>/robot_agent of one process: a params file naming each
             # of them gives it its resume parameters (the host's own overrides do not name them).
             launch('robot_host', lambda n: [exe, '--ros-args', '--params-file', str(path),
-                                            *robot_resume_file('robot_host', n, local_ids), *options.extra_robot_args],
-                   restartable=not lockstep)
+                                            *robot_resume_file('robot_host', n, local_ids), *options.extra_robot_args])
             back['robot_host'] = robots_heard(local_ids)
 
         watcher = GraphWatcher(lease.domain_id, options.discovery_range, ids, keep_state=options.respawn,
                                markers=options.markers, status_history=lockstep and options.respawn)
         supervisor.clock = lambda: None if watcher.clock_ns is None else watcher.clock_ns * 1e-9
-        if lockstep:                                  # the sensor and the leader wait for a robot that is down
-            def robot_of(node: str) -> int | None:
-                return int(node.removeprefix('robot_')) if re.fullmatch(r'robot_\d+', node) else None
-
-            def robot_ticks(which: str, node: str) -> int | None:
-                robot_id, hz = robot_of(node), scenario.rates.control_hz
-                if robot_id is None:
-                    return None
-                return watcher.robot_down(robot_id, hz) if which == 'down' else watcher.robot_back_tick(robot_id, hz)
-            supervisor.down_changed = lambda nodes: watcher.send_outages(
-                i for i in map(robot_of, nodes) if i is not None)
-            supervisor.ticks = robot_ticks
+        if lockstep:                                  # the dataflow waits for a node that is down
+            def node_ticks(which: str, node: str) -> int | None:
+                if which == 'down':
+                    return watcher.node_down(node, hz)
+                return watcher.node_back_tick(node, hz)
+            supervisor.ticks = node_ticks
+            supervisor.down_changed = watcher.send_outages
         deadline = time.monotonic() + options.startup_timeout
 
         def wait_for(condition, what):
@@ -496,15 +491,17 @@ def _lockstep_progress(watcher: GraphWatcher, wall_start: float, duration: float
 
 def _wait_for_recorder(bag: pathlib.Path, ids: list[int], expected: int, group: ProcessGroup,
                        timeout: float) -> bool:
-    """Wait until the recorder's metadata.yaml counts ``expected`` statuses of every robot."""
-    topics = [names.robot_topic(i, names.STATUS) for i in ids]
+    """Wait until the recorder's metadata.yaml counts ``expected`` statuses of every robot, leader
+    states and sensing graphs (one per tick each; a restarted recorder gets what it missed from
+    the writers' history, after it made a silent subscription again)."""
+    topics = [names.robot_topic(i, names.STATUS) for i in ids] + [names.LEADER_STATE, names.SENSING_GRAPH]
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         counts = _recorded_counts(bag)
         if all(counts.get(t, 0) >= expected for t in topics):
             time.sleep(1.0)                              # one more flush period for the other topics
             return True
-        if not any(p.alive() for p in group.processes if p.name == 'recorder'):
+        if not any(p.alive() for p in group.processes if node_name(p.name) == 'recorder'):   # a restarted one too
             return False
         time.sleep(0.25)
     return False

@@ -51,11 +51,14 @@ class GraphWatcher:
         self._heard: dict[str, float] = {}             # topic -> last receive time [s; time.monotonic]
         self._last_status: dict[int, conv.StatusArrays] = {}
         self._plant_state: dict[int, list[float]] = {}  # robot -> RobotStatus.plant_state of its last status
-        self._first_after_down: dict[int, int | None] = {}   # robot -> stamp [ns] of its first status after its exit
+        # node -> (stamp [ns] of its last output, of its first output after its exit: None until one came)
+        self._outputs: dict[str, list] = {}
         self._status_stamps = {i: conv.StampGuard() for i in robot_ids}   # of the resume sources
         self._leader_stamp = conv.StampGuard()
         self._heading: dict[int, float] = {}           # robot -> yaw of its last pose [rad; world]
         self._leader: tuple[float, float, float] | None = None   # last running state: s0, ds0/dt, received
+        self._leader_stamp_ns = 0                      # its stamp [ns]
+        self._graph_stamp_ns: int | None = None        # the last sensing graph's stamp [ns]
         self._taken = 0                                # messages handled (spin drains the queues)
         self._status_subscriptions = []
         for robot_id in robot_ids:
@@ -65,11 +68,12 @@ class GraphWatcher:
             if keep_state:
                 self._subscribe(PoseStamped, names.robot_topic(robot_id, names.POSE),
                                                lambda msg, i=robot_id: self._on_pose(i, msg), WATCH_QOS)
-        self._subscribe(FormationStatus, names.FORMATION_STATUS, self._on_formation_status, WATCH_QOS)
-        self._subscribe(LeaderState, names.LEADER_STATE, self._on_leader, WATCH_QOS)
+        history = LOCKSTEP_QOS if status_history else WATCH_QOS
+        self._subscribe(FormationStatus, names.FORMATION_STATUS, self._on_formation_status, history)
+        self._subscribe(LeaderState, names.LEADER_STATE, self._on_leader, history)
         self.leader_start_ns: int | None = None       # header stamp of the leader's first running state
         if keep_state:
-            self._subscribe(SensingGraph, names.SENSING_GRAPH, lambda _msg: self._hear(names.SENSING_GRAPH), WATCH_QOS)
+            self._subscribe(SensingGraph, names.SENSING_GRAPH, self._on_graph, history)
         if keep_state and markers:
             from visualization_msgs.msg import MarkerArray
             self._subscribe(MarkerArray, names.MARKERS, lambda _msg: self._hear(names.MARKERS), WATCH_QOS)
@@ -77,7 +81,7 @@ class GraphWatcher:
         self.clock_ns: int | None = None              # the lock-step run's last /clock [ns]
         self._subscribe(Clock, names.CLOCK, self._on_clock, QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
         self._start_pub = self._node.create_publisher(Empty, names.START, LATCHED_QOS)
-        self._outages_pub = self._node.create_publisher(Outages, names.OUTAGES, LATCHED_QOS)
+        self._outages_pub = None                       # made at the first outage (a run without one has no such topic)
         self._robot_ids = list(robot_ids)
 
     def _subscribe(self, msg_type, topic: str, callback, qos):
@@ -111,8 +115,7 @@ class GraphWatcher:
             status = conv.status_arrays(msg, expected_id=robot_id)
         except conv.BadMessage:
             return                                     # not this robot's (a fuzzer, a stray publisher)
-        if self._first_after_down.get(robot_id, 0) is None:
-            self._first_after_down[robot_id] = status.stamp_ns
+        self._output(f'robot_{robot_id}', status.stamp_ns)
         self._state[robot_id] = status.state
         self._hear(names.robot_topic(robot_id, names.STATUS))
         if status.state in (codes.STATE_TRACKING, codes.STATE_HOLDING) and self._admit(self._status_stamps[robot_id], msg):
@@ -135,11 +138,20 @@ class GraphWatcher:
             self.leader_start_ns = conv.stamp_nanoseconds(msg.header.stamp)
         if msg.running and self._admit(self._leader_stamp, msg):
             self._leader = (s0, rate, time.monotonic())
+            self._leader_stamp_ns = conv.stamp_nanoseconds(msg.header.stamp)
+            self._output('leader', self._leader_stamp_ns)
+
+    def _on_graph(self, msg: SensingGraph) -> None:
+        self._hear(names.SENSING_GRAPH)
+        if msg.header.frame_id == names.WORLD_FRAME:
+            self._graph_stamp_ns = conv.stamp_nanoseconds(msg.header.stamp)
+            self._output('range_sensor_sim', self._graph_stamp_ns)
 
     def _on_formation_status(self, msg: FormationStatus) -> None:
         if msg.header.frame_id != names.WORLD_FRAME:
             return
         self.latest_status = msg
+        self._output('monitor', conv.stamp_nanoseconds(msg.header.stamp))
         self._hear(names.FORMATION_STATUS)
 
     def heard_since(self, topic: str, since: float) -> bool:
@@ -161,27 +173,52 @@ class GraphWatcher:
         return {'resume_tick': round(status.stamp_ns * control_hz * 1e-9),
                 'resume_plant_state': self._plant_state[robot_id], **values}
 
-    def robot_down(self, robot_id: int, control_hz: float) -> int | None:
-        """Robot ``robot_id``'s process exited and is being restarted: the tick of its last status
-        (None: none yet); its next status is noted (:meth:`robot_back_tick`)."""
-        self._first_after_down[robot_id] = None
-        status = self._last_status.get(robot_id)
-        return None if status is None else round(status.stamp_ns * control_hz * 1e-9)
+    def _output(self, node: str, stamp_ns: int) -> None:
+        """A tick's output of ``node`` (a robot's status, the leader's state, the sensor's graph, the
+        monitor's status), for the outage ticks."""
+        entry = self._outputs.setdefault(node, [None, 0])
+        entry[0] = stamp_ns
+        if entry[1] is None:
+            entry[1] = stamp_ns
 
-    def robot_back_tick(self, robot_id: int, control_hz: float) -> int | None:
-        """The tick of robot ``robot_id``'s first status after its last exit (None: none heard)."""
-        stamp = self._first_after_down.get(robot_id)
-        return None if stamp is None else round(stamp * control_hz * 1e-9)
+    def node_down(self, node: str, control_hz: float) -> int | None:
+        """``node`` exited and is being restarted: the tick of its last output (None: none, or a node
+        outside the dataflow: the run's clock); its next output is noted (:meth:`node_back_tick`)."""
+        entry = self._outputs.get(node)
+        if entry is None:
+            return None if self.clock_ns is None else round(self.clock_ns * control_hz * 1e-9)
+        entry[1] = None
+        return None if entry[0] is None else round(entry[0] * control_hz * 1e-9)
 
-    def leader_resume(self, stale_timeout: float) -> dict | None:
-        """The leader's resume parameters, or None before it ran: the s0 the robots extrapolated it to
-        before they stopped (its last running state's s0 advanced at its last rate ds0/dt for the time
-        since, at most ``stale_timeout`` [s]: each robot moves on the extrapolated leader until its
-        leader data is stale, then holds), so that x0 goes on from where the robots hold."""
+    def node_back_tick(self, node: str, control_hz: float) -> int | None:
+        """The tick of ``node``'s first output after its last exit (None: none heard)."""
+        entry = self._outputs.get(node)
+        return None if entry is None or entry[1] is None else round(entry[1] * control_hz * 1e-9)
+
+    def leader_resume(self, stale_timeout: float, control_hz: float | None = None) -> dict | None:
+        """The leader's resume parameters, or None before it ran. Wall time: the s0 the robots
+        extrapolated it to before they stopped (its last running state's s0 advanced at its last
+        rate ds0/dt for the time since, at most ``stale_timeout`` [s]: each robot moves on the
+        extrapolated leader until its leader data is stale, then holds), so that x0 goes on from
+        where the robots hold. Lock-step (``control_hz``): that state's tick and s0, exactly."""
         if self._leader is None:
             return None
         s0, rate, received = self._leader
+        if control_hz is not None:
+            return {'resume_tick': round(self._leader_stamp_ns * control_hz * 1e-9), 'resume_s0': float(s0)}
         return {'resume_s0': float(s0 + rate * min(time.monotonic() - received, stale_timeout))}
+
+    def sensor_resume(self, control_hz: float) -> dict | None:
+        """Lock-step: the tick after the sensor's last sensing graph (the next it senses), or None before one."""
+        if self._graph_stamp_ns is None:
+            return None
+        return {'resume_tick': round(self._graph_stamp_ns * control_hz * 1e-9) + 1}
+
+    def monitor_resume(self, control_hz: float) -> dict | None:
+        """Lock-step: the tick of the monitor's last formation status (it resumes after it), or None before one."""
+        if self.latest_status is None:
+            return None
+        return {'resume_after_tick': round(conv.stamp_nanoseconds(self.latest_status.header.stamp) * control_hz * 1e-9)}
 
     def _on_clock(self, msg: Clock) -> None:
         self.clock_ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
@@ -203,11 +240,13 @@ class GraphWatcher:
         """Let the leader start (it also waits for every robot's first status)."""
         self._start_pub.publish(Empty())
 
-    def send_outages(self, robot_ids) -> None:
-        """The robots down until restarted (``/formation/outages``, latched)."""
+    def send_outages(self, nodes) -> None:
+        """The nodes down until restarted (``/formation/outages``, latched)."""
+        if self._outages_pub is None:
+            self._outages_pub = self._node.create_publisher(Outages, names.OUTAGES, LATCHED_QOS)
         msg = Outages()
         conv.set_header(msg.header, Time(nanoseconds=time.time_ns()).to_msg())
-        msg.robot_ids = sorted(int(i) for i in robot_ids)
+        msg.nodes = sorted(str(n) for n in nodes)
         self._outages_pub.publish(msg)
 
     def monitor_ready(self) -> bool:
