@@ -287,7 +287,8 @@ def compute_metrics(arrays: RunArrays, threshold: float = 1e-3, tracking_bound: 
     # Classes and components, over the run: from t = 0 to the last robot status (the graph's
     # nodes keep publishing while the robots are being stopped; those samples are not the run).
     t_end = float(t[-1]) if len(t) else 0.0
-    use_graph = arrays.graph_complete & (arrays.graph_time >= 0) & (arrays.graph_time <= t_end)
+    # (to 1 ns: the grid's t_end = N dt and a graph's stamp time N / hz differ in the last bit)
+    use_graph = arrays.graph_complete & (arrays.graph_time >= 0) & (arrays.graph_time <= t_end + 1e-9)
     counts = component_counts(arrays.adjacency)
     recomputed = classify_all(arrays.adjacency, form)
     # Statuses from the one held at t = 0 (its time clipped to 0) to the end.

@@ -499,7 +499,14 @@ def _wait_for_recorder(bag: pathlib.Path, ids: list[int], expected: int, group: 
     while time.monotonic() < deadline:
         counts = _recorded_counts(bag)
         if all(counts.get(t, 0) >= expected for t in topics):
-            time.sleep(1.0)                              # one more flush period for the other topics
+            # Tick 0 is announced more than once, so the counts can be reached before the last tick
+            # is written: wait until the bag stops growing (two flush periods without a change).
+            steady = 0
+            while steady < 2 and time.monotonic() < deadline:
+                time.sleep(0.5)
+                now = _recorded_counts(bag)
+                steady = steady + 1 if now == counts else 0
+                counts = now
             return True
         if not any(p.alive() for p in group.processes if node_name(p.name) == 'recorder'):   # a restarted one too
             return False
