@@ -57,8 +57,6 @@ class GraphWatcher:
         self._leader_stamp = conv.StampGuard()
         self._heading: dict[int, float] = {}           # robot -> yaw of its last pose [rad; world]
         self._leader: tuple[float, float, float] | None = None   # last running state: s0, ds0/dt, received
-        self._leader_stamp_ns = 0                      # its stamp [ns]
-        self._graph_stamp_ns: int | None = None        # the last sensing graph's stamp [ns]
         self._taken = 0                                # messages handled (spin drains the queues)
         self._status_subscriptions = []
         for robot_id in robot_ids:
@@ -138,14 +136,12 @@ class GraphWatcher:
             self.leader_start_ns = conv.stamp_nanoseconds(msg.header.stamp)
         if msg.running and self._admit(self._leader_stamp, msg):
             self._leader = (s0, rate, time.monotonic())
-            self._leader_stamp_ns = conv.stamp_nanoseconds(msg.header.stamp)
-            self._output('leader', self._leader_stamp_ns)
+            self._output('leader', conv.stamp_nanoseconds(msg.header.stamp))
 
     def _on_graph(self, msg: SensingGraph) -> None:
         self._hear(names.SENSING_GRAPH)
         if msg.header.frame_id == names.WORLD_FRAME:
-            self._graph_stamp_ns = conv.stamp_nanoseconds(msg.header.stamp)
-            self._output('range_sensor_sim', self._graph_stamp_ns)
+            self._output('range_sensor_sim', conv.stamp_nanoseconds(msg.header.stamp))
 
     def _on_formation_status(self, msg: FormationStatus) -> None:
         if msg.header.frame_id != names.WORLD_FRAME:
@@ -170,7 +166,7 @@ class GraphWatcher:
                   'resume_heading_rad': float(self._heading.get(robot_id, 0.0))}
         if control_hz is None:
             return {'resume_position_m': [float(v) for v in status.position[:dimension]], **values}
-        return {'resume_tick': round(status.stamp_ns * control_hz * 1e-9),
+        return {'resume_tick': _tick(status.stamp_ns, control_hz),
                 'resume_plant_state': self._plant_state[robot_id], **values}
 
     def _output(self, node: str, stamp_ns: int) -> None:
@@ -181,19 +177,24 @@ class GraphWatcher:
         if entry[1] is None:
             entry[1] = stamp_ns
 
+    def _last_tick(self, node: str, control_hz: float) -> int | None:
+        """The tick of ``node``'s last output (None: none yet)."""
+        entry = self._outputs.get(node)
+        return None if entry is None or entry[0] is None else _tick(entry[0], control_hz)
+
     def node_down(self, node: str, control_hz: float) -> int | None:
         """``node`` exited and is being restarted: the tick of its last output (None: none, or a node
         outside the dataflow: the run's clock); its next output is noted (:meth:`node_back_tick`)."""
         entry = self._outputs.get(node)
         if entry is None:
-            return None if self.clock_ns is None else round(self.clock_ns * control_hz * 1e-9)
+            return None if self.clock_ns is None else _tick(self.clock_ns, control_hz)
         entry[1] = None
-        return None if entry[0] is None else round(entry[0] * control_hz * 1e-9)
+        return self._last_tick(node, control_hz)
 
     def node_back_tick(self, node: str, control_hz: float) -> int | None:
         """The tick of ``node``'s first output after its last exit (None: none heard)."""
         entry = self._outputs.get(node)
-        return None if entry is None or entry[1] is None else round(entry[1] * control_hz * 1e-9)
+        return None if entry is None or entry[1] is None else _tick(entry[1], control_hz)
 
     def leader_resume(self, stale_timeout: float, control_hz: float | None = None) -> dict | None:
         """The leader's resume parameters, or None before it ran. Wall time: the s0 the robots
@@ -205,20 +206,18 @@ class GraphWatcher:
             return None
         s0, rate, received = self._leader
         if control_hz is not None:
-            return {'resume_tick': round(self._leader_stamp_ns * control_hz * 1e-9), 'resume_s0': float(s0)}
+            return {'resume_tick': self._last_tick('leader', control_hz), 'resume_s0': float(s0)}
         return {'resume_s0': float(s0 + rate * min(time.monotonic() - received, stale_timeout))}
 
     def sensor_resume(self, control_hz: float) -> dict | None:
         """Lock-step: the tick after the sensor's last sensing graph (the next it senses), or None before one."""
-        if self._graph_stamp_ns is None:
-            return None
-        return {'resume_tick': round(self._graph_stamp_ns * control_hz * 1e-9) + 1}
+        last = self._last_tick('range_sensor_sim', control_hz)
+        return None if last is None else {'resume_tick': last + 1}
 
     def monitor_resume(self, control_hz: float) -> dict | None:
         """Lock-step: the tick of the monitor's last formation status (it resumes after it), or None before one."""
-        if self.latest_status is None:
-            return None
-        return {'resume_after_tick': round(conv.stamp_nanoseconds(self.latest_status.header.stamp) * control_hz * 1e-9)}
+        last = self._last_tick('monitor', control_hz)
+        return None if last is None else {'resume_after_tick': last}
 
     def _on_clock(self, msg: Clock) -> None:
         self.clock_ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
@@ -297,3 +296,8 @@ class GraphWatcher:
         self._executor.shutdown(timeout_sec=1.0)
         self._node.destroy_node()
         rclpy.try_shutdown(context=self._context)
+
+
+def _tick(stamp_ns: int, control_hz: float) -> int:
+    """The lock-step tick of a stamp [ns]."""
+    return round(stamp_ns * control_hz * 1e-9)
