@@ -21,6 +21,7 @@ from formation_ros import conversions as conv
 from formation_ros import names
 
 from .graph_helpers import CONFIG, assert_lockstep_run_equals_batch, processes_mentioning
+from .ports import PortTaken, live_view_port_taken, on_free_port
 
 pytestmark = pytest.mark.integration
 
@@ -71,13 +72,10 @@ def test_robots_killed_in_lockstep_come_back_at_their_tick_and_the_run_equals_th
         assert outage['back_at_tick'] == outage['down_at_tick'] + 1, outage      # the next tick, none skipped
     assert summary['restarts'] == {f'robot_{i}': 1 for i in victims}
     assert_lockstep_run_equals_batch(scenario, run.out, DURATION_S, summary)
-    for robot_id in victims:
-        counts = _statuses_by_tick(run.out / 'bag', robot_id, hz)
-        assert sorted(counts) == list(range(ticks + 1)), robot_id
-        twice = {k: c for k, c in counts.items() if k > 0 and c != 1}
-        assert not twice, f'robot {robot_id}: statuses recorded more than once by tick {twice}'
+    _assert_every_tick_once(run.out / 'bag', scenario, ticks, summary)
     resumed = [p for p in (run.out / 'params').glob('robot_*.restart1.yaml')]
-    assert len(resumed) == len(victims) and all('resume_plant_state' in p.read_text() for p in resumed)
+    assert len(resumed) == len(victims)
+    assert all('resume_plant_state' in p.read_text() and 'resume_dropped_messages' in p.read_text() for p in resumed)
     assert processes_mentioning(str(run.out)) == []
     print(f'\n{name}: outages {[(o["node"], o["down_at_tick"], o["back_at_tick"]) for o in outages]}')
 
@@ -87,13 +85,16 @@ def test_robots_killed_in_lockstep_come_back_at_their_tick_and_the_run_equals_th
 NODE_KINDS = ['range_sensor_sim', 'leader', 'monitor', 'recorder', 'markers']
 
 
-def _assert_every_tick_once(bag, scenario, ticks: int) -> None:
-    """Every robot's status of every tick 1..N is in the bag exactly once, across its files."""
+def _assert_every_tick_once(bag, scenario, ticks: int, summary: dict) -> None:
+    """Every robot's status of every tick 0..N is in the bag, each of 1..N exactly once, across its
+    files; and the summary found nothing unrecovered: no stamped topic repeats or lacks a tick
+    (summary.tick_record), no message lost, no outages overlapping, every tick in lock-step."""
     for robot_id in scenario.ids:
         counts = _statuses_by_tick(bag, int(robot_id), scenario.rates.control_hz)
         assert sorted(counts) == list(range(ticks + 1)), robot_id
         twice = {k: c for k, c in counts.items() if k > 0 and c != 1}
         assert not twice, f'robot {robot_id}: statuses recorded more than once by tick {twice}'
+    assert summary['unrecovered'] == [], summary['unrecovered']
 
 
 @pytest.mark.parametrize('kind', NODE_KINDS)
@@ -113,11 +114,64 @@ def test_each_node_killed_in_lockstep_resumes_its_tick_and_the_run_equals_the_ba
     # Markers publish on the sim clock, which stops at the last tick: one restarted late is not heard.
     assert outages[0]['down_to_s'] is not None or kind == 'markers', outages
     assert_lockstep_run_equals_batch(scenario, run.out, DURATION_S, summary)
-    _assert_every_tick_once(run.out / 'bag', scenario, round(DURATION_S * scenario.rates.control_hz))
+    _assert_every_tick_once(run.out / 'bag', scenario, round(DURATION_S * scenario.rates.control_hz), summary)
     if kind == 'recorder':
         assert len(summary['bag_files']) == 2, summary['bag_files']
     assert processes_mentioning(str(run.out)) == []
     print(f'\n{kind}: outage {outages[0]}')
+
+
+def test_a_robot_host_killed_in_lockstep_resumes_its_robots_at_one_tick_and_the_run_equals_the_batch(
+        tmp_path, background_run):
+    """The robot_host of a hosted mixed team (double integrators, unicycles, single integrators)
+    SIGKILLed at a random tick: it comes back with every robot at the earliest tick of their last
+    statuses (a round it was publishing is stepped again, and the bag keeps it once), and the run
+    equals the batch simulator."""
+    path = CONFIG / 'hexagon_mixed.yaml'
+    scenario = load_scenario(path)
+    options = RunOptions(out_dir=tmp_path / 'run', duration=DURATION_S, respawn=True, quiet=True, hosting='shared',
+                         real_time_factor=2.0)
+    run = background_run(path, options)
+    run.wait_started()
+    time.sleep(random.Random().uniform(0.5, 2.5))    # a random tick (not a wait for an event)
+    run.kill('robot_host')
+    summary = run.join(timeout=300.0)
+
+    outages = summary['outages']
+    assert [o['node'] for o in outages] == ['robot_host'] and outages[0]['signal'] == 'SIGKILL', outages
+    assert 0 < outages[0]['down_at_tick'] < outages[0]['back_at_tick'] <= outages[0]['down_at_tick'] + 1, outages
+    assert_lockstep_run_equals_batch(scenario, run.out, DURATION_S, summary)
+    _assert_every_tick_once(run.out / 'bag', scenario, round(DURATION_S * scenario.rates.control_hz), summary)
+    resumed = (run.out / 'params' / 'robot_host.restart1.yaml').read_text()
+    assert resumed.count('resume_tick') == scenario.size, resumed
+    assert processes_mentioning(str(run.out)) == []
+    print(f'\nrobot_host: outage {outages[0]}')
+
+
+def test_a_live_view_killed_in_lockstep_serves_again_and_the_run_equals_the_batch(tmp_path, background_run):
+    """The live view is outside the dataflow: killed, it is restarted (back once its port serves) and
+    the run is exact."""
+    path = CONFIG / 'triangle_noisy.yaml'
+    scenario = load_scenario(path)
+
+    def attempt(port: int):
+        run = background_run(path, RunOptions(out_dir=tmp_path / f'run-{port}', duration=DURATION_S, respawn=True,
+                                              quiet=True, real_time_factor=2.0, live_port=port))
+        run.wait_started()
+        if live_view_port_taken(run.out / 'logs'):
+            run.wait_ended()
+            raise PortTaken(f'the live view of {run.out} found port {port} taken')
+        return run
+
+    run = on_free_port(attempt)
+    time.sleep(1.0)                                  # the clock runs 1 s of wall time first (not a wait for an event)
+    run.kill('live_view')
+    summary = run.join(timeout=300.0)
+    outages = summary['outages']
+    assert [o['node'] for o in outages] == ['live_view'] and outages[0]['down_to_s'] is not None, outages
+    assert_lockstep_run_equals_batch(scenario, run.out, DURATION_S, summary)
+    _assert_every_tick_once(run.out / 'bag', scenario, round(DURATION_S * scenario.rates.control_hz), summary)
+    assert processes_mentioning(str(run.out)) == []
 
 
 def _wait_back(run, node: str, timeout: float = 60.0) -> None:
@@ -154,6 +208,6 @@ def test_lockstep_chaos_run_kills_every_node_kind_in_turn_and_still_equals_the_b
     assert [o['node'] for o in outages] == victims, outages
     assert all(o['signal'] == 'SIGKILL' and o['down_to_s'] is not None for o in outages), outages
     assert_lockstep_run_equals_batch(scenario, run.out, duration, summary)
-    _assert_every_tick_once(run.out / 'bag', scenario, round(duration * scenario.rates.control_hz))
+    _assert_every_tick_once(run.out / 'bag', scenario, round(duration * scenario.rates.control_hz), summary)
     assert processes_mentioning(str(run.out)) == []
     print(f'\nchaos: {[(o["node"], o["down_at_tick"], o["back_at_tick"]) for o in outages]}')

@@ -20,11 +20,11 @@ ROBOT = dict(robot_id=0, initial_position=[0.0, 0.0], control_rate_hz=20.0, path
              leader_distance=0.0, plant_model='unicycle', tracking_gain=2.0, max_speed=1.0, stale_timeout=1.0)
 
 
-def test_respawn_in_lockstep_needs_robot_processes_and_sane_bounds(tmp_path):
-    assert check_options(HEX, RunOptions(out_dir=tmp_path, clock='wall', respawn=True)) == HEX.duration
-    assert check_options(HEX, RunOptions(out_dir=tmp_path, respawn=True)) == HEX.duration
-    with pytest.raises(ValueError, match='respawn in lock-step needs --hosting process'):
-        check_options(HEX, RunOptions(out_dir=tmp_path, respawn=True, hosting='shared'))
+def test_respawn_runs_on_either_clock_and_hosting_with_sane_bounds(tmp_path):
+    for clock in ('wall', 'lockstep'):
+        for hosting in ('process', 'shared'):
+            assert check_options(HEX, RunOptions(out_dir=tmp_path, clock=clock, hosting=hosting,
+                                                 respawn=True)) == HEX.duration
     for bad, field in ((dict(respawn_backoff=-1.0), 'respawn_backoff'), (dict(respawn_backoff=math.nan), 'respawn_backoff'),
                        (dict(max_restarts=0), 'max_restarts'), (dict(max_restarts=1.5), 'max_restarts')):
         with pytest.raises(ValueError, match=field):
@@ -51,6 +51,8 @@ def test_robot_resume_state_overrides_the_start():
      'resume_plant_state must be 4 finite numbers'),
     (dict(resume_tick=-2, clock_mode='lockstep'), 'resume_tick must be >= 0'),
     (dict(resume_reference=[1.0, 1.0], resume_heading=math.inf), 'resume_heading_rad'),
+    (dict(resume_dropped_messages=-1), 'resume_dropped_messages must be >= 0'),
+    (dict(resume_safety_infeasible_ticks=-3), 'resume_safety_infeasible_ticks must be >= 0'),
 ])
 def test_robot_resume_state_is_checked(bad, field):
     with pytest.raises(ConfigError, match=field):
@@ -63,13 +65,14 @@ def test_a_lockstep_robot_resumes_its_tick_and_full_plant_state():
     from robot_agent.robot import Robot
 
     cfg = RobotAgentConfig(**ROBOT, clock_mode='lockstep', resume_tick=40, resume_plant_state=[1.0, 2.0, 0.5, 0.3],
-                           resume_reference=[0.5, 0.25])
+                           resume_reference=[0.5, 0.25], resume_safety_infeasible_ticks=3)
     robot = Robot(cfg, clock=lambda: 0)
     assert robot.inbox.k == 40 and robot.announce() is None
     assert robot.base.state.tolist() == [1.0, 2.0, 0.5, 0.3] and robot.base.heading == 0.5
     assert robot.ref_tilde.tolist() == [0.5, 0.25, 0.0]
     report = robot.lockstep_report(0)
     assert report.plant_state.tolist() == [1.0, 2.0, 0.5, 0.3] and report.stamp_ns == 2_000_000_000
+    assert report.safety_infeasible == 3                                     # the count goes on, not from 0
 
 
 def test_leader_resume_s0():

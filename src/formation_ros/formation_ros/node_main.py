@@ -219,12 +219,13 @@ class LogThrottle:
 class DropCounter:
     """The bad inputs a node dropped: ``drops(what, exc)`` counts one and logs ``dropped WHAT (N so
     far): REASON`` at most every 5 s (a flood of bad messages must not flood the log, nor cost a
-    stack walk each: :class:`LogThrottle`); ``count`` is the total (a robot reports it in its status)."""
+    stack walk each: :class:`LogThrottle`); ``count`` is the total (a robot reports it in its status),
+    from ``start`` (a restarted robot continues its last status' count)."""
 
-    def __init__(self, node: Node) -> None:
+    def __init__(self, node: Node, start: int = 0) -> None:
         self._logger = node.get_logger()
         self._throttle = LogThrottle()
-        self.count = 0
+        self.count = int(start)
 
     def __call__(self, what: str, exc: Exception) -> None:
         self.count += 1

@@ -55,7 +55,7 @@ class SimulatedBase:
         self._planar = config.initial_position.shape[0] == 2
         self._safe_step: BarrierStep | None = None      # wall time, with the barrier: the filtered motion
         self.barrier_step: BarrierStep | None = None    # what the barrier did in the last step
-        self.infeasible_steps = 0                       # steps in which the barrier found no safe command
+        self.infeasible_steps = config.resume_safety_infeasible_ticks   # steps the barrier found no safe command in
 
     def position(self) -> np.ndarray:
         """x_i (3,) [m; world] of the state."""

@@ -80,6 +80,8 @@ class RobotAgentConfig:
     resume_heading: float = 0.0                # a restarted robot (simulated plant): its heading [rad; world]
     resume_tick: int = -1                      # lock-step: a restarted robot's tick k (its last status'; -1: none)
     resume_plant_state: tuple[float, ...] = () # lock-step: its plant's state at tick k (RobotStatus.plant_state)
+    resume_dropped_messages: int = 0           # a restarted robot: its status' count of dropped inputs, continued
+    resume_safety_infeasible_ticks: int = 0    # a restarted robot: its status' count of infeasible barrier steps
     step_trigger: str = 'neighbours'           # wall time: what steps the robot, its neighbour set or its timer
     publish_reference: bool = False            # also publish x_id on ``reference`` (PoseStamped, for RViz)
     safety_radius: float = 0.0                 # the collision barrier's D [m]; 0: off (formation_core.safety)
@@ -184,6 +186,10 @@ class RobotAgentConfig:
                               f'got a position {list(self.resume_position)} and no reference')
         if not math.isfinite(self.resume_heading):
             raise ConfigError(f'resume_heading_rad must be finite, got {self.resume_heading}')
+        for name, value in (('resume_dropped_messages', self.resume_dropped_messages),
+                            ('resume_safety_infeasible_ticks', self.resume_safety_infeasible_ticks)):
+            if value < 0:
+                raise ConfigError(f'{name} must be >= 0 (a count), got {value}')
         if self.clock_mode == 'lockstep':
             self._check_lockstep_resume(dimension)
         elif self.resume_tick >= 0 or self.resume_plant_state:

@@ -46,7 +46,8 @@ from formation_core.agent import AgentStep, agent_step
 from formation_ros import conversions as conv
 from formation_ros import names
 from formation_ros.node_main import DropCounter, ParameterReader, spin_nodes
-from formation_ros.lockstep import Ticks
+from formation_ros.lockstep import StallWatch, Ticks
+from formation_ros.subscriptions import renew_history_subscriptions
 from formation_ros.qos import input_qos, stream_qos
 
 from .config import HostConfig, RobotAgentConfig, robot_parameters
@@ -165,7 +166,11 @@ class RobotHostNode(Node):
             self._ticks = Ticks(self.robots[0].config.control_rate_hz if self.robots else 1.0)
             self.create_subscription(NeighbourSets, names.NEIGHBOUR_SETS, self._on_sets_lockstep, qos)
             self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader_lockstep, qos)
-            self._hello = self.create_timer(0.5, self._announce_states, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            wall = Clock(clock_type=ClockType.STEADY_TIME)
+            self._hello = self.create_timer(0.5, self._announce_states, clock=wall)
+            if any(node.config.resume_tick >= 0 for node in self.robots):   # restarted: see RobotAgentNode
+                stall = StallWatch()
+                self.create_timer(0.5, lambda: self._check_stall(stall, wall), clock=wall)
         else:
             period = min(1.0 / node.config.control_rate_hz for node in self.robots) if self.robots else 1.0
             self.create_subscription(NeighbourSets, names.NEIGHBOUR_SETS, self._on_sets, qos)
@@ -221,6 +226,12 @@ class RobotHostNode(Node):
     @staticmethod
     def _finish_lockstep(node: RobotAgentNode, inputs: tuple, stamps: np.ndarray, step: AgentStep) -> None:
         node.publish(node.robot.lockstep_end(inputs, stamps, step))
+
+    def _check_stall(self, stall: StallWatch, wall: Clock) -> None:
+        tick = min(node.robot.inbox.k for node in self.robots)
+        if stall.due(wall.now().nanoseconds * 1e-9, tick):
+            self.get_logger().warning(f'restarted, still at tick {tick}: subscribing again to '
+                                      f'{renew_history_subscriptions(self)} inputs (their history anew)')
 
     def _announce_states(self) -> None:
         """Until the run starts: the robots' states of t_0 (each robot node announces its own too)."""

@@ -46,7 +46,7 @@ class RobotAgentNode(Node):
     def __init__(self, node_name: str = 'robot_agent', *, hosted: bool = False, **kwargs) -> None:
         super().__init__(node_name, **kwargs)
         self.config = cfg = read_config(ParameterReader(self))
-        self.drops = DropCounter(self)                 # invalid inputs, reported in every status
+        self.drops = DropCounter(self, cfg.resume_dropped_messages)   # invalid inputs, reported in every status
         self._throttle = LogThrottle()
         self.robot = Robot(cfg, clock=lambda: self.get_clock().now().nanoseconds, warn=self._warn)
         self._lockstep = cfg.clock_mode == 'lockstep'

@@ -113,4 +113,9 @@ def read_config(p: ParameterReader) -> RobotAgentConfig:
         resume_plant_state=p.optional_array(
             'resume_plant_state', T.DOUBLE_ARRAY, 'a restarted robot with resume_tick: its plant\'s state at that '
             'tick (RobotStatus.plant_state)'),
+        resume_dropped_messages=p.get('resume_dropped_messages', 0, 'a restarted robot: the dropped_messages of its '
+                                      'last status, which its count continues', low=0),
+        resume_safety_infeasible_ticks=p.get('resume_safety_infeasible_ticks', 0, 'a restarted robot: the '
+                                             'safety_infeasible_ticks of its last status, which its count continues',
+                                             low=0),
     )

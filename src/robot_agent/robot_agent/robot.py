@@ -325,4 +325,4 @@ def _barrier_fields(report: Report, base, barrier=None) -> None:
     barrier = base.barrier_step if barrier is None else barrier
     if barrier is not None:
         report.safety_active, report.closest_sensed = bool(barrier.changed[0]), float(barrier.closest[0])
-        report.safety_infeasible = base.infeasible_steps
+    report.safety_infeasible = base.infeasible_steps

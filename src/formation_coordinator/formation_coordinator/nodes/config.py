@@ -149,10 +149,13 @@ class RecorderConfig:
     discovery_period_s: float = 0.5
     flush_period_s: float = 0.5  # data lost on SIGKILL is at most this much [s]
     append: bool = False         # continue the bag already in output_dir in a new file
+    clock_mode: str = 'wall'     # 'lockstep': a stamped message whose stamp its topic holds already is dropped
 
     def __post_init__(self) -> None:
         if not self.output_dir:
             raise ConfigError('output_dir must be a directory path, got an empty string')
+        if self.clock_mode not in ('wall', 'lockstep'):
+            raise ConfigError(f"clock_mode must be 'wall' or 'lockstep', got {self.clock_mode!r}")
         from formation_bag import BagError, check_output   # the recorder's own: the live nodes load no bag code
         try:
             check_output(self.output_dir, self.append)

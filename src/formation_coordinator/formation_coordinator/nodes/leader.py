@@ -159,7 +159,8 @@ class LeaderNode(Node):
         self._wall_start: float | None = None          # wall time [s] of t_0, for the pacing
         self._late_ticks = 0
         self._pace_timer = None
-        self._clock_pub = self.create_publisher(ClockMsg, names.CLOCK, 10)
+        # Every tick's /clock in the writer's history too, so a restarted recorder records what it missed.
+        self._clock_pub = self.create_publisher(ClockMsg, names.CLOCK, stream_qos('lockstep'))
         if resumed:                                    # the statuses of t_j come from their writers' history
             self._waiting_since = self._wall_now()
             self._wall_start = self._wall_now() - (self._ticks.time(self._k) / self._rtf if self._rtf > 0 else 0.0)

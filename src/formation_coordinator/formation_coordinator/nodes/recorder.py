@@ -9,7 +9,10 @@ busy recorder does not delay the bag's times. Under ``use_sim_time``, or when th
 no receive timestamp (0), the log time is the node clock's now, as in rosbag2. A topic
 whose publishers are all transient local (the graph's wall-time streams, formation_ros.qos) is
 subscribed transient local, so a writer that the recorder discovers late (a restarted robot)
-still delivers what it published before the match, up to its history depth.
+still delivers what it published before the match, up to its history depth. With ``clock_mode``
+``lockstep`` a message whose stamp (the first field of a stamped type, :func:`stamped`) its topic
+holds already is a tick that a restarted writer sent again: dropped (``repeated``), so the bag holds
+each tick's message once; the announcements of t_0 (stamp 0) before the start are all kept.
 Each type's ``ros2msg`` schema is :func:`formation_bag.message_definition` (its ``.msg`` text
 from the ament index followed by its dependencies in rosbag2's format), so the bag is
 self-describing (rosbags, Foxglove). The ``offered_qos_profiles`` are the publishers' QoS at
@@ -153,10 +156,15 @@ class TopicCounts:
     message_lost: int = 0           # total_count_change of the message_lost events
     no_sequence: int = 0            # samples without a publication sequence number (an RMW without them)
     already_recorded: int = 0       # history samples a restarted recorder dropped (in the bag already)
+    repeated: int = 0               # lock-step: samples of a tick the topic holds already, dropped (a restarted writer's)
     resubscribed: int = 0           # times the subscription was made again, silent (RecorderNode._resubscribe_silent)
 
-    def received(self, seq: int | None) -> None:
-        self.recorded += 1
+    def received(self, seq: int | None, repeated: bool = False) -> None:
+        """A sample with publication sequence number ``seq`` came: written, or dropped as ``repeated``."""
+        if repeated:
+            self.repeated += 1
+        else:
+            self.recorded += 1
         if seq is None or seq <= 0:
             self.no_sequence += 1
         elif self.last is None or seq <= self.last:       # the first sample, or a new publisher
@@ -174,10 +182,10 @@ class TopicCounts:
 
     def as_dict(self, in_bag: int) -> dict:
         published = self.published
-        gaps = None if published is None else published - self.recorded
+        gaps = None if published is None else published - self.recorded - self.repeated
         return {'published': published, 'recorded': self.recorded, 'gaps': gaps, 'message_lost': self.message_lost,
                 'lost': max(gaps or 0, self.message_lost), 'in_bag': in_bag, 'already_recorded': self.already_recorded,
-                'resubscribed': self.resubscribed,
+                'repeated': self.repeated, 'resubscribed': self.resubscribed,
                 'sequence': {'first': self.first, 'last': self.last, 'published_before': self.published_before,
                              'without': self.no_sequence, 'several_publishers': self.several_publishers}}
 
@@ -194,6 +202,7 @@ class TopicCounts:
             return counts
         counts.recorded = int(previous.get('recorded', 0))
         counts.message_lost = int(previous.get('message_lost', 0))
+        counts.repeated = int(previous.get('repeated', 0))
         counts.first, counts.last = seq.get('first'), seq.get('last')
         extra = max(0, int(in_bag or 0) - counts.recorded)
         if counts.last is not None and extra:
@@ -203,6 +212,22 @@ class TopicCounts:
         counts.no_sequence = int(seq.get('without', 0))
         counts.several_publishers = several_publishers or bool(seq.get('several_publishers'))
         return counts
+
+
+# --- lock-step: each tick once --------------------------------------------------------------------
+
+#: Where a stamped message's stamp lies in its CDR bytes: after the 4-byte encapsulation header, the
+#: seconds and nanoseconds of its first field (std_msgs/Header's stamp, or rosgraph_msgs/Clock's clock).
+STAMP_BYTES = slice(4, 12)
+#: t_0: the nodes announce their state of t_0 until the run starts (WAITING, then READY), all kept.
+START_STAMP = bytes(8)
+
+
+def stamped(msg_class) -> bool:
+    """The message type starts with a stamp (a std_msgs/Header or a builtin_interfaces/Time): in a
+    lock-step run each of its stamps is one tick's message."""
+    fields = list(msg_class.get_fields_and_field_types().values())
+    return bool(fields) and fields[0] in ('std_msgs/Header', 'builtin_interfaces/Time')
 
 
 # --- silent subscriptions -------------------------------------------------------------------------
@@ -273,6 +298,7 @@ class _Recording:
     qos: QoSProfile
     recorded_until: int | None       # append: the publish time of the topic's last message in the bag [ns]
     silence: SilenceWatch | None     # None: not watched (a volatile subscription gets no history)
+    stamps: set[bytes] | None = None  # lock-step, a stamped type: the stamps recorded (their CDR bytes)
     subscription: Subscription | None = None
 
 
@@ -300,6 +326,9 @@ class RecorderNode(Node):
             append=p.get('append', False,
                          'continue the bag a previous (killed) recorder left in output_dir: a new MCAP file, '
                          'the earlier ones repaired and listed, counts cumulative'),
+            clock_mode=p.get('clock_mode', RecorderConfig.clock_mode,
+                             "'lockstep': a message whose header stamp its topic holds already (a tick a restarted "
+                             "writer sends again) is dropped, so the bag holds each tick's once"),
         )
         try:
             self.bag = Rosbag2McapWriter(cfg.output_dir, library='formation_coordinator recorder', append=cfg.append)
@@ -358,7 +387,7 @@ class RecorderNode(Node):
             # the writers hold, while a volatile one would lose what came between the two.
             watch = SilenceWatch(time.monotonic()) if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL else None
             recording = _Recording(entry, counts, msg_class, qos, entry.last_publish_ns if self.config.append else None,
-                                   watch)
+                                   watch, set() if self.config.clock_mode == 'lockstep' and stamped(msg_class) else None)
             self._recordings[topic] = recording
             self._subscribe(recording)
             self.get_logger().info(f'recording {topic} ({msgtype}, {len(offered)} publisher(s))')
@@ -383,7 +412,7 @@ class RecorderNode(Node):
             if rec.recorded_until is not None and sent is not None and sent <= rec.recorded_until:
                 rec.counts.already_recorded += 1          # history the killed recorder wrote
                 return
-            self._on_message(rec.entry, rec.counts, data, info, sent)
+            self._on_message(rec, data, info, sent)
         rec.subscription = self.create_subscription(
             rec.msg_class, rec.entry.name, on_message, rec.qos, raw=True,
             event_callbacks=SubscriptionEventCallbacks(message_lost=on_lost))
@@ -412,15 +441,21 @@ class RecorderNode(Node):
             self.get_logger().debug(f'{rec.entry.name}: no message {silent_s:.1f} s after matching its publisher(s): '
                                     f'subscribing again (attempt {rec.silence.attempts} of {RESUBSCRIBE_ATTEMPTS})')
 
-    def _on_message(self, topic: BagTopic, counts: TopicCounts, data: bytes, info: dict, sent: int | None) -> None:
+    def _on_message(self, rec: _Recording, data: bytes, info: dict, sent: int | None) -> None:
+        seq = info.get('publication_sequence_number')
+        if rec.stamps is not None and (stamp := bytes(data[STAMP_BYTES])) != START_STAMP:
+            if stamp in rec.stamps:
+                rec.counts.received(seq, repeated=True)
+                return
+            rec.stamps.add(stamp)
         received = 0 if self._node_clock_log_time else info.get('received_timestamp', 0)
         if received <= 0:
             received = self.get_clock().now().nanoseconds
         with self._bag_lock:
             if self._bag_closed:
                 return                                 # after the stop watchdog closed the bag
-            self.bag.write(topic, received, data, publish_time_ns=sent or received)
-            counts.received(info.get('publication_sequence_number'))
+            self.bag.write(rec.entry, received, data, publish_time_ns=sent or received)
+            rec.counts.received(seq)
 
     def loss_counts(self) -> dict[str, dict]:
         """``{topic: {published, recorded, gaps, message_lost, lost, in_bag}}`` of every subscribed topic."""

@@ -124,9 +124,6 @@ def check_options(scenario: Scenario, options: RunOptions) -> float:
     if options.clock == 'lockstep':
         if options.external_robots:
             raise ValueError('external robots run on wall time: use --clock wall')
-        if options.respawn and options.hosting != 'process':
-            raise ValueError('respawn in lock-step needs --hosting process (a restarted robot host does not resume '
-                             'its robots\' ticks yet): use --hosting process, or --clock wall; see docs/faults.md')
         rates = scenario.rates
         for name in ('leader_hz', 'sensor_hz'):
             if getattr(rates, name) != rates.control_hz:

@@ -35,7 +35,7 @@ from ..progress import Progress, progress_mode
 from .options import MAX_BACKOFF, RunFailed, RunOptions, check_options, not_lockstep_ticks
 from .processes import (DomainLease, ManagedProcess, ProcessGroup, dds_environment, find_executable, lease_domain,
                         signals_deferred, terminate_as_interrupt)
-from .summary import summarize_run
+from .summary import summarize_run, tick_record, unrecovered
 from .watcher import GraphWatcher
 
 
@@ -281,7 +281,8 @@ def _run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domai
             bag_files_before[0] = _bag_files(out / 'bag')
             return {'append': True}
         start_node('recorder', 'formation_coordinator', 'recorder', {'output_dir': str(out / 'bag'),
-                                                                      'use_sim_time': False}, recorder_resume)
+                                                                      'use_sim_time': False,
+                                                                      'clock_mode': options.clock}, recorder_resume)
         back['recorder'] = lambda since: _bag_files(out / 'bag') > bag_files_before[0]
         local_ids = [i for i in ids if i not in options.external_robots]
         # A robot_host steps its robots from /formation/neighbour_sets (which the sensor then
@@ -314,9 +315,9 @@ def _run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domai
                 return []
             watcher.spin(0.05)                        # what the robot published before its exit, all of it
             entries = {}
+            at_tick = watcher.host_resume_tick(hz) if lockstep and name == 'robot_host' else None
             for robot_id in robot_ids:
-                values = watcher.robot_resume(robot_id, scenario.dimension,
-                                              scenario.rates.control_hz if lockstep else None)
+                values = watcher.robot_resume(robot_id, scenario.dimension, hz if lockstep else None, at_tick)
                 if values is not None:
                     entries[f'{names.robot_namespace(robot_id)}/robot_agent'] = {'ros__parameters': values}
             if not entries:
@@ -349,7 +350,7 @@ def _run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domai
             back['robot_host'] = robots_heard(local_ids)
 
         watcher = GraphWatcher(lease.domain_id, options.discovery_range, ids, keep_state=options.respawn,
-                               markers=options.markers, status_history=lockstep and options.respawn)
+                               markers=options.markers, status_history=lockstep and options.respawn, hosted_ids=hosted)
         supervisor.clock = lambda: None if watcher.clock_ns is None else watcher.clock_ns * 1e-9
         if lockstep:                                  # the dataflow waits for a node that is down
             def node_ticks(which: str, node: str) -> int | None:
@@ -467,6 +468,10 @@ def _run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domai
         summary.update(timing)
         summary['ticks'] = ticks
         summary['not_lockstep_ticks'] = not_lockstep_ticks(out / 'logs')
+        if options.respawn:
+            summary['unrecovered'] = unrecovered(summary['outages'], summary['not_lockstep_ticks'],
+                                                 summary.get('recorder_counts'),
+                                                 tick_record(out / 'bag', scenario.rates.control_hz))
     (out / 'summary.json').write_text(json.dumps(summary, indent=2) + '\n')
     if bad:
         _log(options, f'warning: processes ended abnormally at stop (killed after the grace period): {bad}')

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import json
+import math
 import pathlib
 
 import numpy as np
 
 from formation_analysis.arrays import AnalysisError, load_run
 from formation_analysis.metrics import compute_metrics
-from formation_bag import file_gaps, file_spans, read_bag, topic_counts
+from formation_bag import file_gaps, file_spans, iter_raw_messages, read_bag, topic_counts
 from formation_core.scenario import Scenario
 from formation_ros import names
 from formation_ros.codes import CLASS_UNKNOWN, class_label
@@ -51,6 +52,71 @@ def recorder_loss(bag_dir) -> dict:
     return {'messages_published': sum(c['published'] or 0 for c in per_topic.values()),
             'messages_lost': sum(c['lost'] or 0 for c in per_topic.values()),
             'recorder_counts': per_topic}
+
+
+#: Lock-step topics that are not one message per tick (commands, the runner's own, the markers').
+UNTICKED_TOPICS = frozenset({names.START, names.OUTAGES, names.MARKERS, '/rosout', '/parameter_events'})
+
+
+def tick_record(bag_dir, control_hz: float) -> dict[str, dict[str, list[int]]]:
+    """A lock-step bag's ticks per stamped topic (a header, or /clock's time, first): ``repeated``,
+    the ticks it holds more than once, and ``missing``, the ticks it lacks between its first and
+    its last one on the topic's own grid (every tick, or every second for a monitor at half rate).
+    The stamps of t_0 (the announcements before the start) are left out; only topics with a
+    repeated or missing tick are listed."""
+    ticks: dict[str, list[int]] = {}
+    for topic, _, _, data in iter_raw_messages(bag_dir):
+        if topic in UNTICKED_TOPICS or len(data) < 12:
+            continue
+        order = 'little' if data[1] & 1 else 'big'      # the CDR encapsulation: 0x0001 little endian
+        sec, nanosec = int.from_bytes(data[4:8], order, signed=True), int.from_bytes(data[8:12], order)
+        k = round((sec * 1_000_000_000 + nanosec) * control_hz * 1e-9)
+        if k > 0:
+            ticks.setdefault(topic, []).append(k)
+    record = {}
+    for topic, seen in sorted(ticks.items()):
+        values, counts = np.unique(np.array(seen), return_counts=True)
+        step = int(np.diff(values).min()) if values.size > 1 else 1
+        grid = np.arange(values[0], values[-1] + 1, step)
+        entry = {'repeated': values[counts > 1].tolist(), 'missing': np.setdiff1d(grid, values).tolist()}
+        if entry['repeated'] or entry['missing']:
+            record[topic] = entry
+    return record
+
+
+def _dataflow_role(node: str) -> str | None:
+    """The node's part of the lock-step dataflow (the robots read the sensor and the leader, which
+    read the robots): a writer and its reader down at once may lose a tick (docs/faults.md); two
+    robots, or a node outside the dataflow, do not."""
+    if node in ('leader', 'range_sensor_sim'):
+        return node
+    return 'robots' if node.startswith('robot_') else None
+
+
+def unrecovered(outages: list[dict], not_lockstep: list[dict], loss: dict | None,
+                ticks: dict[str, dict[str, list[int]]]) -> list[dict]:
+    """What a lock-step run with restarts did not recover exactly (docs/faults.md), one entry per
+    kind, from the run's ``outages``, its ``not_lockstep_ticks``, the recorder's per-topic counts
+    (:func:`recorder_loss`) and the bag's :func:`tick_record`; empty when the run is exact."""
+    found = []
+    down = [o for o in outages if _dataflow_role(o['node'])]
+    overlaps = [[a['node'], b['node']] for i, a in enumerate(down) for b in down[i + 1:]
+                if _dataflow_role(a['node']) != _dataflow_role(b['node']) and b['down_from_s'] is not None and a['down_from_s'] is not None
+                and b['down_from_s'] < (math.inf if a['down_to_s'] is None else a['down_to_s'])
+                and a['down_from_s'] < (math.inf if b['down_to_s'] is None else b['down_to_s'])]
+    if overlaps:
+        found.append({'event': 'outages overlapped', 'nodes': overlaps,
+                      'why': 'a tick that only a killed writer held is lost with it'})
+    if not_lockstep:
+        found.append({'event': 'ticks not in lock-step', 'ticks': sorted({e['tick'] for e in not_lockstep})})
+    lost = {t: c['lost'] for t, c in (loss or {}).items() if c.get('lost')}
+    if lost:
+        found.append({'event': 'messages lost', 'topics': lost})
+    for kind in ('repeated', 'missing'):
+        topics = {t: e[kind] for t, e in ticks.items() if e[kind]}
+        if topics:
+            found.append({'event': f'ticks {kind} in the bag', 'topics': topics})
+    return found
 
 
 def summarize_run(bag_dir, scenario: Scenario, duration: float) -> dict:
@@ -112,6 +178,8 @@ def format_summary(summary: dict) -> str:
             lines.append(f"s0: {summary['s0_start']:.3f} -> {summary['s0_end']:.3f} "
                          f"(travelled {summary['s0_travelled']:.3f})")
     lines.append(f"messages recorded: {summary['messages_recorded']} on {len(summary['message_counts'])} topics")
+    if summary.get('unrecovered'):
+        lines.append('not recovered exactly (docs/faults.md): ' + '; '.join(e['event'] for e in summary['unrecovered']))
     if summary.get('bag_file_gaps_s'):
         lines.append(f"bag: {len(summary['bag_files'])} files (the recorder was restarted); not recorded between "
                      f"them: {', '.join(f'{g:g} s' for g in summary['bag_file_gaps_s'])}")

@@ -39,7 +39,7 @@ class GraphWatcher:
     """
 
     def __init__(self, domain_id: int, discovery_range: str, robot_ids: list[int], keep_state: bool = False,
-                 markers: bool = False, status_history: bool = False) -> None:
+                 markers: bool = False, status_history: bool = False, hosted_ids: tuple[int, ...] = ()) -> None:
         os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = discovery_range
         self._context = Context()
         rclpy.init(context=self._context, domain_id=domain_id, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
@@ -49,8 +49,9 @@ class GraphWatcher:
         self._state: dict[int, int] = {i: -1 for i in robot_ids}
         self.latest_status: FormationStatus | None = None
         self._heard: dict[str, float] = {}             # topic -> last receive time [s; time.monotonic]
-        self._last_status: dict[int, conv.StatusArrays] = {}
-        self._plant_state: dict[int, list[float]] = {}  # robot -> RobotStatus.plant_state of its last status
+        # robot -> its last few tracking or holding statuses: [(status, RobotStatus.plant_state, its counts)]
+        self._recent: dict[int, list[tuple[conv.StatusArrays, list[float], dict]]] = {}
+        self._hosted = tuple(int(i) for i in hosted_ids)   # the robots of the robot_host node
         # node -> (stamp [ns] of its last output, of its first output after its exit: None until one came)
         self._outputs: dict[str, list] = {}
         self._status_stamps = {i: conv.StampGuard() for i in robot_ids}   # of the resume sources
@@ -117,8 +118,11 @@ class GraphWatcher:
         self._state[robot_id] = status.state
         self._hear(names.robot_topic(robot_id, names.STATUS))
         if status.state in (codes.STATE_TRACKING, codes.STATE_HOLDING) and self._admit(self._status_stamps[robot_id], msg):
-            self._last_status[robot_id] = status
-            self._plant_state[robot_id] = [float(v) for v in msg.plant_state]
+            recent = self._recent.setdefault(robot_id, [])
+            recent.append((status, [float(v) for v in msg.plant_state],
+                           {'resume_dropped_messages': int(msg.dropped_messages),
+                            'resume_safety_infeasible_ticks': int(msg.safety_infeasible_ticks)}))
+            del recent[:-RECENT_STATUSES]
 
     def _on_pose(self, robot_id: int, msg: PoseStamped) -> None:
         q = msg.pose.orientation
@@ -154,20 +158,33 @@ class GraphWatcher:
         """A message on ``topic`` (one the watcher subscribes to) came after ``since`` [s; time.monotonic]."""
         return self._heard.get(topic, -math.inf) > since
 
-    def robot_resume(self, robot_id: int, dimension: int, control_hz: float | None = None) -> dict | None:
+    def robot_resume(self, robot_id: int, dimension: int, control_hz: float | None = None,
+                     at_tick: int | None = None) -> dict | None:
         """The resume parameters of robot ``robot_id`` (``dimension`` coordinates) from its last tracking
         or holding status and the heading of its last pose, or None before it ever tracked (a restart
-        then starts it afresh). Lock-step (``control_hz`` given): the tick of that status and its
-        plant state, which the robot resumes exactly; wall time: its position."""
-        status = self._last_status.get(robot_id)
-        if status is None:
+        then starts it afresh). Lock-step (``control_hz`` given): the tick of that status (or of its
+        status of ``at_tick``, when it has it), its plant state and its counts, which the robot resumes
+        exactly; wall time: its position and counts."""
+        recent = self._recent.get(robot_id)
+        if not recent:
             return None
+        status, plant_state, counts = recent[-1]
+        if control_hz is not None and at_tick is not None:
+            status, plant_state, counts = next((r for r in recent if _tick(r[0].stamp_ns, control_hz) == at_tick),
+                                               recent[-1])
         values = {'resume_reference_m': [float(v) for v in status.reference_relative[:dimension]],
                   'resume_heading_rad': float(self._heading.get(robot_id, 0.0))}
         if control_hz is None:
-            return {'resume_position_m': [float(v) for v in status.position[:dimension]], **values}
-        return {'resume_tick': _tick(status.stamp_ns, control_hz),
-                'resume_plant_state': self._plant_state[robot_id], **values}
+            return {'resume_position_m': [float(v) for v in status.position[:dimension]], **values, **counts}
+        return {'resume_tick': _tick(status.stamp_ns, control_hz), 'resume_plant_state': plant_state, **values,
+                **counts}
+
+    def host_resume_tick(self, control_hz: float) -> int | None:
+        """Lock-step: the tick a restarted robot_host resumes, the earliest of its robots' last
+        statuses' (a host killed while it published a round's statuses resumes every robot at the
+        round before, and steps the round once more), or None before they tracked."""
+        ticks = [_tick(self._recent[i][-1][0].stamp_ns, control_hz) for i in self._hosted if self._recent.get(i)]
+        return min(ticks) if ticks else None
 
     def _output(self, node: str, stamp_ns: int) -> None:
         """A tick's output of ``node`` (a robot's status, the leader's state, the sensor's graph, the
@@ -182,19 +199,28 @@ class GraphWatcher:
         entry = self._outputs.get(node)
         return None if entry is None or entry[0] is None else _tick(entry[0], control_hz)
 
+    def _members(self, node: str) -> list[str]:
+        """The output records that make ``node``'s: the robot_host's are its robots'."""
+        return [f'robot_{i}' for i in self._hosted] if node == 'robot_host' else [node]
+
     def node_down(self, node: str, control_hz: float) -> int | None:
-        """``node`` exited and is being restarted: the tick of its last output (None: none, or a node
-        outside the dataflow: the run's clock); its next output is noted (:meth:`node_back_tick`)."""
-        entry = self._outputs.get(node)
-        if entry is None:
+        """``node`` exited and is being restarted: the tick of its last output (the earliest of a
+        robot_host's robots'; None: none, or a node outside the dataflow: the run's clock); its next
+        output is noted (:meth:`node_back_tick`)."""
+        entries = [self._outputs.get(m) for m in self._members(node)]
+        if any(e is None for e in entries):
             return None if self.clock_ns is None else _tick(self.clock_ns, control_hz)
-        entry[1] = None
-        return self._last_tick(node, control_hz)
+        for entry in entries:
+            entry[1] = None
+        return min(_tick(e[0], control_hz) for e in entries)
 
     def node_back_tick(self, node: str, control_hz: float) -> int | None:
-        """The tick of ``node``'s first output after its last exit (None: none heard)."""
-        entry = self._outputs.get(node)
-        return None if entry is None or entry[1] is None else _tick(entry[1], control_hz)
+        """The tick of ``node``'s first output after its last exit (the earliest of a robot_host's
+        robots'; None: none heard)."""
+        entries = [self._outputs.get(m) for m in self._members(node)]
+        if any(e is None or e[1] is None for e in entries):
+            return None
+        return min(_tick(e[1], control_hz) for e in entries)
 
     def leader_resume(self, stale_timeout: float, control_hz: float | None = None) -> dict | None:
         """The leader's resume parameters, or None before it ran. Wall time: the s0 the robots
@@ -296,6 +322,10 @@ class GraphWatcher:
         self._executor.shutdown(timeout_sec=1.0)
         self._node.destroy_node()
         rclpy.try_shutdown(context=self._context)
+
+
+#: Statuses kept per robot for a restart (a robot_host resumes its robots at a common tick).
+RECENT_STATUSES = 4
 
 
 def _tick(stamp_ns: int, control_hz: float) -> int:
