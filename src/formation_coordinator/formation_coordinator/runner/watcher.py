@@ -266,9 +266,11 @@ class GraphWatcher:
         self._start_pub.publish(Empty())
 
     def send_outages(self, nodes) -> None:
-        """The nodes down until restarted (``/formation/outages``, latched)."""
+        """The nodes down until restarted (``/formation/outages``, transient local)."""
         if self._outages_pub is None:
-            self._outages_pub = self._node.create_publisher(Outages, names.OUTAGES, LATCHED_QOS)
+            # Every update in the writer's history (a restarted recorder records each); the nodes' readers
+            # keep the last one (LATCHED_QOS).
+            self._outages_pub = self._node.create_publisher(Outages, names.OUTAGES, LOCKSTEP_QOS)
         msg = Outages()
         conv.set_header(msg.header, Time(nanoseconds=time.time_ns()).to_msg())
         msg.nodes = sorted(str(n) for n in nodes)
