@@ -1,10 +1,11 @@
-"""Integration: lock-step runs in which robot processes are SIGKILLed and restarted (``--respawn``).
+"""Integration: lock-step runs in which nodes are SIGKILLed and restarted (``--respawn``).
 
-A restarted robot resumes the tick of its last status with the plant state that status carries
-(position, a double integrator's velocity, a unicycle's heading and forward speed) and its
-reference, and takes the inputs it missed from the lock-step writers' history (transient local),
-so the run still equals the batch simulator tick for tick, lists the outage with its ticks, and
-records every tick's status of the killed robot exactly once.
+A restarted node resumes the tick of its last output: a robot with the plant state its status
+carries (position, a double integrator's velocity, a unicycle's heading and forward speed), its
+reference and its counts; a robot host each of its robots at one tick; the leader its s0; the sensor
+its delay line, with keyed draws. It takes the inputs it missed from the lock-step writers' history
+(transient local), so the run still equals the batch simulator tick for tick, lists the outage
+with its ticks, records every tick's message exactly once and has nothing ``unrecovered``.
 """
 
 from __future__ import annotations
@@ -80,11 +81,6 @@ def test_robots_killed_in_lockstep_come_back_at_their_tick_and_the_run_equals_th
     print(f'\n{name}: outages {[(o["node"], o["down_at_tick"], o["back_at_tick"]) for o in outages]}')
 
 
-#: Each node kind killed once in its own lock-step run of triangle_noisy (sensor latency 0.1 s: a
-#: restarted sensor must refill its delay line; noise and detection: its draws are keyed).
-NODE_KINDS = ['range_sensor_sim', 'leader', 'monitor', 'recorder', 'markers']
-
-
 def _assert_every_tick_once(bag, scenario, ticks: int, summary: dict) -> None:
     """Every robot's status of every tick 0..N is in the bag, each of 1..N exactly once, across its
     files; and the summary found nothing unrecovered: no stamped topic repeats or lacks a tick
@@ -97,55 +93,45 @@ def _assert_every_tick_once(bag, scenario, ticks: int, summary: dict) -> None:
     assert summary['unrecovered'] == [], summary['unrecovered']
 
 
-@pytest.mark.parametrize('kind', NODE_KINDS)
-def test_each_node_killed_in_lockstep_resumes_its_tick_and_the_run_equals_the_batch(kind, tmp_path, background_run):
-    path = CONFIG / 'triangle_noisy.yaml'
+#: Each node kind killed once, at a random tick, in its own lock-step run of a noisy scenario
+#: (triangle_noisy: sensor latency 0.1 s, so a restarted sensor must refill its delay line; noise and
+#: detection, so its draws are keyed), a heterogeneous one (hexagon_mixed: double integrators,
+#: unicycles, single integrators) and that team hosted in one robot_host. ``robot`` is robot 1, or
+#: the robot host.
+RUNS = [('triangle_noisy', 'process'), ('hexagon_mixed', 'process'), ('hexagon_mixed', 'shared')]
+NODE_KINDS = ['robot', 'range_sensor_sim', 'leader', 'monitor', 'recorder']
+CASES = [(name, hosting, kind) for name, hosting in RUNS for kind in NODE_KINDS] + [('triangle_noisy', 'process',
+                                                                                      'markers')]
+
+
+@pytest.mark.parametrize('name, hosting, kind', CASES)
+def test_each_node_killed_in_lockstep_resumes_its_tick_and_the_run_equals_the_batch(name, hosting, kind, tmp_path,
+                                                                                   background_run):
+    path = CONFIG / f'{name}.yaml'
     scenario = load_scenario(path)
-    options = RunOptions(out_dir=tmp_path / 'run', duration=DURATION_S, respawn=True, quiet=True,
+    options = RunOptions(out_dir=tmp_path / 'run', duration=DURATION_S, respawn=True, quiet=True, hosting=hosting,
                          real_time_factor=2.0, markers=kind == 'markers')
+    node = ('robot_host' if hosting == 'shared' else 'robot_1') if kind == 'robot' else kind
     run = background_run(path, options)
     run.wait_started()
-    time.sleep(1.5)                                  # the clock runs 1.5 s of wall time first (not a wait for an event)
-    run.kill(kind)
+    time.sleep(random.Random().uniform(0.5, 2.5))   # a random tick (not a wait for an event)
+    run.kill(node)
     summary = run.join(timeout=300.0)
 
     outages = summary['outages']
-    assert [o['node'] for o in outages] == [kind] and outages[0]['signal'] == 'SIGKILL', outages
+    assert [o['node'] for o in outages] == [node] and outages[0]['signal'] == 'SIGKILL', outages
     # Markers publish on the sim clock, which stops at the last tick: one restarted late is not heard.
     assert outages[0]['down_to_s'] is not None or kind == 'markers', outages
+    if kind == 'robot':                              # back at the next tick, none skipped
+        assert 0 < outages[0]['down_at_tick'] < outages[0]['back_at_tick'] <= outages[0]['down_at_tick'] + 1, outages
+        resumed = (run.out / 'params' / f'{node}.restart1.yaml').read_text()
+        assert resumed.count('resume_tick') == (scenario.size if hosting == 'shared' else 1), resumed
     assert_lockstep_run_equals_batch(scenario, run.out, DURATION_S, summary)
     _assert_every_tick_once(run.out / 'bag', scenario, round(DURATION_S * scenario.rates.control_hz), summary)
     if kind == 'recorder':
         assert len(summary['bag_files']) == 2, summary['bag_files']
     assert processes_mentioning(str(run.out)) == []
-    print(f'\n{kind}: outage {outages[0]}')
-
-
-def test_a_robot_host_killed_in_lockstep_resumes_its_robots_at_one_tick_and_the_run_equals_the_batch(
-        tmp_path, background_run):
-    """The robot_host of a hosted mixed team (double integrators, unicycles, single integrators)
-    SIGKILLed at a random tick: it comes back with every robot at the earliest tick of their last
-    statuses (a round it was publishing is stepped again, and the bag keeps it once), and the run
-    equals the batch simulator."""
-    path = CONFIG / 'hexagon_mixed.yaml'
-    scenario = load_scenario(path)
-    options = RunOptions(out_dir=tmp_path / 'run', duration=DURATION_S, respawn=True, quiet=True, hosting='shared',
-                         real_time_factor=2.0)
-    run = background_run(path, options)
-    run.wait_started()
-    time.sleep(random.Random().uniform(0.5, 2.5))    # a random tick (not a wait for an event)
-    run.kill('robot_host')
-    summary = run.join(timeout=300.0)
-
-    outages = summary['outages']
-    assert [o['node'] for o in outages] == ['robot_host'] and outages[0]['signal'] == 'SIGKILL', outages
-    assert 0 < outages[0]['down_at_tick'] < outages[0]['back_at_tick'] <= outages[0]['down_at_tick'] + 1, outages
-    assert_lockstep_run_equals_batch(scenario, run.out, DURATION_S, summary)
-    _assert_every_tick_once(run.out / 'bag', scenario, round(DURATION_S * scenario.rates.control_hz), summary)
-    resumed = (run.out / 'params' / 'robot_host.restart1.yaml').read_text()
-    assert resumed.count('resume_tick') == scenario.size, resumed
-    assert processes_mentioning(str(run.out)) == []
-    print(f'\nrobot_host: outage {outages[0]}')
+    print(f'\n{name} {hosting} {kind}: outage {outages[0]}')
 
 
 def test_a_live_view_killed_in_lockstep_serves_again_and_the_run_equals_the_batch(tmp_path, background_run):
