@@ -17,6 +17,7 @@
   <exec_depend>formation_msgs</exec_depend>
   <exec_depend>robot_agent</exec_depend>
   <exec_depend>range_sensor_sim</exec_depend>
+  <exec_depend>physics_world</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>

@@ -15,6 +15,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/SensingGraph.msg"
   "msg/FormationStatus.msg"
   "msg/Outages.msg"
+  "msg/WorldStatus.msg"
   DEPENDENCIES std_msgs geometry_msgs
 )
 

@@ -145,7 +145,12 @@ def assert_lockstep_run_equals_batch(scenario, run_dir: pathlib.Path, duration: 
 
     assert summary['clock'] == 'lockstep', summary['clock']
     assert summary['not_lockstep_ticks'] == [], summary['not_lockstep_ticks']
-    batch = simulate(scenario, duration=duration) if batch is None else batch
+    if batch is None:
+        plant = None
+        if scenario.world is not None:              # the bodies in the same physics world
+            from physics_world.plant import WorldPlant
+            plant = WorldPlant(scenario)
+        batch = simulate(scenario, duration=duration, world_plant=plant)
     hz = scenario.rates.control_hz
     ticks = int(round(duration * hz))
     graph = lockstep_arrays(run_dir / 'bag', scenario)

@@ -13,7 +13,8 @@ SRC = pathlib.Path(__file__).resolve().parents[2] / 'src'
 #: Python module -> the rosdep key a package.xml names it by.
 THIRD_PARTY = {'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'yaml': 'python3-yaml', 'mcap': 'python3-mcap',
                'rosbags': 'python3-rosbags', 'matplotlib': 'python3-matplotlib', 'tqdm': 'python3-tqdm',
-               'pyarrow': 'python3-pyarrow', 'distributed': 'python3-distributed', 'foxglove': 'python3-foxglove-sdk'}
+               'pyarrow': 'python3-pyarrow', 'distributed': 'python3-distributed', 'foxglove': 'python3-foxglove-sdk',
+               'mujoco': 'python3-mujoco'}
 PACKAGES = sorted(p.parent.name for p in SRC.glob('*/setup.py'))
 
 
@@ -43,7 +44,7 @@ def test_package_xml_lists_exactly_what_the_code_imports(package):
 
 def test_every_python_package_is_checked():
     assert {'formation_bag', 'formation_core', 'formation_ros', 'formation_coordinator', 'formation_analysis',
-            'robot_agent', 'range_sensor_sim'} <= set(PACKAGES)
+            'robot_agent', 'range_sensor_sim', 'physics_world'} <= set(PACKAGES)
 
 
 def test_the_nodes_package_does_not_bring_the_analysis_libraries():

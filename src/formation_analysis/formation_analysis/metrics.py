@@ -405,13 +405,14 @@ def compute_metrics(arrays: RunArrays, threshold: float = 1e-3, tracking_bound: 
 def ideal_sensor_comparison(arrays: RunArrays, metrics: RunMetrics) -> dict | None:
     """How far the run's outcome is from the same scenario with the paper's ideal sensor.
 
-    ``None`` when the scenario's sensing is already ideal. Otherwise the batch simulator runs the
+    ``None`` when the scenario's sensing is already ideal, or its robots are bodies in a physics world
+    (that batch needs the world's engine: ``./formation batch``). Otherwise the batch simulator runs the
     scenario for the run's duration with ``ideal_sensor=True`` and the result compares: the final
     class, F_ref(end) / F_ref(0) of both, and the largest difference of final pair distances [m]
     (recorded run minus ideal-sensor run).
     """
     scenario = arrays.scenario
-    if scenario.sensing.model.ideal:
+    if scenario.sensing.model.ideal or scenario.world is not None:
         return None
     duration = float(arrays.time[-1] - arrays.time[0])
     ideal = simulate(scenario, duration=duration, ideal_sensor=True)

@@ -23,6 +23,7 @@ from .models import (GRADIENT_LAW, IDEAL_SENSING, LAW_TYPES, MODEL_OPTIONAL, MOD
                      validate_sensing, validate_social_potential)
 from .paths import Circle, Path, Polyline, Sinusoid, StraightLine
 from .safety import SafetyBarrier, safety_problem
+from .world import WorldSpec, validate_world
 from .validation import (MAX_COORDINATE_M, MAX_DURATION_S, MAX_GAIN, MAX_HEADING_RAD, MAX_LENGTH_M, MAX_NAME_LENGTH,
                          MAX_PATH_PARAMETER, MAX_RATE_HZ, MAX_ROBOTS, MAX_SPEED_MPS, MAX_STALE_TIMEOUT_S,
                          MIN_PATH_SPEED, MIN_RATE_HZ, Checker, FieldError, read_yaml, show)
@@ -109,6 +110,8 @@ class Scenario:
         sensing: the sensor simulator's imperfections and seed (``sensing``; default ideal).
         safety: the collision barrier (``safety: {radius, gain}``, :mod:`formation_core.safety`);
             None: off.
+        world: the physics world the robots' bodies live in (``world``, :mod:`formation_core.world`);
+            None: each robot is its own kinematic plant.
     """
 
     name: str
@@ -124,6 +127,7 @@ class Scenario:
     law: CoordinationLaw = GRADIENT_LAW
     sensing: Sensing = IDEAL_SENSING
     safety: SafetyBarrier | None = None
+    world: WorldSpec | None = None
 
     @property
     def size(self) -> int:
@@ -213,7 +217,7 @@ def scenario_from_dict(data: dict, source: str = '<dict>') -> Scenario:
     """
     ck = Checker(source, ScenarioError)
     top = ck.mapping(data, '', ('name', 'dimension', 'duration', 'robots', 'formation', 'leader', 'reference',
-                                'robot_model', 'rates'), ('stale_timeout', 'law', 'sensing', 'safety'))
+                                'robot_model', 'rates'), ('stale_timeout', 'law', 'sensing', 'safety', 'world'))
     name = top['name']
     if not isinstance(name, str) or not _NAME_PATTERN.fullmatch(name):
         raise ck.fail('name', 'must be a non-empty string of letters, digits, "_", "." or "-" '
@@ -245,13 +249,16 @@ def scenario_from_dict(data: dict, source: str = '<dict>') -> Scenario:
     robot_model = _robot_model(ck, top['robot_model'], 'robot_model', rates, dimension)
     law = parse_law(top['law'], 'law', source) if 'law' in top else GRADIENT_LAW
     sensing = _sensing(ck, top['sensing'], max(r.sensing_range for r in robots)) if 'sensing' in top else IDEAL_SENSING
-    safety = None
-    if 'safety' in top:
-        models = tuple(robot_model if r.robot_model is None else r.robot_model for r in robots)
-        safety = _safety(ck, top['safety'], rates, robots, models)
+    models = tuple(robot_model if r.robot_model is None else r.robot_model for r in robots)
+    safety = _safety(ck, top['safety'], rates, robots, models) if 'safety' in top else None
+    world = None
+    if 'world' in top:
+        world = validate_world(top['world'], control_hz=rates.control_hz, robot_ids=[r.id for r in robots],
+                               models={r.id: model.type for r, model in zip(robots, models)}, dimension=dimension,
+                               ck=ck, path='world')
     return Scenario(name=name, dimension=dimension, robots=robots, formation=formation, leader=leader, c=c,
                     robot_model=robot_model, rates=rates, duration=duration, stale_timeout=stale_timeout, law=law,
-                    sensing=sensing, safety=safety)
+                    sensing=sensing, safety=safety, world=world)
 
 
 def _rates(ck: Checker, value: Any) -> Rates:

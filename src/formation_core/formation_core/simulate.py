@@ -75,7 +75,7 @@ class _PlantGroup:
 
     @property
     def has_heading(self) -> bool:
-        return isinstance(self.plant, Unicycle)
+        return isinstance(self.plant, Unicycle) or bool(getattr(self.plant, 'has_heading', False))
 
 
 def _plant_groups(models: tuple[RobotModel, ...]) -> list[_PlantGroup]:
@@ -301,6 +301,7 @@ def simulate(
     record=None,
     neighbour_search: str = 'auto',
     profile: dict | None = None,
+    world_plant=None,
 ) -> SimulationResult:
     """Run ``scenario`` for ``duration`` [s] (default: the scenario's) and return the recorded ticks.
 
@@ -322,6 +323,9 @@ def simulate(
         profile: a dict that receives the wall time [s] spent in 'setup', 'sensing', 'descent'
             (leader, law, plants, headings), 'classification' and 'recording' (added to any
             values it holds).
+        world_plant: the plant of every robot at once, for a scenario with a ``world`` (the robots'
+            bodies in one physics world: ``physics_world.plant.WorldPlant``, made for this
+            scenario); it is stepped as the robots' own plants are, after each tick's step.
     """
     clock = _time.perf_counter
     t_start = clock()
@@ -333,7 +337,16 @@ def simulate(
     keep = _check_record(record)
     form = scenario.formation
     m, n = scenario.size, scenario.dimension
-    groups = _plant_groups((PERFECT_MODEL,) * m if perfect_tracking else scenario.robot_models)
+    if scenario.world is not None and world_plant is None and not perfect_tracking:
+        raise ValueError(f'scenario {scenario.name!r} has a world ({scenario.world.engine}): its robots are bodies '
+                         'in it, so simulate needs its world_plant (physics_world.plant.WorldPlant), or '
+                         'perfect_tracking')
+    if world_plant is not None and scenario.safety is not None:
+        raise ValueError('the collision barrier filters a kinematic plant\'s motion: a world plant has none')
+    if world_plant is not None and not perfect_tracking:
+        groups = [_PlantGroup(world_plant, np.arange(m, dtype=np.int64))]
+    else:
+        groups = _plant_groups((PERFECT_MODEL,) * m if perfect_tracking else scenario.robot_models)
     team = team_from_scenario(scenario, perfect_tracking)
     model = SensorModel() if ideal_sensor else scenario.sensing.model
     stage = SensingStage(model, np.full(m, np.inf) if full_sensing else scenario.sensing_ranges,

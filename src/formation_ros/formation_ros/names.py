@@ -25,6 +25,7 @@ FORMATION_STATUS = '/formation/status'      # formation_msgs/FormationStatus
 START = '/formation/start'                  # std_msgs/Empty: the leader may start (see nodes/leader.py)
 OUTAGES = '/formation/outages'              # formation_msgs/Outages: robots down until restarted (lock-step --respawn)
 MARKERS = '/formation/markers'              # visualization_msgs/MarkerArray, for RViz and Foxglove
+WORLD_STATUS = '/formation/world'            # formation_msgs/WorldStatus: the physics world's contacts, per period
 
 
 def robot_topics(robot_id: int) -> list[str]:

@@ -16,6 +16,7 @@ from typing import NamedTuple
 import numpy as np
 
 from formation_core.agent import motion_heading
+from formation_core.external_base import base_command, odom_to_world
 from formation_core.plants import Unicycle
 from formation_core.safety import BarrierStep, barrier_filter, motion_step, nominal_motion, plant_resteer
 from formation_ros import conversions as conv
@@ -152,6 +153,15 @@ class ExternalBase:
         self.barrier_step = None                        # no collision barrier on an external base
         self.infeasible_steps = 0
         self.command: tuple[float, float, float, float] | None = None   # (linear x, y, z, angular z), to send
+        self.state = None                               # no plant state: the base holds its own
+
+    def position(self) -> np.ndarray:
+        """The last pose's position (3,) [m; world] (lock-step: the pose of the tick)."""
+        return self.latest.position
+
+    @property
+    def heading(self) -> float:
+        return self.latest.heading
 
     def take_pose(self, received_ns: int, frame_id: str, stamp, stamp_is_zero: bool, position, quaternion) -> None:
         """A pose in ``odom_frame`` (``position`` (3,) [m], ``quaternion`` (x, y, z, w)), received at
@@ -160,11 +170,7 @@ class ExternalBase:
             raise conv.BadMessage(f'header.frame_id must be {self._config.odom_frame!r} (odom_frame), got {frame_id!r}')
         position = conv.check_finite('position', np.asarray(position, dtype=float))
         q = conv.check_finite('orientation', np.asarray(quaternion, dtype=float))
-        yaw = math.atan2(2.0 * (q[3] * q[2] + q[0] * q[1]), 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2]))
-        c, s = math.cos(self._config.odom_yaw), math.sin(self._config.odom_yaw)
-        world = self._origin + np.array([c * position[0] - s * position[1], s * position[0] + c * position[1],
-                                         0.0 if self._planar else position[2]])
-        heading = math.remainder(self._config.odom_yaw + yaw, 2.0 * math.pi)
+        world, heading = odom_to_world(position, q, self._origin, self._config.odom_yaw, self._planar)
         self.latest = Pose(world, heading, None if stamp_is_zero else stamp)
         self._received_ns = received_ns
 
@@ -183,18 +189,8 @@ class ExternalBase:
               dt: float, sensed: np.ndarray | None = None) -> None:
         """The body-frame command (:attr:`command`) that tracks ``reference`` (3,) moving at ``velocity``
         (3,) [m, m/s; world] from ``position`` (3,) and ``heading`` over ``dt`` [s]."""
-        ctrl = self._controller
-        if isinstance(ctrl, Unicycle):
-            # One step of the look-ahead plant from the measured pose and the last commanded speed:
-            # its speed and yaw change over dt are the command (with every limit of the plant).
-            new = ctrl.step(np.array([position[0], position[1], heading, self.speed]), reference, velocity, dt)
-            self.speed = float(new[3])
-            self.command = (self.speed, 0.0, 0.0, float((new[2] - heading) / dt))
-            return
-        u = ctrl.command(position[None, :], reference[None, :], velocity[None, :])[0]    # world [m/s]
-        c, s = math.cos(heading), math.sin(heading)
-        self.command = (float(c * u[0] + s * u[1]), float(-s * u[0] + c * u[1]),   # world -> body: rotate by -heading
-                        0.0 if self._planar else float(u[2]), 0.0)
+        self.command, self.speed = base_command(self._controller, position, heading, self.speed, reference, velocity,
+                                                dt, self._planar)
 
     def hold(self) -> None:
         """Stand still: a zero command."""

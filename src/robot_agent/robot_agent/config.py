@@ -19,6 +19,7 @@ from formation_core.plants import SingleIntegrator, Unicycle, unstable_step
 from formation_core import defaults as D
 from formation_core.potentials import SocialPotential
 from formation_core.safety import SafetyBarrier, safety_problem
+from formation_core.world import controller_kinematics
 from formation_core.scenario import (DEFAULT_LOOK_AHEAD, DEFAULT_MAX_ACCEL, DEFAULT_MAX_TURN_RATE, LAW_TYPES,
                                      MODEL_TYPES, RobotModel, Scenario, load_scenario)
 from formation_ros.config import ConfigError, clock_mode, core_error, positive
@@ -120,9 +121,6 @@ class RobotAgentConfig:
         clock_mode(self.clock_mode)
         if self.step_trigger not in STEP_TRIGGERS:
             raise ConfigError(f'step_trigger must be one of {STEP_TRIGGERS}, got {self.step_trigger!r}')
-        if self.clock_mode == 'lockstep' and self.external:
-            raise ConfigError("clock_mode 'lockstep' needs a simulated plant: an external base runs on wall time "
-                              "(clock_mode:=wall)")
         self._check_resume(pos.shape[0])
         self._check_safety()
         object.__setattr__(self, 'initial_position', pos)
@@ -213,7 +211,7 @@ class RobotAgentConfig:
         if self.resume_tick < 0:
             return
         if self.external:
-            raise ConfigError('resume_tick needs a simulated plant (an external base runs on wall time)')
+            raise ConfigError('resume_tick needs a simulated plant (an external base is not resumed in lock-step)')
         size = self.plant().initial_state(np.zeros(2) if self.plant_model == 'unicycle' else np.zeros(3)).size
         state = np.asarray(self.resume_plant_state, dtype=float)
         if state.shape != (size,) or not np.all(np.isfinite(state)):
@@ -363,6 +361,15 @@ def robot_parameters(scenario, robot_id: int, clock_mode: str = 'wall') -> dict:
     if scenario.safety is not None:
         params['safety_radius_m'] = float(scenario.safety.radius)
         params['safety_gain_per_s'] = float(scenario.safety.gain)
+    if scenario.world is not None:                 # a body in the physics world: driven as a real base
+        params.update({
+            'plant_model': EXTERNAL,
+            'external_kinematics': controller_kinematics(scenario.world.base_of(int(robot_id))),
+            'pose_source': 'odometry',
+            'odom_frame': 'odom',
+            'odom_origin_m': [float(v) for v in robot.initial_position],
+            'odom_yaw_rad': float(scenario.initial_headings[k]),
+        })
     law = scenario.robot_laws[k]
     params['coordination_law'] = law.type
     params['sensing_range_m'] = float(robot.sensing_range)

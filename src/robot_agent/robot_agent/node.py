@@ -62,11 +62,13 @@ class RobotAgentNode(Node):
             self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader, inputs)
         self._cmd_pub = None
         if cfg.external:
-            self._cmd_pub = self.create_publisher(Twist, CMD_VEL, COMMAND_QOS)
+            # Lock-step (a physics world): every tick's command and odometry, none overwritten.
+            self._cmd_pub = self.create_publisher(Twist, CMD_VEL, qos if self._lockstep else COMMAND_QOS)
+            pose_qos = inputs if self._lockstep else EXTERNAL_POSE_QOS
             if cfg.pose_source == 'odometry':
-                self.create_subscription(Odometry, cfg.pose_topic, self._on_odometry, EXTERNAL_POSE_QOS)
+                self.create_subscription(Odometry, cfg.pose_topic, self._on_odometry, pose_qos)
             else:
-                self.create_subscription(PoseStamped, cfg.pose_topic, self._on_mocap_pose, EXTERNAL_POSE_QOS)
+                self.create_subscription(PoseStamped, cfg.pose_topic, self._on_mocap_pose, pose_qos)
         self._timer = self._hello = None
         if self._lockstep:
             # Until the first step the robot announces its state of t_0 every 0.5 s of wall time (so
@@ -130,8 +132,14 @@ class RobotAgentNode(Node):
         try:
             self.robot.base.take_pose(self.get_clock().now().nanoseconds, header.frame_id, stamp,
                                       not (stamp.sec or stamp.nanosec), (p.x, p.y, p.z), (q.x, q.y, q.z, q.w))
+            report = self.robot.take_lockstep_pose(stamp) if self._lockstep else None
         except conv.BadMessage as exc:
             self.drops(what, exc)
+            return
+        if self._lockstep:                           # the pose of a tick (a physics world's odometry)
+            if report is not None:
+                self.publish(report)
+            self._run_lockstep()
 
     # -- ticks ------------------------------------------------------------------------------------
     def _run_lockstep(self) -> None:

@@ -97,6 +97,8 @@ class Robot:
             self.inbox = LockstepInbox(cfg.control_rate_hz, max(cfg.resume_tick, 0))
             self._last_step: tuple | None = None      # (the step, its sensed pose age [s], its BarrierStep)
             self.reported: tuple | None = None     # the last tick reported (lockstep_report)
+            # An external base: the tick of the pose it holds (its odometry's stamp; None: none yet).
+            self._pose_tick: int | None = None
         else:
             self.schedule = WallSchedule(1.0 / cfg.control_rate_hz, cfg.step_trigger)
             self.inputs = WallInputs(cfg.stale_timeout)
@@ -267,14 +269,37 @@ class Robot:
 
     def take_lockstep_leader(self, stamp, x0: np.ndarray, running: bool) -> None:
         """A validated leader state stamped ``stamp``; the reference starts on the robot at t_0."""
-        k = self.inbox.put_leader(stamp, x0, running)
-        if self.ref_tilde is None and k == 0:
-            self.ref_tilde = self.base.position() - x0
+        self.inbox.put_leader(stamp, x0, running)
+        self._start_reference()
+
+    def _start_reference(self) -> None:
+        """x~_id(t_0) = x_i(t_0) - x0(t_0), once both are known."""
+        if self.ref_tilde is None and 0 in self.inbox.x0 and self._has_pose(0):
+            self.ref_tilde = self.base.position() - self.inbox.x0[0]
+
+    def _has_pose(self, k: int) -> bool:
+        """The base's position of tick k is known (a simulated plant's always is)."""
+        return not self.base.external or self._pose_tick == k
+
+    def take_lockstep_pose(self, stamp) -> Report | None:
+        """An external base took its odometry stamped ``stamp`` (:meth:`ExternalBase.take_pose`): the
+        pose of a tick. The robot's report of that tick, if it was waiting for it (after its step to
+        it, or at t_0); BadMessage if the stamp is no tick."""
+        k = self.inbox.ticks.index(stamp)
+        if k is None:
+            raise conv.BadMessage(f'header.stamp {conv.stamp_seconds(stamp):.9f} s is not a tick of '
+                                  f'{self.inbox.ticks.hz} Hz')
+        self._pose_tick = k
+        self._start_reference()
+        if k == self.inbox.k and k > 0 and (self.reported is None or self.reported[0] < k):
+            return self.lockstep_report(STATE_TRACKING)
+        return None
 
     @property
     def lockstep_due(self) -> bool:
-        """The inputs of tick k are in (the neighbour set of t_k, the running leader of t_(k+1))."""
-        return self.inbox.due
+        """The inputs of tick k are in (the neighbour set of t_k, the running leader of t_(k+1); an
+        external base's pose of t_k)."""
+        return self.inbox.due and self._has_pose(self.inbox.k)
 
     def lockstep_begin(self) -> tuple[tuple, np.ndarray]:
         """Tick k (:attr:`lockstep_due`): ``(the arguments of step, the sensed poses' stamps [s])``."""
@@ -282,14 +307,22 @@ class Robot:
         return (self.base.position(), x0, x0_next, ids, sensed, x0_sensed, self.inbox.ticks.dt), stamps
 
     def lockstep_end(self, inputs: tuple, stamps: np.ndarray, step: AgentStep) -> Report:
-        """Finish tick k with its ``step``: the plant moves; the report of t_(k+1)."""
+        """Finish tick k with its ``step``: the plant moves; the report of t_(k+1). An external
+        base gets its command instead, and the report of t_(k+1) waits for its pose of t_(k+1)
+        (:meth:`take_lockstep_pose`)."""
         position, dt = inputs[0], inputs[-1]
         t_k = self.inbox.ticks.time(self.inbox.k)
-        self.base.advance(position, step.reference_world[0], step.reference_velocity[0], dt, inputs[4])
+        if self.base.external:
+            self.base.track(position, self.base.heading, step.reference_world[0], step.reference_velocity[0], dt)
+        else:
+            self.base.advance(position, step.reference_world[0], step.reference_velocity[0], dt, inputs[4])
         self.ref_tilde = step.references[0]
         self._last_step = (step, float(t_k - stamps[step.neighbours_used[0]].min())
                            if step.neighbours_used.any() else 0.0, self.base.barrier_step)
         self.inbox.end()
+        if self.base.external:
+            return Report(self.inbox.ticks.nanoseconds(self.inbox.k), STATE_TRACKING, position, position,
+                          np.zeros(3), command=self.base.command, status=False)
         return self.lockstep_report(STATE_TRACKING)
 
     def announce(self) -> Report | None:
@@ -297,6 +330,8 @@ class Robot:
         after it, and for a robot restarted at tick k > 0 (its report of t_k went out before)."""
         if self.inbox.k > 0:
             return None
+        if not self._has_pose(0):                    # an external base before its odometry of t_0: nothing yet
+            return Report(0, STATE_WAITING, np.zeros(3), np.zeros(3), np.zeros(3), status=False)
         return self.lockstep_report(STATE_READY if self.inbox.ready else STATE_WAITING)
 
     def lockstep_report(self, state: int) -> Report:

@@ -51,6 +51,9 @@ def run_case(spec: SweepSpec, case: SweepCase) -> dict[str, str]:
     robots = tuple(dataclasses.replace(r, initial_position=start[k], sensing_range=float(ranges[k]), law=None)
                    for k, r in enumerate(base.robots))
     scenario = dataclasses.replace(base, robots=robots, law=law)
+    if scenario.world is not None and not spec.perfect_tracking:
+        raise ValueError(f'scenario {base.name!r} has a physics world: a sweep runs kinematic plants (or '
+                         'perfect_tracking: true); run it with ./formation batch or ./formation run')
     result = simulate(scenario, duration=spec.duration, perfect_tracking=spec.perfect_tracking)
     cert = global_keeping_certificate(start - leader0, base.formation, ranges, spec.tracking_bound)
     f = result.formation_value_reference

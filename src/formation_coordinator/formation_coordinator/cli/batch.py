@@ -7,6 +7,7 @@ import json
 
 from formation_core.scenario import load_scenario
 from formation_core.simulate import simulate
+from formation_core.world import world_summary
 from formation_ros.codes import class_label
 
 from ..scenario_files import resolve_scenario
@@ -29,8 +30,12 @@ def run_batch(args: argparse.Namespace) -> int:
     scenario = load_scenario(resolve_scenario(args.scenario))
     # Record only what the summary prints: of the per-robot arrays the tracking error (F, the
     # classes, s0 and the final state are always kept).
+    plant = None
+    if scenario.world is not None and not args.perfect_tracking:   # the robots are bodies in its physics world
+        from physics_world.plant import WorldPlant
+        plant = WorldPlant(scenario)
     result = simulate(scenario, duration=args.duration, perfect_tracking=args.perfect_tracking,
-                      record_every=args.record_every, record=('tracking_error',))
+                      record_every=args.record_every, record=('tracking_error',), world_plant=plant)
     f = result.formation_value_reference
     changes = [(0.0, result.graph_class[0])] + [
         (float(result.time[k]), result.graph_class[k]) for k in range(1, len(f))
@@ -53,5 +58,8 @@ def run_batch(args: argparse.Namespace) -> int:
             'held_s': {str(i): float(result.barrier_held[1:, k].sum() * dt) for k, i in enumerate(scenario.ids)},
             'infeasible_records': int(result.barrier_infeasible.any(axis=1).sum()),
         }
+    if plant is not None:
+        out['world'] = world_summary([r.contacts for r in plant.reports], [r.saturated for r in plant.reports],
+                                     scenario.ids, 1.0 / scenario.rates.control_hz)
     print(json.dumps(out, indent=2))
     return 0

@@ -113,7 +113,7 @@ def check_options(scenario: Scenario, options: RunOptions) -> float:
         raise ValueError(f'respawn_backoff must be in [0, {MAX_BACKOFF:g}] [s], got {options.respawn_backoff}')
     if isinstance(options.max_restarts, bool) or not isinstance(options.max_restarts, int) or options.max_restarts < 1:
         raise ValueError(f'max_restarts must be an integer >= 1, got {options.max_restarts!r}')
-    max_robots = LOCALHOST_PARTICIPANTS - SHARED_PARTICIPANTS
+    max_robots = LOCALHOST_PARTICIPANTS - SHARED_PARTICIPANTS - (scenario.world is not None)   # the world: one more
     if options.hosting == 'process' and options.discovery_range == 'LOCALHOST' and scenario.size > max_robots:
         raise ValueError(f'{scenario.size} robot processes exceed LOCALHOST discovery ({LOCALHOST_PARTICIPANTS} '
                          f'participants per host, {max_robots} robots besides the runner and the shared nodes): '
@@ -121,6 +121,12 @@ def check_options(scenario: Scenario, options: RunOptions) -> float:
     unknown = sorted(set(options.external_robots) - set(int(i) for i in scenario.ids))
     if unknown:
         raise ValueError(f'external_robots {unknown} are not robots of the scenario {scenario.ids.tolist()}')
+    if scenario.world is not None:
+        if options.respawn:
+            raise ValueError('a run with a physics world (the scenario\'s world section) does not restart nodes: '
+                             'a restarted world would put the bodies back at their start; drop --respawn')
+        if options.hosting != 'process':
+            raise ValueError('the robots of a physics world run one per process: use --hosting process')
     if options.clock == 'lockstep':
         if options.external_robots:
             raise ValueError('external robots run on wall time: use --clock wall')

@@ -299,6 +299,9 @@ def _run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domai
                    sensor_parameters(scenario, options.clock, options.step_timeout, hosted),
                    lambda: watcher.sensor_resume(hz) if lockstep else None)
         back['range_sensor_sim'] = heard(names.SENSING_GRAPH)
+        if scenario.world is not None:                # the robots' bodies: cmd_vel in, odom out
+            start_node('physics_world', 'physics_world', 'physics_world',
+                       {'scenario_file': sc, 'clock_mode': options.clock, 'duration_s': float(duration)})
         if options.markers:
             start_node('markers', 'formation_coordinator', 'markers', markers_parameters(sc))
             back['markers'] = heard(names.MARKERS)

@@ -12,6 +12,7 @@ from formation_analysis.arrays import AnalysisError, load_run
 from formation_analysis.metrics import compute_metrics
 from formation_bag import file_gaps, file_spans, iter_raw_messages, read_bag, topic_counts
 from formation_core.scenario import Scenario
+from formation_core.world import world_summary
 from formation_ros import names
 from formation_ros.codes import CLASS_UNKNOWN, class_label
 from formation_ros.conversions import FORMATION_STATUS_FIELDS, formation_status_row
@@ -119,6 +120,17 @@ def unrecovered(outages: list[dict], not_lockstep: list[dict], loss: dict | None
     return found
 
 
+def bag_world_summary(bag_dir, scenario: Scenario) -> dict:
+    """The physics world's contacts and saturated motors over the run (``/formation/world``, one
+    message per control period; :func:`formation_core.world.world_summary`)."""
+    contacts, saturated = [], []
+    for m in read_bag(bag_dir, topics=[names.WORLD_STATUS]):
+        contacts.append({(int(a), int(b)) for a, b in zip(m.msg.contact_first, m.msg.contact_second)})
+        saturated.append({int(i) for i in m.msg.saturated_ids})
+    return {'periods': len(contacts), **world_summary(contacts, saturated, scenario.ids,
+                                                      1.0 / scenario.rates.control_hz)}
+
+
 def summarize_run(bag_dir, scenario: Scenario, duration: float) -> dict:
     """The run summary, on the run's own clock: the analysis's metrics of the bag
     (:func:`formation_analysis.metrics.compute_metrics`, so summary.json and
@@ -141,6 +153,8 @@ def summarize_run(bag_dir, scenario: Scenario, duration: float) -> dict:
         'bag_file_gaps_s': [round(gap.gap_s, 3) for gap in file_gaps(bag_dir, spans)],
     }
     summary.update(recorder_loss(bag_dir))
+    if scenario.world is not None:
+        summary['world'] = bag_world_summary(bag_dir, scenario)
     try:
         scalars = compute_metrics(load_run(bag_dir, scenario=scenario)).scalars
     except AnalysisError as exc:                       # no robot status recorded: nothing to summarise
