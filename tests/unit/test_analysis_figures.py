@@ -318,14 +318,21 @@ def test_leader_figure_shows_every_tracking_error_rho_a_and_s0(written):
     arrays, metrics, _, _ = written
     fig = FIG.leader_figure(arrays, metrics)
     top, bottom = fig.axes
+    tolerated = metrics.scalars['certificate']['tolerated_tracking_error_m']
+    assert tolerated > 0
     assert [ln.get_label() for ln in top.lines] == [f'$\\rho_{{{i}}}$' for i in arrays.ids] + [
-        r'$\rho_a = \sum_i \rho_i$ (eq. 8), as the leader summed it']
+        r'$\rho_a = \sum_i \rho_i$ (eq. 8), as the leader summed it',
+        f'$\\rho$ = {tolerated:.3g} m: Section 3.1 holds for every $\\rho_i \\leq \\rho$ (Cor. 2.1)']
     assert legend_texts(top.get_legend()) == [ln.get_label() for ln in top.lines]
+    np.testing.assert_array_equal(top.lines[-1].get_ydata(), [tolerated, tolerated])   # the bound, dashed
+    # With rho = the tolerated bound the certificate's smallest margin is 0: it is the largest rho that holds.
+    cert = metrics.certificate
+    assert float(cert.margin.min()) / 2.0 == pytest.approx(tolerated, abs=1e-12)
     for r in range(arrays.size):
         line = top.lines[r]
         assert line.get_color() == FIG.robot_colour(r)
         np.testing.assert_array_equal(xy(line), np.column_stack([metrics.time, metrics.tracking_error[:, r]]))
-    np.testing.assert_array_equal(top.lines[-1].get_ydata(), metrics.rho_a)
+    np.testing.assert_array_equal(top.lines[-2].get_ydata(), metrics.rho_a)
     np.testing.assert_allclose(metrics.rho_a, metrics.tracking_error.sum(axis=1), rtol=1e-12)
     assert metrics.rho_a.max() > 0.1                                         # not a flat line at 0
     (s0,) = bottom.lines

@@ -33,6 +33,8 @@ from formation_ros.codes import CLASS_COLOURS, CLASS_TITLES, COMPONENT_COLOURS, 
 
 from .metrics import RunMetrics
 FIGURE_NAMES = ('trajectories', 'formation_value', 'leader', 'graph_class', 'pair_errors', 'distances')
+#: Only for a run in a physics world (its bag holds /formation/world).
+WORLD_FIGURE = 'world'
 
 
 def robot_colour(k: int) -> str:
@@ -301,6 +303,11 @@ def leader_figure(arrays: RunArrays, metrics: RunMetrics) -> Figure:
     for r, i in enumerate(arrays.ids):
         top.plot(t, metrics.tracking_error[:, r], color=robot_colour(r), lw=0.8, alpha=0.8, label=f'$\\rho_{{{int(i)}}}$')
     top.plot(t, metrics.rho_a, color='k', lw=1.6, label=r'$\rho_a = \sum_i \rho_i$ (eq. 8), as the leader summed it')
+    cert = metrics.scalars.get('certificate') or {}
+    tolerated = cert.get('tolerated_tracking_error_m')
+    if tolerated is not None and tolerated > 0:
+        top.axhline(tolerated, color='#d62728', lw=1.0, ls='--',
+                    label=f'$\\rho$ = {tolerated:.3g} m: Section 3.1 holds for every $\\rho_i \\leq \\rho$ (Cor. 2.1)')
     top.set_ylabel('tracking error [m]')
     top.set_title(f'{arrays.scenario.name}: tracking errors (eq. 7-8) and the virtual leader (eq. 9){_projection_note(arrays)}')
     top.grid(True, alpha=0.3)
@@ -411,6 +418,44 @@ def distance_figure(arrays: RunArrays, metrics: RunMetrics) -> Figure:
     return fig
 
 
+def world_series(arrays: RunArrays) -> dict[str, np.ndarray] | None:
+    """The physics world's periods of the run's bag (``/formation/world``): ``time`` [s from the
+    start], ``contacts`` (robot pairs touching) and ``saturated`` (robots with a motor at its limit)
+    per period; None for a run without a world."""
+    if arrays.scenario.world is None:
+        return None
+    from formation_bag import read_bag
+    from formation_ros.names import WORLD_STATUS
+    rows = [((m.msg.header.stamp.sec * 1_000_000_000 + m.msg.header.stamp.nanosec - arrays.start_stamp_ns) * 1e-9,
+             len(m.msg.contact_first), len(m.msg.saturated_ids))
+            for m in read_bag(arrays.bag_path, topics=[WORLD_STATUS])]
+    arr = np.array(rows, dtype=float).reshape(-1, 3)
+    return {'time': arr[:, 0], 'contacts': arr[:, 1], 'saturated': arr[:, 2]}
+
+
+def world_figure(arrays: RunArrays, series: dict[str, np.ndarray]) -> Figure:
+    """The bodies in the physics world: robot pairs touching and robots with a motor at its torque
+    (or force) limit, per control period."""
+    fig = Figure(figsize=(9.0, 4.8), layout='constrained')
+    top, bottom = fig.subplots(2, 1, sharex=True)
+    t = series['time']
+    dt = 1.0 / arrays.scenario.rates.control_hz
+    top.step(t, series['contacts'], where='post', color='#d62728', lw=1.2)
+    top.set_ylabel('robot pairs touching')
+    top.set_title(f'{arrays.scenario.name}: bodies in the physics world; {int(np.count_nonzero(series["contacts"]))} '
+                  f'periods with a contact, motors at their limit {float(series["saturated"].sum() * dt):.3g} '
+                  'robot-seconds')
+    bottom.step(t, series['saturated'], where='post', color='#1f77b4', lw=1.2)
+    bottom.set_ylabel('robots at a motor limit')
+    bottom.set_xlabel('time since leader start t [s]')
+    for ax, values in ((top, series['contacts']), (bottom, series['saturated'])):
+        ax.grid(True, alpha=0.3)
+        ax.set_ylim(-0.1, max(1.0, float(values.max(initial=0.0))) + 0.5)
+    if len(t):
+        bottom.set_xlim(min(t[0], 0.0), t[-1])
+    return fig
+
+
 def save_figure(fig: Figure, out_dir: str | pathlib.Path, stem: str, dpi: int = 130) -> list[pathlib.Path]:
     """Write ``stem.png`` and ``stem.svg`` into ``out_dir``; returns the paths."""
     out = pathlib.Path(out_dir)
@@ -423,7 +468,8 @@ def save_figure(fig: Figure, out_dir: str | pathlib.Path, stem: str, dpi: int = 
 
 def write_figures(arrays: RunArrays, metrics: RunMetrics, out_dir: str | pathlib.Path,
                   snapshot_times: np.ndarray | None = None) -> dict[str, list[pathlib.Path]]:
-    """All figures of a run into ``out_dir``: ``{name: [png, svg]}`` for the names of :data:`FIGURE_NAMES`."""
+    """All figures of a run into ``out_dir``: ``{name: [png, svg]}`` for the names of :data:`FIGURE_NAMES`
+    (and :data:`WORLD_FIGURE` for a run in a physics world)."""
     makers = {
         'trajectories': lambda: trajectory_figure(arrays, metrics, snapshot_times),
         'formation_value': lambda: formation_value_figure(arrays, metrics),
@@ -432,4 +478,7 @@ def write_figures(arrays: RunArrays, metrics: RunMetrics, out_dir: str | pathlib
         'pair_errors': lambda: pair_error_figure(arrays, metrics),
         'distances': lambda: distance_figure(arrays, metrics),
     }
+    series = world_series(arrays)
+    if series is not None and len(series['time']):
+        makers[WORLD_FIGURE] = lambda: world_figure(arrays, series)
     return {name: save_figure(make(), out_dir, name) for name, make in makers.items()}

@@ -380,6 +380,10 @@ def compute_metrics(arrays: RunArrays, threshold: float = 1e-3, tracking_bound: 
             'holds': cert.holds,
             'initial_formation_value': _num(cert.initial_value),
             'min_margin_m': _num(np.min(cert.margin)) if len(cert.margin) else None,
+            # The largest common rho_i bound for which the condition still holds at the start: with
+            # every rho_i below it (Corollary 2.1's bounded errors) every formation pair stays sensed.
+            'tolerated_tracking_error_m': (_num(max(0.0, tracking_bound + float(np.min(cert.margin)) / 2.0))
+                                           if len(cert.margin) else None),
             'pairs': [[ids[i], ids[j]] for i, j in cert.pairs],
             'bound_m': [_num(v) for v in cert.bound],
             'margin_m': [_num(v) for v in cert.margin],
