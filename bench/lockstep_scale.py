@@ -38,7 +38,7 @@ from scale import ProcSampler, ring_scenario, startup_timeout_s  # noqa: E402  (
 
 PROCESS_SIZES = (3, 10, 25)
 SHARED_SIZES = (10, 100, 500)
-ROLES = ('robot_agent', 'robot_host', 'range_sensor_sim', 'leader', 'monitor', 'recorder')
+ROLES = ('robot_agent', 'robot_host', 'range_sensor_sim', 'leader', 'monitor', 'recorder', 'physics_world')
 
 
 def run_once(hosting: str, n: int, rate_hz: float, duration_s: float, work_dir: pathlib.Path) -> dict:

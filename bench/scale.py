@@ -68,7 +68,7 @@ BENCH_DIR = pathlib.Path(__file__).resolve().parent
 PROCESS_SIZES = (5, 10, 15, 20, 25)
 SHARED_SIZES = (5, 10, 20, 40, 60, 100)
 MAX_PROCESS_ROBOTS = LOCALHOST_PARTICIPANTS - SHARED_PARTICIPANTS    # what the runner allows (runner/options.py)
-SHARED_NODES = ('recorder', 'leader', 'monitor', 'range_sensor_sim')
+SHARED_NODES = ('recorder', 'leader', 'monitor', 'range_sensor_sim', 'physics_world')
 ROBOT_EXECUTABLES = ('robot_agent', 'robot_host')
 RATE_FRACTION = 0.95                   # keeps the rate: median and minimum achieved >= this x requested
 LATENCY_PERIODS = 1.0                  # target (process hosting): p99 pose -> reference < this many control periods

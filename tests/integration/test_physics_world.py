@@ -37,11 +37,12 @@ def _short(name: str, tmp_path: pathlib.Path, duration: float) -> pathlib.Path:
     return path
 
 
-@pytest.mark.parametrize('name', ['hexagon_mujoco', 'hexagon_mujoco_mixed'])
-def test_lockstep_with_the_world_equals_the_batch_with_the_world(name, tmp_path):
+@pytest.mark.parametrize('name, hosting', [('hexagon_mujoco', 'process'), ('hexagon_mujoco_mixed', 'process'),
+                                           ('hexagon_mujoco_mixed', 'shared')])
+def test_lockstep_with_the_world_equals_the_batch_with_the_world(name, hosting, tmp_path):
     path = _short(name, tmp_path, DURATION_S)
     scenario = load_scenario(path)
-    summary = run_scenario(path, RunOptions(out_dir=tmp_path / 'run', quiet=True))
+    summary = run_scenario(path, RunOptions(out_dir=tmp_path / 'run', quiet=True, hosting=hosting))
     plant = WorldPlant(scenario)
     batch = simulate(scenario, duration=DURATION_S, world_plant=plant)
     assert_lockstep_run_equals_batch(scenario, tmp_path / 'run', DURATION_S, summary, batch=batch)
@@ -51,7 +52,7 @@ def test_lockstep_with_the_world_equals_the_batch_with_the_world(name, tmp_path)
     odom = [m for m in read_bag(tmp_path / 'run' / 'bag', topics=[names.robot_topic(0, 'odom')])]
     assert odom and all(m.msg.header.frame_id == 'odom' and m.msg.child_frame_id == 'base_link' for m in odom)
     assert processes_mentioning(str(tmp_path / 'run')) == []
-    print(f'\n{name}: F {summary["formation_value_start"]:.4g} -> {summary["formation_value_end"]:.4g}, '
+    print(f'\n{name} {hosting}: F {summary["formation_value_start"]:.4g} -> {summary["formation_value_end"]:.4g}, '
           f'world {summary["world"]}')
 
 
@@ -68,14 +69,12 @@ def _messages(bag) -> dict[str, list[bytes]]:
 
 
 def _stamped_sorted(messages: dict[str, list[bytes]]) -> dict[str, list[bytes]]:
-    """Each topic's messages in stamp order (two recorders may receive a tick's topics interleaved
-    differently, never a topic's own messages out of order; the t_0 announcements are repeated
-    as often as the start took, so they are counted once)."""
-    out = {}
-    for topic, datas in messages.items():
-        unique = list(dict.fromkeys(datas))
-        out[topic] = sorted(unique, key=lambda d: d[4:12])
-    return out
+    """Each topic's messages of the ticks after t_0 in stamp order (a recorder may receive a tick's
+    topics interleaved differently). The announcements of t_0 are left out: each node repeats its
+    state of t_0 until the run starts (a robot WAITING until its inputs of t_0 are in, then
+    READY), as often as discovery took."""
+    return {topic: sorted((d for d in datas if d[4:12] != bytes(8)), key=lambda d: d[4:12])
+            for topic, datas in messages.items()}
 
 
 def test_two_lockstep_runs_with_the_world_record_the_same_bag(tmp_path):

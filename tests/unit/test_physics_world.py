@@ -132,6 +132,13 @@ def test_bad_world_parameters_are_refused_naming_the_field(change, field):
         scenario_from_dict(_scenario(**change), 'hexagon_mujoco.yaml')
 
 
+def test_a_world_refuses_the_collision_barrier():
+    data = _scenario()
+    data['safety'] = {'radius': 0.3, 'gain': 1.0}
+    with pytest.raises(ScenarioError, match='safety: the collision barrier filters a simulated plant'):
+        scenario_from_dict(data, 'hexagon_mujoco.yaml')
+
+
 def test_a_world_needs_a_planar_scenario_and_its_plant_in_the_batch():
     data = _scenario()
     data['dimension'] = 3

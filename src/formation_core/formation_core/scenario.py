@@ -23,10 +23,10 @@ from .models import (GRADIENT_LAW, IDEAL_SENSING, LAW_TYPES, MODEL_OPTIONAL, MOD
                      validate_sensing, validate_social_potential)
 from .paths import Circle, Path, Polyline, Sinusoid, StraightLine
 from .safety import SafetyBarrier, safety_problem
-from .world import WorldSpec, validate_world
 from .validation import (MAX_COORDINATE_M, MAX_DURATION_S, MAX_GAIN, MAX_HEADING_RAD, MAX_LENGTH_M, MAX_NAME_LENGTH,
                          MAX_PATH_PARAMETER, MAX_RATE_HZ, MAX_ROBOTS, MAX_SPEED_MPS, MAX_STALE_TIMEOUT_S,
                          MIN_PATH_SPEED, MIN_RATE_HZ, Checker, FieldError, read_yaml, show)
+from .world import WorldSpec, validate_world
 
 # Re-exported: the robot's models, laws and sensing (formation_core.models), the bounds
 # (formation_core.validation) and the defaults (formation_core.defaults) a scenario is checked with.
@@ -252,6 +252,9 @@ def scenario_from_dict(data: dict, source: str = '<dict>') -> Scenario:
     models = tuple(robot_model if r.robot_model is None else r.robot_model for r in robots)
     safety = _safety(ck, top['safety'], rates, robots, models) if 'safety' in top else None
     world = None
+    if 'world' in top and safety is not None:
+        raise ck.fail('safety', 'the collision barrier filters a simulated plant\'s motion: the robots of a world '
+                      'drive bodies as external bases (drop safety or world)', show_value=False)
     if 'world' in top:
         world = validate_world(top['world'], control_hz=rates.control_hz, robot_ids=[r.id for r in robots],
                                models={r.id: model.type for r, model in zip(robots, models)}, dimension=dimension,

@@ -140,14 +140,14 @@ class PhysicsWorldNode(Node):
     def _publish_odometry(self, stamp) -> None:
         msg = self._odom
         msg.header.stamp = stamp
-        for i in self._ids:
-            position, quaternion, linear, omega = self.world.odometry(i)
-            pose, twist = msg.pose.pose, msg.twist.twist
-            pose.position.x, pose.position.y, pose.position.z = (float(v) for v in position)
-            pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = (float(v) for v in quaternion)
-            twist.linear.x, twist.linear.y, twist.linear.z = (float(v) for v in linear)
-            twist.angular.z = float(omega)
-            self._odom_pubs[i].publish(msg)
+        pose, twist = msg.pose.pose, msg.twist.twist
+        positions, quaternions, linears, omegas = (a.tolist() for a in self.world.odometries())
+        for k, body in enumerate(self.world.bodies):
+            pose.position.x, pose.position.y, pose.position.z = positions[k]
+            pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = quaternions[k]
+            twist.linear.x, twist.linear.y, twist.linear.z = linears[k]
+            twist.angular.z = omegas[k]
+            self._odom_pubs[body.robot_id].publish(msg)
 
 
 main = main_for(PhysicsWorldNode, 'physics_world')

@@ -58,9 +58,9 @@ class WorldPlant:
     def _measured(self) -> tuple[np.ndarray, np.ndarray]:
         """Every robot's position (m, 3) [m; world] and heading (m,) as its odometry gives them."""
         positions, headings = np.empty((len(self._ids), 3)), np.empty(len(self._ids))
-        for k, robot_id in enumerate(self._ids):
-            position, quaternion, _, _ = self.world.odometry(robot_id)
-            positions[k], headings[k] = odom_to_world(position, quaternion, self._origins[k], self._yaws[k], True)
+        odom, quaternion, _, _ = self.world.odometries()
+        for k in range(len(self._ids)):
+            positions[k], headings[k] = odom_to_world(odom[k], quaternion[k], self._origins[k], self._yaws[k], True)
         return positions, headings
 
     def position(self, state) -> np.ndarray:

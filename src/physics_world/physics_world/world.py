@@ -142,6 +142,14 @@ class World:
         self._holo_act = np.array([self._act[k] for k in holo], dtype=np.int64).reshape(-1, 3)
         self._holo_yaw = np.array([m.jnt_qposadr[m.dof_jntid[self._dof[k][2]]] for k in holo], dtype=np.int64)
         self._holo_heading = np.array([self.bodies[k].heading for k in holo])
+        self._holo_start = np.array([self.bodies[k].position for k in holo], dtype=float).reshape(-1, 2)
+        self._holo_dofs = np.array([self._dof[k] for k in holo], dtype=np.int64).reshape(-1, 3)
+        self._holo_qpos = m.jnt_qposadr[m.dof_jntid[self._holo_dofs]].reshape(-1, 3)
+        free = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f'robot_{self.bodies[k].robot_id}') for k in diff]
+        self._free_qpos = np.array([m.jnt_qposadr[j] for j in free], dtype=np.int64)
+        self._free_dof = np.array([m.jnt_dofadr[j] for j in free], dtype=np.int64)
+        self._start = np.array([b.position for b in self.bodies], dtype=float).reshape(-1, 2)
+        self._start_heading = np.array([b.heading for b in self.bodies], dtype=float)
         mujoco.mj_forward(m, d)
 
     @property
@@ -191,44 +199,61 @@ class World:
         contacts = set() if not touching else {(int(a), int(b)) for a, b in np.unique(np.concatenate(touching), axis=0)}
         return TickReport(contacts, {int(i) for i in np.unique(self._robot_of_actuator[at_limit])})
 
+    def states(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Every body at once, in :attr:`bodies` order: ``(position (m, 2) [m; world], heading (m,)
+        [rad], body-frame linear velocity (m, 2) [m/s], yaw rate (m,) [rad/s])``."""
+        q, v = self.data.qpos, self.data.qvel
+        m = len(self.bodies)
+        position, heading = np.empty((m, 2)), np.empty(m)
+        world_velocity, omega = np.empty((m, 2)), np.empty(m)
+        if self._diff.size:                     # a free joint: x y z, then the quaternion w x y z
+            qa, da = self._free_qpos, self._free_dof
+            position[self._diff] = q[qa[:, None] + np.arange(2)]
+            w, x, y, z = (q[qa + 3 + i] for i in range(4))
+            heading[self._diff] = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+            world_velocity[self._diff] = v[da[:, None] + np.arange(2)]
+            omega[self._diff] = v[da + 5]       # the angular velocity (body frame) about z
+        if self._holo.size:                     # slide x, slide y, hinge yaw from the start pose
+            qa, da = self._holo_qpos, self._holo_dofs
+            position[self._holo] = self._holo_start + q[qa[:, :2]]
+            heading[self._holo] = np.remainder(self._holo_heading + q[qa[:, 2]] + np.pi, 2.0 * np.pi) - np.pi
+            world_velocity[self._holo] = v[da[:, :2]]
+            omega[self._holo] = v[da[:, 2]]
+        c, s = np.cos(heading), np.sin(heading)
+        linear = np.column_stack([c * world_velocity[:, 0] + s * world_velocity[:, 1],
+                                  -s * world_velocity[:, 0] + c * world_velocity[:, 1]])
+        return position, heading, linear, omega
+
     def pose(self, robot_id: int) -> tuple[np.ndarray, float]:
         """Robot ``robot_id``'s body: its position (2,) [m; world] and heading [rad]."""
+        position, heading, _, _ = self.states()
         k = self._by_id[robot_id]
-        b = self.bodies[k]
-        if b.base == 'holonomic':
-            q = self.data.qpos[[self.model.jnt_qposadr[self.model.dof_jntid[i]] for i in self._dof[k]]]
-            return np.array([b.position[0] + q[0], b.position[1] + q[1]]), math.remainder(b.heading + q[2], 2 * math.pi)
-        xpos, xquat = self.data.xpos[self._body[k]], self.data.xquat[self._body[k]]
-        w, x, y, z = xquat
-        return np.array(xpos[:2]), math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        return position[k], float(heading[k])
 
     def heading(self, robot_id: int) -> float:
         return self.pose(robot_id)[1]
 
     def velocity(self, robot_id: int) -> tuple[np.ndarray, float]:
         """Robot ``robot_id``'s body-frame linear velocity (2,) [m/s] and yaw rate [rad/s]."""
+        _, _, linear, omega = self.states()
         k = self._by_id[robot_id]
-        b = self.bodies[k]
-        yaw = self.heading(robot_id)
-        if b.base == 'holonomic':
-            vx, vy, omega = self.data.qvel[self._dof[k]]
-        else:
-            vel = np.zeros(6)
-            mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_BODY, self._body[k], vel, 0)
-            omega, (vx, vy) = vel[2], vel[3:5]                   # world-aligned: angular, then linear
-        c, s = math.cos(yaw), math.sin(yaw)
-        return np.array([c * vx + s * vy, -s * vx + c * vy]), float(omega)
+        return linear[k], float(omega[k])
+
+    def odometries(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """REP-105 odom -> base_link of every body (:attr:`bodies` order): ``(position (m, 3) [m; odom],
+        quaternion (m, 4) (x, y, z, w), body-frame linear velocity (m, 3) [m/s], yaw rate (m,)
+        [rad/s])``; each odom frame is its robot's start pose."""
+        position, heading, linear, omega = self.states()
+        c, s = np.cos(self._start_heading), np.sin(self._start_heading)
+        d = position - self._start
+        local_yaw = np.remainder(heading - self._start_heading + np.pi, 2.0 * np.pi) - np.pi
+        m = len(self.bodies)
+        odom = np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], np.zeros(m)])
+        quaternion = np.column_stack([np.zeros(m), np.zeros(m), np.sin(local_yaw / 2.0), np.cos(local_yaw / 2.0)])
+        return odom, quaternion, np.column_stack([linear, np.zeros(m)]), omega
 
     def odometry(self, robot_id: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-        """REP-105 odom -> base_link of robot ``robot_id``: ``(position (3,) [m; odom], quaternion
-        (x, y, z, w), body-frame linear velocity (3,) [m/s], yaw rate [rad/s])``; the odom frame is
-        the robot's start pose."""
-        b = self.bodies[self._by_id[robot_id]]
-        position, yaw = self.pose(robot_id)
-        c, s = math.cos(b.heading), math.sin(b.heading)
-        dx, dy = position[0] - b.position[0], position[1] - b.position[1]
-        local_yaw = math.remainder(yaw - b.heading, 2.0 * math.pi)
-        linear, omega = self.velocity(robot_id)
-        return (np.array([c * dx + s * dy, -s * dx + c * dy, 0.0]),
-                np.array([0.0, 0.0, math.sin(local_yaw / 2.0), math.cos(local_yaw / 2.0)]),
-                np.array([linear[0], linear[1], 0.0]), omega)
+        """:meth:`odometries` of robot ``robot_id``."""
+        k = self._by_id[robot_id]
+        odom, quaternion, linear, omega = self.odometries()
+        return odom[k], quaternion[k], linear[k], float(omega[k])

@@ -37,6 +37,7 @@ from collections.abc import Callable
 
 import numpy as np
 from formation_msgs.msg import LeaderState, NeighbourSets, RobotStates
+from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -51,7 +52,7 @@ from formation_ros.subscriptions import renew_history_subscriptions
 from formation_ros.qos import input_qos, stream_qos
 
 from .config import HostConfig, RobotAgentConfig, robot_parameters
-from .node import RobotAgentNode
+from .node import EXTERNAL_POSE_QOS, RobotAgentNode
 from .robot import Report, Robot, WallTick, team_of
 from .schedule import STEP
 
@@ -166,6 +167,12 @@ class RobotHostNode(Node):
             self._ticks = Ticks(self.robots[0].config.control_rate_hz if self.robots else 1.0)
             self.create_subscription(NeighbourSets, names.NEIGHBOUR_SETS, self._on_sets_lockstep, qos)
             self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader_lockstep, qos)
+            # Robots with an external base (bodies in a physics world): their odometry of each tick.
+            self._external = [node for node in self.robots if node.config.external]
+            self._reported: dict[int, list[RobotAgentNode]] = {}     # tick -> external robots reported at it
+            for node in self._external:
+                self.create_subscription(Odometry, f'{names.robot_namespace(node.config.robot_id)}/'
+                                         f'{node.config.pose_topic}', functools.partial(self._on_odometry, node), qos)
             wall = Clock(clock_type=ClockType.STEADY_TIME)
             self._hello = self.create_timer(0.5, self._announce_states, clock=wall)
             if any(node.config.resume_tick >= 0 for node in self.robots):   # restarted: see RobotAgentNode
@@ -175,6 +182,12 @@ class RobotHostNode(Node):
             period = min(1.0 / node.config.control_rate_hz for node in self.robots) if self.robots else 1.0
             self.create_subscription(NeighbourSets, names.NEIGHBOUR_SETS, self._on_sets, qos)
             self.create_subscription(LeaderState, names.LEADER_STATE, self._on_leader, qos)
+            for node in self.robots:
+                if node.config.external:                 # a real base's or a body's odometry, newest wins
+                    self.create_subscription(
+                        Odometry, f'{names.robot_namespace(node.config.robot_id)}/{node.config.pose_topic}',
+                        lambda msg, node=node: node.take_external_pose(msg.header, msg.pose.pose, 'odometry'),
+                        EXTERNAL_POSE_QOS)
             self._timer = self.create_timer(period / 2 if cfg.step_trigger == 'neighbours' else period, self._on_timer)
             self._timer_period_ns = self._timer.timer_period_ns      # the watchdog's (and the timer trigger's) period
             self._poses_out: list[tuple[int, Report]] = []            # (robot id, report) of the poses sent
@@ -212,6 +225,20 @@ class RobotHostNode(Node):
                 node.drops('leader state', exc)
         self._step_lockstep()
 
+    def _on_odometry(self, node: RobotAgentNode, msg: Odometry) -> None:
+        """An external robot's odometry of a tick: its report of that tick goes out (it was waiting
+        for its pose), and once every external robot reported the tick, one robot_states of them."""
+        before = node.robot.reported
+        if not node.take_external_pose(msg.header, msg.pose.pose, 'odometry'):
+            return
+        if node.robot.reported is not before and node.robot.reported is not None:
+            k = node.robot.reported[0]
+            done = self._reported.setdefault(k, [])
+            done.append(node)
+            if len(done) == len(self._external):
+                self._publish_states(self._reported.pop(k))
+        self._step_lockstep()
+
     def _step_lockstep(self) -> None:
         """Step every robot whose tick is due, in one batch per round (a robot may be a tick behind),
         and publish the round's poses and statuses once more in one ``/formation/robot_states``."""
@@ -221,7 +248,8 @@ class RobotHostNode(Node):
                 inputs, stamps = node.robot.lockstep_begin()
                 items.append((node.robot, inputs, functools.partial(self._finish_lockstep, node, inputs, stamps)))
             self._batch.run(items)
-            self._publish_states(due)
+            # An external robot's report of the next tick waits for its odometry (_on_odometry).
+            self._publish_states([node for node in due if not node.config.external])
 
     @staticmethod
     def _finish_lockstep(node: RobotAgentNode, inputs: tuple, stamps: np.ndarray, step: AgentStep) -> None:
@@ -242,6 +270,8 @@ class RobotHostNode(Node):
             self._hello.cancel()
 
     def _publish_states(self, nodes: list[RobotAgentNode]) -> None:
+        if not nodes:
+            return
         by_tick: dict[int, list[tuple]] = {}
         for node in nodes:
             reported = node.robot.reported

@@ -65,7 +65,9 @@ class RobotAgentNode(Node):
             # Lock-step (a physics world): every tick's command and odometry, none overwritten.
             self._cmd_pub = self.create_publisher(Twist, CMD_VEL, qos if self._lockstep else COMMAND_QOS)
             pose_qos = inputs if self._lockstep else EXTERNAL_POSE_QOS
-            if cfg.pose_source == 'odometry':
+            if hosted:
+                pass                                 # the host takes the base's poses (robot_agent.host)
+            elif cfg.pose_source == 'odometry':
                 self.create_subscription(Odometry, cfg.pose_topic, self._on_odometry, pose_qos)
             else:
                 self.create_subscription(PoseStamped, cfg.pose_topic, self._on_mocap_pose, pose_qos)
@@ -122,12 +124,17 @@ class RobotAgentNode(Node):
             self._run_lockstep()
 
     def _on_odometry(self, msg: Odometry) -> None:
-        self._on_external_pose(msg.header, msg.pose.pose, 'odometry')
+        if self.take_external_pose(msg.header, msg.pose.pose, 'odometry') and self._lockstep:
+            self._run_lockstep()
 
     def _on_mocap_pose(self, msg: PoseStamped) -> None:
-        self._on_external_pose(msg.header, msg.pose, 'mocap pose')
+        if self.take_external_pose(msg.header, msg.pose, 'mocap pose') and self._lockstep:
+            self._run_lockstep()
 
-    def _on_external_pose(self, header, pose, what: str) -> None:
+    def take_external_pose(self, header, pose, what: str) -> bool:
+        """An external base's pose (an Odometry's or PoseStamped's ``header`` and ``pose``): validated
+        into the base (False, counted as dropped, if it breaks a rule); in lock-step the pose of a
+        tick, whose report it publishes if the robot was waiting for it."""
         p, q, stamp = pose.position, pose.orientation, header.stamp
         try:
             self.robot.base.take_pose(self.get_clock().now().nanoseconds, header.frame_id, stamp,
@@ -135,11 +142,10 @@ class RobotAgentNode(Node):
             report = self.robot.take_lockstep_pose(stamp) if self._lockstep else None
         except conv.BadMessage as exc:
             self.drops(what, exc)
-            return
-        if self._lockstep:                           # the pose of a tick (a physics world's odometry)
-            if report is not None:
-                self.publish(report)
-            self._run_lockstep()
+            return False
+        if report is not None:
+            self.publish(report)
+        return True
 
     # -- ticks ------------------------------------------------------------------------------------
     def _run_lockstep(self) -> None:

@@ -125,8 +125,6 @@ def check_options(scenario: Scenario, options: RunOptions) -> float:
         if options.respawn:
             raise ValueError('a run with a physics world (the scenario\'s world section) does not restart nodes: '
                              'a restarted world would put the bodies back at their start; drop --respawn')
-        if options.hosting != 'process':
-            raise ValueError('the robots of a physics world run one per process: use --hosting process')
     if options.clock == 'lockstep':
         if options.external_robots:
             raise ValueError('external robots run on wall time: use --clock wall')
