@@ -38,14 +38,17 @@ def _short(name: str, tmp_path: pathlib.Path, duration: float) -> pathlib.Path:
 
 
 @pytest.mark.parametrize('name, hosting', [('hexagon_mujoco', 'process'), ('hexagon_mujoco_mixed', 'process'),
-                                           ('hexagon_mujoco_mixed', 'shared')])
+                                           ('hexagon_mujoco_mixed', 'shared'), ('hexagon_swap_mujoco', 'process')])
 def test_lockstep_with_the_world_equals_the_batch_with_the_world(name, hosting, tmp_path):
     path = _short(name, tmp_path, DURATION_S)
     scenario = load_scenario(path)
     summary = run_scenario(path, RunOptions(out_dir=tmp_path / 'run', quiet=True, hosting=hosting))
     plant = WorldPlant(scenario)
     batch = simulate(scenario, duration=DURATION_S, world_plant=plant)
-    assert_lockstep_run_equals_batch(scenario, tmp_path / 'run', DURATION_S, summary, batch=batch)
+    graph = assert_lockstep_run_equals_batch(scenario, tmp_path / 'run', DURATION_S, summary, batch=batch)
+    if scenario.safety is not None:                  # the barrier held the same robots at the same ticks
+        np.testing.assert_array_equal(graph['safety_active'][1:], batch.barrier_held[1:])
+        assert batch.barrier_held.any()
     expected = world_summary([r.contacts for r in plant.reports], [r.saturated for r in plant.reports], scenario.ids,
                              1.0 / scenario.rates.control_hz)
     assert summary['world'] == {'periods': round(DURATION_S * scenario.rates.control_hz), **expected}

@@ -132,11 +132,24 @@ def test_bad_world_parameters_are_refused_naming_the_field(change, field):
         scenario_from_dict(_scenario(**change), 'hexagon_mujoco.yaml')
 
 
-def test_a_world_refuses_the_collision_barrier():
-    data = _scenario()
-    data['safety'] = {'radius': 0.3, 'gain': 1.0}
-    with pytest.raises(ScenarioError, match='safety: the collision barrier filters a simulated plant'):
-        scenario_from_dict(data, 'hexagon_mujoco.yaml')
+def test_with_the_barrier_crossing_bodies_never_touch_and_without_it_they_collide():
+    """hexagon_swap_mujoco: robots 0 and 3 cross the centre head-on as diff-drive bodies. Each
+    robot's command to its body through the barrier keeps every pair at least D apart and the bodies
+    out of contact, and the team still forms; without the barrier the bodies collide."""
+    data = yaml.safe_load((CONFIG / 'hexagon_swap_mujoco.yaml').read_text())
+    runs = {}
+    for label, scenario_data in (('on', data), ('off', {k: v for k, v in data.items() if k != 'safety'})):
+        scenario = scenario_from_dict(scenario_data, f'hexagon_swap_mujoco ({label})')
+        plant = WorldPlant(scenario)
+        runs[label] = (simulate(scenario, world_plant=plant), plant.reports)
+    on, on_reports = runs['on']
+    off, off_reports = runs['off']
+    assert on.pair_distance_min.min() >= data['safety']['radius']
+    assert not any(r.contacts for r in on_reports) and on.barrier_held.any()
+    assert on.formation_value_true[-1] <= 1e-3 * on.formation_value_true[0]
+    assert sum(1 for r in off_reports if r.contacts) > 10 and off.pair_distance_min.min() < 0.3
+    print(f'\nclosest with the barrier {on.pair_distance_min.min():.3f} m (D {data["safety"]["radius"]}), without '
+          f'{off.pair_distance_min.min():.3f} m and {sum(1 for r in off_reports if r.contacts)} periods in contact')
 
 
 def test_a_world_needs_a_planar_scenario_and_its_plant_in_the_batch():

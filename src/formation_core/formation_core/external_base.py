@@ -14,6 +14,7 @@ import math
 import numpy as np
 
 from .plants import SingleIntegrator, Unicycle
+from .safety import BarrierStep, SafetyBarrier, barrier_filter, motion_step, nominal_motion, plant_resteer
 
 
 def odom_to_world(position, quaternion, odom_origin, odom_yaw: float, planar: bool) -> tuple[np.ndarray, float]:
@@ -47,3 +48,29 @@ def base_command(controller, position: np.ndarray, heading: float, speed: float,
     c, s = math.cos(heading), math.sin(heading)
     return (float(c * u[0] + s * u[1]), float(-s * u[0] + c * u[1]),   # world -> body: rotate by -heading
             0.0 if planar else float(u[2]), 0.0), 0.0
+
+
+def filtered_base_command(controller, barrier: SafetyBarrier, position: np.ndarray, heading: float, speed: float,
+                          reference: np.ndarray, velocity: np.ndarray, dt: float, sensed: np.ndarray,
+                          planar: bool) -> tuple[tuple[float, float, float, float], float, BarrierStep]:
+    """:func:`base_command` through the collision barrier: the controller's motion from the measured
+    state (a unicycle's ``(x, y, heading, speed)``, a single integrator's position) filtered on the
+    positions the robot senses, ``sensed (J, 3)`` [m; world] (:func:`formation_core.safety.barrier_filter`,
+    as a simulated plant's), and the command that moves the base so. Returns ``(command, speed,
+    what the filter did)``; with no constraint active the command is :func:`base_command`'s."""
+    n = 2 if planar else 3
+    sensed = np.array(sensed, dtype=float).reshape(-1, 3)[:, :n]
+    if isinstance(controller, Unicycle):
+        state = np.array([[position[0], position[1], heading, speed]])
+    else:
+        state = np.asarray(position, dtype=float)[None, :n]
+    motion = nominal_motion(controller, state, np.asarray(reference, dtype=float)[None, :n],
+                            np.asarray(velocity, dtype=float)[None, :n], dt)
+    step = barrier_filter(barrier, state[:, :n] if isinstance(controller, Unicycle) else state, motion,
+                          sensed[None], np.ones((1, sensed.shape[0]), dtype=bool), plant_resteer(controller, state, dt))
+    if isinstance(controller, Unicycle):
+        new = motion_step(controller, state, step, dt)[0]
+        return (float(new[3]), 0.0, 0.0, float((new[2] - heading) / dt)), float(new[3]), step
+    u = np.append(step.commands[0], 0.0) if planar else step.commands[0]       # the world velocity [m/s]
+    c, s = math.cos(heading), math.sin(heading)
+    return (float(c * u[0] + s * u[1]), float(-s * u[0] + c * u[1]), 0.0 if planar else float(u[2]), 0.0), 0.0, step

@@ -252,9 +252,6 @@ def scenario_from_dict(data: dict, source: str = '<dict>') -> Scenario:
     models = tuple(robot_model if r.robot_model is None else r.robot_model for r in robots)
     safety = _safety(ck, top['safety'], rates, robots, models) if 'safety' in top else None
     world = None
-    if 'world' in top and safety is not None:
-        raise ck.fail('safety', 'the collision barrier filters a simulated plant\'s motion: the robots of a world '
-                      'drive bodies as external bases (drop safety or world)', show_value=False)
     if 'world' in top:
         world = validate_world(top['world'], control_hz=rates.control_hz, robot_ids=[r.id for r in robots],
                                models={r.id: model.type for r, model in zip(robots, models)}, dimension=dimension,

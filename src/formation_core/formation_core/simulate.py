@@ -341,8 +341,6 @@ def simulate(
         raise ValueError(f'scenario {scenario.name!r} has a world ({scenario.world.engine}): its robots are bodies '
                          'in it, so simulate needs its world_plant (physics_world.plant.WorldPlant), or '
                          'perfect_tracking')
-    if world_plant is not None and scenario.safety is not None:
-        raise ValueError('the collision barrier filters a kinematic plant\'s motion: a world plant has none')
     if world_plant is not None and not perfect_tracking:
         groups = [_PlantGroup(world_plant, np.arange(m, dtype=np.int64))]
     else:
@@ -568,9 +566,12 @@ def _barrier_step(barrier, groups: list[_PlantGroup], states: list, pos: np.ndar
         if len(groups) > 1:                     # this group's observers, renumbered within it
             mine = np.isin(src, g.rows)
             src, measured = np.searchsorted(g.rows, src[mine]), measured[mine]
-        out = barrier_filter_edges(barrier, pos[g.rows], nominal_motion(g.plant, st, reference, velocity, dt), src,
-                                   measured, plant_resteer(g.plant, st, dt))
-        states[j] = motion_step(g.plant, st, out, dt)
+        if hasattr(g.plant, 'filtered_step'):  # a world plant: each robot's command filtered, then the world steps
+            states[j], out = g.plant.filtered_step(st, reference, velocity, dt, barrier, src, measured)
+        else:
+            out = barrier_filter_edges(barrier, pos[g.rows], nominal_motion(g.plant, st, reference, velocity, dt),
+                                       src, measured, plant_resteer(g.plant, st, dt))
+            states[j] = motion_step(g.plant, st, out, dt)
         changed[g.rows], infeasible[g.rows], closest[g.rows] = out.changed, out.infeasible, out.closest
     return BarrierStep(np.empty((m, 0)), changed, infeasible, np.zeros(m, bool), closest)
 

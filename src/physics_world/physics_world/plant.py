@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from formation_core.external_base import base_command, odom_to_world
+from formation_core.external_base import base_command, filtered_base_command, odom_to_world
+from formation_core.safety import BarrierStep, SafetyBarrier
 from formation_core.scenario import Scenario
 
 from .world import Body, TickReport, World
@@ -70,13 +71,33 @@ class WorldPlant:
         return self._measured()[1]
 
     def step(self, state, reference, reference_velocity, dt):
+        return self._step(state, reference, reference_velocity, dt, None)
+
+    def filtered_step(self, state, reference, reference_velocity, dt, barrier: SafetyBarrier, src: np.ndarray,
+                      measured: np.ndarray) -> tuple[np.ndarray, BarrierStep]:
+        """The step with each robot's command through the collision barrier, on what it sensed this
+        tick (``src (E,)`` the observers, ``measured (E, 2)`` [m; world]), as its node filters it
+        (:func:`formation_core.external_base.filtered_base_command`); also what the filter did."""
+        m = len(self._ids)
+        out = BarrierStep(np.empty((m, 0)), np.zeros(m, bool), np.zeros(m, bool), np.zeros(m, bool), np.full(m, np.inf))
+        sensed = [np.column_stack([measured[src == k], np.zeros(int(np.sum(src == k)))]) for k in range(m)]
+        return self._step(state, reference, reference_velocity, dt, (barrier, sensed, out)), out
+
+    def _step(self, state, reference, reference_velocity, dt, filtering):
         positions, headings = self._measured()
         speeds = np.array(state, dtype=float)
         for k, robot_id in enumerate(self._ids):
             ref = np.append(np.asarray(reference[k], dtype=float)[:2], 0.0)
             vel = np.append(np.asarray(reference_velocity[k], dtype=float)[:2], 0.0)
-            (vx, vy, _, wz), speeds[k] = base_command(self._controllers[k], positions[k], float(headings[k]),
-                                                      float(speeds[k]), ref, vel, dt, True)
+            if filtering is None:
+                (vx, vy, _, wz), speeds[k] = base_command(self._controllers[k], positions[k], float(headings[k]),
+                                                          float(speeds[k]), ref, vel, dt, True)
+            else:
+                barrier, sensed, out = filtering
+                (vx, vy, _, wz), speeds[k], held = filtered_base_command(
+                    self._controllers[k], barrier, positions[k], float(headings[k]), float(speeds[k]), ref, vel, dt,
+                    sensed[k], True)
+                out.changed[k], out.infeasible[k], out.closest[k] = held.changed[0], held.infeasible[0], held.closest[0]
             self.world.command(robot_id, vx, vy, wz)
         self.reports.append(self.world.advance())
         return speeds

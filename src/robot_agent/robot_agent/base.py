@@ -16,7 +16,7 @@ from typing import NamedTuple
 import numpy as np
 
 from formation_core.agent import motion_heading
-from formation_core.external_base import base_command, odom_to_world
+from formation_core.external_base import base_command, filtered_base_command, odom_to_world
 from formation_core.plants import Unicycle
 from formation_core.safety import BarrierStep, barrier_filter, motion_step, nominal_motion, plant_resteer
 from formation_ros import conversions as conv
@@ -150,8 +150,9 @@ class ExternalBase:
         self.latest: Pose | None = None                 # the last pose taken [m, rad; world]
         self._received_ns: int | None = None            # when it came [ns; the node's clock]
         self.speed = 0.0                                # last commanded forward speed [m/s]
-        self.barrier_step = None                        # no collision barrier on an external base
-        self.infeasible_steps = 0
+        self.barrier = config.barrier                   # the collision barrier on its commands, or None
+        self.barrier_step: BarrierStep | None = None    # what the barrier did in the last command
+        self.infeasible_steps = config.resume_safety_infeasible_ticks
         self.command: tuple[float, float, float, float] | None = None   # (linear x, y, z, angular z), to send
         self.state = None                               # no plant state: the base holds its own
 
@@ -189,6 +190,12 @@ class ExternalBase:
               dt: float, sensed: np.ndarray | None = None) -> None:
         """The body-frame command (:attr:`command`) that tracks ``reference`` (3,) moving at ``velocity``
         (3,) [m, m/s; world] from ``position`` (3,) and ``heading`` over ``dt`` [s]."""
+        if self.barrier is not None and sensed is not None:
+            self.command, self.speed, self.barrier_step = filtered_base_command(
+                self._controller, self.barrier, position, heading, self.speed, reference, velocity, dt, sensed,
+                self._planar)
+            self.infeasible_steps += int(self.barrier_step.infeasible[0])
+            return
         self.command, self.speed = base_command(self._controller, position, heading, self.speed, reference, velocity,
                                                 dt, self._planar)
 

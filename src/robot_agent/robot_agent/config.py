@@ -222,8 +222,11 @@ class RobotAgentConfig:
     def _check_safety(self) -> None:
         if self.safety_radius == 0.0:
             return
+        # An external base is filtered as the model its command comes from (external_controller).
+        kind = ({'unicycle': 'unicycle', 'holonomic': 'single_integrator'}[self.external_kinematics]
+                if self.external else self.plant_model)
         problem = safety_problem(self.safety_radius, self.safety_gain, self.control_rate_hz,
-                                 {self.robot_id: (self.plant_model, self.max_speed, self.max_accel)})
+                                 {self.robot_id: (kind, self.max_speed, self.max_accel)})
         if problem is not None:
             name, rule, value = problem
             field = {'radius': 'safety_radius_m', 'gain': 'safety_gain_per_s'}.get(name, 'safety_radius_m')

@@ -313,7 +313,8 @@ class Robot:
         position, dt = inputs[0], inputs[-1]
         t_k = self.inbox.ticks.time(self.inbox.k)
         if self.base.external:
-            self.base.track(position, self.base.heading, step.reference_world[0], step.reference_velocity[0], dt)
+            self.base.track(position, self.base.heading, step.reference_world[0], step.reference_velocity[0], dt,
+                            inputs[4])
         else:
             self.base.advance(position, step.reference_world[0], step.reference_velocity[0], dt, inputs[4])
         self.ref_tilde = step.references[0]
