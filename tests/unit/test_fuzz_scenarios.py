@@ -45,7 +45,7 @@ SIM_TIME_LIMIT_S = 10.0          # wall time allowed for those 2 s (a typical ex
 HANG_LIMIT_S = 30.0              # an example still running after this is interrupted and fails as a hang
 
 TOP_LEVEL_FIELDS = ('name', 'dimension', 'duration', 'stale_timeout', 'robots', 'formation', 'leader', 'reference',
-                    'robot_model', 'rates', 'law', 'sensing', 'safety')
+                    'robot_model', 'rates', 'law', 'sensing', 'safety', 'world')
 #: What a broken *file* (not a bad field) is reported as: load_scenario's file-level errors.
 FILE_PROBLEMS = ('cannot read the scenario file', 'not a text file', 'not valid YAML', 'nested too deeply')
 #: The simulation result's state arrays, each of which must be finite.
@@ -215,7 +215,11 @@ def assert_names_a_field(message: str, source: str, data, file_level: bool) -> N
 def check_runs(scenario) -> None:
     """2 s of the batch simulator: bounded time, no warning, a finite state of the expected length."""
     t0 = time.perf_counter()
-    result = simulate(scenario, duration=SIM_DURATION_S)
+    plant = None
+    if scenario.world is not None:                   # the bodies in their world
+        from physics_world.plant import WorldPlant
+        plant = WorldPlant(scenario)
+    result = simulate(scenario, duration=SIM_DURATION_S, world_plant=plant)
     elapsed = time.perf_counter() - t0
     assert elapsed < SIM_TIME_LIMIT_S, f'2 s of simulation took {elapsed:.1f} s'
     steps = int(round(SIM_DURATION_S * scenario.rates.control_hz))

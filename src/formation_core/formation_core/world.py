@@ -30,7 +30,7 @@ EXTERNAL_KINEMATICS = {'diff_drive': 'unicycle', 'holonomic': 'holonomic'}
 
 #: Bounds on what is physically meaningful for a mobile robot's body.
 MAX_TIMESTEP_S = 0.01
-MIN_TIMESTEP_S = 1e-5
+MIN_TIMESTEP_S = 1e-4
 MAX_SIZE_M = 2.0
 MAX_MASS_KG = 1000.0
 
@@ -122,13 +122,16 @@ _UNITS = {'half_length': 'm', 'half_width': 'm', 'half_height': 'm', 'radius': '
           'mass': 'kg', 'max_torque': 'N m', 'max_speed': 'rad/s', 'max_force': 'N', 'gain': '', 'yaw_gain': '',
           'friction': ''}
 _HIGH = {'m': MAX_SIZE_M, 'kg': MAX_MASS_KG, 'N m': 100.0, 'N': 10_000.0, 'rad/s': 1000.0, '': 1000.0}
+#: The smallest a body's part can be and still be simulated at a millisecond step (a milligram
+#: wheel or a micro-newton motor makes the contact dynamics stiff beyond what the step resolves).
+_LOW = {'m': 0.005, 'kg': 0.01, 'N m': 1e-3, 'N': 1e-3, 'rad/s': 0.1, '': 1e-3}
 
 
 def validate_world(value: Any, *, control_hz: float, robot_ids, models: dict[int, str], dimension: int,
                    ck: Checker | None = None, path: str = '') -> WorldSpec:
     """The :class:`WorldSpec` of a ``world`` section, if it passes its rules.
 
-    Rules: ``engine`` one of :data:`ENGINES`; ``timestep`` in [1e-5, 0.01] s and a whole fraction of
+    Rules: ``engine`` one of :data:`ENGINES`; ``timestep`` in [1e-4, 0.01] s and a whole fraction of
     the control period (1 / ``control_hz``); ``base`` and each of ``bases`` (keys robot ids of the
     scenario) one of :data:`BASES`; every physical parameter a finite number > 0 within its bound
     (``floor_friction`` and ``wheels.friction`` too); the world is planar (``dimension`` 2); each
@@ -170,12 +173,12 @@ def validate_world(value: Any, *, control_hz: float, robot_ids, models: dict[int
         for f in names:
             if f in given:
                 unit = _UNITS[f]
-                values[f] = ck.bounded(ck.positive(given[f], at(f'{name}.{f}')), given[f], at(f'{name}.{f}'), None,
-                                       _HIGH[unit], unit)
+                values[f] = ck.bounded(ck.positive(given[f], at(f'{name}.{f}')), given[f], at(f'{name}.{f}'),
+                                       _LOW[unit], _HIGH[unit], unit)
         sections[name] = cls(**values)
     friction_raw = raw.get('floor_friction', WorldSpec.floor_friction)
-    friction = ck.bounded(ck.positive(friction_raw, at('floor_friction')), friction_raw, at('floor_friction'), None,
-                          10.0)
+    friction = ck.bounded(ck.positive(friction_raw, at('floor_friction')), friction_raw, at('floor_friction'),
+                          _LOW[''], 10.0)
     wheels, chassis = sections['wheels'], sections['chassis']
     if wheels.separation / 2.0 <= wheels.width / 2.0:
         raise ck.fail(at('wheels.separation'), f'must be more than wheels.width = {wheels.width:g} m (two wheels side by '
