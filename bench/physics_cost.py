@@ -28,7 +28,6 @@ import sys
 import tempfile
 import time
 
-import numpy as np
 import yaml
 
 BENCH = pathlib.Path(__file__).resolve().parent
