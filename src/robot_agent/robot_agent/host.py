@@ -227,7 +227,8 @@ class RobotHostNode(Node):
 
     def _on_odometry(self, node: RobotAgentNode, msg: Odometry) -> None:
         """An external robot's odometry of a tick: its report of that tick goes out (it was waiting
-        for its pose), and once every external robot reported the tick, one robot_states of them."""
+        for its pose), and once every external robot reported the tick, one robot_states of them.
+        No robot is due on it: its neighbour set of the tick comes only after its pose of the tick."""
         before = node.robot.reported
         if not node.take_external_pose(msg.header, msg.pose.pose, 'odometry'):
             return
@@ -237,7 +238,6 @@ class RobotHostNode(Node):
             done.append(node)
             if len(done) == len(self._external):
                 self._publish_states(self._reported.pop(k))
-        self._step_lockstep()
 
     def _step_lockstep(self) -> None:
         """Step every robot whose tick is due, in one batch per round (a robot may be a tick behind),
