@@ -177,3 +177,21 @@ def test_the_shipped_physics_scenarios_converge(name):
     assert result.tracking_error.max() < 0.5
     assert not any(r.contacts for r in plant.reports)
     print(f'\n{name}: F(true) {f[0]:.4g} -> {f[-1]:.3g}, max rho {result.tracking_error.max():.3f} m')
+
+
+def test_formation_check_says_whether_the_barrier_keeps_the_bodies_apart(tmp_path, capsys):
+    import argparse
+
+    from formation_coordinator.cli.check import run_check
+
+    touch = 2.0 * WorldSpec().body_radius                               # 2 hypot(0.10, 0.11) = 0.297 m
+    data = yaml.safe_load((CONFIG / 'hexagon_swap_mujoco.yaml').read_text())
+    for radius, verdict in ((0.4, 'keeps the bodies apart'), (0.25, 'does not keep the bodies out of contact')):
+        data['safety']['radius'] = radius
+        path = tmp_path / 'swap.yaml'
+        path.write_text(yaml.safe_dump(data))
+        assert run_check(argparse.Namespace(scenario=str(path), tracking_bound=0.0)) == 0
+        out = capsys.readouterr().out
+        assert (f'physics world (mujoco): 6 diff-drive and 0 holonomic bodies, 25 steps of 0.002 s per control period; '
+                f'two bodies touch at {touch:.3f} m between centres') in out
+        assert f'D = {radius:g} m ' in out and verdict in out

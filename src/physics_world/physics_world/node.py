@@ -78,6 +78,7 @@ class PhysicsWorldNode(Node):
         self._odom.header.frame_id, self._odom.child_frame_id = ODOM_FRAME, BASE_FRAME
         self._lockstep = self._clock_mode == 'lockstep'
         self._commands: dict[int, deque] = {i: deque() for i in self._ids}      # lock-step: each tick's, in order
+        self._awaited = set(self._ids)                                          # lock-step: robots with none queued
         self._latest: dict[int, tuple[float, tuple]] = {}                       # wall time: (received [s], twist)
         for i in self._ids:
             self.create_subscription(Twist, names.robot_topic(i, CMD_VEL), lambda msg, i=i: self._on_command(i, msg),
@@ -106,10 +107,15 @@ class PhysicsWorldNode(Node):
         if not self._lockstep:
             self._latest[robot_id] = (time.monotonic(), twist)
             return
-        self._commands[robot_id].append(twist)
-        while all(self._commands.values()) and self._k < self._last_tick:
+        queue = self._commands[robot_id]
+        queue.append(twist)
+        self._awaited.discard(robot_id)
+        while not self._awaited and self._k < self._last_tick:
             for i in self._ids:
-                self.world.command(i, *self._commands[i].popleft())
+                queue = self._commands[i]
+                self.world.command(i, *queue.popleft())
+                if not queue:
+                    self._awaited.add(i)
             self._k += 1
             self._advance(self._ticks.stamp(self._k))
 

@@ -39,7 +39,24 @@ def run_check(args: argparse.Namespace) -> int:
     print(f'Section 3.1 condition {verdict}')
     if scenario.safety is not None:
         _check_safety(scenario)
+    if scenario.world is not None:
+        _check_world(scenario)
     return 0
+
+
+def _check_world(scenario) -> None:
+    """The physics world in one line, and whether the barrier's D keeps the bodies apart: two
+    bodies' footprints touch when their centres are ``2 body_radius`` apart."""
+    world = scenario.world
+    kinds = [world.base_of(int(i)) for i in scenario.ids]
+    touch = 2.0 * world.body_radius
+    print(f'physics world ({world.engine}): {kinds.count("diff_drive")} diff-drive and {kinds.count("holonomic")} '
+          f'holonomic bodies, {world.steps_per_tick(scenario.rates.control_hz)} steps of {world.timestep:g} s per '
+          f'control period; two bodies touch at {touch:.3f} m between centres')
+    if scenario.safety is not None:
+        print(f'D = {scenario.safety.radius:g} m ' + ('keeps the bodies apart, by the margin a body lags its command'
+                                                     if scenario.safety.radius > touch else
+                                                     '<= that: the barrier does not keep the bodies out of contact'))
 
 
 def _check_safety(scenario) -> None:
