@@ -130,17 +130,15 @@ class World:
             robot_of_body[root == body] = b.robot_id
         self._robot_of_geom = robot_of_body[m.geom_bodyid]
         self._robot_of_actuator = np.zeros(m.nu, dtype=np.int64)
-        self._actuator_limit = np.zeros(m.nu)
         for b, acts in zip(self.bodies, self._act):
             self._robot_of_actuator[acts] = b.robot_id
-        self._actuator_limit[:] = m.actuator_forcerange[:, 1]
+        self._actuator_limit = m.actuator_forcerange[:, 1].copy()     # each motor's torque (or force) limit
         diff = [k for k, b in enumerate(self.bodies) if b.base == 'diff_drive']
         holo = [k for k, b in enumerate(self.bodies) if b.base == 'holonomic']
         self._diff = np.array(diff, dtype=np.int64)
         self._diff_act = np.array([self._act[k] for k in diff], dtype=np.int64).reshape(-1, 2)
         self._holo = np.array(holo, dtype=np.int64)
         self._holo_act = np.array([self._act[k] for k in holo], dtype=np.int64).reshape(-1, 3)
-        self._holo_yaw = np.array([m.jnt_qposadr[m.dof_jntid[self._dof[k][2]]] for k in holo], dtype=np.int64)
         self._holo_heading = np.array([self.bodies[k].heading for k in holo])
         self._holo_start = np.array([self.bodies[k].position for k in holo], dtype=float).reshape(-1, 2)
         self._holo_dofs = np.array([self._dof[k] for k in holo], dtype=np.int64).reshape(-1, 3)
@@ -173,7 +171,7 @@ class World:
 
     def _holonomic_controls(self) -> None:
         """The holonomic bases' world-frame velocities of their body-frame commands, at their heading now."""
-        yaw = self._holo_heading + self.data.qpos[self._holo_yaw]
+        yaw = self._holo_heading + self.data.qpos[self._holo_qpos[:, 2]]
         c, s = np.cos(yaw), np.sin(yaw)
         v, vy = self._twist[self._holo, 0], self._twist[self._holo, 1]
         ctrl = self.data.ctrl
