@@ -94,17 +94,22 @@ def _dataflow_role(node: str) -> str | None:
     return 'robots' if node.startswith('robot_') else None
 
 
+def _overlap(a: dict, b: dict) -> bool:
+    """Outages ``a`` and ``b`` (from their exit to their return, open if never back) share an instant."""
+    def end(o: dict) -> float:
+        return math.inf if o['down_to_s'] is None else o['down_to_s']
+    return a['down_from_s'] < end(b) and b['down_from_s'] < end(a)
+
+
 def unrecovered(outages: list[dict], not_lockstep: list[dict], loss: dict | None,
                 ticks: dict[str, dict[str, list[int]]]) -> list[dict]:
     """What a lock-step run with restarts did not recover exactly (docs/faults.md), one entry per
     kind, from the run's ``outages``, its ``not_lockstep_ticks``, the recorder's per-topic counts
     (:func:`recorder_loss`) and the bag's :func:`tick_record`; empty when the run is exact."""
     found = []
-    down = [o for o in outages if _dataflow_role(o['node'])]
+    down = [o for o in outages if _dataflow_role(o['node']) and o['down_from_s'] is not None]
     overlaps = [[a['node'], b['node']] for i, a in enumerate(down) for b in down[i + 1:]
-                if _dataflow_role(a['node']) != _dataflow_role(b['node']) and b['down_from_s'] is not None and a['down_from_s'] is not None
-                and b['down_from_s'] < (math.inf if a['down_to_s'] is None else a['down_to_s'])
-                and a['down_from_s'] < (math.inf if b['down_to_s'] is None else b['down_to_s'])]
+                if _dataflow_role(a['node']) != _dataflow_role(b['node']) and _overlap(a, b)]
     if overlaps:
         found.append({'event': 'outages overlapped', 'nodes': overlaps,
                       'why': 'a tick that only a killed writer held is lost with it'})
