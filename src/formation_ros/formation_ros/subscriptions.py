@@ -10,6 +10,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile
 
 from . import conversions as conv
 from . import names
+from .lockstep import StallWatch
 from .qos import batch_input_qos
 
 
@@ -91,3 +92,12 @@ def renew_history_subscriptions(node: Node) -> int:
         node.create_subscription(msg_type, topic, callback, qos)
         renewed += 1
     return renewed
+
+
+def renew_if_stalled(node: Node, stall: StallWatch, now: float, progress: int, what: str = 'tick') -> None:
+    """A restarted lock-step node at ``progress`` (its tick, or another ``what``) at wall time ``now``
+    [s]: once ``stall`` finds it has not moved for long enough, its transient-local readers are made
+    again (:func:`renew_history_subscriptions`) and the log says so."""
+    if stall.due(now, progress):
+        node.get_logger().warning(f'restarted, still at {what} {progress}: subscribing again to '
+                                  f'{renew_history_subscriptions(node)} inputs (their history anew)')

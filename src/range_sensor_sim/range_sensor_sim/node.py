@@ -53,7 +53,7 @@ from formation_ros import names
 from formation_ros.lockstep import Outages, StallWatch, TickInbox, Ticks
 from formation_ros.node_main import DropCounter, ParameterReader, main_for
 from formation_ros.qos import LATCHED_QOS, input_qos, stream_qos
-from formation_ros.subscriptions import renew_history_subscriptions, robot_states_subscription
+from formation_ros.subscriptions import renew_if_stalled, robot_states_subscription
 
 from .config import SensorConfig, sensor_model
 
@@ -231,9 +231,8 @@ class RangeSensorSimNode(Node):
         """Leave out the robots whose pose of tick k is ``step_timeout_s`` late (not lock-step); while
         the runner reports a node down it waits (the timeout counts from the restart)."""
         now = self._wall.now().nanoseconds * 1e-9
-        if self._stall is not None and self._stall.due(now, self._k):
-            self.get_logger().warning(f'restarted, still at tick {self._k}: subscribing again to '
-                                      f'{renew_history_subscriptions(self)} inputs (their history anew)')
+        if self._stall is not None:
+            renew_if_stalled(self, self._stall, now, self._k)
         if self._waiting_since is None or self._k == 0:
             return                                     # tick 0 waits for the start, however long
         if self._outages.holds():

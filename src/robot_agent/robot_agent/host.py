@@ -48,7 +48,7 @@ from formation_ros import conversions as conv
 from formation_ros import names
 from formation_ros.node_main import DropCounter, ParameterReader, spin_nodes
 from formation_ros.lockstep import StallWatch, Ticks
-from formation_ros.subscriptions import renew_history_subscriptions
+from formation_ros.subscriptions import renew_if_stalled
 from formation_ros.qos import input_qos, stream_qos
 
 from .config import HostConfig, RobotAgentConfig, robot_parameters
@@ -257,9 +257,7 @@ class RobotHostNode(Node):
 
     def _check_stall(self, stall: StallWatch, wall: Clock) -> None:
         tick = min(node.robot.inbox.k for node in self.robots)
-        if stall.due(wall.now().nanoseconds * 1e-9, tick):
-            self.get_logger().warning(f'restarted, still at tick {tick}: subscribing again to '
-                                      f'{renew_history_subscriptions(self)} inputs (their history anew)')
+        renew_if_stalled(self, stall, wall.now().nanoseconds * 1e-9, tick)
 
     def _announce_states(self) -> None:
         """Until the run starts: the robots' states of t_0 (each robot node announces its own too)."""

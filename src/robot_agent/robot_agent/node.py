@@ -28,7 +28,7 @@ from formation_ros.messages import fill_pose_stamped
 from formation_ros.node_main import DropCounter, LogThrottle, ParameterReader, main_for
 from formation_ros.lockstep import StallWatch
 from formation_ros.qos import COMMAND_QOS, input_qos, stream_qos
-from formation_ros.subscriptions import renew_history_subscriptions
+from formation_ros.subscriptions import renew_if_stalled
 
 from .parameters import read_config
 from .robot import Report, Robot
@@ -155,9 +155,7 @@ class RobotAgentNode(Node):
             self.publish(robot.lockstep_end(inputs, stamps, robot.step(*inputs)))
 
     def _check_stall(self, stall: StallWatch, wall: Clock) -> None:
-        if stall.due(wall.now().nanoseconds * 1e-9, self.robot.inbox.k):
-            self.get_logger().warning(f'restarted, still at tick {self.robot.inbox.k}: subscribing again to '
-                                      f'{renew_history_subscriptions(self)} inputs (their history anew)')
+        renew_if_stalled(self, stall, wall.now().nanoseconds * 1e-9, self.robot.inbox.k)
 
     def _announce(self) -> None:
         report = self.robot.announce()

@@ -51,7 +51,7 @@ from formation_ros import names
 from formation_ros.lockstep import Outages, StallWatch, TickInbox, Ticks
 from formation_ros.node_main import DropCounter, LogThrottle, ParameterReader, main_for
 from formation_ros.qos import LATCHED_QOS, input_qos, stream_qos
-from formation_ros.subscriptions import StatusInputs, renew_history_subscriptions, robot_states_subscription
+from formation_ros.subscriptions import StatusInputs, renew_if_stalled, robot_states_subscription
 
 from .config import LeaderConfig
 
@@ -243,9 +243,8 @@ class LeaderNode(Node):
         self._pace_timer = self.create_timer(delay, fire, clock=self._wall)
 
     def _check_timeout(self) -> None:
-        if self._stall is not None and self._k <= self._final and self._stall.due(self._wall_now(), self._k):
-            self.get_logger().warning(f'restarted, still at tick {self._k}: subscribing again to '
-                                      f'{renew_history_subscriptions(self)} inputs (their history anew)')
+        if self._stall is not None and self._k <= self._final:
+            renew_if_stalled(self, self._stall, self._wall_now(), self._k)
         if self._k == 0 or self._k > self._final or self._waiting_since is None or self._pace_timer is not None:
             return
         if self._outages.holds():

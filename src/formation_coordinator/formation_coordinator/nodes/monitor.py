@@ -32,7 +32,7 @@ from formation_ros import names
 from formation_ros.lockstep import StallWatch, TickInbox, Ticks
 from formation_ros.node_main import DropCounter, ParameterReader, main_for
 from formation_ros.qos import input_qos, stream_qos
-from formation_ros.subscriptions import StatusInputs, renew_history_subscriptions, robot_states_subscription
+from formation_ros.subscriptions import StatusInputs, renew_if_stalled, robot_states_subscription
 
 from .config import MonitorConfig
 
@@ -173,9 +173,7 @@ class MonitorNode(Node):
             self._pub.publish(self._tick0)
 
     def _check_stall(self) -> None:
-        if self._stall.due(self._wall.now().nanoseconds * 1e-9, self._instant):
-            self.get_logger().warning(f'restarted, still at instant {self._instant}: subscribing again to '
-                                      f'{renew_history_subscriptions(self)} inputs (their history anew)')
+        renew_if_stalled(self, self._stall, self._wall.now().nanoseconds * 1e-9, self._instant, 'instant')
 
     def _instant_tick(self, j: int) -> int:
         """Lock-step: the tick of monitor instant j (the tick nearest to j / monitor_hz)."""
