@@ -40,14 +40,24 @@ def base_command(controller, position: np.ndarray, heading: float, speed: float,
     command, with every limit. A :class:`~formation_core.plants.SingleIntegrator`: its saturated
     world velocity, turned into the body frame (a holonomic base)."""
     if isinstance(controller, Unicycle):
-        new = controller.step(np.array([position[0], position[1], heading, speed]), reference, velocity, dt)
-        return (float(new[3]), 0.0, 0.0, float((new[2] - heading) / dt)), float(new[3])
+        return _unicycle_command(controller.step(np.array([position[0], position[1], heading, speed]), reference,
+                                                 velocity, dt), heading, dt)
     if not isinstance(controller, SingleIntegrator):
         raise TypeError(f'an external base is steered by a Unicycle or a SingleIntegrator, got {controller!r}')
     u = controller.command(position[None, :], reference[None, :], velocity[None, :])[0]    # world [m/s]
+    return _body_velocity(u, heading, planar), 0.0
+
+
+def _unicycle_command(new: np.ndarray, heading: float, dt: float) -> tuple[tuple[float, float, float, float], float]:
+    """A unicycle's command from its state ``new`` (x, y, heading, speed) after the step of ``dt``
+    from ``heading``: the new forward speed and the yaw change over dt; and that speed."""
+    return (float(new[3]), 0.0, 0.0, float((new[2] - heading) / dt)), float(new[3])
+
+
+def _body_velocity(u: np.ndarray, heading: float, planar: bool) -> tuple[float, float, float, float]:
+    """A holonomic base's command: the world velocity ``u`` [m/s] in the body frame (rotated by -heading)."""
     c, s = math.cos(heading), math.sin(heading)
-    return (float(c * u[0] + s * u[1]), float(-s * u[0] + c * u[1]),   # world -> body: rotate by -heading
-            0.0 if planar else float(u[2]), 0.0), 0.0
+    return float(c * u[0] + s * u[1]), float(-s * u[0] + c * u[1]), 0.0 if planar else float(u[2]), 0.0
 
 
 def filtered_base_command(controller, barrier: SafetyBarrier, position: np.ndarray, heading: float, speed: float,
@@ -66,11 +76,8 @@ def filtered_base_command(controller, barrier: SafetyBarrier, position: np.ndarr
         state = np.asarray(position, dtype=float)[None, :n]
     motion = nominal_motion(controller, state, np.asarray(reference, dtype=float)[None, :n],
                             np.asarray(velocity, dtype=float)[None, :n], dt)
-    step = barrier_filter(barrier, state[:, :n] if isinstance(controller, Unicycle) else state, motion,
-                          sensed[None], np.ones((1, sensed.shape[0]), dtype=bool), plant_resteer(controller, state, dt))
+    step = barrier_filter(barrier, state[:, :n], motion, sensed[None], np.ones((1, sensed.shape[0]), dtype=bool),
+                          plant_resteer(controller, state, dt))
     if isinstance(controller, Unicycle):
-        new = motion_step(controller, state, step, dt)[0]
-        return (float(new[3]), 0.0, 0.0, float((new[2] - heading) / dt)), float(new[3]), step
-    u = np.append(step.commands[0], 0.0) if planar else step.commands[0]       # the world velocity [m/s]
-    c, s = math.cos(heading), math.sin(heading)
-    return (float(c * u[0] + s * u[1]), float(-s * u[0] + c * u[1]), 0.0 if planar else float(u[2]), 0.0), 0.0, step
+        return (*_unicycle_command(motion_step(controller, state, step, dt)[0], heading, dt), step)
+    return _body_velocity(step.commands[0], heading, planar), 0.0, step      # the world velocity [m/s]
