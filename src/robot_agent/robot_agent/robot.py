@@ -285,11 +285,7 @@ class Robot:
         """An external base took its odometry stamped ``stamp`` (:meth:`ExternalBase.take_pose`): the
         pose of a tick. The robot's report of that tick, if it was waiting for it (after its step to
         it, or at t_0); BadMessage if the stamp is no tick."""
-        k = self.inbox.ticks.index(stamp)
-        if k is None:
-            raise conv.BadMessage(f'header.stamp {conv.stamp_seconds(stamp):.9f} s is not a tick of '
-                                  f'{self.inbox.ticks.hz} Hz')
-        self._pose_tick = k
+        k = self._pose_tick = self.inbox.tick(stamp)
         self._start_reference()
         if k == self.inbox.k and k > 0 and (self.reported is None or self.reported[0] < k):
             return self.lockstep_report(STATE_TRACKING)

@@ -145,7 +145,8 @@ class LockstepInbox:
         self._neighbours: dict[int, tuple] = {}
         self._leader: dict[int, bool] = {}              # tick -> running
 
-    def _tick(self, stamp, what: str) -> int:
+    def tick(self, stamp) -> int:
+        """The tick of an input's ``stamp``, or :class:`BadMessage` if it is no tick."""
         k = self.ticks.index(stamp)
         if k is None:
             raise conv.BadMessage(f'header.stamp {conv.stamp_seconds(stamp):.9f} s is not a tick of {self.ticks.hz} Hz')
@@ -154,13 +155,13 @@ class LockstepInbox:
     def put_neighbours(self, stamp, ids: np.ndarray, positions: np.ndarray, stamps: np.ndarray) -> None:
         """A validated neighbour set stamped ``stamp``; :class:`BadMessage` if that is no tick (one
         of a tick before k is history, dropped)."""
-        k = self._tick(stamp, 'neighbour set')
+        k = self.tick(stamp)
         if k >= self.k:
             self._neighbours[k] = (ids, positions, stamps)
 
     def put_leader(self, stamp, x0: np.ndarray, running: bool) -> int:
         """A validated leader state stamped ``stamp``: its tick (or :class:`BadMessage`)."""
-        k = self._tick(stamp, 'leader state')
+        k = self.tick(stamp)
         if k >= self.k:
             self._leader[k] = running
         if k >= self.k - 1001:
