@@ -24,9 +24,13 @@ from .validation import Checker, FieldError, join_path
 
 ENGINES = ('mujoco',)
 BASES = ('diff_drive', 'holonomic')
-#: The robot model that steers each kind of body (the robot node's external kinematics).
-STEERING_MODEL = {'diff_drive': 'unicycle', 'holonomic': 'single_integrator'}
+#: The robot node's external kinematics of each kind of body, and the robot model each kinematics
+#: is steered by (formation_core.external_base: the unicycle's look-ahead law, the single
+#: integrator's saturated velocity).
 EXTERNAL_KINEMATICS = {'diff_drive': 'unicycle', 'holonomic': 'holonomic'}
+KINEMATICS_MODEL = {'unicycle': 'unicycle', 'holonomic': 'single_integrator'}
+#: The robot model that steers each kind of body.
+STEERING_MODEL = {base: KINEMATICS_MODEL[kinematics] for base, kinematics in EXTERNAL_KINEMATICS.items()}
 
 #: Bounds on what is physically meaningful for a mobile robot's body.
 MAX_TIMESTEP_S = 0.01

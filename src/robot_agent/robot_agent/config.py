@@ -19,7 +19,7 @@ from formation_core.plants import SingleIntegrator, Unicycle, unstable_step
 from formation_core import defaults as D
 from formation_core.potentials import SocialPotential
 from formation_core.safety import SafetyBarrier, safety_problem
-from formation_core.world import controller_kinematics
+from formation_core.world import KINEMATICS_MODEL, controller_kinematics
 from formation_core.scenario import (DEFAULT_LOOK_AHEAD, DEFAULT_MAX_ACCEL, DEFAULT_MAX_TURN_RATE, LAW_TYPES,
                                      MODEL_TYPES, RobotModel, Scenario, load_scenario)
 from formation_ros.config import ConfigError, clock_mode, core_error, positive
@@ -28,7 +28,7 @@ EXTERNAL = 'external'
 PLANT_MODELS = MODEL_TYPES + (EXTERNAL,)
 COORDINATION_LAWS = LAW_TYPES
 POSE_SOURCES = ('odometry', 'pose_stamped')
-EXTERNAL_KINEMATICS = ('unicycle', 'holonomic')
+EXTERNAL_KINEMATICS = tuple(KINEMATICS_MODEL)      # ('unicycle', 'holonomic'): formation_core.world's
 STEP_TRIGGERS = ('neighbours', 'timer')
 #: SocialPotential field -> the node's parameter.
 POTENTIAL_PARAMETERS = {'spacing': 'potential_spacing_m', 'repulsion_width': 'potential_repulsion_width_m',
@@ -223,8 +223,7 @@ class RobotAgentConfig:
         if self.safety_radius == 0.0:
             return
         # An external base is filtered as the model its command comes from (external_controller).
-        kind = ({'unicycle': 'unicycle', 'holonomic': 'single_integrator'}[self.external_kinematics]
-                if self.external else self.plant_model)
+        kind = KINEMATICS_MODEL[self.external_kinematics] if self.external else self.plant_model
         problem = safety_problem(self.safety_radius, self.safety_gain, self.control_rate_hz,
                                  {self.robot_id: (kind, self.max_speed, self.max_accel)})
         if problem is not None:
