@@ -88,3 +88,15 @@ def test_unrecovered_names_each_kind_and_is_empty_for_an_exact_run():
     text = format_summary({'scenario': 's', 'robots': 3, 'duration_s': 8.0, 'messages_recorded': 1,
                            'message_counts': {'/clock': 1}, 'unrecovered': events})
     assert 'not recovered exactly (docs/faults.md): outages overlapped; ticks not in lock-step' in text
+
+
+def test_the_lockstep_recorder_drops_a_recent_tick_sent_again_and_keeps_a_bounded_window():
+    from formation_coordinator.nodes.recorder import RecentStamps
+
+    stamps = RecentStamps(depth=3)
+    ticks = [k.to_bytes(8, 'little') for k in range(1, 6)]
+    assert [stamps.repeated(t) for t in ticks[:3]] == [False] * 3
+    assert stamps.repeated(ticks[2]) and stamps.repeated(ticks[0])       # a restarted writer's recent ticks
+    assert not stamps.repeated(ticks[3])                                  # tick 4 pushes tick 1 out of the window
+    assert not stamps.repeated(ticks[0])                                  # ... so tick 1 counts as new again
+    assert stamps.repeated(ticks[3]) and stamps.repeated(ticks[0])

@@ -83,6 +83,7 @@ import json
 import sys
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 
 import rclpy.logging
@@ -95,7 +96,7 @@ from rclpy.subscription import Subscription
 from formation_bag import BagError, BagTopic, Rosbag2McapWriter, message_class, message_definition, write_atomically
 from formation_ros.config import ConfigError
 from formation_ros.node_main import ParameterReader, spin_nodes
-from formation_ros.qos import RECORDER_QOS
+from formation_ros.qos import RECORDER_QOS, STREAM_DEPTH
 
 from .config import RecorderConfig
 
@@ -223,6 +224,28 @@ STAMP_BYTES = slice(4, 12)
 START_STAMP = bytes(8)
 
 
+class RecentStamps:
+    """The stamps a lock-step topic recorded last, at most ``depth``: a tick sent again is a recent
+    one of a restarted writer (its last tick, a round a robot host steps again), never older than a
+    writer's history of :data:`~formation_ros.qos.STREAM_DEPTH` samples, so a long run does not keep
+    every stamp it recorded."""
+
+    def __init__(self, depth: int = STREAM_DEPTH) -> None:
+        self._order: deque[bytes] = deque()
+        self._seen: set[bytes] = set()
+        self._depth = depth
+
+    def repeated(self, stamp: bytes) -> bool:
+        """``stamp`` is among the recent ones; if not, it is one now."""
+        if stamp in self._seen:
+            return True
+        self._seen.add(stamp)
+        self._order.append(stamp)
+        if len(self._order) > self._depth:
+            self._seen.discard(self._order.popleft())
+        return False
+
+
 def stamped(msg_class) -> bool:
     """The message type starts with a stamp (a std_msgs/Header or a builtin_interfaces/Time): in a
     lock-step run each of its stamps is one tick's message."""
@@ -298,7 +321,7 @@ class _Recording:
     qos: QoSProfile
     recorded_until: int | None       # append: the publish time of the topic's last message in the bag [ns]
     silence: SilenceWatch | None     # None: not watched (a volatile subscription gets no history)
-    stamps: set[bytes] | None = None  # lock-step, a stamped type: the stamps recorded (their CDR bytes)
+    stamps: RecentStamps | None = None   # lock-step, a stamped type: the stamps recorded last (their CDR bytes)
     subscription: Subscription | None = None
 
 
@@ -387,7 +410,7 @@ class RecorderNode(Node):
             # the writers hold, while a volatile one would lose what came between the two.
             watch = SilenceWatch(time.monotonic()) if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL else None
             recording = _Recording(entry, counts, msg_class, qos, entry.last_publish_ns if self.config.append else None,
-                                   watch, set() if self.config.clock_mode == 'lockstep' and stamped(msg_class) else None)
+                                   watch, RecentStamps() if self.config.clock_mode == 'lockstep' and stamped(msg_class) else None)
             self._recordings[topic] = recording
             self._subscribe(recording)
             self.get_logger().info(f'recording {topic} ({msgtype}, {len(offered)} publisher(s))')
@@ -443,11 +466,10 @@ class RecorderNode(Node):
 
     def _on_message(self, rec: _Recording, data: bytes, info: dict, sent: int | None) -> None:
         seq = info.get('publication_sequence_number')
-        if rec.stamps is not None and (stamp := bytes(data[STAMP_BYTES])) != START_STAMP:
-            if stamp in rec.stamps:
-                rec.counts.received(seq, repeated=True)
-                return
-            rec.stamps.add(stamp)
+        if rec.stamps is not None and (stamp := bytes(data[STAMP_BYTES])) != START_STAMP \
+                and rec.stamps.repeated(stamp):
+            rec.counts.received(seq, repeated=True)
+            return
         received = 0 if self._node_clock_log_time else info.get('received_timestamp', 0)
         if received <= 0:
             received = self.get_clock().now().nanoseconds
