@@ -75,6 +75,19 @@ def test_a_lockstep_robot_resumes_its_tick_and_full_plant_state():
     assert report.safety_infeasible == 3                                     # the count goes on, not from 0
 
 
+@pytest.mark.parametrize('ticks, resume', [
+    ([[38, 39, 40]], 39),                 # a robot steps its last tick once more
+    ([[1]], 1),                           # its first tracking status: nothing before it to step from
+    ([[38, 39, 40], [39, 40, 41]], 39),   # a host killed between two robots' statuses of round 41
+    ([[40], [39, 40, 41]], 40),           # one robot lacks the status before the earliest: that tick
+    ([], None),                           # none tracked yet: started afresh
+])
+def test_restarted_robots_resume_together_the_tick_before_their_earliest_last_status(ticks, resume):
+    from formation_coordinator.runner.watcher import common_resume_tick
+
+    assert common_resume_tick(ticks) == resume
+
+
 def test_leader_resume_s0():
     sc = str(CONFIG / 'hexagon_global.yaml')
     assert LeaderConfig(sc).start_s0 == HEX.leader.s0_initial

@@ -160,8 +160,8 @@ class Supervisor:
     def outage_report(self, origin: float | None, lockstep: bool = False) -> list[dict]:
         """Every outage with times in run time [s since the start command] (None: not restarted or not
         back before the end); in lock-step also ``down_at_tick``, the tick the node's state described
-        when it exited (a robot's last status), and ``back_at_tick``, the first tick it published
-        after its restart."""
+        when it exited (a robot's last status), and ``back_at_tick``, the first tick after it that the
+        node published after its restart."""
         def run_time(t):
             return None if t is None or origin is None else round(t - origin, 3)
         report = []
@@ -318,7 +318,7 @@ def _run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domai
                 return []
             watcher.spin(0.05)                        # what the robot published before its exit, all of it
             entries = {}
-            at_tick = watcher.host_resume_tick(hz) if lockstep and name == 'robot_host' else None
+            at_tick = watcher.resume_tick(robot_ids, hz) if lockstep else None
             for robot_id in robot_ids:
                 values = watcher.robot_resume(robot_id, scenario.dimension, hz if lockstep else None, at_tick)
                 if values is not None:

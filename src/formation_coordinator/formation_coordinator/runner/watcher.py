@@ -52,12 +52,14 @@ class GraphWatcher:
         # robot -> its last few tracking or holding statuses: [(status, RobotStatus.plant_state, its counts)]
         self._recent: dict[int, list[tuple[conv.StatusArrays, list[float], dict]]] = {}
         self._hosted = tuple(int(i) for i in hosted_ids)   # the robots of the robot_host node
-        # node -> (stamp [ns] of its last output, of its first output after its exit: None until one came)
+        # node -> [stamp [ns] of its last output, of its first output of a tick after the one it exited at
+        # (None until one came), of its last output when it exited (None: it has not)]
         self._outputs: dict[str, list] = {}
         self._status_stamps = {i: conv.StampGuard() for i in robot_ids}   # of the resume sources
         self._leader_stamp = conv.StampGuard()
-        self._heading: dict[int, float] = {}           # robot -> yaw of its last pose [rad; world]
+        self._heading: dict[int, list[tuple[int, float]]] = {}   # robot -> its last poses' (stamp [ns], yaw [rad; world])
         self._leader: tuple[float, float, float] | None = None   # last running state: s0, ds0/dt, received
+        self._leader_recent: list[tuple[int, float]] = []        # the last running states' (stamp [ns], s0)
         self._taken = 0                                # messages handled (spin drains the queues)
         self._status_subscriptions = []
         for robot_id in robot_ids:
@@ -128,7 +130,9 @@ class GraphWatcher:
         q = msg.pose.orientation
         heading = conv.yaw(q)
         if msg.header.frame_id == names.WORLD_FRAME and math.isfinite(heading):
-            self._heading[robot_id] = heading
+            recent = self._heading.setdefault(robot_id, [])
+            recent.append((conv.stamp_nanoseconds(msg.header.stamp), heading))
+            del recent[:-RECENT_STATUSES]
 
     def _on_leader(self, msg: LeaderState) -> None:
         try:
@@ -140,6 +144,8 @@ class GraphWatcher:
             self.leader_start_ns = conv.stamp_nanoseconds(msg.header.stamp)
         if msg.running and self._admit(self._leader_stamp, msg):
             self._leader = (s0, rate, time.monotonic())
+            self._leader_recent.append((conv.stamp_nanoseconds(msg.header.stamp), float(s0)))
+            del self._leader_recent[:-RECENT_STATUSES]
             self._output('leader', conv.stamp_nanoseconds(msg.header.stamp))
 
     def _on_graph(self, msg: SensingGraph) -> None:
@@ -161,10 +167,10 @@ class GraphWatcher:
     def robot_resume(self, robot_id: int, dimension: int, control_hz: float | None = None,
                      at_tick: int | None = None) -> dict | None:
         """The resume parameters of robot ``robot_id`` (``dimension`` coordinates) from its last tracking
-        or holding status and the heading of its last pose, or None before it ever tracked (a restart
-        then starts it afresh). Lock-step (``control_hz`` given): the tick of that status (or of its
-        status of ``at_tick``, when it has it), its plant state and its counts, which the robot resumes
-        exactly; wall time: its position and counts."""
+        or holding status and the heading of its pose of that instant (else of its last pose), or None
+        before it ever tracked (a restart then starts it afresh). Lock-step (``control_hz`` given): the
+        tick of that status (or of its status of ``at_tick``, :meth:`resume_tick`, when it has it), its
+        plant state and its counts, which the robot resumes exactly; wall time: its position and counts."""
         recent = self._recent.get(robot_id)
         if not recent:
             return None
@@ -172,26 +178,31 @@ class GraphWatcher:
         if control_hz is not None and at_tick is not None:
             status, plant_state, counts = next((r for r in recent if _tick(r[0].stamp_ns, control_hz) == at_tick),
                                                recent[-1])
+        headings = self._heading.get(robot_id, [])
+        heading = next((h for ns, h in headings if ns == status.stamp_ns), headings[-1][1] if headings else 0.0)
         values = {'resume_reference_m': [float(v) for v in status.reference_relative[:dimension]],
-                  'resume_heading_rad': float(self._heading.get(robot_id, 0.0))}
+                  'resume_heading_rad': float(heading)}
         if control_hz is None:
             return {'resume_position_m': [float(v) for v in status.position[:dimension]], **values, **counts}
         return {'resume_tick': _tick(status.stamp_ns, control_hz), 'resume_plant_state': plant_state, **values,
                 **counts}
 
-    def host_resume_tick(self, control_hz: float) -> int | None:
-        """Lock-step: the tick a restarted robot_host resumes, the earliest of its robots' last
-        statuses' (a host killed while it published a round's statuses resumes every robot at the
-        round before, and steps the round once more), or None before they tracked."""
-        ticks = [_tick(self._recent[i][-1][0].stamp_ns, control_hz) for i in self._hosted if self._recent.get(i)]
-        return min(ticks) if ticks else None
+    def resume_tick(self, robot_ids, control_hz: float) -> int | None:
+        """Lock-step: the tick restarted robots ``robot_ids`` (a robot process's one, a robot_host's)
+        resume together, or None before they tracked. It is the tick before the earliest of their
+        last statuses, when each of them has its status of it: they step their last tick once more,
+        so its poses and statuses reach every reader (a process killed while it sent them may have
+        delivered them to some readers only), and a host killed between two robots' statuses of a
+        round steps that round once more. Else the earliest of their last statuses' ticks."""
+        return common_resume_tick([[_tick(r[0].stamp_ns, control_hz) for r in self._recent[i]]
+                                   for i in robot_ids if self._recent.get(i)])
 
     def _output(self, node: str, stamp_ns: int) -> None:
         """A tick's output of ``node`` (a robot's status, the leader's state, the sensor's graph, the
-        monitor's status), for the outage ticks."""
-        entry = self._outputs.setdefault(node, [None, 0])
-        entry[0] = stamp_ns
-        if entry[1] is None:
+        monitor's status), for the outage ticks (a restarted node first sends its last tick again)."""
+        entry = self._outputs.setdefault(node, [stamp_ns, 0, None])
+        entry[0] = max(entry[0], stamp_ns)
+        if entry[1] is None and stamp_ns > entry[2]:
             entry[1] = stamp_ns
 
     def _last_tick(self, node: str, control_hz: float) -> int | None:
@@ -211,12 +222,12 @@ class GraphWatcher:
         if any(e is None for e in entries):
             return None if self.clock_ns is None else _tick(self.clock_ns, control_hz)
         for entry in entries:
-            entry[1] = None
+            entry[1], entry[2] = None, entry[0]
         return min(_tick(e[0], control_hz) for e in entries)
 
     def node_back_tick(self, node: str, control_hz: float) -> int | None:
-        """The tick of ``node``'s first output after its last exit (the earliest of a robot_host's
-        robots'; None: none heard)."""
+        """The tick of ``node``'s first output of a tick after its last one before its exit (the
+        earliest of a robot_host's robots'; None: none heard)."""
         entries = [self._outputs.get(m) for m in self._members(node)]
         if any(e is None or e[1] is None for e in entries):
             return None
@@ -227,23 +238,28 @@ class GraphWatcher:
         extrapolated it to before they stopped (its last running state's s0 advanced at its last
         rate ds0/dt for the time since, at most ``stale_timeout`` [s]: each robot moves on the
         extrapolated leader until its leader data is stale, then holds), so that x0 goes on from
-        where the robots hold. Lock-step (``control_hz``): that state's tick and s0, exactly."""
+        where the robots hold. Lock-step (``control_hz``): the tick and s0 of the state before that
+        one, exactly, when it had one after t_0 (it closes that tick once more, so its last state
+        reaches every reader), else of that state."""
         if self._leader is None:
             return None
         s0, rate, received = self._leader
         if control_hz is not None:
-            return {'resume_tick': self._last_tick('leader', control_hz), 'resume_s0': float(s0)}
+            stamp_ns, s0 = self._leader_recent[-2] if len(self._leader_recent) > 1 else self._leader_recent[-1]
+            return {'resume_tick': _tick(stamp_ns, control_hz), 'resume_s0': s0}
         return {'resume_s0': float(s0 + rate * min(time.monotonic() - received, stale_timeout))}
 
     def sensor_resume(self, control_hz: float) -> dict | None:
-        """Lock-step: the tick after the sensor's last sensing graph (the next it senses), or None before one."""
+        """Lock-step: the tick of the sensor's last sensing graph after t_0 (it senses that tick once
+        more, so its graph reaches every reader), tick 1 after t_0's, or None before one."""
         last = self._last_tick('range_sensor_sim', control_hz)
-        return None if last is None else {'resume_tick': last + 1}
+        return None if last is None else {'resume_tick': max(last, 1)}
 
     def monitor_resume(self, control_hz: float) -> dict | None:
-        """Lock-step: the tick of the monitor's last formation status (it resumes after it), or None before one."""
+        """Lock-step: the tick before the monitor's last formation status after t_0 (it resumes after
+        it: it publishes that status once more), t_0's, or None before one."""
         last = self._last_tick('monitor', control_hz)
-        return None if last is None else {'resume_after_tick': last}
+        return None if last is None else {'resume_after_tick': max(last - 1, 0)}
 
     def _on_clock(self, msg: Clock) -> None:
         self.clock_ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
@@ -328,6 +344,16 @@ class GraphWatcher:
 
 #: Statuses kept per robot for a restart (a robot_host resumes its robots at a common tick).
 RECENT_STATUSES = 4
+
+
+def common_resume_tick(ticks: list[list[int]]) -> int | None:
+    """The tick robots resume together (:meth:`GraphWatcher.resume_tick`) from the ticks of each
+    one's last statuses (oldest first): the tick before the earliest last one when every robot has
+    its status of it, else the earliest last one; None for no robot."""
+    if not ticks:
+        return None
+    earliest = min(t[-1] for t in ticks)
+    return earliest - 1 if all(earliest - 1 in t for t in ticks) else earliest
 
 
 def _tick(stamp_ns: int, control_hz: float) -> int:
