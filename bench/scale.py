@@ -11,7 +11,8 @@ graph with :func:`formation_coordinator.runner.run_scenario` on wall time, and r
   ``path_advance / s_rate`` (= dt of the tick, eq. 7) in those statuses;
 - latency pose -> neighbours -> reference [ms]: p50 and p99 of ``RobotStatus.sensed_pose_age`` over
   every ``STATE_TRACKING`` status in the steady window;
-- transport [ms]: one DDS hop of a pose or a neighbour set, the bag's log time minus the message's
+- transport [ms]: one DDS hop of a pose or a neighbour set (a robot_host's robots': of its
+  ``robot_states`` and of the sensor's ``neighbour_sets``), the bag's log time minus the message's
   header stamp, p50 and p99. The log time is the instant DDS received the sample in the recorder's
   process (rosbag2 Jazzy's recv timestamp, not the recorder's callback time); it includes the
   publisher's time from the stamp to the publish (the sensor stamps a tick's sets when it holds
@@ -293,7 +294,7 @@ def bag_arrays(bag_dir: pathlib.Path, n: int) -> tuple[dict[int, dict[str, np.nd
     topics = {names.robot_topic(i, names.STATUS): i for i in range(n)}
     kinds = {**{names.robot_topic(i, names.POSE): 'pose' for i in range(n)},
              **{names.robot_topic(i, names.NEIGHBOURS): 'neighbours' for i in range(n)},
-             names.NEIGHBOUR_SETS: 'neighbours'}
+             names.NEIGHBOUR_SETS: 'neighbours', names.ROBOT_STATES: 'pose'}   # a robot_host's batches
     rows: dict[int, list[tuple[float, int, float, float, float]]] = {i: [] for i in range(n)}
     hops: dict[str, list[tuple[float, float]]] = {'pose': [], 'neighbours': []}
     for topic, _, received_ns, msg in read_bag(bag_dir, topics=[*topics, *kinds]):

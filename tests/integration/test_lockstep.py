@@ -109,15 +109,15 @@ def test_a_batched_robot_host_equals_batch(name, tmp_path):
     assert processes_mentioning(str(out)) == []
     assert 'stepped in one batch' in (out / 'logs' / 'robot_host.log').read_text()
     scenario, _ = assert_equals_batch(CONFIG / f'{name}.yaml', out, EQUALITY_DURATION_S, summary)
-    # Every robot's own set goes out besides the batch (one topic per datum, whoever listens); a
-    # robot's reference, a copy of its status's, does not by default. All of it recorded.
+    # One topic per datum: a hosted robot's pose and set are in the batches only, not on topics of
+    # its own; its reference, a copy of its status's, is not published by default. All of it recorded.
     counts = summary['recorder_counts']
     ticks = int(round(EQUALITY_DURATION_S * scenario.rates.control_hz))
     for i in scenario.ids:
-        assert counts.get(names.robot_topic(i, names.REFERENCE), {'published': 0})['published'] == 0, i
-        for topic in (names.NEIGHBOURS, names.STATUS):
-            c = counts[names.robot_topic(i, topic)]
-            assert c['recorded'] == c['published'] >= ticks, (i, topic, c)
+        for topic in (names.REFERENCE, names.POSE, names.NEIGHBOURS):
+            assert names.robot_topic(i, topic) not in counts, (i, topic, counts.get(names.robot_topic(i, topic)))
+        c = counts[names.robot_topic(i, names.STATUS)]
+        assert c['recorded'] == c['published'] >= ticks, (i, c)
     for batch in (names.NEIGHBOUR_SETS, names.ROBOT_STATES):      # what the host and its readers take
         assert counts[batch]['recorded'] == counts[batch]['published'] >= ticks, (batch, counts[batch])
     assert summary['messages_lost'] == 0

@@ -416,10 +416,10 @@ HOST_STEP_S = 0.035               # longer than half a period at 20 Hz: the defe
 
 def test_a_slow_robot_host_still_sends_every_robots_pose_half_a_period_after_each_set(in_process, monkeypatch):
     """A host whose batch step takes 35 ms (more than half a 50 ms period) sends each robot's deferred
-    pose once per neighbour set, stamped from half a period after the set's stamp to the next set's:
+    pose (in /formation/robot_states: a hosted robot has no pose topic) once per neighbour set, stamped from half a period after the set's stamp to the next set's:
     poses are due at an instant, not a fixed delay after the (late) step, which a timer re-armed by
     every set would never reach (it then sent none)."""
-    from formation_msgs.msg import NeighbourSets
+    from formation_msgs.msg import NeighbourSets, RobotStates
     from robot_agent.host import BatchStep, RobotHostNode
 
     run = BatchStep.run
@@ -435,12 +435,14 @@ def test_a_slow_robot_host_still_sends_every_robots_pose_half_a_period_after_eac
     leader_pub = probe.create_publisher(LeaderState, names.LEADER_STATE, STREAM_QOS)
     sets_pub = probe.create_publisher(NeighbourSets, names.NEIGHBOUR_SETS, STREAM_QOS)
     poses: dict[int, list[tuple[float, int]]] = {i: [] for i in ids}
-    for i in ids:
-        probe.create_subscription(PoseStamped, names.robot_topic(i, names.POSE),
-                                  functools.partial(lambda i, m: poses[i].append(
-                                      (time.monotonic(), conv.stamp_nanoseconds(m.header.stamp))), i), STREAM_QOS)
-    in_process.spin_until(lambda: matched(leader_pub, sets_pub) and all(
-        probe.count_publishers(names.robot_topic(i, names.POSE)) for i in ids), DEADLINE_S, 'the host and the probe to match')
+
+    def on_states(msg: RobotStates) -> None:          # the hosted robots' poses (they have no pose topic)
+        for i in msg.robot_ids:
+            poses[int(i)].append((time.monotonic(), conv.stamp_nanoseconds(msg.header.stamp)))
+    probe.create_subscription(RobotStates, names.ROBOT_STATES, on_states, STREAM_QOS)
+    in_process.spin_until(lambda: matched(leader_pub, sets_pub) and probe.count_publishers(names.ROBOT_STATES)
+                          and not any(probe.count_publishers(names.robot_topic(i, names.POSE)) for i in ids),
+                          DEADLINE_S, 'the host and the probe to match')
     positions = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, 0.8, 0.0]])
     adjacency = ~np.eye(3, dtype=bool)
     sent: list[tuple[float, int]] = []

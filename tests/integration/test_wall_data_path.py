@@ -50,13 +50,17 @@ def test_a_ten_robot_wall_time_run_loses_nothing(hosting, run_graph, tmp_path):
 
     counts = summary['recorder_counts']
     streams = {names.LEADER_STATE, names.SENSING_GRAPH, names.FORMATION_STATUS,
-               *(names.robot_topic(i, t) for i in range(n) for t in (names.POSE, names.STATUS))}
-    if hosting == 'process':                      # each robot process subscribes to its own set
-        streams |= {names.robot_topic(i, names.NEIGHBOURS) for i in range(n)}
-        assert names.NEIGHBOUR_SETS not in counts  # one topic per datum: no batch without a robot_host
-    else:                                         # the host steps its robots from the batch; every set goes out too
-        streams |= {names.NEIGHBOUR_SETS, *(names.robot_topic(i, names.NEIGHBOURS) for i in range(n))}
+               *(names.robot_topic(i, names.STATUS) for i in range(n))}
+    per_robot = {names.robot_topic(i, t) for i in range(n) for t in (names.POSE, names.NEIGHBOURS)}
+    batches = {names.NEIGHBOUR_SETS, names.ROBOT_STATES}
+    if hosting == 'process':                      # each robot process has its own pose and set
+        streams |= per_robot
+        absent = batches                          # one topic per datum: no batch without a robot_host
+    else:                                         # the host's robots' poses and sets are in its batches only
+        streams |= batches
+        absent = per_robot
     assert streams <= set(counts), sorted(streams - set(counts))
+    assert not absent & set(counts), sorted(absent & set(counts))
     for topic in streams:
         c = counts[topic]
         assert c['published'] is not None and c['published'] > 0, (topic, c)

@@ -95,13 +95,17 @@ def _sensing_round(m: int, seed: int):
     return ids, ranges, adjacency, measured, distances, stamps
 
 
-def test_neighbour_sets_carry_exactly_the_per_robot_sets():
+@pytest.mark.parametrize('rows', [None, [1, 2, 5], [6]])
+def test_neighbour_sets_carry_exactly_the_per_robot_sets(rows):
+    """Every observer's set (``rows`` None) or those of the observers ``rows`` (a robot_host's robots)."""
     ids, ranges, adjacency, measured, distances, stamps = _sensing_round(7, seed=3)
     batch = NeighbourSets()
-    conv.fill_neighbour_sets(batch, STAMP, ids, ranges, adjacency, measured, distances, stamps)
+    conv.fill_neighbour_sets(batch, STAMP, ids, ranges, adjacency, measured, distances, stamps, rows)
     split = conv.neighbour_sets_arrays(batch)
-    assert list(split) == ids.tolist()
-    for k, robot_id in enumerate(ids):
+    rows = range(len(ids)) if rows is None else rows
+    assert list(split) == ids[list(rows)].tolist()
+    for k in rows:
+        robot_id = ids[k]
         one = NeighbourSet()
         cols = np.flatnonzero(adjacency[k])
         conv.fill_neighbour_set(one, STAMP, robot_id, ranges[k], ids[cols], measured[k, cols], distances[k, cols],
@@ -109,8 +113,9 @@ def test_neighbour_sets_carry_exactly_the_per_robot_sets():
         expected = conv.neighbour_arrays(one, expected_observer=int(robot_id))
         for got, want in zip(split[int(robot_id)], expected):
             np.testing.assert_array_equal(got, want)
-    assert split[int(ids[1])][0].size == 0                # the empty set is there, empty
-    np.testing.assert_array_equal(batch.sensing_ranges, ranges)
+    if 1 in rows:
+        assert split[int(ids[1])][0].size == 0            # the empty set is there, empty
+    np.testing.assert_array_equal(batch.sensing_ranges, ranges[list(rows)])
 
 
 @pytest.mark.parametrize('field, value, rule', [

@@ -209,20 +209,24 @@ def fill_neighbour_set(msg, stamp, robot_id: int, sensing_range: float, ids: np.
 # --- formation_msgs/NeighbourSets (every robot's set in one message) ----------------------------
 
 def fill_neighbour_sets(msg, stamp, observer_ids: np.ndarray, ranges: np.ndarray, adjacency: np.ndarray,
-                        measured: np.ndarray, distances: np.ndarray, stamps: np.ndarray) -> None:
+                        measured: np.ndarray, distances: np.ndarray, stamps: np.ndarray,
+                        rows: np.ndarray | None = None) -> None:
     """Fill a NeighbourSets from one sensing round: ``observer_ids (m,)``, ``ranges (m,)`` [m],
     ``adjacency (m, m)`` bool (row i: what robot i senses), ``measured (m, m, 3)`` [m; world],
     ``distances (m, m)`` [m] and ``stamps (m,)`` [s] (each sensed robot's pose stamp): the same
-    sets as :func:`fill_neighbour_set` per observer, in one message."""
+    sets as :func:`fill_neighbour_set` per observer, in one message; the observers ``rows`` (indices,
+    ascending; None: every robot) only."""
     ids = np.asarray(observer_ids)
+    rows = np.arange(ids.shape[0]) if rows is None else np.asarray(rows)
+    adjacency = np.asarray(adjacency)[rows]
     src, dst = np.nonzero(adjacency)                  # row-major: by observer, then ascending id
     set_header(msg.header, stamp)
-    msg.observer_ids = uint32s(ids)
-    msg.sensing_ranges = float64s(ranges)
+    msg.observer_ids = uint32s(ids[rows])
+    msg.sensing_ranges = float64s(np.asarray(ranges)[rows])
     msg.counts = uint32s(np.count_nonzero(adjacency, axis=1))
     msg.ids = uint32s(ids[dst])
-    msg.positions = float64s(np.asarray(measured, dtype=float)[src, dst])
-    msg.distances = float64s(np.asarray(distances, dtype=float)[src, dst])
+    msg.positions = float64s(np.asarray(measured, dtype=float)[rows[src], dst])
+    msg.distances = float64s(np.asarray(distances, dtype=float)[rows[src], dst])
     msg.stamps = float64s(np.asarray(stamps, dtype=float)[dst])
 
 

@@ -28,10 +28,11 @@ MARKERS = '/formation/markers'              # visualization_msgs/MarkerArray, fo
 WORLD_STATUS = '/formation/world'            # formation_msgs/WorldStatus: the physics world's contacts, per period
 
 
-def robot_topics(robot_id: int) -> list[str]:
+def robot_topics(robot_id: int, hosted: bool = False) -> list[str]:
     """Every topic robot ``robot_id`` always has, absolute (its ``reference``, a copy of its
-    status's, only when the robot is asked for it)."""
-    return [robot_topic(robot_id, t) for t in (POSE, STATUS, NEIGHBOURS)]
+    status's, only when the robot is asked for it). A robot a robot_host steps (``hosted``) has only
+    its status: its pose is in ``ROBOT_STATES``, its neighbour set in ``NEIGHBOUR_SETS``."""
+    return [robot_topic(robot_id, t) for t in ((STATUS,) if hosted else (POSE, STATUS, NEIGHBOURS))]
 
 
 def robot_namespace(robot_id: int) -> str:

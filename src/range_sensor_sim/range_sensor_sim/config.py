@@ -39,7 +39,6 @@ class SensorConfig:
     clock_mode: str = 'wall'
     step_timeout_s: float = 5.0          # lockstep: wall time to wait for a tick's poses [s]
     hosted_ids: tuple[int, ...] = ()     # robots whose poses come on /formation/robot_states
-    publish_neighbour_sets: bool = False # every set once more in one /formation/neighbour_sets (robot_host)
     resume_tick: int = 0                 # lockstep: a restarted sensor's first tick to sense (after its last graph's)
 
     def __post_init__(self) -> None:
@@ -76,8 +75,8 @@ def sensor_parameters(scenario, clock_mode: str = 'wall', step_timeout: float = 
                       hosted_ids: tuple[int, ...] = ()) -> dict:
     """The node's ROS parameters for a validated scenario: robots in the scenario's order (the
     order), ranges, the ``sensing`` section (the ideal sensor by default),
-    and the robots a ``robot_host`` steps (``hosted_ids``: their poses come in its batch; any, and
-    the sensor publishes ``/formation/neighbour_sets`` for the host).
+    and the robots a ``robot_host`` steps (``hosted_ids``: their poses come in its batch, and their
+    sets go in ``/formation/neighbour_sets``).
 
     In lock-step the sensor acts once per control tick, so ``rate_hz`` is ``control_hz``.
     """
@@ -98,6 +97,5 @@ def sensor_parameters(scenario, clock_mode: str = 'wall', step_timeout: float = 
         'seed': int(seed),
         'clock_mode': clock_mode,
         'step_timeout_s': float(step_timeout),
-        'publish_neighbour_sets': bool(hosted_ids),
         **hosted_parameter(hosted_ids),
     }

@@ -3,8 +3,11 @@
 Subscribes to every robot's true pose ``/robot_<id>/pose`` and, every tick, publishes to each
 robot ``/robot_<id>/neighbours`` the robots within its range (``|x_i - x_j| <= delta_i``, the
 observer's own range, so sensing is asymmetric), an empty set included, and the whole sensing
-digraph on ``/formation/sensing_graph``. Distances are computed once per tick for all pairs with
-numpy (:meth:`formation_core.sensor_models.SensorModel.sense`). A robot whose pose is older than
+digraph on ``/formation/sensing_graph``. The robots a ``robot_host`` steps (``hosted_robot_ids``)
+send their poses in its one ``/formation/robot_states`` and get their sets in one
+``/formation/neighbour_sets`` (formation_msgs/NeighbourSets) instead: one topic per datum.
+Distances are computed once per tick for all pairs with numpy
+(:meth:`formation_core.sensor_models.SensorModel.sense`). A robot whose pose is older than
 ``stale_timeout_s`` (or never received) is neither sensed nor given neighbours. Poses that are
 not finite or not in the world frame are dropped and counted.
 
@@ -23,12 +26,9 @@ the robots, which step when their set arrives; a tick waits up to a quarter peri
 robots that have not sent one since the last sensing); poses are taken best effort, the latest
 only (formation_ros.qos, ``LATEST_QOS``), each cached by its callback;
 ``lockstep`` senses tick k once it holds every robot's pose stamped t_k (robots in
-``robot_ids`` order, the scenario's; the poses of a robot_host's robots, ``hosted_robot_ids``,
-come in its one ``/formation/robot_states`` per tick), and publishes every neighbour set and the
-graph stamped t_k. On both clocks every robot's own set always goes out, and with
-``publish_neighbour_sets`` (the runner sets it when robots are hosted, ``--hosting shared``) every
-set once more in one ``/formation/neighbour_sets`` (formation_msgs/NeighbourSets), which a
-``robot_host`` takes instead of one subscription per robot. A robot whose pose of
+``robot_ids`` order, the scenario's; a robot_host's come in its one ``/formation/robot_states``
+per tick), and publishes every neighbour set and the graph stamped t_k. On both clocks every
+robot's set goes out every tick, an empty one too. A robot whose pose of
 t_k has not come within ``step_timeout_s`` of wall time is left out of tick k (unsensed, its row of
 ``positions`` NaN in the graph) and the tick is logged as not lock-step. Until the run starts,
 tick 0's output is re-sent (not re-drawn) whenever a robot
@@ -88,8 +88,6 @@ def read_config(p: ParameterReader) -> SensorConfig:
                              "lockstep: wall time to wait for a tick's poses before leaving robots out [s]", low=0.0),
         hosted_ids=p.optional_array('hosted_robot_ids', T.INTEGER_ARRAY,
                                     'robots a robot_host steps (their poses come on /formation/robot_states)'),
-        publish_neighbour_sets=p.get('publish_neighbour_sets', False,
-                                     'also publish every set in one /formation/neighbour_sets (for a robot_host)'),
         resume_tick=p.get('resume_tick', 0, "lockstep: a restarted sensor's first tick to sense (the one after its "
                           'last sensing graph; the runner sets it, docs/faults.md)', low=0),
     )
@@ -118,7 +116,7 @@ class RangeSensorSimNode(Node):
         self._pose_stamps = np.zeros(m)               # each pose's own header stamp [s]
         self.drops = DropCounter(self)
         self._pose_guards = [conv.StampGuard() for _ in range(m)]   # wall time: per robot
-        self._pubs = []
+        self._pubs = []                                # (robot index, its set's publisher) of robots not hosted
         qos, pose_qos = stream_qos(self._clock_mode), input_qos(self._clock_mode)
         # Lock-step: a robot_host's robots' poses come in its batch (robot_agent.host), the others' on their own topics.
         hosted = set(cfg.hosted_ids)
@@ -126,16 +124,17 @@ class RangeSensorSimNode(Node):
             if int(robot_id) not in hosted:
                 self.create_subscription(PoseStamped, names.robot_topic(robot_id, names.POSE),
                                          lambda msg, k=k: self._on_pose(k, msg), pose_qos)
-            self._pubs.append(self.create_publisher(NeighbourSet, names.robot_topic(robot_id, names.NEIGHBOURS), qos))
+                self._pubs.append((k, self.create_publisher(NeighbourSet, names.robot_topic(robot_id, names.NEIGHBOURS),
+                                                            qos)))
         self._graph_pub = self.create_publisher(SensingGraph, names.SENSING_GRAPH, qos)
         if hosted:
             robot_states_subscription(
                 self, self._ids,
                 lambda k, stamp, status, heading: self._take_pose(k, stamp, status.position, heading),
                 lambda exc: self.drops('robot states', exc), self._clock_mode)
-        # Every set once more in one message, for robot_host (one subscription per process).
-        self._sets_pub = (self.create_publisher(NeighbourSets, names.NEIGHBOUR_SETS, qos)
-                          if cfg.publish_neighbour_sets else None)
+        # The hosted robots' sets in one message, for robot_host (one subscription per process).
+        self._hosted_rows = np.flatnonzero(np.isin(self._ids, list(hosted)))
+        self._sets_pub = self.create_publisher(NeighbourSets, names.NEIGHBOUR_SETS, qos) if hosted else None
         if self._clock_mode == 'lockstep':
             self._ticks = Ticks(rate)
             self._k = cfg.resume_tick                  # the next tick to sense
@@ -163,7 +162,7 @@ class RangeSensorSimNode(Node):
             self._wait_timer = self.create_timer(self._round_wait, self._on_wait, autostart=False)
         self.get_logger().info(f'sensing {m} robots {self._ids.tolist()} with ranges {self._ranges.tolist()} m '
                                f'at {rate} Hz ({self._clock_mode}'
-                               + (', every set batched too' if cfg.publish_neighbour_sets else '') + '); '
+                               + (f', {len(hosted)} hosted robots\' sets batched' if hosted else '') + '); '
                                + ('ideal threshold' if self._model.ideal else f'{self._model}'))
 
     def _drop(self, k: int, exc: Exception) -> None:
@@ -329,16 +328,16 @@ class RangeSensorSimNode(Node):
         if n < 3:
             sensed = np.concatenate([sensed, np.zeros(sensed.shape[:2] + (3 - n,))], axis=2)
         sent = []
-        # The batch goes first: a robot_host steps on it, and the hosted robots' own sets are for the bag.
-        if self._sets_pub is not None:
+        if self._sets_pub is not None:                 # the hosted robots' sets, for the robot_host
             sets = NeighbourSets()
-            conv.fill_neighbour_sets(sets, stamp, self._ids, self._ranges, adj, sensed, dist, pose_stamps)
+            conv.fill_neighbour_sets(sets, stamp, self._ids, self._ranges, adj, sensed, dist, pose_stamps,
+                                     self._hosted_rows)
             self._sets_pub.publish(sets)
             sent.append((self._sets_pub, sets))
         # Every set is built before the first goes out: a robot woken by its set then cannot hold up
         # the building of the sets after it, only their publishing.
         sets_of_robots = []
-        for k, pub in enumerate(self._pubs):
+        for k, pub in self._pubs:
             cols = np.flatnonzero(adj[k])
             msg = NeighbourSet()
             conv.fill_neighbour_set(msg, stamp, self._ids[k], self._ranges[k], self._ids[cols], sensed[k, cols],

@@ -11,14 +11,14 @@ description service (each would add DDS endpoints per robot: 100 robots, 1,400 o
 parameters are the host's ``scenario_file`` and ``robot_ids`` (``ros2 param get /robot_host
 robot_ids``), and their log lines go to the host's log.
 
-The host subscribes once to ``/formation/neighbour_sets`` (every robot's set in one message) and
+The host subscribes once to ``/formation/neighbour_sets`` (its robots' sets in one message) and
 once to the leader state, hands each robot (:class:`robot_agent.robot.Robot`) its inputs, and
 steps every robot that is due in one :func:`formation_core.agent.agent_step` (a batch row computes
 what the robot computes alone, to rounding; rows that do not share the tick's dt and leader state
-step alone). The host reports its robots once more in ``/formation/robot_states``
-(formation_msgs/RobotStates), which range_sensor_sim, the leader and the monitor take instead of
-two topics per robot (their ``hosted_robot_ids``); the robots still publish their own ``pose`` and
-``status`` (and ``reference`` with ``publish_reference``).
+step alone). The host sends its robots' poses in ``/formation/robot_states``
+(formation_msgs/RobotStates, with each robot's state, reference and rho_i), which range_sensor_sim,
+the leader and the monitor take instead of two topics per robot (their ``hosted_robot_ids``); each
+robot publishes its own ``status`` (and ``reference`` with ``publish_reference``), no ``pose``.
 
 Wall time: a set triggers the step (``step_trigger: neighbours``), and one timer sends the robots'
 deferred poses at the instant they are due and runs the watchdog; with ``step_trigger: timer`` the
@@ -241,7 +241,7 @@ class RobotHostNode(Node):
 
     def _step_lockstep(self) -> None:
         """Step every robot whose tick is due, in one batch per round (a robot may be a tick behind),
-        and publish the round's poses and statuses once more in one ``/formation/robot_states``."""
+        and send the round's poses and states in one ``/formation/robot_states``."""
         while due := [node for node in self.robots if node.robot.lockstep_due]:
             items = []
             for node in due:
@@ -325,13 +325,13 @@ class RobotHostNode(Node):
                 self._send(node, report)
 
     def _send(self, node: RobotAgentNode, report: Report) -> None:
-        """Publish ``report`` on the robot's topics; a pose goes in the next /formation/robot_states too."""
+        """Publish ``report`` on the robot's topics; its pose goes in the next /formation/robot_states."""
         node.publish(report)
         if report.pose is not None:
             self._poses_out.append((node.config.robot_id, report))
 
     def _publish_wall_states(self) -> None:
-        """The poses sent since the last call once more in /formation/robot_states, one message per
+        """The poses of the reports sent since the last call in /formation/robot_states, one message per
         instant: each robot's state at its pose's instant (:meth:`Robot.due_pose`)."""
         by_instant: dict[int, list[tuple[int, Report]]] = {}
         for robot_id, report in self._poses_out:

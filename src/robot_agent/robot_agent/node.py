@@ -5,6 +5,7 @@ Subscribes ``neighbours`` (formation_msgs/NeighbourSet) and ``/formation/leader`
 ``mocap_pose`` (geometry_msgs/PoseStamped); publishes ``pose`` (geometry_msgs/PoseStamped [m;
 world]), ``status`` (formation_msgs/RobotStatus), with ``publish_reference`` also ``reference``
 (PoseStamped [m; world]) and, for an external base, ``cmd_vel`` (geometry_msgs/Twist, body frame).
+A robot in a ``robot_host`` has no ``pose`` topic: the host sends its pose in ``/formation/robot_states``.
 
 The node only holds the publishers, subscriptions and timers: each callback validates its message
 and hands it to :class:`robot_agent.robot.Robot` (the base, the schedule, the stale/hold rule and
@@ -41,7 +42,8 @@ EXTERNAL_POSE_QOS = qos_profile_sensor_data
 
 class RobotAgentNode(Node):
     """One robot. ``hosted``: a :mod:`robot_agent.host` node takes its neighbour set and leader
-    state and drives its :attr:`robot`; this node then has no input subscription and no timer."""
+    state, drives its :attr:`robot` and sends its poses; this node then has no input subscription,
+    no timer and no pose publisher."""
 
     def __init__(self, node_name: str = 'robot_agent', *, hosted: bool = False, **kwargs) -> None:
         super().__init__(node_name, **kwargs)
@@ -51,7 +53,7 @@ class RobotAgentNode(Node):
         self.robot = Robot(cfg, clock=lambda: self.get_clock().now().nanoseconds, warn=self._warn)
         self._lockstep = cfg.clock_mode == 'lockstep'
         qos, inputs = stream_qos(cfg.clock_mode), input_qos(cfg.clock_mode)
-        self._pose_pub = self.create_publisher(PoseStamped, names.POSE, qos)
+        self._pose_pub = None if hosted else self.create_publisher(PoseStamped, names.POSE, qos)
         self._status_pub = self.create_publisher(RobotStatus, names.STATUS, qos)
         # The reference (for RViz) only with publish_reference: the status carries it anyway.
         self._ref_pub = self.create_publisher(PoseStamped, names.REFERENCE, qos) if cfg.publish_reference else None
@@ -174,13 +176,13 @@ class RobotAgentNode(Node):
 
     # -- outputs ------------------------------------------------------------------------------------
     def publish(self, report: Report) -> None:
-        """Send what ``report`` holds: the pose, the reference (``publish_reference``) and the status,
+        """Send what ``report`` holds: the pose (not hosted), the reference (``publish_reference``) and the status,
         then the base's command; re-arm the timer as it asks. Each topic has one message object,
         filled anew every time (a publish converts the message before it returns)."""
         out = self._out
         stamp = out.stamp
         stamp.sec, stamp.nanosec = divmod(report.stamp_ns, 1_000_000_000)
-        if report.pose is not None:
+        if report.pose is not None and self._pose_pub is not None:
             pose = report.pose
             self._pose_pub.publish(fill_pose_stamped(out.pose, pose.position,
                                                      stamp if pose.stamp is None else pose.stamp, yaw=pose.heading))

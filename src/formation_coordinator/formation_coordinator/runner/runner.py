@@ -286,7 +286,8 @@ def _run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domai
         back['recorder'] = lambda since: _bag_files(out / 'bag') > bag_files_before[0]
         local_ids = [i for i in ids if i not in options.external_robots]
         # A robot_host steps its robots from /formation/neighbour_sets (which the sensor then
-        # publishes) and reports them in /formation/robot_states (robot_agent.host).
+        # publishes instead of their own sets) and sends their poses in /formation/robot_states
+        # (robot_agent.host).
         hosted = tuple(local_ids) if options.hosting == 'shared' else ()
         start_node('leader', 'formation_coordinator', 'leader', leader_parameters(
             sc, options.clock, duration, options.step_timeout, options.real_time_factor, start_on_command=True,
@@ -380,7 +381,7 @@ def _run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domai
         # of the run (a robot's optional reference, a copy of its status's, is not waited for).
         graph_topics = [names.LEADER_STATE, names.SENSING_GRAPH, names.FORMATION_STATUS,
                         *([names.NEIGHBOUR_SETS] if hosted else []), *([names.ROBOT_STATES] if hosted else []),
-                        *(t for i in ids for t in names.robot_topics(i))]
+                        *(t for i in ids for t in names.robot_topics(i, hosted=i in hosted))]
 
         missing_in_bag: list = [-1.0, graph_topics]    # (when read [s; monotonic], topics): read once a second
 

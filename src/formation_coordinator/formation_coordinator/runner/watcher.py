@@ -8,7 +8,7 @@ import os
 import time
 
 import rclpy
-from formation_msgs.msg import FormationStatus, LeaderState, Outages, RobotStatus, SensingGraph
+from formation_msgs.msg import FormationStatus, LeaderState, Outages, RobotStates, RobotStatus, SensingGraph
 from geometry_msgs.msg import PoseStamped
 from rosgraph_msgs.msg import Clock
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -66,9 +66,12 @@ class GraphWatcher:
             self._status_subscriptions.append(self._subscribe(
                 RobotStatus, names.robot_topic(robot_id, names.STATUS), lambda msg, i=robot_id: self._on_status(i, msg),
                 LOCKSTEP_QOS if status_history else WATCH_QOS))
-            if keep_state:
+            if keep_state and robot_id not in self._hosted:
                 self._subscribe(PoseStamped, names.robot_topic(robot_id, names.POSE),
-                                               lambda msg, i=robot_id: self._on_pose(i, msg), WATCH_QOS)
+                                lambda msg, i=robot_id: self._on_pose(i, msg.header, conv.yaw(msg.pose.orientation)),
+                                WATCH_QOS)
+        if keep_state and self._hosted:               # a robot_host's robots' poses come in its batch
+            self._subscribe(RobotStates, names.ROBOT_STATES, self._on_robot_states, WATCH_QOS)
         history = LOCKSTEP_QOS if status_history else WATCH_QOS
         self._subscribe(FormationStatus, names.FORMATION_STATUS, self._on_formation_status, history)
         self._subscribe(LeaderState, names.LEADER_STATE, self._on_leader, history)
@@ -126,13 +129,16 @@ class GraphWatcher:
                             'resume_safety_infeasible_ticks': int(msg.safety_infeasible_ticks)}))
             del recent[:-RECENT_STATUSES]
 
-    def _on_pose(self, robot_id: int, msg: PoseStamped) -> None:
-        q = msg.pose.orientation
-        heading = conv.yaw(q)
-        if msg.header.frame_id == names.WORLD_FRAME and math.isfinite(heading):
+    def _on_pose(self, robot_id: int, header, heading: float) -> None:
+        if header.frame_id == names.WORLD_FRAME and math.isfinite(heading):
             recent = self._heading.setdefault(robot_id, [])
-            recent.append((conv.stamp_nanoseconds(msg.header.stamp), heading))
+            recent.append((conv.stamp_nanoseconds(header.stamp), heading))
             del recent[:-RECENT_STATUSES]
+
+    def _on_robot_states(self, msg: RobotStates) -> None:
+        for robot_id, heading in zip(msg.robot_ids, msg.headings):
+            if int(robot_id) in self._hosted:
+                self._on_pose(int(robot_id), msg.header, float(heading))
 
     def _on_leader(self, msg: LeaderState) -> None:
         try:
@@ -304,7 +310,9 @@ class GraphWatcher:
         """Graph topics the recorder has not subscribed to yet."""
         topics = [names.LEADER_STATE, names.SENSING_GRAPH, names.FORMATION_STATUS]
         for robot_id in self._robot_ids:
-            topics += names.robot_topics(robot_id)
+            topics += names.robot_topics(robot_id, hosted=robot_id in self._hosted)
+        if self._hosted:
+            topics += [names.ROBOT_STATES, names.NEIGHBOUR_SETS]
         return self.unsubscribed_topics(recorder_name, topics)
 
     def spin(self, timeout: float, drain: int = 1000) -> None:
