@@ -136,8 +136,9 @@ class GraphWatcher:
             del recent[:-RECENT_STATUSES]
 
     def _on_robot_states(self, msg: RobotStates) -> None:
+        hosted = set(self._hosted)
         for robot_id, heading in zip(msg.robot_ids, msg.headings):
-            if int(robot_id) in self._hosted:
+            if int(robot_id) in hosted:
                 self._on_pose(int(robot_id), msg.header, float(heading))
 
     def _on_leader(self, msg: LeaderState) -> None:
