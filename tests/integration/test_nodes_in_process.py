@@ -416,8 +416,8 @@ HOST_STEP_S = 0.035               # longer than half a period at 20 Hz: the defe
 
 def test_a_slow_robot_host_still_sends_every_robots_pose_half_a_period_after_each_set(in_process, monkeypatch):
     """A host whose batch step takes 35 ms (more than half a 50 ms period) sends each robot's deferred
-    pose (in /formation/robot_states: a hosted robot has no pose topic) once per neighbour set, stamped from half a period after the set's stamp to the next set's:
-    poses are due at an instant, not a fixed delay after the (late) step, which a timer re-armed by
+    pose (in /formation/robot_states: a hosted robot has no pose topic) once per neighbour set,
+    stamped from half a period after the set's stamp to the next set's: poses are due at an instant, not a fixed delay after the (late) step, which a timer re-armed by
     every set would never reach (it then sent none)."""
     from formation_msgs.msg import NeighbourSets, RobotStates
     from robot_agent.host import BatchStep, RobotHostNode

@@ -379,9 +379,7 @@ def _run_scenario(scenario_path: pathlib.Path, options: RunOptions, lease: Domai
         reporting = watcher.ready if lockstep else watcher.reporting
         # Lock-step: tick 0 is announced until the start; start once the bag holds it on every topic
         # of the run (a robot's optional reference, a copy of its status's, is not waited for).
-        graph_topics = [names.LEADER_STATE, names.SENSING_GRAPH, names.FORMATION_STATUS,
-                        *([names.NEIGHBOUR_SETS] if hosted else []), *([names.ROBOT_STATES] if hosted else []),
-                        *(t for i in ids for t in names.robot_topics(i, hosted=i in hosted))]
+        graph_topics = watcher.graph_topics()
 
         missing_in_bag: list = [-1.0, graph_topics]    # (when read [s; monotonic], topics): read once a second
 

@@ -51,7 +51,7 @@ class GraphWatcher:
         self._heard: dict[str, float] = {}             # topic -> last receive time [s; time.monotonic]
         # robot -> its last few tracking or holding statuses: [(status, RobotStatus.plant_state, its counts)]
         self._recent: dict[int, list[tuple[conv.StatusArrays, list[float], dict]]] = {}
-        self._hosted = tuple(int(i) for i in hosted_ids)   # the robots of the robot_host node
+        self._hosted = frozenset(int(i) for i in hosted_ids)   # the robots of the robot_host node
         # node -> [stamp [ns] of its last output, of its first output of a tick after the one it exited at
         # (None until one came), of its last output when it exited (None: it has not)]
         self._outputs: dict[str, list] = {}
@@ -136,9 +136,8 @@ class GraphWatcher:
             del recent[:-RECENT_STATUSES]
 
     def _on_robot_states(self, msg: RobotStates) -> None:
-        hosted = set(self._hosted)
         for robot_id, heading in zip(msg.robot_ids, msg.headings):
-            if int(robot_id) in hosted:
+            if int(robot_id) in self._hosted:
                 self._on_pose(int(robot_id), msg.header, float(heading))
 
     def _on_leader(self, msg: LeaderState) -> None:
@@ -307,14 +306,19 @@ class GraphWatcher:
         """Robots heard from (any state)."""
         return [i for i, s in self._state.items() if s >= 0]
 
-    def unrecorded_topics(self, recorder_name: str = 'recorder') -> list[str]:
-        """Graph topics the recorder has not subscribed to yet."""
+    def graph_topics(self) -> list[str]:
+        """Every topic the run's graph always has (a robot's optional reference, a copy of its
+        status's, is not one): the shared nodes', each robot's and, with hosted robots, the batches."""
         topics = [names.LEADER_STATE, names.SENSING_GRAPH, names.FORMATION_STATUS]
+        if self._hosted:
+            topics += [names.NEIGHBOUR_SETS, names.ROBOT_STATES]
         for robot_id in self._robot_ids:
             topics += names.robot_topics(robot_id, hosted=robot_id in self._hosted)
-        if self._hosted:
-            topics += [names.ROBOT_STATES, names.NEIGHBOUR_SETS]
-        return self.unsubscribed_topics(recorder_name, topics)
+        return topics
+
+    def unrecorded_topics(self, recorder_name: str = 'recorder') -> list[str]:
+        """Graph topics (:meth:`graph_topics`) the recorder has not subscribed to yet."""
+        return self.unsubscribed_topics(recorder_name, self.graph_topics())
 
     def spin(self, timeout: float, drain: int = 1000) -> None:
         """Handle what arrives within ``timeout`` [s], then everything already queued (up to ``drain``
